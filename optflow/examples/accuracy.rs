@@ -1,0 +1,46 @@
+//! Prints the average endpoint error and run time of the solver on the synthetic scenarios of
+//! the test suite (352×288, 16 px border excluded).
+//!
+//! ```text
+//! cargo run --release -p optflow --example accuracy
+//! ```
+
+#[path = "../tests/synthetic.rs"]
+mod synthetic;
+
+use std::time::Instant;
+
+use optflow::{HornSchunckParams, horn_schunck};
+use synthetic::{CIF, Motion, default_texture, pair};
+
+fn main() -> Result<(), optflow::FlowError> {
+    let texture = default_texture();
+    let cases = [
+        ("translation (0.3, 0)", Motion::translation(0.3, 0.0)),
+        ("translation (0.5, -0.25)", Motion::translation(0.5, -0.25)),
+        ("translation (0.7, 0.7)", Motion::translation(0.7, 0.7)),
+        ("translation (1, 0)", Motion::translation(1.0, 0.0)),
+        ("translation (3, 0)", Motion::translation(3.0, 0.0)),
+        ("translation (-2, 2.2)", Motion::translation(-2.0, 2.2)),
+        (
+            "rotation 0.25°",
+            Motion::rotation(0.25f64.to_radians(), CIF),
+        ),
+        ("expansion 1.005", Motion::expansion(1.005, CIF)),
+    ];
+    let configs = [
+        ("pyramid (default)", HornSchunckParams::default()),
+        ("single scale", HornSchunckParams::single_scale()),
+    ];
+    for (name, motion) in cases {
+        let (a, b, truth) = pair(&texture, motion, CIF);
+        for (cname, params) in &configs {
+            let t = Instant::now();
+            let flow = horn_schunck(&a, &b, params)?;
+            let ms = t.elapsed().as_secs_f64() * 1e3;
+            let epe = flow.average_endpoint_error(&truth, 16)?;
+            println!("{name:<26} {cname:<18} EPE {epe:.4} px  {ms:7.1} ms");
+        }
+    }
+    Ok(())
+}
