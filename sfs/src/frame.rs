@@ -1,0 +1,690 @@
+//! Frames in: luminance images from a folder, a single image or a video file.
+//!
+//! Folders are read in natural order of file name (`f2.png` before `f10.png`); PNG and JPEG
+//! files are decoded with the `image` crate. Video files are decoded by the system `ffmpeg`
+//! (`ffprobe` for the size, then raw 8-bit gray frames piped from
+//! `ffmpeg -v error -nostdin -i IN -f rawvideo -pix_fmt gray -`), so nothing is linked.
+
+use std::cmp::Ordering;
+use std::io::{self, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, Stdio};
+
+/// File extensions (lower case) decoded as still images.
+pub const IMAGE_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
+
+/// File extensions (lower case) handed to `ffmpeg` as videos.
+pub const VIDEO_EXTENSIONS: &[&str] = &[
+    "mp4", "m4v", "mov", "avi", "mkv", "webm", "mpg", "mpeg", "ogv", "flv", "wmv", "gif", "y4m",
+];
+
+/// One luminance frame: `width × height` values in `[0, 1]`, row-major, row 0 = top of the image.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Frame {
+    /// Number of columns (pixels per row).
+    pub width: usize,
+    /// Number of rows.
+    pub height: usize,
+    /// Row-major luminance, `data[row * width + col]`, nominally in `[0, 1]`.
+    pub data: Vec<f32>,
+}
+
+impl Frame {
+    /// A frame filled with one value.
+    pub fn filled(width: usize, height: usize, value: f32) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![value; width * height],
+        }
+    }
+
+    /// A frame whose pixel `(col, row)` is `f(col, row)`.
+    pub fn from_fn(width: usize, height: usize, mut f: impl FnMut(usize, usize) -> f32) -> Self {
+        let mut data = Vec::with_capacity(width * height);
+        for row in 0..height {
+            for col in 0..width {
+                data.push(f(col, row));
+            }
+        }
+        Self {
+            width,
+            height,
+            data,
+        }
+    }
+
+    /// The value at `(col, row)`.
+    ///
+    /// # Panics
+    /// When `(col, row)` is outside the frame.
+    pub fn get(&self, col: usize, row: usize) -> f32 {
+        assert!(col < self.width && row < self.height, "pixel outside frame");
+        self.data[row * self.width + col]
+    }
+
+    /// Mean luminance (0 for an empty frame).
+    pub fn mean(&self) -> f32 {
+        if self.data.is_empty() {
+            return 0.0;
+        }
+        (self.data.iter().map(|&v| f64::from(v)).sum::<f64>() / self.data.len() as f64) as f32
+    }
+
+    /// Whether `data.len() == width * height`.
+    pub fn is_consistent(&self) -> bool {
+        self.data.len() == self.width * self.height
+    }
+}
+
+/// Which frames of a sequence to keep: indices `start, start + step, …` below `end`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FrameSelection {
+    /// First frame index kept (0-based). Default 0.
+    pub start: usize,
+    /// One past the last frame index considered; `None` reads to the end. Default `None`.
+    pub end: Option<usize>,
+    /// Keep every `step`-th frame from `start`; 0 is treated as 1. Default 1.
+    pub step: usize,
+}
+
+impl Default for FrameSelection {
+    fn default() -> Self {
+        Self {
+            start: 0,
+            end: None,
+            step: 1,
+        }
+    }
+}
+
+impl FrameSelection {
+    /// Whether frame `index` of the sequence is selected.
+    pub fn contains(&self, index: usize) -> bool {
+        let step = self.step.max(1);
+        index >= self.start
+            && self.end.is_none_or(|e| index < e)
+            && (index - self.start) % step == 0
+    }
+
+    /// Whether no frame at or after `index` can be selected.
+    pub fn is_past_end(&self, index: usize) -> bool {
+        self.end.is_some_and(|e| index >= e)
+    }
+}
+
+/// Why frames could not be read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FrameError {
+    /// The input path does not exist.
+    #[error("input path {} does not exist", .0.display())]
+    NotFound(PathBuf),
+    /// A folder without any PNG/JPEG image.
+    #[error("folder {} holds no PNG or JPEG image (extensions png, jpg, jpeg)", .0.display())]
+    EmptyFolder(PathBuf),
+    /// A file with an extension that is neither an image nor a video we know.
+    #[error(
+        "{} is not a supported input: expected a folder, a PNG/JPEG image or a video file",
+        .0.display()
+    )]
+    UnsupportedFile(PathBuf),
+    /// A file that could not be read or decoded.
+    #[error("cannot read frame {}: {reason}", path.display())]
+    Unreadable {
+        /// The offending file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// A frame whose size differs from the first frame's.
+    #[error(
+        "frame {} is {found_width}×{found_height} but the first frame is {width}×{height}",
+        path.display()
+    )]
+    SizeMismatch {
+        /// The first offending file (or video with frame index).
+        path: PathBuf,
+        /// Width of the first frame.
+        width: usize,
+        /// Height of the first frame.
+        height: usize,
+        /// Width of the offending frame.
+        found_width: usize,
+        /// Height of the offending frame.
+        found_height: usize,
+    },
+    /// A frame smaller than [`MIN_FRAME_SIZE`] in either direction.
+    #[error(
+        "frame {} is {width}×{height}, too small to solve (at least {min}×{min} pixels)",
+        path.display(),
+        min = MIN_FRAME_SIZE
+    )]
+    TooSmall {
+        /// The offending file.
+        path: PathBuf,
+        /// Its width.
+        width: usize,
+        /// Its height.
+        height: usize,
+    },
+    /// `ffmpeg`/`ffprobe` is not installed but a video was given.
+    #[error(
+        "decoding video {} needs the `{program}` program, which is not installed \
+         (Debian/Ubuntu: `apt-get install ffmpeg`)",
+        path.display()
+    )]
+    FfmpegMissing {
+        /// The video file.
+        path: PathBuf,
+        /// `ffmpeg` or `ffprobe`.
+        program: &'static str,
+    },
+    /// `ffmpeg`/`ffprobe` ran but failed.
+    #[error("ffmpeg could not decode video {}: {reason}", path.display())]
+    Video {
+        /// The video file.
+        path: PathBuf,
+        /// What ffmpeg said.
+        reason: String,
+    },
+    /// The selection keeps no frame of a non-empty sequence.
+    #[error("the frame selection (start {start}, end {end:?}, step {step}) keeps no frame of {}", path.display())]
+    NothingSelected {
+        /// The input.
+        path: PathBuf,
+        /// Selection start.
+        start: usize,
+        /// Selection end.
+        end: Option<usize>,
+        /// Selection step.
+        step: usize,
+    },
+}
+
+/// Smallest width and height of a frame accepted by the loaders (the solver needs a few pixels
+/// in each direction to form gradients).
+pub const MIN_FRAME_SIZE: usize = 3;
+
+/// Compare two strings in natural order: runs of ASCII digits compare by value.
+pub fn natural_cmp(a: &str, b: &str) -> Ordering {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    let (mut i, mut j) = (0, 0);
+    while i < a.len() && j < b.len() {
+        if a[i].is_ascii_digit() && b[j].is_ascii_digit() {
+            let si = i;
+            while i < a.len() && a[i].is_ascii_digit() {
+                i += 1;
+            }
+            let sj = j;
+            while j < b.len() && b[j].is_ascii_digit() {
+                j += 1;
+            }
+            let da = trim_zeros(&a[si..i]);
+            let db = trim_zeros(&b[sj..j]);
+            let ord = da.len().cmp(&db.len()).then_with(|| da.cmp(db));
+            if ord != Ordering::Equal {
+                return ord;
+            }
+        } else {
+            let ord = a[i].cmp(&b[j]);
+            if ord != Ordering::Equal {
+                return ord;
+            }
+            i += 1;
+            j += 1;
+        }
+    }
+    (a.len() - i).cmp(&(b.len() - j)).then_with(|| a.cmp(b))
+}
+
+fn trim_zeros(d: &[u8]) -> &[u8] {
+    let k = d.iter().position(|&c| c != b'0').unwrap_or(d.len());
+    &d[k..]
+}
+
+fn extension_of(path: &Path) -> Option<String> {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+}
+
+fn is_image(path: &Path) -> bool {
+    extension_of(path).is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.as_str()))
+}
+
+fn is_video(path: &Path) -> bool {
+    extension_of(path).is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.as_str()))
+}
+
+/// Decode one PNG/JPEG file to a luminance frame (Rec. 709 weights, as `image` computes them).
+pub fn load_image(path: &Path) -> Result<Frame, FrameError> {
+    if !path.exists() {
+        return Err(FrameError::NotFound(path.to_path_buf()));
+    }
+    let img = image::open(path).map_err(|e| FrameError::Unreadable {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let luma = img.to_luma32f();
+    let (w, h) = (luma.width() as usize, luma.height() as usize);
+    let frame = Frame {
+        width: w,
+        height: h,
+        data: luma
+            .into_raw()
+            .into_iter()
+            .map(|v| v.clamp(0.0, 1.0))
+            .collect(),
+    };
+    check_min_size(path, &frame)?;
+    Ok(frame)
+}
+
+fn check_min_size(path: &Path, frame: &Frame) -> Result<(), FrameError> {
+    if frame.width < MIN_FRAME_SIZE || frame.height < MIN_FRAME_SIZE {
+        return Err(FrameError::TooSmall {
+            path: path.to_path_buf(),
+            width: frame.width,
+            height: frame.height,
+        });
+    }
+    Ok(())
+}
+
+/// The images of a folder (PNG/JPEG, not recursing), sorted in natural order of file name.
+pub fn list_folder_images(dir: &Path) -> Result<Vec<PathBuf>, FrameError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| FrameError::Unreadable {
+        path: dir.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let mut files = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| FrameError::Unreadable {
+            path: dir.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        let path = entry.path();
+        if path.is_file() && is_image(&path) {
+            files.push(path);
+        }
+    }
+    if files.is_empty() {
+        return Err(FrameError::EmptyFolder(dir.to_path_buf()));
+    }
+    files.sort_by(|a, b| {
+        let na = a
+            .file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default();
+        let nb = b
+            .file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default();
+        natural_cmp(&na, &nb)
+    });
+    Ok(files)
+}
+
+/// A streaming source of frames: yields one selected frame at a time, so long videos need not
+/// fit in memory. Every frame has the size of the first one (else [`FrameError::SizeMismatch`]).
+pub struct FrameReader {
+    path: PathBuf,
+    selection: FrameSelection,
+    kind: ReaderKind,
+    index: usize,
+    size: Option<(usize, usize)>,
+    done: bool,
+}
+
+enum ReaderKind {
+    Files(Vec<PathBuf>),
+    Video(VideoPipe),
+}
+
+struct VideoPipe {
+    child: Child,
+    stdout: ChildStdout,
+    width: usize,
+    height: usize,
+    buf: Vec<u8>,
+}
+
+impl Drop for VideoPipe {
+    fn drop(&mut self) {
+        // Stop ffmpeg if we leave early (selection end reached, or an error); ignore failures
+        // because the process may already have exited.
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl std::fmt::Debug for FrameReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameReader")
+            .field("path", &self.path)
+            .field("selection", &self.selection)
+            .field("index", &self.index)
+            .field("size", &self.size)
+            .finish_non_exhaustive()
+    }
+}
+
+impl FrameReader {
+    /// Open a folder of images, a single image or a video file.
+    pub fn open(path: &Path, selection: &FrameSelection) -> Result<Self, FrameError> {
+        if !path.exists() {
+            return Err(FrameError::NotFound(path.to_path_buf()));
+        }
+        let kind = if path.is_dir() {
+            ReaderKind::Files(list_folder_images(path)?)
+        } else if is_image(path) {
+            ReaderKind::Files(vec![path.to_path_buf()])
+        } else if is_video(path) {
+            ReaderKind::Video(VideoPipe::spawn(path)?)
+        } else {
+            return Err(FrameError::UnsupportedFile(path.to_path_buf()));
+        };
+        let size = match &kind {
+            ReaderKind::Video(v) => Some((v.width, v.height)),
+            ReaderKind::Files(_) => None,
+        };
+        Ok(Self {
+            path: path.to_path_buf(),
+            selection: selection.clone(),
+            kind,
+            index: 0,
+            size,
+            done: false,
+        })
+    }
+
+    /// Frame size `(width, height)` once known (videos: at once; folders: after the first frame).
+    pub fn size(&self) -> Option<(usize, usize)> {
+        self.size
+    }
+
+    fn check_size(&mut self, label: PathBuf, frame: &Frame) -> Result<(), FrameError> {
+        match self.size {
+            None => {
+                self.size = Some((frame.width, frame.height));
+                Ok(())
+            }
+            Some((w, h)) if (w, h) != (frame.width, frame.height) => {
+                Err(FrameError::SizeMismatch {
+                    path: label,
+                    width: w,
+                    height: h,
+                    found_width: frame.width,
+                    found_height: frame.height,
+                })
+            }
+            Some(_) => Ok(()),
+        }
+    }
+
+    fn next_frame(&mut self) -> Option<Result<Frame, FrameError>> {
+        loop {
+            if self.done || self.selection.is_past_end(self.index) {
+                self.done = true;
+                return None;
+            }
+            let index = self.index;
+            self.index += 1;
+            let wanted = self.selection.contains(index);
+            match &mut self.kind {
+                ReaderKind::Files(files) => {
+                    let Some(file) = files.get(index).cloned() else {
+                        self.done = true;
+                        return None;
+                    };
+                    if !wanted {
+                        continue;
+                    }
+                    let frame = match load_image(&file) {
+                        Ok(f) => f,
+                        Err(e) => return Some(Err(e)),
+                    };
+                    if let Err(e) = self.check_size(file, &frame) {
+                        return Some(Err(e));
+                    }
+                    return Some(Ok(frame));
+                }
+                ReaderKind::Video(pipe) => match pipe.read_frame(&self.path) {
+                    Ok(None) => {
+                        self.done = true;
+                        return None;
+                    }
+                    Ok(Some(frame)) => {
+                        if wanted {
+                            return Some(Ok(frame));
+                        }
+                    }
+                    Err(e) => {
+                        self.done = true;
+                        return Some(Err(e));
+                    }
+                },
+            }
+        }
+    }
+}
+
+impl Iterator for FrameReader {
+    type Item = Result<Frame, FrameError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let item = self.next_frame();
+        if matches!(item, Some(Err(_))) {
+            self.done = true;
+        }
+        item
+    }
+}
+
+fn run_program(program: &'static str, path: &Path) -> Result<Command, FrameError> {
+    // Probe for the program first so that a missing install gives the dedicated error.
+    match Command::new(program)
+        .arg("-version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+    {
+        Ok(_) => Ok(Command::new(program)),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Err(FrameError::FfmpegMissing {
+            path: path.to_path_buf(),
+            program,
+        }),
+        Err(e) => Err(FrameError::Video {
+            path: path.to_path_buf(),
+            reason: format!("cannot run {program}: {e}"),
+        }),
+    }
+}
+
+/// Size `(width, height)` of the first video stream, from `ffprobe`.
+pub fn probe_video_size(path: &Path) -> Result<(usize, usize), FrameError> {
+    let out = run_program("ffprobe", path)?
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "stream=width,height",
+            "-of",
+            "csv=p=0:s=x",
+        ])
+        .arg(path)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| FrameError::Video {
+            path: path.to_path_buf(),
+            reason: format!("cannot run ffprobe: {e}"),
+        })?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
+    let parsed = line.trim().split_once('x').and_then(|(w, h)| {
+        Some((
+            w.trim().parse::<usize>().ok()?,
+            h.trim().trim_end_matches('x').parse::<usize>().ok()?,
+        ))
+    });
+    match parsed {
+        Some(size) if out.status.success() => Ok(size),
+        _ => {
+            let err = String::from_utf8_lossy(&out.stderr).trim().to_string();
+            Err(FrameError::Video {
+                path: path.to_path_buf(),
+                reason: if err.is_empty() {
+                    "ffprobe found no video stream".to_string()
+                } else {
+                    err
+                },
+            })
+        }
+    }
+}
+
+impl VideoPipe {
+    fn spawn(path: &Path) -> Result<Self, FrameError> {
+        let (width, height) = probe_video_size(path)?;
+        if width < MIN_FRAME_SIZE || height < MIN_FRAME_SIZE {
+            return Err(FrameError::TooSmall {
+                path: path.to_path_buf(),
+                width,
+                height,
+            });
+        }
+        let mut child = run_program("ffmpeg", path)?
+            .args(["-v", "error", "-nostdin", "-i"])
+            .arg(path)
+            .args(["-f", "rawvideo", "-pix_fmt", "gray", "-"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| FrameError::Video {
+                path: path.to_path_buf(),
+                reason: format!("cannot start ffmpeg: {e}"),
+            })?;
+        let stdout = child.stdout.take().ok_or_else(|| FrameError::Video {
+            path: path.to_path_buf(),
+            reason: "ffmpeg gave no output pipe".to_string(),
+        })?;
+        Ok(Self {
+            child,
+            stdout,
+            width,
+            height,
+            buf: vec![0; width * height],
+        })
+    }
+
+    /// Read the next frame; `Ok(None)` at a clean end of stream.
+    fn read_frame(&mut self, path: &Path) -> Result<Option<Frame>, FrameError> {
+        let n = self.buf.len();
+        let mut filled = 0;
+        while filled < n {
+            match self.stdout.read(&mut self.buf[filled..]) {
+                Ok(0) => break,
+                Ok(k) => filled += k,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    return Err(FrameError::Video {
+                        path: path.to_path_buf(),
+                        reason: e.to_string(),
+                    });
+                }
+            }
+        }
+        if filled == n {
+            return Ok(Some(Frame {
+                width: self.width,
+                height: self.height,
+                data: self.buf.iter().map(|&b| f32::from(b) / 255.0).collect(),
+            }));
+        }
+        // End of stream: a clean end only if ffmpeg exited successfully and no partial frame.
+        let status = self.child.wait().map_err(|e| FrameError::Video {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        let mut err = String::new();
+        if let Some(mut stderr) = self.child.stderr.take() {
+            let _ = stderr.read_to_string(&mut err);
+        }
+        if !status.success() {
+            return Err(FrameError::Video {
+                path: path.to_path_buf(),
+                reason: format!("ffmpeg exited with {status}: {}", err.trim()),
+            });
+        }
+        if filled != 0 {
+            return Err(FrameError::Video {
+                path: path.to_path_buf(),
+                reason: format!("stream ended inside a frame ({filled} of {n} bytes)"),
+            });
+        }
+        Ok(None)
+    }
+}
+
+/// Load the selected frames of a folder, a single image or a video into memory.
+///
+/// Errors name the offending file: missing path, empty folder, unreadable file, a frame whose
+/// size differs from the first, a frame smaller than [`MIN_FRAME_SIZE`], a video without
+/// `ffmpeg`, and a selection that keeps no frame.
+pub fn load_frames(path: &Path, selection: &FrameSelection) -> Result<Vec<Frame>, FrameError> {
+    let frames = FrameReader::open(path, selection)?.collect::<Result<Vec<_>, _>>()?;
+    if frames.is_empty() {
+        return Err(FrameError::NothingSelected {
+            path: path.to_path_buf(),
+            start: selection.start,
+            end: selection.end,
+            step: selection.step,
+        });
+    }
+    Ok(frames)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn natural_order_sorts_numbers_by_value() {
+        let mut names = vec!["f10.png", "f2.png", "f1.png", "f02b.png", "g.png", "f.png"];
+        names.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(
+            names,
+            vec!["f.png", "f1.png", "f2.png", "f02b.png", "f10.png", "g.png"]
+        );
+    }
+
+    #[test]
+    fn selection_keeps_start_step_end() {
+        let s = FrameSelection {
+            start: 2,
+            end: Some(9),
+            step: 3,
+        };
+        let kept: Vec<usize> = (0..20).filter(|&i| s.contains(i)).collect();
+        assert_eq!(kept, vec![2, 5, 8]);
+        assert!(s.is_past_end(9));
+        assert!(!s.is_past_end(8));
+        let zero_step = FrameSelection {
+            step: 0,
+            ..FrameSelection::default()
+        };
+        assert!((0..5).all(|i| zero_step.contains(i)));
+    }
+
+    #[test]
+    fn frame_helpers() {
+        let f = Frame::from_fn(4, 3, |c, r| (c + 10 * r) as f32);
+        assert_eq!(f.get(3, 2), 23.0);
+        assert!(f.is_consistent());
+        assert_eq!(Frame::filled(2, 2, 0.5).mean(), 0.5);
+    }
+}

@@ -1,0 +1,209 @@
+//! Height fields, the light source and the Lambertian renderer.
+
+use crate::frame::Frame;
+
+/// A distant light source, given by its slant (angle from the vertical) and tilt (azimuth of
+/// its horizontal direction, measured from the image's +x axis (right) towards +y (up)).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Light {
+    /// Angle between the light direction and the vertical, in degrees (0 = overhead). Default 45.
+    pub slant_deg: f32,
+    /// Azimuth of the light's horizontal direction in degrees, counter-clockwise from +x (right)
+    /// towards +y (image up). Default 0 (light from the right).
+    pub tilt_deg: f32,
+}
+
+impl Default for Light {
+    fn default() -> Self {
+        Self {
+            slant_deg: 45.0,
+            tilt_deg: 0.0,
+        }
+    }
+}
+
+impl Light {
+    /// A light with the given slant and tilt in degrees.
+    pub fn new(slant_deg: f32, tilt_deg: f32) -> Self {
+        Self {
+            slant_deg,
+            tilt_deg,
+        }
+    }
+
+    /// Unit vector towards the light `(lx, ly, lz)`, z up.
+    pub fn direction(&self) -> [f32; 3] {
+        let s = self.slant_deg.to_radians();
+        let t = self.tilt_deg.to_radians();
+        [s.sin() * t.cos(), s.sin() * t.sin(), s.cos()]
+    }
+
+    /// The light from a direction vector (need not be normalised; must have `z > 0`).
+    pub fn from_direction(d: [f32; 3]) -> Self {
+        let h = d[0].hypot(d[1]);
+        Self {
+            slant_deg: h.atan2(d[2]).to_degrees(),
+            tilt_deg: d[1].atan2(d[0]).to_degrees(),
+        }
+    }
+}
+
+/// A water-surface height field on a regular grid, in domain units.
+///
+/// Row 0 is the top of the image; pixel `(col, row)` has its centre at
+/// `x = (col + 0.5)·dx`, `y = (rows − row − 0.5)·dx`, and `data[row * cols + col]` is its
+/// absolute height `z` (z up).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct HeightField {
+    /// Number of columns.
+    pub cols: usize,
+    /// Number of rows.
+    pub rows: usize,
+    /// Grid spacing in domain units (`width / cols`).
+    pub dx: f32,
+    /// Row-major heights, `data[row * cols + col]`.
+    pub data: Vec<f32>,
+}
+
+impl HeightField {
+    /// A height field whose value at the centre `(x, y)` of each pixel is `f(x, y)`.
+    pub fn from_fn(cols: usize, rows: usize, dx: f32, mut f: impl FnMut(f32, f32) -> f32) -> Self {
+        let mut data = Vec::with_capacity(cols * rows);
+        for row in 0..rows {
+            for col in 0..cols {
+                let (x, y) = pixel_centre(col, row, rows, dx);
+                data.push(f(x, y));
+            }
+        }
+        Self {
+            cols,
+            rows,
+            dx,
+            data,
+        }
+    }
+
+    /// Mean height.
+    pub fn mean(&self) -> f32 {
+        if self.data.is_empty() {
+            return 0.0;
+        }
+        (self.data.iter().map(|&v| f64::from(v)).sum::<f64>() / self.data.len() as f64) as f32
+    }
+
+    /// Height at `(col, row)`.
+    ///
+    /// # Panics
+    /// When `(col, row)` is outside the grid.
+    pub fn get(&self, col: usize, row: usize) -> f32 {
+        assert!(col < self.cols && row < self.rows, "cell outside grid");
+        self.data[row * self.cols + col]
+    }
+
+    /// Surface gradient `(∂z/∂x, ∂z/∂y)` at every pixel by central differences (one-sided at the
+    /// border), with y up (so `∂z/∂y` is taken towards row − 1).
+    pub fn gradients(&self) -> Vec<[f32; 2]> {
+        let (c, r) = (self.cols, self.rows);
+        let mut out = Vec::with_capacity(c * r);
+        let z = |col: usize, row: usize| self.data[row * c + col];
+        for row in 0..r {
+            for col in 0..c {
+                let p = if c < 2 {
+                    0.0
+                } else if col == 0 {
+                    (z(1, row) - z(0, row)) / self.dx
+                } else if col == c - 1 {
+                    (z(col, row) - z(col - 1, row)) / self.dx
+                } else {
+                    (z(col + 1, row) - z(col - 1, row)) / (2.0 * self.dx)
+                };
+                // y grows towards row 0.
+                let q = if r < 2 {
+                    0.0
+                } else if row == 0 {
+                    (z(col, 0) - z(col, 1)) / self.dx
+                } else if row == r - 1 {
+                    (z(col, row - 1) - z(col, row)) / self.dx
+                } else {
+                    (z(col, row - 1) - z(col, row + 1)) / (2.0 * self.dx)
+                };
+                out.push([p, q]);
+            }
+        }
+        out
+    }
+}
+
+/// Centre `(x, y)` of pixel `(col, row)` in domain units (y up, row 0 at the top).
+pub fn pixel_centre(col: usize, row: usize, rows: usize, dx: f32) -> (f32, f32) {
+    (
+        (col as f32 + 0.5) * dx,
+        (rows as f32 - row as f32 - 0.5) * dx,
+    )
+}
+
+/// Lambertian reflectance of a surface with gradient `(p, q)`:
+/// `max(0, n·l)` with `n = (−p, −q, 1)/√(1 + p² + q²)`.
+pub fn lambertian(p: f32, q: f32, light: [f32; 3]) -> f32 {
+    let ndotl = (light[2] - light[0] * p - light[1] * q) / (1.0 + p * p + q * q).sqrt();
+    ndotl.max(0.0)
+}
+
+/// Render a height field as an orthographic top view under a distant light:
+/// `I = clamp(ρ · max(0, n·l), 0, 1)`, normals from central differences.
+pub fn render_lambertian(height: &HeightField, light: &Light, albedo: f32) -> Frame {
+    let l = light.direction();
+    let data = height
+        .gradients()
+        .into_iter()
+        .map(|[p, q]| (albedo * lambertian(p, q, l)).clamp(0.0, 1.0))
+        .collect();
+    Frame {
+        width: height.cols,
+        height: height.rows,
+        data,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn light_direction_round_trips() {
+        let l = Light::new(30.0, 120.0);
+        let d = l.direction();
+        assert!((d[0] * d[0] + d[1] * d[1] + d[2] * d[2] - 1.0).abs() < 1e-6);
+        let back = Light::from_direction(d);
+        assert!((back.slant_deg - 30.0).abs() < 1e-4);
+        assert!((back.tilt_deg - 120.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn gradients_of_a_plane_are_exact_with_y_up() {
+        let h = HeightField::from_fn(7, 5, 0.1, |x, y| 0.3 * x - 0.2 * y + 1.0);
+        for g in h.gradients() {
+            assert!((g[0] - 0.3).abs() < 1e-4, "{g:?}");
+            assert!((g[1] + 0.2).abs() < 1e-4, "{g:?}");
+        }
+        // Row 0 is the top: it has the largest y.
+        assert!(h.get(0, 0) < h.get(0, 4));
+    }
+
+    #[test]
+    fn flat_surface_renders_albedo_times_cos_slant() {
+        let h = HeightField::from_fn(5, 4, 0.2, |_, _| 0.1);
+        let f = render_lambertian(&h, &Light::new(60.0, 10.0), 0.8);
+        for v in f.data {
+            assert!((v - 0.4).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn slope_facing_the_light_is_brighter() {
+        // Light from +x; a surface rising towards −x faces it.
+        let h = HeightField::from_fn(8, 8, 0.1, |x, _| -0.2 * x);
+        let f = render_lambertian(&h, &Light::new(30.0, 0.0), 1.0);
+        assert!(f.data[10] > 30f32.to_radians().cos());
+    }
+}

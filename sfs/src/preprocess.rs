@@ -1,0 +1,215 @@
+//! Video preprocessing (paper §7.1): illumination correction and a Gaussian low-pass.
+//!
+//! Two illumination corrections are offered:
+//! - [`IlluminationCorrection::Gamma2d`], the paper's adaptive 2D gamma (Liu et al. 2016): the
+//!   illumination component `L` is the equally weighted mean of Gaussian blurs at 15, 80 and
+//!   250 px, and each pixel becomes `O = I^γ` with `γ = 0.5^((m − L)/m)`, `m = mean(L)`.
+//!   It brightens dark regions and darkens bright ones, but only partly flattens a smooth
+//!   illumination change, which still integrates into a large SfS height error.
+//! - [`IlluminationCorrection::LocalMean`] (the default): divide by a local mean,
+//!   `O = I · m / G_σ(I)` with `σ` = [`PreprocessParams::local_mean_sigma_px`]. It removes a
+//!   multiplicative illumination field completely at scales above `σ`, and measured far better
+//!   by its effect on SfS error (see the crate documentation for the figures).
+
+use image::{ImageBuffer, Luma};
+
+use crate::frame::Frame;
+
+/// Which illumination correction [`preprocess`] applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum IlluminationCorrection {
+    /// Leave the illumination alone.
+    None,
+    /// The paper's adaptive 2D gamma on the multi-scale Gaussian illumination component.
+    Gamma2d,
+    /// Divide by the local mean (Gaussian of σ = `local_mean_sigma_px`), keeping the global mean.
+    #[default]
+    LocalMean,
+}
+
+/// Preprocessing parameters; each step can be switched off.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreprocessParams {
+    /// Illumination correction. Default [`IlluminationCorrection::LocalMean`].
+    pub illumination: IlluminationCorrection,
+    /// Gaussian scales (σ, px) of the illumination component for the 2D gamma, weighted
+    /// equally. Default `[15, 80, 250]` (Liu et al. 2016).
+    pub gamma_scales_px: Vec<f32>,
+    /// σ (px) of the local mean divided out by [`IlluminationCorrection::LocalMean`]. Default 15.
+    pub local_mean_sigma_px: f32,
+    /// σ (px) of the Gaussian low-pass against foam, spray and specks; `0` disables it.
+    /// Default 1.5.
+    pub lowpass_sigma_px: f32,
+}
+
+impl Default for PreprocessParams {
+    fn default() -> Self {
+        Self {
+            illumination: IlluminationCorrection::LocalMean,
+            gamma_scales_px: vec![15.0, 80.0, 250.0],
+            local_mean_sigma_px: 15.0,
+            lowpass_sigma_px: 1.5,
+        }
+    }
+}
+
+impl PreprocessParams {
+    /// No preprocessing at all (identity).
+    pub fn none() -> Self {
+        Self {
+            illumination: IlluminationCorrection::None,
+            lowpass_sigma_px: 0.0,
+            ..Self::default()
+        }
+    }
+}
+
+/// Gaussian blur of a frame with `imageproc` (σ in px, borders padded by continuity).
+/// `sigma <= 0` returns a copy.
+pub fn gaussian_blur(frame: &Frame, sigma: f32) -> Frame {
+    if !(sigma > 0.0) || frame.width == 0 || frame.height == 0 {
+        return frame.clone();
+    }
+    let img: ImageBuffer<Luma<f32>, Vec<f32>> =
+        ImageBuffer::from_raw(frame.width as u32, frame.height as u32, frame.data.clone())
+            .expect("frame data length equals width × height");
+    let out = imageproc::filter::gaussian_blur_f32(&img, sigma);
+    Frame {
+        width: frame.width,
+        height: frame.height,
+        data: out.into_raw(),
+    }
+}
+
+/// The illumination component: the equally weighted mean of Gaussian blurs at `scales_px`.
+/// An empty scale list gives the frame's global mean everywhere.
+pub fn illumination_component(frame: &Frame, scales_px: &[f32]) -> Frame {
+    if scales_px.is_empty() {
+        return Frame::filled(frame.width, frame.height, frame.mean());
+    }
+    let mut acc = vec![0.0f32; frame.data.len()];
+    for &s in scales_px {
+        let b = gaussian_blur(frame, s);
+        for (a, v) in acc.iter_mut().zip(b.data) {
+            *a += v;
+        }
+    }
+    let k = 1.0 / scales_px.len() as f32;
+    Frame {
+        width: frame.width,
+        height: frame.height,
+        data: acc.into_iter().map(|v| v * k).collect(),
+    }
+}
+
+/// Adaptive 2D gamma: `O = I^γ`, `γ = 0.5^((m − L)/m)` with `L` the illumination component and
+/// `m` its mean. Brightens where `L < m`, darkens where `L > m`. Input is clamped to `[0, 1]`.
+pub fn gamma_2d(frame: &Frame, illumination: &Frame) -> Frame {
+    let m = illumination.mean().max(1e-6);
+    let data = frame
+        .data
+        .iter()
+        .zip(&illumination.data)
+        .map(|(&i, &l)| {
+            let gamma = 0.5f32.powf((m - l) / m);
+            i.clamp(0.0, 1.0).powf(gamma)
+        })
+        .collect();
+    Frame {
+        width: frame.width,
+        height: frame.height,
+        data,
+    }
+}
+
+/// Divide by the local mean: `O = I · m / G_σ(I)`, `m` the global mean. The result keeps the
+/// global mean level and may exceed 1 slightly in bright spots.
+pub fn divide_local_mean(frame: &Frame, sigma_px: f32) -> Frame {
+    let local = gaussian_blur(frame, sigma_px);
+    let m = frame.mean();
+    let floor = (m * 1e-3).max(1e-6);
+    let data = frame
+        .data
+        .iter()
+        .zip(&local.data)
+        .map(|(&i, &l)| i * m / l.max(floor))
+        .collect();
+    Frame {
+        width: frame.width,
+        height: frame.height,
+        data,
+    }
+}
+
+/// Apply the configured illumination correction, then the low-pass.
+pub fn preprocess(frame: &Frame, params: &PreprocessParams) -> Frame {
+    let corrected = match params.illumination {
+        IlluminationCorrection::None => frame.clone(),
+        IlluminationCorrection::Gamma2d => {
+            let l = illumination_component(frame, &params.gamma_scales_px);
+            gamma_2d(frame, &l)
+        }
+        IlluminationCorrection::LocalMean => divide_local_mean(frame, params.local_mean_sigma_px),
+    };
+    gaussian_blur(&corrected, params.lowpass_sigma_px)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp(w: usize, h: usize) -> Frame {
+        Frame::from_fn(w, h, |c, _| 0.2 + 0.6 * c as f32 / (w - 1) as f32)
+    }
+
+    #[test]
+    fn gamma_brightens_dark_and_darkens_bright_regions() {
+        let f = ramp(64, 16);
+        let l = illumination_component(&f, &[15.0, 80.0, 250.0]);
+        let o = gamma_2d(&f, &l);
+        // Dark left edge brightened, bright right edge darkened.
+        assert!(o.get(0, 8) > f.get(0, 8));
+        assert!(o.get(63, 8) < f.get(63, 8));
+        // Output stays in [0, 1].
+        assert!(o.data.iter().all(|&v| (0.0..=1.0).contains(&v)));
+    }
+
+    #[test]
+    fn local_mean_division_flattens_a_multiplicative_field() {
+        let base = Frame::from_fn(80, 40, |c, r| {
+            0.5 + 0.05 * ((c as f32 * 0.9).sin() * (r as f32 * 0.7).cos())
+        });
+        let lit = Frame {
+            data: base
+                .data
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v * (0.7 + 0.6 * (i % 80) as f32 / 79.0))
+                .collect(),
+            ..base.clone()
+        };
+        let spread = |f: &Frame| {
+            let big = gaussian_blur(f, 10.0);
+            let (lo, hi) = big
+                .data
+                .iter()
+                .fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+            (hi - lo) / big.mean()
+        };
+        let before = spread(&lit);
+        let after = spread(&divide_local_mean(&lit, 10.0));
+        assert!(before > 0.5, "{before}");
+        assert!(after < 0.1 * before, "{after} vs {before}");
+    }
+
+    #[test]
+    fn blur_keeps_a_constant_frame_and_zero_sigma_is_identity() {
+        let f = Frame::filled(9, 7, 0.3);
+        let b = gaussian_blur(&f, 2.0);
+        assert!(b.data.iter().all(|&v| (v - 0.3).abs() < 1e-6));
+        let r = ramp(9, 7);
+        assert_eq!(gaussian_blur(&r, 0.0), r);
+        assert_eq!(preprocess(&r, &PreprocessParams::none()), r);
+    }
+}

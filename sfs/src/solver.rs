@@ -1,0 +1,475 @@
+//! Shape from shading as one factored sparse least-squares problem (paper §5.2).
+//!
+//! # Model
+//! Orthographic top view of a Lambertian surface under a distant light `l`:
+//! `I = ρ (l_z − l_x p − l_y q) / √(1 + p² + q²)` with `(p, q) = ∇z`. The unknowns are the
+//! heights of all pixels (in pixel units `u = z / dx`, so the matrix does not depend on the
+//! domain size). The gradient is taken at the centre of every 2×2 block of pixels, where the
+//! image is the block's mean, and the objective is
+//!
+//! `E(u) = Σ_cells (R(∇u) − I/ρ)² + λ Σ_edges (u_i − u_j)² + ε Σ u_i²`.
+//!
+//! Linearising `R` about the flat surface (Pentland/Tsai–Shah) gives the data rows
+//! `l_x p + l_y q = l_z − I/ρ`, i.e. `G u = b` with `G` the discrete derivative along the light's
+//! tilt. The normal matrix `M = GᵀG + λL + εI` depends only on the grid and the light, so
+//! [`SfsSolver::new`] builds it once with faer and factors it once with sparse Cholesky;
+//! every frame then costs one triangular solve per iteration.
+//!
+//! # Refinement on the full model
+//! After the linear solve, `refinement_iterations` Gauss–Newton steps on the full Lambertian
+//! model are taken with the flat-surface Jacobian `−G` (a quasi-Newton step that reuses the
+//! *numeric* factorisation, not just the symbolic one): `u ← M⁻¹ Gᵀ(G u + R(∇u) − I/ρ)`. This
+//! removes the `1/√(1+p²+q²)` darkening bias of the linear model.
+//!
+//! # Albedo calibration
+//! Water has no mean slope, but albedo and mean tilt are not separable from shading alone: a
+//! 1 % albedo error looks like a tilt of the whole frame. With `albedo: None` (the default) the
+//! albedo is re-estimated at every iteration as `mean(I) / mean(R(∇u))`, which keeps the
+//! residual zero-mean and so the mean slope along the light's tilt at zero (and yields an
+//! albedo estimate that accounts for the slope darkening). With `albedo: Some(ρ)` the given
+//! value is used as is.
+//!
+//! # Mass conservation
+//! The data and smoothness terms do not see a constant shift, so the constraint
+//! `mean(z) = depth` (Pickup et al. 2010) is imposed exactly by shifting the solution; `ε`
+//! (1e-8) only makes `M` definite without touching its sparsity (a dense row would).
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::Llt;
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{MatMut, Side};
+
+use crate::frame::Frame;
+use crate::height::{HeightField, Light};
+
+/// Regularisation that makes the normal matrix definite (the constant mode has eigenvalue ε).
+const EPSILON: f64 = 1e-8;
+
+/// Shape-from-shading parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SfsParams {
+    /// Light source. Default: slant 45°, tilt 0° (see [`Light`]); estimate it with
+    /// [`crate::estimate_light`] when unknown.
+    pub light: Light,
+    /// Surface albedo ρ (image value of a flat surface lit from overhead). `None` (default)
+    /// calibrates it per frame so that the mean slope along the light's tilt is zero.
+    pub albedo: Option<f32>,
+    /// Weight λ of the gradient (membrane) smoothness term, relative to a data row of unit
+    /// weight. Default 0.002.
+    pub smoothness: f32,
+    /// Width of the frame in domain units (sets `dx = width / cols`). Default 1.0.
+    pub width: f32,
+    /// Still-water depth: the mean height of every solution (mass conservation). Default 0.1.
+    pub depth: f32,
+    /// Gauss–Newton steps on the full Lambertian model after the linear solve. Default 3.
+    pub refinement_iterations: usize,
+}
+
+impl Default for SfsParams {
+    fn default() -> Self {
+        Self {
+            light: Light::default(),
+            albedo: None,
+            smoothness: 0.002,
+            width: 1.0,
+            depth: 0.1,
+            refinement_iterations: 3,
+        }
+    }
+}
+
+/// Why shape from shading failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SfsError {
+    /// The grid is too small to form gradients.
+    #[error("grid {cols}×{rows} is too small for shape from shading (at least 3×3 pixels)")]
+    GridTooSmall {
+        /// Columns asked for.
+        cols: usize,
+        /// Rows asked for.
+        rows: usize,
+    },
+    /// The frame does not have the solver's size.
+    #[error("frame is {width}×{height} but the solver was built for {cols}×{rows}")]
+    FrameSize {
+        /// Frame width.
+        width: usize,
+        /// Frame height.
+        height: usize,
+        /// Solver columns.
+        cols: usize,
+        /// Solver rows.
+        rows: usize,
+    },
+    /// A parameter out of range.
+    #[error("invalid shape-from-shading parameter: {0}")]
+    InvalidParams(String),
+    /// The frame has no usable brightness (all black, or not finite).
+    #[error("frame cannot be solved: {0}")]
+    BadFrame(String),
+    /// The sparse factorisation failed.
+    #[error("sparse Cholesky factorisation failed: {0}")]
+    Factorisation(String),
+}
+
+/// A per-frame result with diagnostics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SfsSolution {
+    /// The recovered height field (mean = `depth`).
+    pub height: HeightField,
+    /// Albedo used in the last iteration (the given one, or the calibrated estimate).
+    pub albedo: f32,
+    /// RMS of `I − ρ·R(∇z)` over the 2×2 cells after the last iteration (image units).
+    pub residual_rms: f32,
+}
+
+/// A shape-from-shading solver for one grid size and light: the normal matrix is built and
+/// factored once in [`SfsSolver::new`]; [`SfsSolver::solve`] then only forms right-hand sides.
+#[derive(Debug)]
+pub struct SfsSolver {
+    cols: usize,
+    rows: usize,
+    params: SfsParams,
+    light: [f64; 3],
+    llt: Llt<usize, f64>,
+}
+
+/// Per-cell stencil weights of `G = l_x ∂x + l_y ∂y` on pixels (r,c), (r,c+1), (r+1,c), (r+1,c+1).
+fn cell_weights(l: [f64; 3]) -> [f64; 4] {
+    dir_weights(l[0], l[1])
+}
+
+/// Per-cell stencil weights of the derivative `a ∂x + b ∂y`.
+fn dir_weights(lx: f64, ly: f64) -> [f64; 4] {
+    [
+        0.5 * (-lx + ly),
+        0.5 * (lx + ly),
+        0.5 * (-lx - ly),
+        0.5 * (lx - ly),
+    ]
+}
+
+impl SfsSolver {
+    /// Build and factor the normal matrix for a `cols × rows` grid.
+    pub fn new(cols: usize, rows: usize, params: &SfsParams) -> Result<Self, SfsError> {
+        if cols < 3 || rows < 3 {
+            return Err(SfsError::GridTooSmall { cols, rows });
+        }
+        validate(params)?;
+        let l32 = params.light.direction();
+        let light = [f64::from(l32[0]), f64::from(l32[1]), f64::from(l32[2])];
+        let n = cols * rows;
+        let w = cell_weights(light);
+        let lambda = f64::from(params.smoothness);
+        let mut trip: Vec<Triplet<usize, usize, f64>> =
+            Vec::with_capacity((cols - 1) * (rows - 1) * 10 + 2 * n * 3 + n);
+        for r in 0..rows - 1 {
+            for c in 0..cols - 1 {
+                let idx = [
+                    r * cols + c,
+                    r * cols + c + 1,
+                    (r + 1) * cols + c,
+                    (r + 1) * cols + c + 1,
+                ];
+                for i in 0..4 {
+                    for j in 0..4 {
+                        if idx[i] >= idx[j] {
+                            trip.push(Triplet::new(idx[i], idx[j], w[i] * w[j]));
+                        }
+                    }
+                }
+            }
+        }
+        let mut edge = |a: usize, b: usize| {
+            let (hi, lo) = if a > b { (a, b) } else { (b, a) };
+            trip.push(Triplet::new(lo, lo, lambda));
+            trip.push(Triplet::new(hi, hi, lambda));
+            trip.push(Triplet::new(hi, lo, -lambda));
+        };
+        for r in 0..rows {
+            for c in 0..cols {
+                let i = r * cols + c;
+                if c + 1 < cols {
+                    edge(i, i + 1);
+                }
+                if r + 1 < rows {
+                    edge(i, i + cols);
+                }
+            }
+        }
+        for i in 0..n {
+            trip.push(Triplet::new(i, i, EPSILON));
+        }
+        let mat = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &trip)
+            .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
+        drop(trip);
+        let llt = mat
+            .sp_cholesky(Side::Lower)
+            .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
+        Ok(Self {
+            cols,
+            rows,
+            params: params.clone(),
+            light,
+            llt,
+        })
+    }
+
+    /// Grid size `(cols, rows)`.
+    pub fn size(&self) -> (usize, usize) {
+        (self.cols, self.rows)
+    }
+
+    /// The parameters the solver was built with.
+    pub fn params(&self) -> &SfsParams {
+        &self.params
+    }
+
+    /// Recover the height field of one frame.
+    pub fn solve(&self, frame: &Frame) -> Result<HeightField, SfsError> {
+        self.solve_detailed(frame).map(|s| s.height)
+    }
+
+    /// Recover the height field of one frame, with the albedo used and the residual.
+    pub fn solve_detailed(&self, frame: &Frame) -> Result<SfsSolution, SfsError> {
+        let (cols, rows) = (self.cols, self.rows);
+        if frame.width != cols || frame.height != rows || !frame.is_consistent() {
+            return Err(SfsError::FrameSize {
+                width: frame.width,
+                height: frame.height,
+                cols,
+                rows,
+            });
+        }
+        let l = self.light;
+        let (cc, cr) = (cols - 1, rows - 1);
+        let ncell = cc * cr;
+        // Cell intensities: mean of each 2×2 block.
+        let mut icell = vec![0.0f64; ncell];
+        let mut isum = 0.0;
+        for r in 0..cr {
+            for c in 0..cc {
+                let d = &frame.data;
+                let v = 0.25
+                    * (f64::from(d[r * cols + c])
+                        + f64::from(d[r * cols + c + 1])
+                        + f64::from(d[(r + 1) * cols + c])
+                        + f64::from(d[(r + 1) * cols + c + 1]));
+                if !v.is_finite() {
+                    return Err(SfsError::BadFrame(format!(
+                        "non-finite pixel near (col {c}, row {r})"
+                    )));
+                }
+                icell[r * cc + c] = v;
+                isum += v;
+            }
+        }
+        let imean = isum / ncell as f64;
+        if imean <= 1e-6 {
+            return Err(SfsError::BadFrame(format!(
+                "mean brightness {imean:.2e} is too dark to calibrate"
+            )));
+        }
+        let n = cols * rows;
+        let mut u = vec![0.0f64; n];
+        let mut rhs = vec![0.0f64; n];
+        // Per cell: residual r and the linear model G u.
+        let mut res = vec![0.0f64; ncell];
+        let mut lin = vec![0.0f64; ncell];
+        let w = cell_weights(l);
+        let mut albedo = 0.0;
+        let mut residual_rms = 0.0;
+        for it in 0..=self.params.refinement_iterations {
+            // Current gradients, reflectance and linear part per cell.
+            let mut rsum = 0.0;
+            for r in 0..cr {
+                for c in 0..cc {
+                    let k = r * cc + c;
+                    let (p, q) = cell_gradient(&u, cols, r, c);
+                    let refl = (l[2] - l[0] * p - l[1] * q) / (1.0 + p * p + q * q).sqrt();
+                    res[k] = refl;
+                    lin[k] = l[0] * p + l[1] * q;
+                    rsum += refl;
+                }
+            }
+            albedo = match self.params.albedo {
+                Some(a) => f64::from(a),
+                None => {
+                    let rmean = rsum / ncell as f64;
+                    if rmean <= 1e-9 {
+                        return Err(SfsError::BadFrame(
+                            "surface turned away from the light; albedo cannot be calibrated"
+                                .to_string(),
+                        ));
+                    }
+                    imean / rmean
+                }
+            };
+            let inv = 1.0 / albedo;
+            let mut ss = 0.0;
+            for k in 0..ncell {
+                res[k] -= icell[k] * inv;
+                ss += res[k] * res[k];
+                // Target of the next linear solve: G u_next ≈ G u + r.
+                lin[k] += res[k];
+            }
+            residual_rms = albedo * (ss / ncell as f64).sqrt();
+            if it == self.params.refinement_iterations && it > 0 {
+                break;
+            }
+            // rhs = Gᵀ (G u + r)
+            rhs.iter_mut().for_each(|v| *v = 0.0);
+            for r in 0..cr {
+                for c in 0..cc {
+                    let gv = lin[r * cc + c];
+                    let base = r * cols + c;
+                    rhs[base] += w[0] * gv;
+                    rhs[base + 1] += w[1] * gv;
+                    rhs[base + cols] += w[2] * gv;
+                    rhs[base + cols + 1] += w[3] * gv;
+                }
+            }
+            self.llt
+                .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, n, 1));
+            std::mem::swap(&mut u, &mut rhs);
+        }
+        let dx = f64::from(self.params.width) / cols as f64;
+        let mean_u = u.iter().sum::<f64>() / u.len() as f64;
+        let depth = f64::from(self.params.depth);
+        let data: Vec<f32> = u
+            .iter()
+            .map(|&v| ((v - mean_u) * dx + depth) as f32)
+            .collect();
+        if data.iter().any(|v| !v.is_finite()) {
+            return Err(SfsError::BadFrame("solution is not finite".to_string()));
+        }
+        Ok(SfsSolution {
+            height: HeightField {
+                cols,
+                rows,
+                dx: dx as f32,
+                data,
+            },
+            albedo: albedo as f32,
+            residual_rms: residual_rms as f32,
+        })
+    }
+}
+
+/// Gradient `(p, q)` (y up) of `u` at the centre of the 2×2 cell with top-left pixel (r, c).
+fn cell_gradient(u: &[f64], cols: usize, r: usize, c: usize) -> (f64, f64) {
+    let a = u[r * cols + c];
+    let b = u[r * cols + c + 1];
+    let d = u[(r + 1) * cols + c];
+    let e = u[(r + 1) * cols + c + 1];
+    (0.5 * ((b - a) + (e - d)), 0.5 * ((a - d) + (b - e)))
+}
+
+fn validate(p: &SfsParams) -> Result<(), SfsError> {
+    let bad = |m: String| Err(SfsError::InvalidParams(m));
+    if !(p.light.slant_deg.is_finite() && (0.0..89.0).contains(&p.light.slant_deg)) {
+        return bad(format!(
+            "light slant {}° must be in [0°, 89°) (the light must be above the surface)",
+            p.light.slant_deg
+        ));
+    }
+    if !p.light.tilt_deg.is_finite() {
+        return bad(format!("light tilt {} is not finite", p.light.tilt_deg));
+    }
+    if !(p.smoothness.is_finite() && p.smoothness > 0.0) {
+        return bad(format!("smoothness {} must be positive", p.smoothness));
+    }
+    if !(p.width.is_finite() && p.width > 0.0) {
+        return bad(format!("width {} must be positive", p.width));
+    }
+    if !p.depth.is_finite() {
+        return bad(format!("depth {} is not finite", p.depth));
+    }
+    if let Some(a) = p.albedo
+        && !(a.is_finite() && a > 0.0)
+    {
+        return bad(format!("albedo {a} must be positive"));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::height::render_lambertian;
+
+    #[test]
+    fn flat_frame_gives_flat_surface_at_depth() {
+        let params = SfsParams {
+            depth: 0.25,
+            ..SfsParams::default()
+        };
+        let s = SfsSolver::new(12, 9, &params).unwrap();
+        let sol = s.solve_detailed(&Frame::filled(12, 9, 0.5)).unwrap();
+        assert!(sol.height.data.iter().all(|&z| (z - 0.25).abs() < 1e-6));
+        let expected_albedo = 0.5 / 45f32.to_radians().cos();
+        assert!((sol.albedo - expected_albedo).abs() < 1e-4);
+        assert!((sol.height.dx - 1.0 / 12.0).abs() < 1e-7);
+    }
+
+    #[test]
+    fn recovers_a_wave_along_the_light_tilt() {
+        // A wave travelling along the light's tilt is fully observed by linear SfS.
+        let light = Light::new(45.0, 7f32.atan2(12.0).to_degrees());
+        let (c, r) = (48, 40);
+        let dx = 1.0 / c as f32;
+        let gt = HeightField::from_fn(c, r, dx, |x, y| 0.1 + 0.004 * (12.0 * x + 7.0 * y).sin());
+        let img = render_lambertian(&gt, &light, 0.8);
+        let params = SfsParams {
+            light,
+            ..SfsParams::default()
+        };
+        let sol = SfsSolver::new(c, r, &params)
+            .unwrap()
+            .solve_detailed(&img)
+            .unwrap();
+        let z = &sol.height;
+        let (gm, zm) = (gt.mean(), z.mean());
+        let mut err = 0.0;
+        let mut var = 0.0;
+        for (a, b) in gt.data.iter().zip(&z.data) {
+            err += ((a - gm) - (b - zm)).powi(2);
+            var += (a - gm).powi(2);
+        }
+        let rel = (err / var).sqrt();
+        assert!(rel < 0.2, "relative error {rel}");
+        assert!((zm - 0.1).abs() < 1e-5);
+        assert!((sol.albedo - 0.8).abs() < 0.01, "albedo {}", sol.albedo);
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let e = SfsSolver::new(2, 10, &SfsParams::default()).unwrap_err();
+        assert!(e.to_string().contains("2×10"), "{e}");
+        let s = SfsSolver::new(5, 4, &SfsParams::default()).unwrap();
+        let e = s.solve(&Frame::filled(4, 5, 0.5)).unwrap_err();
+        assert!(
+            e.to_string().contains("4×5") && e.to_string().contains("5×4"),
+            "{e}"
+        );
+        let e = s.solve(&Frame::filled(5, 4, 0.0)).unwrap_err();
+        assert!(e.to_string().contains("dark"), "{e}");
+        let bad = SfsParams {
+            light: Light::new(95.0, 0.0),
+            ..SfsParams::default()
+        };
+        let e = SfsSolver::new(5, 5, &bad).unwrap_err();
+        assert!(e.to_string().contains("slant"), "{e}");
+        let bad = SfsParams {
+            smoothness: 0.0,
+            ..SfsParams::default()
+        };
+        assert!(
+            SfsSolver::new(5, 5, &bad)
+                .unwrap_err()
+                .to_string()
+                .contains("smoothness")
+        );
+    }
+}
