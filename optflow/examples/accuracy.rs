@@ -2,8 +2,10 @@
 //! the test suite (352×288, 16 px border excluded).
 //!
 //! ```text
-//! cargo run --release -p optflow --example accuracy
+//! cargo run --release -p optflow --example accuracy [alpha tolerance max_iterations warps parallel presmoothing_sigma]
 //! ```
+//!
+//! The optional arguments override the defaults of the multiscale solver.
 
 #[path = "../tests/synthetic.rs"]
 mod synthetic;
@@ -26,10 +28,31 @@ fn main() -> Result<(), optflow::FlowError> {
             "rotation 0.25°",
             Motion::rotation(0.25f64.to_radians(), CIF),
         ),
-        ("expansion 1.005", Motion::expansion(1.005, CIF)),
+        ("expansion 1.004", Motion::expansion(1.004, CIF)),
     ];
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut tuned = HornSchunckParams::default();
+    let arg = |i: usize| args.get(i).map(String::as_str);
+    if let Some(a) = arg(0) {
+        tuned.alpha = a.parse().expect("alpha");
+    }
+    if let Some(a) = arg(1) {
+        tuned.tolerance = a.parse().expect("tolerance");
+    }
+    if let Some(a) = arg(2) {
+        tuned.max_iterations = a.parse().expect("max_iterations");
+    }
+    if let Some(a) = arg(3) {
+        tuned.warps = a.parse().expect("warps");
+    }
+    if let Some(a) = arg(4) {
+        tuned.parallel = a.parse().expect("parallel");
+    }
+    if let Some(a) = arg(5) {
+        tuned.presmoothing_sigma = a.parse().expect("presmoothing_sigma");
+    }
     let configs = [
-        ("pyramid (default)", HornSchunckParams::default()),
+        ("pyramid", tuned),
         ("single scale", HornSchunckParams::single_scale()),
     ];
     for (name, motion) in cases {

@@ -114,6 +114,19 @@ fn cubic_taps(x: f32, n: usize) -> ([usize; 4], [f32; 4]) {
 /// Bicubic sample of `img` at column `x`, row `y` (clamped to the image).
 #[inline]
 pub(crate) fn sample_bicubic(img: &[f32], width: usize, height: usize, x: f32, y: f32) -> f32 {
+    // Fast path: the 4×4 neighbourhood lies inside the image.
+    let (fx, fy) = (x.floor(), y.floor());
+    if fx >= 1.0 && fy >= 1.0 && fx + 2.0 < width as f32 && fy + 2.0 < height as f32 {
+        let wx = cubic_weights(x - fx);
+        let wy = cubic_weights(y - fy);
+        let base = (fy as usize - 1) * width + fx as usize - 1;
+        let mut acc = 0.0;
+        for (r, wr) in wy.iter().enumerate() {
+            let row = &img[base + r * width..base + r * width + 4];
+            acc += wr * (wx[0] * row[0] + wx[1] * row[1] + wx[2] * row[2] + wx[3] * row[3]);
+        }
+        return acc;
+    }
     let (cols, wx) = cubic_taps(x, width);
     let (rows, wy) = cubic_taps(y, height);
     let mut acc = 0.0;

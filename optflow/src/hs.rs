@@ -151,21 +151,15 @@ fn horn_schunck_from(
             let i2w = warp(i2, &u, &v, w, h, par);
             data_term(i1, &i2w, &u, &v, w, h, alpha2, par, &mut coeffs);
             let mut split = SplitFlow::from_rows(&u, &v, w, h);
-            let t0 = std::time::Instant::now();
-            let its = sor(
+            let split_c = split_layout(&coeffs, w, h);
+            sor(
                 &mut split,
-                &split_layout(&coeffs, w, h),
+                &split_c,
                 params.sor_omega,
                 params.tolerance,
                 params.max_iterations,
                 par,
             );
-            if std::env::var_os("OPTFLOW_TRACE").is_some() {
-                eprintln!(
-                    "level {level} {w}x{h}: {its} sweeps in {:.2} ms",
-                    t0.elapsed().as_secs_f64() * 1e3
-                );
-            }
             split.to_rows(&mut u, &mut v);
         }
     }

@@ -15,13 +15,13 @@ pub struct HornSchunckParams {
     /// Smoothness weight α of the Horn–Schunck energy
     /// `∑ (Ex·u + Ey·v + Et)² + α² (|∇u|² + |∇v|²)`, for intensities normalised to `[0, 1]`:
     /// both frames are mapped jointly (by the same affine map) to that range first, so α does
-    /// not depend on the units of the input. Larger is smoother. Default `0.04`
-    /// (≈ 10 on a 0–255 scale; the IPOL reference uses 7 there).
+    /// not depend on the units of the input. Larger is smoother. Default `0.06`
+    /// (≈ 15 on a 0–255 scale; the IPOL reference uses 7 there).
     pub alpha: f32,
     /// Convergence tolerance in pixels: the SOR iterations of a warp stop once the root mean
-    /// square change of the flow vectors in one sweep drops below it. Default `1e-3`.
+    /// square change of the flow vectors in one sweep drops below it. Default `2e-3`.
     pub tolerance: f32,
-    /// Cap on the SOR sweeps per warp (per pyramid level). Default `60`.
+    /// Cap on the SOR sweeps per warp (per pyramid level). Default `50`.
     pub max_iterations: usize,
     /// Number of pyramid levels, `1` for the single-scale solver. Every level must be at least
     /// [`MIN_LEVEL_SIZE`] pixels wide and high. Default `4` (352×288 → 44×36 at the coarsest,
@@ -32,13 +32,14 @@ pub struct HornSchunckParams {
     pub zoom: f32,
     /// Warps per pyramid level: each one re-warps the second frame by the current flow and
     /// re-linearises the data term around it. `1` is classic Horn–Schunck at that level.
-    /// Default `4`.
+    /// Default `2`.
     pub warps: usize,
     /// Over-relaxation factor ω of the SOR sweeps, in `(0, 2)`; `1` is Gauss–Seidel.
     /// Default `1.9`, as in the IPOL reference.
     pub sor_omega: f32,
     /// Standard deviation, in pixels, of the Gaussian applied to both frames before anything
-    /// else; `0` disables it. Default `0.8`, as in the IPOL reference.
+    /// else; `0` disables it. Default `1.0` (the IPOL reference uses 0.8); it damps the
+    /// finest texture, where bicubic warping is least accurate.
     pub presmoothing_sigma: f32,
     /// Run the sweeps, warps and filters on the rayon thread pool. The result is bit-for-bit the
     /// same as with `false` (the red-black ordering does not depend on the schedule).
@@ -49,14 +50,14 @@ pub struct HornSchunckParams {
 impl Default for HornSchunckParams {
     fn default() -> Self {
         Self {
-            alpha: 0.04,
-            tolerance: 1e-3,
-            max_iterations: 60,
+            alpha: 0.06,
+            tolerance: 2e-3,
+            max_iterations: 50,
             levels: 4,
             zoom: 0.5,
-            warps: 4,
+            warps: 2,
             sor_omega: 1.9,
-            presmoothing_sigma: 0.8,
+            presmoothing_sigma: 1.0,
             parallel: true,
         }
     }

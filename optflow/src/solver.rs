@@ -106,7 +106,7 @@ fn present(i: usize, n: usize) -> usize {
 /// Position of column `j` in a permuted row of width `w`: even columns first, then odd ones.
 #[inline]
 fn pos(j: usize, w: usize) -> usize {
-    if j % 2 == 0 {
+    if j.is_multiple_of(2) {
         j / 2
     } else {
         w.div_ceil(2) + j / 2
@@ -238,7 +238,7 @@ impl HalfSweep {
             let r = 2 * k + parity;
             // Rows r−1 and r+1 are rows (r−1)/2 and (r+1)/2 of `other`.
             let up = (r > 0).then(|| (r - 1) / 2);
-            let down = (r + 1 < h).then_some((r + 1) / 2);
+            let down = (r + 1 < h).then_some(r.div_ceil(2));
             let up = up.map(|i| (row_of(ou, i, w), row_of(ov, i, w)));
             let down = down.map(|i| (row_of(ou, i, w), row_of(ov, i, w)));
             update_row(urow, vrow, drow, up, down, row_of_c(coeffs, k, w), omega);
@@ -401,7 +401,7 @@ fn update_row(
             omega,
         );
     }
-    if w % 2 == 0 {
+    if w.is_multiple_of(2) {
         // The last odd column has no right neighbour.
         general_pixel(u, v, d, up, down, c, omega, w - 1);
     }

@@ -67,8 +67,8 @@ pub fn flow_to_rgb(flow: &Flow, max_magnitude: Option<f32>) -> Result<Vec<u8>, F
         let k0 = (fk.floor() as usize).min(n - 1);
         let k1 = (k0 + 1) % n;
         let f = fk - k0 as f32;
-        for b in 0..3 {
-            let c = (1.0 - f) * wheel[k0][b] + f * wheel[k1][b];
+        for (c0, c1) in wheel[k0].iter().zip(&wheel[k1]) {
+            let c = (1.0 - f) * c0 + f * c1;
             let c = if rad <= 1.0 {
                 1.0 - rad * (1.0 - c)
             } else {

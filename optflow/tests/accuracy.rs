@@ -1,0 +1,104 @@
+//! Accuracy against exact ground truth on textured 352×288 frames (issue 4's bounds), with the
+//! 16-pixel border excluded from the average endpoint error.
+
+use optflow::{Flow, HornSchunckParams, horn_schunck};
+
+use crate::synthetic::{CIF, Motion, default_texture, pair};
+
+const BORDER: usize = 16;
+
+fn epe(motion: Motion, params: &HornSchunckParams) -> (f32, Flow, Flow) {
+    let (a, b, truth) = pair(&default_texture(), motion, CIF);
+    let flow = horn_schunck(&a, &b, params).unwrap();
+    let e = flow.average_endpoint_error(&truth, BORDER).unwrap();
+    (e, flow, truth)
+}
+
+#[test]
+fn subpixel_translations_within_0_03_px() {
+    for (dx, dy) in [(0.3, 0.0), (0.5, -0.25), (-0.7, 0.7), (0.0, 1.0)] {
+        let (e, _, _) = epe(Motion::translation(dx, dy), &HornSchunckParams::default());
+        assert!(e <= 0.03, "translation ({dx}, {dy}): EPE {e} px");
+    }
+}
+
+#[test]
+fn three_pixel_shift_needs_the_pyramid() {
+    let motion = Motion::translation(3.0, 0.0);
+    let (pyramid, _, _) = epe(motion, &HornSchunckParams::default());
+    assert!(pyramid <= 0.06, "default pyramid: EPE {pyramid} px");
+    // Classic single-scale Horn–Schunck fails: 3 px is outside the range of the linearisation.
+    let single = HornSchunckParams::single_scale();
+    let (failed, _, _) = epe(motion, &single);
+    assert!(failed > 0.5, "single scale: EPE {failed} px");
+    // Switching on the pyramid alone (still one linearisation per level) fixes it.
+    let with_pyramid = HornSchunckParams {
+        levels: HornSchunckParams::default().levels,
+        ..single
+    };
+    let (fixed, _, _) = epe(motion, &with_pyramid);
+    assert!(fixed <= 0.06, "single scale + pyramid: EPE {fixed} px");
+}
+
+#[test]
+fn diagonal_large_shift_with_the_pyramid() {
+    let (e, _, _) = epe(
+        Motion::translation(-2.0, 2.2),
+        &HornSchunckParams::default(),
+    );
+    assert!(e <= 0.06, "EPE {e} px");
+}
+
+#[test]
+fn rotation_within_0_03_px() {
+    // 0.25° about the centre: up to ~1 px at the corners.
+    let (e, _, truth) = epe(
+        Motion::rotation(0.25f64.to_radians(), CIF),
+        &HornSchunckParams::default(),
+    );
+    assert!(truth.max_magnitude() > 0.9 && truth.max_magnitude() <= 1.0);
+    assert!(e <= 0.03, "EPE {e} px");
+}
+
+#[test]
+fn expansion_within_0_03_px() {
+    // 0.4 % about the centre: up to ~0.9 px at the corners.
+    let (e, _, truth) = epe(Motion::expansion(1.004, CIF), &HornSchunckParams::default());
+    assert!(truth.max_magnitude() > 0.8 && truth.max_magnitude() <= 1.0);
+    assert!(e <= 0.03, "EPE {e} px");
+}
+
+/// Guards the choice of the 2×2×2 stencils: even the classic single-scale solver (one
+/// linearisation, no warping) stays within a few percent on a sub-pixel shift of fine texture
+/// (central differences with a one-sided time difference overestimate it by ~8 %), and the
+/// warped multiscale solver removes what is left.
+#[test]
+fn subpixel_shift_bias_stays_small() {
+    let (e, flow, _) = epe(
+        Motion::translation(0.4, 0.0),
+        &HornSchunckParams::single_scale(),
+    );
+    let mean = interior_mean(&flow.u, flow.width, flow.height);
+    assert!(
+        (mean / 0.4 - 1.0).abs() < 0.05,
+        "single scale: mean u {mean} for 0.4 px"
+    );
+    assert!(e <= 0.03, "single scale: EPE {e} px");
+    let (_, flow, _) = epe(Motion::translation(0.4, 0.0), &HornSchunckParams::default());
+    let mean = interior_mean(&flow.u, flow.width, flow.height);
+    assert!(
+        (mean / 0.4 - 1.0).abs() < 0.01,
+        "multiscale: mean u {mean} for 0.4 px"
+    );
+}
+
+fn interior_mean(values: &[f32], w: usize, h: usize) -> f64 {
+    let mut sum = 0.0f64;
+    for y in BORDER..h - BORDER {
+        sum += values[y * w + BORDER..y * w + w - BORDER]
+            .iter()
+            .map(|&x| f64::from(x))
+            .sum::<f64>();
+    }
+    sum / ((w - 2 * BORDER) * (h - 2 * BORDER)) as f64
+}
