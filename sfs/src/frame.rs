@@ -178,7 +178,7 @@ pub enum FrameError {
         /// The video file.
         path: PathBuf,
         /// `ffmpeg` or `ffprobe`.
-        program: &'static str,
+        program: String,
     },
     /// `ffmpeg`/`ffprobe` ran but failed.
     #[error("ffmpeg could not decode video {}: {reason}", path.display())]
@@ -482,7 +482,7 @@ impl Iterator for FrameReader {
     }
 }
 
-fn run_program(program: &'static str, path: &Path) -> Result<Command, FrameError> {
+fn run_program(program: &str, path: &Path) -> Result<Command, FrameError> {
     // Probe for the program first so that a missing install gives the dedicated error.
     match Command::new(program)
         .arg("-version")
@@ -493,7 +493,7 @@ fn run_program(program: &'static str, path: &Path) -> Result<Command, FrameError
         Ok(_) => Ok(Command::new(program)),
         Err(e) if e.kind() == io::ErrorKind::NotFound => Err(FrameError::FfmpegMissing {
             path: path.to_path_buf(),
-            program,
+            program: program.to_string(),
         }),
         Err(e) => Err(FrameError::Video {
             path: path.to_path_buf(),
@@ -504,7 +504,11 @@ fn run_program(program: &'static str, path: &Path) -> Result<Command, FrameError
 
 /// Size `(width, height)` of the first video stream, from `ffprobe`.
 pub fn probe_video_size(path: &Path) -> Result<(usize, usize), FrameError> {
-    let out = run_program("ffprobe", path)?
+    probe_video_size_with("ffprobe", path)
+}
+
+fn probe_video_size_with(program: &str, path: &Path) -> Result<(usize, usize), FrameError> {
+    let out = run_program(program, path)?
         .args([
             "-v",
             "error",
@@ -678,6 +682,20 @@ mod tests {
             ..FrameSelection::default()
         };
         assert!((0..5).all(|i| zero_step.contains(i)));
+    }
+
+    #[test]
+    fn missing_ffmpeg_names_the_package() {
+        let dir = tempfile::tempdir().unwrap();
+        let video = dir.path().join("clip.mp4");
+        std::fs::write(&video, b"not really a video").unwrap();
+        let e = probe_video_size_with("ffprobe-that-is-not-installed", &video).unwrap_err();
+        let msg = e.to_string();
+        assert!(matches!(e, FrameError::FfmpegMissing { .. }), "{msg}");
+        assert!(
+            msg.contains("clip.mp4") && msg.contains("apt-get install ffmpeg"),
+            "{msg}"
+        );
     }
 
     #[test]

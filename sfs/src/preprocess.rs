@@ -26,6 +26,10 @@ pub enum IlluminationCorrection {
     /// Divide by the local mean (Gaussian of σ = `local_mean_sigma_px`), keeping the global mean.
     #[default]
     LocalMean,
+    /// Divide by `exp(P(x, y))`, `P` the least-squares polynomial of degree
+    /// `polynomial_degree` fitted to `ln I`: removes smooth illumination (ramps, broad spots)
+    /// without touching structure finer than the frame.
+    Polynomial,
 }
 
 /// Preprocessing parameters; each step can be switched off.
@@ -38,6 +42,15 @@ pub struct PreprocessParams {
     pub gamma_scales_px: Vec<f32>,
     /// σ (px) of the local mean divided out by [`IlluminationCorrection::LocalMean`]. Default 15.
     pub local_mean_sigma_px: f32,
+    /// Apply the illumination correction only when the frame's smooth illumination (a
+    /// degree-2 polynomial fit of `ln I`) varies by more than this fraction of its mean across
+    /// the frame; `0` always corrects. Every correction also removes some genuine large-scale
+    /// shading of the waves, which SfS integrates into frame-scale height errors, so frames
+    /// that are already evenly lit are better left alone. Default 0.1 (measured: clean
+    /// rendered frames 0.008–0.03, a ±35 % ramp 0.69).
+    pub illumination_threshold: f32,
+    /// Degree of the polynomial of [`IlluminationCorrection::Polynomial`]. Default 2.
+    pub polynomial_degree: usize,
     /// σ (px) of the Gaussian low-pass against foam, spray and specks; `0` disables it.
     /// Default 1.5.
     pub lowpass_sigma_px: f32,
@@ -49,6 +62,8 @@ impl Default for PreprocessParams {
             illumination: IlluminationCorrection::LocalMean,
             gamma_scales_px: vec![15.0, 80.0, 250.0],
             local_mean_sigma_px: 15.0,
+            illumination_threshold: 0.1,
+            polynomial_degree: 2,
             lowpass_sigma_px: 1.5,
         }
     }
@@ -142,15 +157,132 @@ pub fn divide_local_mean(frame: &Frame, sigma_px: f32) -> Frame {
     }
 }
 
-/// Apply the configured illumination correction, then the low-pass.
+/// Divide by `exp(P)`, `P` the least-squares polynomial of total degree `degree` in the
+/// normalised pixel coordinates fitted to `ln max(I, 1e-3)`; the global mean is kept.
+pub fn divide_polynomial(frame: &Frame, degree: usize) -> Frame {
+    let (w, h) = (frame.width, frame.height);
+    if w == 0 || h == 0 {
+        return frame.clone();
+    }
+    let terms: Vec<(i32, i32)> = (0..=degree as i32)
+        .flat_map(|d| (0..=d).map(move |j| (d - j, j)))
+        .collect();
+    let nt = terms.len();
+    let coord = |i: usize, n: usize| {
+        if n > 1 {
+            2.0 * i as f64 / (n - 1) as f64 - 1.0
+        } else {
+            0.0
+        }
+    };
+    let basis = |c: usize, r: usize, out: &mut Vec<f64>| {
+        let (x, y) = (coord(c, w), coord(r, h));
+        out.clear();
+        out.extend(terms.iter().map(|&(a, b)| x.powi(a) * y.powi(b)));
+    };
+    let mut ata = vec![0.0f64; nt * nt];
+    let mut atb = vec![0.0f64; nt];
+    let mut phi = Vec::with_capacity(nt);
+    for r in 0..h {
+        for c in 0..w {
+            basis(c, r, &mut phi);
+            let v = f64::from(frame.data[r * w + c].max(1e-3)).ln();
+            for i in 0..nt {
+                atb[i] += phi[i] * v;
+                for j in 0..nt {
+                    ata[i * nt + j] += phi[i] * phi[j];
+                }
+            }
+        }
+    }
+    let Some(coef) = solve_dense(&mut ata, &mut atb, nt) else {
+        return frame.clone();
+    };
+    let mut data = Vec::with_capacity(w * h);
+    for r in 0..h {
+        for c in 0..w {
+            basis(c, r, &mut phi);
+            let p: f64 = phi.iter().zip(&coef).map(|(a, b)| a * b).sum();
+            data.push(f64::from(frame.data[r * w + c]) / p.exp());
+        }
+    }
+    let m_in = f64::from(frame.mean());
+    let m_out = data.iter().sum::<f64>() / data.len() as f64;
+    let k = if m_out > 0.0 { m_in / m_out } else { 1.0 };
+    Frame {
+        width: w,
+        height: h,
+        data: data.into_iter().map(|v| (v * k) as f32).collect(),
+    }
+}
+
+/// Gaussian elimination with partial pivoting on a small dense system; `None` if singular.
+fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
+    for col in 0..n {
+        let piv =
+            (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
+        if a[piv * n + col].abs() < 1e-12 {
+            return None;
+        }
+        if piv != col {
+            for k in 0..n {
+                a.swap(piv * n + k, col * n + k);
+            }
+            b.swap(piv, col);
+        }
+        for row in col + 1..n {
+            let f = a[row * n + col] / a[col * n + col];
+            for k in col..n {
+                a[row * n + k] -= f * a[col * n + k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for row in (0..n).rev() {
+        let s: f64 = (row + 1..n).map(|k| a[row * n + k] * x[k]).sum();
+        x[row] = (b[row] - s) / a[row * n + row];
+    }
+    Some(x)
+}
+
+/// Relative range `(max − min) / mean` of the smooth illumination of a frame, estimated as
+/// the degree-2 polynomial fit of `ln I`.
+pub fn illumination_variation(frame: &Frame) -> f32 {
+    let corr = divide_polynomial(frame, 2);
+    let (mut lo, mut hi) = (f32::MAX, f32::MIN);
+    for (a, b) in frame.data.iter().zip(&corr.data) {
+        if *b > 1e-6 {
+            let r = a / b;
+            lo = lo.min(r);
+            hi = hi.max(r);
+        }
+    }
+    if lo > hi {
+        return 0.0;
+    }
+    (hi - lo) / (0.5 * (hi + lo)).max(1e-6)
+}
+
+/// Apply the configured illumination correction (when the frame's illumination varies by more
+/// than `illumination_threshold`), then the low-pass.
 pub fn preprocess(frame: &Frame, params: &PreprocessParams) -> Frame {
-    let corrected = match params.illumination {
+    let mode = if params.illumination != IlluminationCorrection::None
+        && params.illumination_threshold > 0.0
+        && illumination_variation(frame) <= params.illumination_threshold
+    {
+        IlluminationCorrection::None
+    } else {
+        params.illumination
+    };
+    let corrected = match mode {
         IlluminationCorrection::None => frame.clone(),
         IlluminationCorrection::Gamma2d => {
             let l = illumination_component(frame, &params.gamma_scales_px);
             gamma_2d(frame, &l)
         }
         IlluminationCorrection::LocalMean => divide_local_mean(frame, params.local_mean_sigma_px),
+        IlluminationCorrection::Polynomial => divide_polynomial(frame, params.polynomial_degree),
     };
     gaussian_blur(&corrected, params.lowpass_sigma_px)
 }

@@ -61,6 +61,11 @@ pub struct SfsParams {
     pub width: f32,
     /// Still-water depth: the mean height of every solution (mass conservation). Default 0.1.
     pub depth: f32,
+    /// Weight μ of the damping term `μ Σ (u − ū)²` (heights in pixel units) that keeps the
+    /// surface near its rest level: it suppresses the frame-scale drift that a slowly varying
+    /// intensity error integrates into, but also flattens genuine large-scale relief, so it is
+    /// off by default (measured on the test scenes it cost more than it saved). Default 0.
+    pub damping: f32,
     /// Gauss–Newton steps on the full Lambertian model after the linear solve. Default 3.
     pub refinement_iterations: usize,
 }
@@ -73,6 +78,7 @@ impl Default for SfsParams {
             smoothness: 0.002,
             width: 1.0,
             depth: 0.1,
+            damping: 0.0,
             refinement_iterations: 3,
         }
     }
@@ -198,8 +204,9 @@ impl SfsSolver {
                 }
             }
         }
+        let diag = EPSILON.max(f64::from(params.damping));
         for i in 0..n {
-            trip.push(Triplet::new(i, i, EPSILON));
+            trip.push(Triplet::new(i, i, diag));
         }
         let mat = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &trip)
             .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
@@ -382,6 +389,9 @@ fn validate(p: &SfsParams) -> Result<(), SfsError> {
     }
     if !(p.width.is_finite() && p.width > 0.0) {
         return bad(format!("width {} must be positive", p.width));
+    }
+    if !(p.damping.is_finite() && p.damping >= 0.0) {
+        return bad(format!("damping {} must be zero or positive", p.damping));
     }
     if !p.depth.is_finite() {
         return bad(format!("depth {} is not finite", p.depth));

@@ -1,0 +1,200 @@
+//! Frames in: folders in natural order, single images, videos through ffmpeg, and every error
+//! path naming its problem.
+
+use std::path::Path;
+use std::process::Command;
+
+use image::{GrayImage, Luma, Rgb, RgbImage};
+use sfs::{FrameError, FrameSelection, load_frames};
+
+fn write_gray(path: &Path, w: u32, h: u32, value: u8) {
+    GrayImage::from_pixel(w, h, Luma([value]))
+        .save(path)
+        .unwrap();
+}
+
+#[test]
+fn folder_is_read_in_natural_order_with_selection() {
+    let dir = tempfile::tempdir().unwrap();
+    // Values encode the frame number; names sort wrongly in plain lexical order.
+    for i in [1u8, 2, 10, 11, 3] {
+        write_gray(&dir.path().join(format!("frame{i}.png")), 8, 6, i * 10);
+    }
+    std::fs::write(dir.path().join("notes.txt"), "ignored").unwrap();
+    let frames = load_frames(dir.path(), &FrameSelection::default()).unwrap();
+    let values: Vec<u8> = frames
+        .iter()
+        .map(|f| (f.data[0] * 255.0).round() as u8)
+        .collect();
+    assert_eq!(values, vec![10, 20, 30, 100, 110]);
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.width == 8 && f.height == 6 && f.is_consistent())
+    );
+    let sel = FrameSelection {
+        start: 1,
+        end: Some(5),
+        step: 2,
+    };
+    let values: Vec<u8> = load_frames(dir.path(), &sel)
+        .unwrap()
+        .iter()
+        .map(|f| (f.data[0] * 255.0).round() as u8)
+        .collect();
+    assert_eq!(values, vec![20, 100]);
+}
+
+#[test]
+fn single_colour_jpeg_becomes_luminance() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("one.JPG");
+    RgbImage::from_pixel(16, 12, Rgb([255, 0, 0]))
+        .save_with_format(&path, image::ImageFormat::Jpeg)
+        .unwrap();
+    let frames = load_frames(&path, &FrameSelection::default()).unwrap();
+    assert_eq!(frames.len(), 1);
+    let f = &frames[0];
+    assert_eq!((f.width, f.height), (16, 12));
+    // Pure red has a luminance well below white and above black (Rec. 709: 0.2126).
+    let m = f.mean();
+    assert!((0.1..0.4).contains(&m), "{m}");
+}
+
+#[test]
+fn error_paths_name_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope");
+    let e = load_frames(&missing, &FrameSelection::default()).unwrap_err();
+    assert!(
+        matches!(e, FrameError::NotFound(_)) && e.to_string().contains("nope"),
+        "{e}"
+    );
+
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    std::fs::write(empty.join("readme.txt"), "no images").unwrap();
+    let e = load_frames(&empty, &FrameSelection::default()).unwrap_err();
+    assert!(
+        e.to_string().contains("empty") && e.to_string().contains("no PNG"),
+        "{e}"
+    );
+
+    let bad = dir.path().join("bad");
+    std::fs::create_dir(&bad).unwrap();
+    write_gray(&bad.join("a1.png"), 8, 6, 10);
+    std::fs::write(bad.join("a2.png"), b"this is not a png").unwrap();
+    let e = load_frames(&bad, &FrameSelection::default()).unwrap_err();
+    assert!(matches!(e, FrameError::Unreadable { .. }), "{e}");
+    assert!(e.to_string().contains("a2.png"), "{e}");
+
+    let mixed = dir.path().join("mixed");
+    std::fs::create_dir(&mixed).unwrap();
+    write_gray(&mixed.join("f1.png"), 8, 6, 10);
+    write_gray(&mixed.join("f2.png"), 8, 6, 10);
+    write_gray(&mixed.join("f3.png"), 9, 6, 10);
+    write_gray(&mixed.join("f4.png"), 7, 6, 10);
+    let e = load_frames(&mixed, &FrameSelection::default()).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("f3.png") && msg.contains("9×6") && msg.contains("8×6"),
+        "{msg}"
+    );
+
+    let tiny = dir.path().join("tiny.png");
+    write_gray(&tiny, 2, 5, 10);
+    let e = load_frames(&tiny, &FrameSelection::default()).unwrap_err();
+    assert!(
+        e.to_string().contains("tiny.png") && e.to_string().contains("too small"),
+        "{e}"
+    );
+
+    let other = dir.path().join("data.csv");
+    std::fs::write(&other, "1,2").unwrap();
+    let e = load_frames(&other, &FrameSelection::default()).unwrap_err();
+    assert!(
+        e.to_string().contains("data.csv") && e.to_string().contains("not a supported"),
+        "{e}"
+    );
+
+    let one = dir.path().join("one.png");
+    write_gray(&one, 8, 6, 10);
+    let sel = FrameSelection {
+        start: 3,
+        ..FrameSelection::default()
+    };
+    let e = load_frames(&one, &sel).unwrap_err();
+    assert!(e.to_string().contains("keeps no frame"), "{e}");
+}
+
+fn ffmpeg_available() -> bool {
+    let ok = |p: &str| {
+        Command::new(p)
+            .arg("-version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    ok("ffmpeg") && ok("ffprobe")
+}
+
+#[test]
+fn video_frames_come_through_ffmpeg() {
+    if !ffmpeg_available() {
+        println!("skipped: ffmpeg not installed (apt-get install ffmpeg)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let clip = dir.path().join("clip.mp4");
+    let status = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-nostdin",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc=size=64x48:rate=10",
+        ])
+        .args(["-t", "1", "-pix_fmt", "yuv420p"])
+        .arg(&clip)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let frames = load_frames(&clip, &FrameSelection::default()).unwrap();
+    assert_eq!(frames.len(), 10);
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.width == 64 && f.height == 48 && f.is_consistent())
+    );
+    // testsrc moves: consecutive frames differ; values are luminance in [0, 1].
+    assert_ne!(frames[0].data, frames[1].data);
+    assert!(frames[0].data.iter().all(|v| (0.0..=1.0).contains(v)));
+    let sel = FrameSelection {
+        start: 2,
+        end: Some(9),
+        step: 3,
+    };
+    let picked = load_frames(&clip, &sel).unwrap();
+    assert_eq!(picked.len(), 3);
+    assert_eq!(picked[0].data, frames[2].data);
+    assert_eq!(picked[2].data, frames[8].data);
+    // Streaming: stop after the first frame without reading the rest.
+    let mut reader = sfs::FrameReader::open(&clip, &FrameSelection::default()).unwrap();
+    assert_eq!(reader.size(), Some((64, 48)));
+    assert_eq!(reader.next().unwrap().unwrap().data, frames[0].data);
+}
+
+#[test]
+fn broken_video_names_the_file() {
+    if !ffmpeg_available() {
+        println!("skipped: ffmpeg not installed (apt-get install ffmpeg)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let clip = dir.path().join("broken.mp4");
+    std::fs::write(&clip, b"definitely not an mp4 file").unwrap();
+    let e = load_frames(&clip, &FrameSelection::default()).unwrap_err();
+    assert!(matches!(e, FrameError::Video { .. }), "{e}");
+    assert!(e.to_string().contains("broken.mp4"), "{e}");
+}

@@ -1,0 +1,8 @@
+//! Cross-module scenarios for `sfs` (one integration-test binary).
+
+mod accuracy;
+mod frames_io;
+mod light_estimation;
+mod preprocessing;
+mod properties;
+mod scenes;
