@@ -104,7 +104,7 @@ impl FrameSelection {
         let step = self.step.max(1);
         index >= self.start
             && self.end.is_none_or(|e| index < e)
-            && (index - self.start) % step == 0
+            && (index - self.start).is_multiple_of(step)
     }
 
     /// Whether no frame at or after `index` can be selected.

@@ -143,7 +143,7 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
     }
     let n = frame.data.len() as f64;
     let mean = frame.data.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
-    if !(mean > 1e-4) {
+    if mean.is_nan() || mean <= 1e-4 {
         return Err(SfsError::BadFrame(format!(
             "mean brightness {mean:.2e} is too dark to estimate the light"
         )));
@@ -158,7 +158,7 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
     mu3 /= n;
     let sn = noise_sigma(frame);
     let mu2_signal = mu2 - sn * sn;
-    if !(mu2_signal > 1e-10) {
+    if mu2_signal.is_nan() || mu2_signal <= 1e-10 {
         return Err(SfsError::BadFrame(
             "frame has no shading contrast above the noise; the light cannot be estimated"
                 .to_string(),

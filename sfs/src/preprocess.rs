@@ -83,7 +83,7 @@ impl PreprocessParams {
 /// Gaussian blur of a frame with `imageproc` (σ in px, borders padded by continuity).
 /// `sigma <= 0` returns a copy.
 pub fn gaussian_blur(frame: &Frame, sigma: f32) -> Frame {
-    if !(sigma > 0.0) || frame.width == 0 || frame.height == 0 {
+    if sigma.is_nan() || sigma <= 0.0 || frame.width == 0 || frame.height == 0 {
         return frame.clone();
     }
     let img: ImageBuffer<Luma<f32>, Vec<f32>> =
