@@ -103,9 +103,9 @@ fn cubic_weights(t: f32) -> [f32; 4] {
 fn cubic_taps(x: f32, n: usize) -> ([usize; 4], [f32; 4]) {
     let last = (n - 1) as f32;
     let x = if x.is_nan() { 0.0 } else { x.clamp(0.0, last) };
-    let x0 = x.floor();
-    let w = cubic_weights(x - x0);
-    let i = x0 as isize;
+    // x ≥ 0 here, so truncation is the floor.
+    let i = x as isize;
+    let w = cubic_weights(x - i as f32);
     let max = n as isize - 1;
     let c = |d: isize| (i + d).clamp(0, max) as usize;
     ([c(-1), c(0), c(1), c(2)], w)
@@ -114,12 +114,13 @@ fn cubic_taps(x: f32, n: usize) -> ([usize; 4], [f32; 4]) {
 /// Bicubic sample of `img` at column `x`, row `y` (clamped to the image).
 #[inline]
 pub(crate) fn sample_bicubic(img: &[f32], width: usize, height: usize, x: f32, y: f32) -> f32 {
-    // Fast path: the 4×4 neighbourhood lies inside the image.
-    let (fx, fy) = (x.floor(), y.floor());
-    if fx >= 1.0 && fy >= 1.0 && fx + 2.0 < width as f32 && fy + 2.0 < height as f32 {
-        let wx = cubic_weights(x - fx);
-        let wy = cubic_weights(y - fy);
-        let base = (fy as usize - 1) * width + fx as usize - 1;
+    // Fast path: the 4×4 neighbourhood lies inside the image (then x, y ≥ 1, so truncation is
+    // the floor; NaN fails the comparisons).
+    if x >= 1.0 && y >= 1.0 && x < (width as f32 - 2.0) && y < (height as f32 - 2.0) {
+        let (xi, yi) = (x as usize, y as usize);
+        let wx = cubic_weights(x - xi as f32);
+        let wy = cubic_weights(y - yi as f32);
+        let base = (yi - 1) * width + xi - 1;
         let mut acc = 0.0;
         for (r, wr) in wy.iter().enumerate() {
             let row = &img[base + r * width..base + r * width + 4];
@@ -139,27 +140,6 @@ pub(crate) fn sample_bicubic(img: &[f32], width: usize, height: usize, x: f32, y
         acc += wr * s;
     }
     acc
-}
-
-/// `out(x, y) = img(x + u(x, y), y + v(x, y))`, bicubic.
-pub(crate) fn warp(
-    img: &[f32],
-    u: &[f32],
-    v: &[f32],
-    width: usize,
-    height: usize,
-    parallel: bool,
-) -> Vec<f32> {
-    let mut out = vec![0.0f32; img.len()];
-    for_each_row(&mut out, width, parallel, |i, row| {
-        let base = i * width;
-        for (j, o) in row.iter_mut().enumerate() {
-            let x = j as f32 + u[base + j];
-            let y = i as f32 + v[base + j];
-            *o = sample_bicubic(img, width, height, x, y);
-        }
-    });
-    out
 }
 
 /// The next coarser pyramid level: Gaussian smoothing with σ = 0.6·√(1/zoom² − 1), then
@@ -197,7 +177,7 @@ pub(crate) fn zoom_in_flow(
     let scale = 1.0 / zoom;
     for_each_row(&mut out, fw, parallel, |i, row| {
         let y = (i as f32 * zoom).min((ch - 1) as f32);
-        let y0 = y.floor() as usize;
+        let y0 = y as usize; // y ≥ 0: truncation is the floor
         let y1 = (y0 + 1).min(ch - 1);
         let ty = y - y0 as f32;
         let (r0, r1) = (
@@ -206,7 +186,7 @@ pub(crate) fn zoom_in_flow(
         );
         for (j, o) in row.iter_mut().enumerate() {
             let x = (j as f32 * zoom).min((cw - 1) as f32);
-            let x0 = x.floor() as usize;
+            let x0 = x as usize;
             let x1 = (x0 + 1).min(cw - 1);
             let tx = x - x0 as f32;
             let top = r0[x0] + tx * (r0[x1] - r0[x0]);

@@ -1,7 +1,7 @@
 //! The coarse-to-fine Horn–Schunck driver.
 
-use crate::filter::{gaussian_blur, warp, zoom_in_flow, zoom_out};
-use crate::solver::{Coeff, SplitFlow, data_term, sor, split_layout};
+use crate::filter::{gaussian_blur, zoom_in_flow, zoom_out};
+use crate::solver::{Coeff, SplitFlow, data_term, sor, warp};
 use crate::types::check_len;
 use crate::{Flow, FlowError, HornSchunckParams, Image};
 
@@ -139,7 +139,7 @@ fn horn_schunck_from(
         Some(init) => subsample_flow(init, &sizes, params.zoom),
     };
     let alpha2 = params.alpha * params.alpha;
-    let mut coeffs: Vec<Coeff> = Vec::new();
+    let mut coeffs: [Vec<Coeff>; 2] = [Vec::new(), Vec::new()];
     for level in (0..sizes.len()).rev() {
         let (w, h) = sizes[level];
         if level != coarsest {
@@ -147,21 +147,20 @@ fn horn_schunck_from(
             v = zoom_in_flow(&v, sizes[level + 1], (w, h), params.zoom, par);
         }
         let (i1, i2) = (&pyr1[level], &pyr2[level]);
+        let mut split = SplitFlow::from_rows(&u, &v, w, h);
         for _ in 0..params.warps {
-            let i2w = warp(i2, &u, &v, w, h, par);
-            data_term(i1, &i2w, &u, &v, w, h, alpha2, par, &mut coeffs);
-            let mut split = SplitFlow::from_rows(&u, &v, w, h);
-            let split_c = split_layout(&coeffs, w, h);
+            let i2w = warp(i2, &split, par);
+            data_term(i1, &i2w, &split, alpha2, par, &mut coeffs);
             sor(
                 &mut split,
-                &split_c,
+                &coeffs,
                 params.sor_omega,
                 params.tolerance,
                 params.max_iterations,
                 par,
             );
-            split.to_rows(&mut u, &mut v);
         }
+        split.to_rows(&mut u, &mut v);
     }
     Ok(Flow {
         width,

@@ -23,7 +23,7 @@
 //! bits. The flow is kept in two buffers, even rows and odd rows, so the parallel passes need no
 //! `unsafe`.
 
-use crate::filter::{PARALLEL_MIN_PIXELS, for_each_row};
+use crate::filter::{PARALLEL_MIN_PIXELS, for_each_row, sample_bicubic};
 use rayon::prelude::*;
 
 const EDGE: f32 = 1.0 / 6.0;
@@ -33,50 +33,67 @@ const DIAG: f32 = 1.0 / 12.0;
 /// `Et′ = Et − Ex·u₀ − Ey·v₀` folds in the flow the second frame was warped with.
 pub(crate) type Coeff = [f32; 4];
 
-/// Builds the linearised data term between `i1` and the warped `i2w` around the flow `(u0, v0)`.
+/// Builds the linearised data term between `i1` and the warped `i2w` (both row-major) around
+/// the current flow, in the layout of [`split_layout`].
 #[allow(clippy::too_many_arguments)] // internal helper; the arguments are one flat problem
 pub(crate) fn data_term(
     i1: &[f32],
     i2w: &[f32],
-    u0: &[f32],
-    v0: &[f32],
-    width: usize,
-    height: usize,
+    flow: &SplitFlow,
     alpha2: f32,
     parallel: bool,
-    out: &mut Vec<Coeff>,
+    out: &mut [Vec<Coeff>; 2],
 ) {
-    out.clear();
-    out.resize(width * height, [0.0; 4]);
-    for_each_row(out, width, parallel, |i, row| {
-        // Block rows/columns: (a, a+1), clamped inside the image; a 1-pixel axis has no
-        // difference along it.
-        let (ia, ib) = block(i, height);
-        let wv = present(i, height);
-        for (j, c) in row.iter_mut().enumerate() {
-            let (ja, jb) = block(j, width);
-            let p = |img: &[f32], r: usize, s: usize| img[r * width + s];
-            let (a00, a01, a10, a11) = (p(i1, ia, ja), p(i1, ia, jb), p(i1, ib, ja), p(i1, ib, jb));
-            let (b00, b01, b10, b11) = (
-                p(i2w, ia, ja),
-                p(i2w, ia, jb),
-                p(i2w, ib, ja),
-                p(i2w, ib, jb),
-            );
-            let ex = 0.25 * ((a01 - a00) + (a11 - a10) + (b01 - b00) + (b11 - b10));
-            let ey = 0.25 * ((a10 - a00) + (a11 - a01) + (b10 - b00) + (b11 - b01));
-            let et = 0.25 * ((b00 - a00) + (b01 - a01) + (b10 - a10) + (b11 - a11));
-            let k = i * width + j;
-            let wh = present(j, width);
-            let weight = (wv + wh) as f32 * EDGE + (wv * wh) as f32 * DIAG;
-            *c = [
-                ex,
-                ey,
-                et - ex * u0[k] - ey * v0[k],
-                inverse(alpha2 * weight + ex * ex + ey * ey),
-            ];
+    let (width, height) = (flow.width, flow.height);
+    for (parity, part) in out.iter_mut().enumerate() {
+        part.clear();
+        part.resize(flow.u[parity].len(), [0.0; 4]);
+        for_each_row(part, width, parallel, |k, row| {
+            let i = 2 * k + parity;
+            // Block rows/columns: (a, a+1), clamped inside the image; a 1-pixel axis has no
+            // difference along it.
+            let (ia, ib) = block(i, height);
+            let wv = present(i, height);
+            let (a0, a1) = (row_of(i1, ia, width), row_of(i1, ib, width));
+            let (b0, b1) = (row_of(i2w, ia, width), row_of(i2w, ib, width));
+            let u0 = row_of(&flow.u[parity], k, width);
+            let v0 = row_of(&flow.v[parity], k, width);
+            for j in 0..width {
+                let (ja, jb) = block(j, width);
+                let (a00, a01, a10, a11) = (a0[ja], a0[jb], a1[ja], a1[jb]);
+                let (b00, b01, b10, b11) = (b0[ja], b0[jb], b1[ja], b1[jb]);
+                let ex = 0.25 * ((a01 - a00) + (a11 - a10) + (b01 - b00) + (b11 - b10));
+                let ey = 0.25 * ((a10 - a00) + (a11 - a01) + (b10 - b00) + (b11 - b01));
+                let et = 0.25 * ((b00 - a00) + (b01 - a01) + (b10 - a10) + (b11 - a11));
+                let wh = present(j, width);
+                let weight = (wv + wh) as f32 * EDGE + (wv * wh) as f32 * DIAG;
+                let q = pos(j, width);
+                row[q] = [
+                    ex,
+                    ey,
+                    et - ex * u0[q] - ey * v0[q],
+                    inverse(alpha2 * weight + ex * ex + ey * ey),
+                ];
+            }
+        });
+    }
+}
+
+/// `out(x, y) = img(x + u(x, y), y + v(x, y))` (bicubic, row-major out) for a flow in the
+/// split layout.
+pub(crate) fn warp(img: &[f32], flow: &SplitFlow, parallel: bool) -> Vec<f32> {
+    let (width, height) = (flow.width, flow.height);
+    let mut out = vec![0.0f32; img.len()];
+    for_each_row(&mut out, width, parallel, |i, row| {
+        let u = row_of(&flow.u[i % 2], i / 2, width);
+        let v = row_of(&flow.v[i % 2], i / 2, width);
+        let y = i as f32;
+        for (j, o) in row.iter_mut().enumerate() {
+            let q = pos(j, width);
+            *o = sample_bicubic(img, width, height, j as f32 + u[q], y + v[q]);
         }
     });
+    out
 }
 
 /// `1 / x`, or 0 for a zero denominator (a 1×1 level without texture).
@@ -245,12 +262,15 @@ impl HalfSweep {
             sum_lanes(drow)
         };
         let (mu, mv, md) = mine;
+        let rows = mu.len() / w;
         if parallel {
             let part: Vec<f32> = mu
                 .par_chunks_mut(w)
                 .zip(mv.par_chunks_mut(w))
                 .zip(md.par_chunks_mut(w))
                 .enumerate()
+                // One task per thread: the rows are equal work, and every task hand-off costs.
+                .with_min_len(rows_per_task(rows))
                 .map(|(k, ((urow, vrow), drow))| row_job(k, urow, vrow, drow))
                 .collect();
             sums.extend(part);
@@ -264,6 +284,11 @@ impl HalfSweep {
             );
         }
     }
+}
+
+/// Rows per rayon task so that a pass splits into about one task per thread.
+fn rows_per_task(rows: usize) -> usize {
+    rows.div_ceil(rayon::current_num_threads().max(1)).max(1)
 }
 
 #[inline]
@@ -510,9 +535,16 @@ mod tests {
             .map(|k| ((k * 53 % 89) as f32 / 89.0).cos())
             .collect();
         let zeros = vec![0.0; w * h];
-        let mut c = Vec::new();
-        data_term(&i1, &i2, &zeros, &zeros, w, h, 0.01, false, &mut c);
-        (i1, i2, split_layout(&c, w, h))
+        let mut c = [Vec::new(), Vec::new()];
+        data_term(
+            &i1,
+            &i2,
+            &SplitFlow::from_rows(&zeros, &zeros, w, h),
+            0.01,
+            false,
+            &mut c,
+        );
+        (i1, i2, c)
     }
 
     #[test]
@@ -536,9 +568,16 @@ mod tests {
             .collect();
         let i2: Vec<f32> = i1.iter().map(|x| x + 0.05).collect();
         let zeros = vec![0.0; w * h];
-        let mut c = Vec::new();
-        data_term(&i1, &i2, &zeros, &zeros, w, h, 1.0, false, &mut c);
-        for k in c {
+        let mut c = [Vec::new(), Vec::new()];
+        data_term(
+            &i1,
+            &i2,
+            &SplitFlow::from_rows(&zeros, &zeros, w, h),
+            1.0,
+            false,
+            &mut c,
+        );
+        for k in c.into_iter().flatten() {
             assert!(
                 (k[0] - 0.3).abs() < 1e-5
                     && (k[1] - 0.1).abs() < 1e-5
@@ -646,14 +685,23 @@ mod reference {
                 .collect();
             let u0: Vec<f32> = (0..w * h).map(|k| (k % 5) as f32 * 0.1).collect();
             let v0: Vec<f32> = (0..w * h).map(|k| (k % 3) as f32 * -0.2).collect();
-            let mut c = Vec::new();
-            data_term(&i1, &i2, &u0, &v0, w, h, 0.05, false, &mut c);
+            let mut split_c = [Vec::new(), Vec::new()];
+            data_term(
+                &i1,
+                &i2,
+                &SplitFlow::from_rows(&u0, &v0, w, h),
+                0.05,
+                false,
+                &mut split_c,
+            );
+            let mut c = vec![[0.0; 4]; w * h];
+            merge_layout(&split_c, w, &mut c);
             let (mut u, mut v) = (u0.clone(), v0.clone());
             for _ in 0..3 {
                 naive_sweep(&mut u, &mut v, &c, w, h, 1.7);
             }
             let mut f = SplitFlow::from_rows(&u0, &v0, w, h);
-            sor(&mut f, &split_layout(&c, w, h), 1.7, 0.0, 3, false);
+            sor(&mut f, &split_c, 1.7, 0.0, 3, false);
             let (mut u2, mut v2) = (vec![0.0; w * h], vec![0.0; w * h]);
             f.to_rows(&mut u2, &mut v2);
             for k in 0..w * h {
