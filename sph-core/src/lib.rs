@@ -1,1 +1,49 @@
-//! placeholder
+//! `sph-core`: SPH kernels, neighbour search and a weakly compressible SPH solver.
+//!
+//! The foundation of fluidrec. It knows nothing of videos or guiding; the crates above it
+//! add their forces through [`Simulation::step`]'s per-particle external acceleration.
+//!
+//! - [`math`]: `Real = f32` and the nalgebra aliases every fluidrec crate uses.
+//! - [`kernels`]: cubic spline (density, target kernel), spiky gradient (pressure), viscosity
+//!   Laplacian, all with compact support `h` = the paper's smooth radius = 2 × particle spacing.
+//! - [`neighbours`]: counting-sorted uniform grid, CSR neighbour lists, cross-set queries, and
+//!   the brute-force oracle.
+//! - [`FluidParticles`]: struct-of-arrays particles with stable `u32` ids.
+//! - [`Domain`], [`Obstacle`]: floor at `z = 0`, optional side walls, parry3d obstacles, all
+//!   sampled with Akinci boundary particles.
+//! - [`Simulation`], [`WcsphParams`]: Tait EOS, eqs. 8–10, CFL step, symplectic Euler.
+//!
+//! Coordinates: x, y horizontal, z up, floor at `z = min.z` of the domain (0 in fluidrec).
+//!
+//! # Example: a small dam break
+//! ```
+//! use sph_core::{Domain, SideWalls, Simulation, Vec3, WcsphParams, lattice_block};
+//!
+//! let params = WcsphParams::for_spacing(0.05, 0.4);
+//! let domain = Domain::new(Vec3::zeros(), Vec3::new(0.8, 0.4, 0.6), SideWalls::CLOSED)?;
+//! let mut sim = Simulation::new(params, domain, vec![])?;
+//! for p in lattice_block(Vec3::zeros(), [6, 8, 8], params.spacing) {
+//!     sim.add_particle(p, Vec3::zeros())?;
+//! }
+//! let steps = sim.advance(0.02, 0.005)?;
+//! assert!(!steps.is_empty());
+//! assert!(sim.fluid.positions.iter().all(|p| p.z >= 0.0));
+//! # Ok::<(), sph_core::SphError>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod boundary;
+mod error;
+pub mod kernels;
+pub mod math;
+pub mod neighbours;
+mod particles;
+pub mod wcsph;
+
+pub use boundary::{BoundaryParticles, Domain, Obstacle, SideWalls};
+pub use error::SphError;
+pub use kernels::{CubicSpline, Kernels, Spiky, ViscosityLaplacian};
+pub use math::{Isometry3, Point3, Real, Vec3};
+pub use neighbours::{NeighbourGrid, NeighbourList, brute_force_neighbours};
+pub use particles::{FluidParticles, lattice_block};
+pub use wcsph::{PressureForm, Simulation, StepInfo, WcsphParams};

@@ -1,0 +1,69 @@
+use crate::math::Real;
+
+/// Everything that can go wrong in `sph-core`: invalid parameters and invalid particle data.
+///
+/// A panic in this crate is a bug; bad input is one of these variants.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum SphError {
+    /// A parameter is outside its valid range (`name` says which, `reason` says why).
+    #[error("invalid parameter `{name}` = {value}: {reason}")]
+    InvalidParameter {
+        /// Field name as in the parameter struct.
+        name: &'static str,
+        /// The offending value.
+        value: Real,
+        /// What the valid range is.
+        reason: &'static str,
+    },
+    /// A particle position or velocity is NaN or infinite.
+    #[error("particle {index} has a non-finite {what}")]
+    NonFinite {
+        /// Index of the particle in its set.
+        index: usize,
+        /// "position" or "velocity".
+        what: &'static str,
+    },
+    /// An array passed alongside the particles has the wrong length.
+    #[error("{what} has {actual} entries but there are {expected} particles")]
+    LengthMismatch {
+        /// Which array.
+        what: &'static str,
+        /// Its length.
+        actual: usize,
+        /// The particle count.
+        expected: usize,
+    },
+    /// A triangle mesh obstacle could not be built.
+    #[error("invalid obstacle mesh: {0}")]
+    InvalidMesh(String),
+    /// The 32-bit particle id space is exhausted.
+    #[error("particle ids exhausted (more than u32::MAX particles created)")]
+    IdsExhausted,
+}
+
+/// Check that `value` is finite and strictly positive.
+pub(crate) fn positive(name: &'static str, value: Real) -> Result<(), SphError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(SphError::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and > 0",
+        })
+    }
+}
+
+/// Check that `value` is finite and not negative.
+pub(crate) fn non_negative(name: &'static str, value: Real) -> Result<(), SphError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(SphError::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and >= 0",
+        })
+    }
+}

@@ -1,0 +1,598 @@
+//! Weakly compressible SPH (Becker & Teschner 2007) with the force terms of the paper.
+//!
+//! Per step: neighbour search → density (cubic spline, fluid + boundary) → Tait pressure →
+//! accelerations (pressure eq. 8 with the spiky gradient, viscosity eq. 9, boundary pressure and
+//! friction, gravity, and the caller's external acceleration: the guiding forces of eq. 10) →
+//! CFL-limited time step → symplectic Euler → boundary clamps → (periodically) reorder the
+//! particle arrays by grid cell.
+//!
+//! **Force convention.** Eqs. 8–9 are force densities in Müller et al.'s notation; the solver
+//! divides them by `ρ_i` to get accelerations. External input is an *acceleration* per
+//! particle (m/s²), so it does not depend on the particle mass.
+
+use crate::boundary::{BoundaryParticles, Domain, Obstacle, akinci_volumes};
+use crate::error::{SphError, non_negative, positive};
+use crate::kernels::{Kernels, cubic_lattice_sum};
+use crate::math::{GRAVITY, Real, Vec3};
+use crate::neighbours::{NeighbourGrid, NeighbourList};
+use crate::particles::FluidParticles;
+use rayon::prelude::*;
+
+/// Parameters of the WCSPH solver. `Default` is a 5 cm water simulation for tanks up to 1 m
+/// deep; [`WcsphParams::for_spacing`] derives consistent values for another resolution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WcsphParams {
+    /// Particle spacing `d` (m). Default 0.05.
+    pub spacing: Real,
+    /// Kernel support radius `h` (m), the paper's smooth radius. Default `2 · spacing`.
+    pub support_radius: Real,
+    /// Rest density `ρ₀` (kg/m³). Default 1000 (water).
+    pub rest_density: Real,
+    /// Numerical speed of sound `c` (m/s) of the Tait equation; sets the stiffness
+    /// `B = ρ₀ c² / γ`. Density fluctuates by about `(v_max / c)²` and hydrostatic compression
+    /// is about `g H / c²`. Default `10 · sqrt(2 g · 1 m)` ≈ 44.3.
+    pub speed_of_sound: Real,
+    /// Pressure-force discretisation. Default [`PressureForm::Symmetric`].
+    pub pressure_form: PressureForm,
+    /// Tait exponent `γ`. Default 7.
+    pub gamma: Real,
+    /// Dynamic viscosity `μ` of eq. 9 (Pa·s). This is the SPH model's (artificial) viscosity,
+    /// far above water's, chosen for stability: default `ρ₀ · 0.1 · c · d / 10`.
+    pub viscosity: Real,
+    /// Dynamic viscosity between fluid and boundary particles (Pa·s): wall friction.
+    /// Default equal to `viscosity`.
+    pub boundary_viscosity: Real,
+    /// Gravity (m/s²). Default `(0, 0, −9.81)`.
+    pub gravity: Vec3,
+    /// CFL number: `Δt ≤ cfl · d / (c + v_max)`. Default 0.4.
+    pub cfl: Real,
+    /// Use rayon. Results are bitwise identical either way.
+    pub parallel: bool,
+    /// Reorder the particle arrays by grid cell every this many steps (0 = never). Default 10.
+    pub reorder_interval: u32,
+    /// Velocity damping rate (1/s), applied implicitly as `v ← v / (1 + k·Δt)`. Zero for
+    /// physics; [`Simulation::settle`] raises it to bring a freshly filled volume to rest fast
+    /// (viscosity alone damps the tank's slow acoustic "breathing" mode over seconds).
+    pub velocity_damping: Real,
+}
+
+impl Default for WcsphParams {
+    fn default() -> Self {
+        Self::for_spacing(0.05, 1.0)
+    }
+}
+
+impl WcsphParams {
+    /// Consistent parameters for particle spacing `spacing` and fluid up to `max_depth` deep
+    /// (the depth sets the speed of sound so that hydrostatic compression stays ≈ 0.5 %).
+    pub fn for_spacing(spacing: Real, max_depth: Real) -> Self {
+        let rest_density = 1000.0;
+        let speed_of_sound = 10.0 * (2.0 * GRAVITY * max_depth.max(spacing)).sqrt();
+        let viscosity = rest_density * 0.1 * speed_of_sound * spacing / 10.0;
+        Self {
+            spacing,
+            support_radius: 2.0 * spacing,
+            rest_density,
+            speed_of_sound,
+            gamma: 7.0,
+            pressure_form: PressureForm::Symmetric,
+            viscosity,
+            boundary_viscosity: viscosity,
+            gravity: Vec3::new(0.0, 0.0, -GRAVITY),
+            cfl: 0.4,
+            parallel: true,
+            reorder_interval: 10,
+            velocity_damping: 0.0,
+        }
+    }
+
+    /// Check every field; the error names the first invalid one.
+    pub fn validate(&self) -> Result<(), SphError> {
+        positive("spacing", self.spacing)?;
+        positive("support_radius", self.support_radius)?;
+        if self.support_radius < self.spacing {
+            return Err(SphError::InvalidParameter {
+                name: "support_radius",
+                value: self.support_radius,
+                reason: "must be at least the particle spacing (usually 2 × spacing)",
+            });
+        }
+        positive("rest_density", self.rest_density)?;
+        positive("speed_of_sound", self.speed_of_sound)?;
+        positive("gamma", self.gamma)?;
+        non_negative("viscosity", self.viscosity)?;
+        non_negative("boundary_viscosity", self.boundary_viscosity)?;
+        positive("cfl", self.cfl)?;
+        non_negative("velocity_damping", self.velocity_damping)?;
+        if !self.gravity.iter().all(|g| g.is_finite()) {
+            return Err(SphError::InvalidParameter {
+                name: "gravity",
+                value: self.gravity.norm(),
+                reason: "must be finite",
+            });
+        }
+        Ok(())
+    }
+
+    /// Tait stiffness `B = ρ₀ c² / γ` (Pa).
+    pub fn stiffness(&self) -> Real {
+        self.rest_density * self.speed_of_sound * self.speed_of_sound / self.gamma
+    }
+
+    /// Particle mass (kg): chosen so that a particle inside a simple cubic lattice of this
+    /// spacing has exactly the rest density.
+    pub fn particle_mass(&self) -> Real {
+        let k = crate::kernels::CubicSpline::new(self.support_radius);
+        self.rest_density / cubic_lattice_sum(&k, self.spacing)
+    }
+
+    /// Tait equation of state, clamped at zero: a free surface has no tension to pull with.
+    #[inline]
+    pub fn pressure(&self, density: Real) -> Real {
+        let ratio = density / self.rest_density;
+        (self.stiffness() * (ratio.powf(self.gamma) - 1.0)).max(0.0)
+    }
+}
+
+/// How the pressure force is discretised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum PressureForm {
+    /// Becker & Teschner's symmetric form `a_i = −Σ_j m (p_i/ρ_i² + p_j/ρ_j²) ∇W_ij` with the
+    /// gradient of the density kernel (cubic spline): the variationally consistent choice,
+    /// which conserves energy as well as momentum. The default: a settled tank under it is
+    /// about 8× calmer than under [`PressureForm::Mueller2003`] (see ARCHITECTURE.md).
+    #[default]
+    Symmetric,
+    /// The paper's eq. 8 as written (Müller et al. 2003):
+    /// `a_i = −(1/ρ_i) Σ_j m (p_i + p_j)/(2ρ_j) ∇W_spiky`. Conserves momentum, not energy.
+    Mueller2003,
+}
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepInfo {
+    /// Time step taken (s).
+    pub dt: Real,
+    /// Largest particle speed after the step (m/s).
+    pub max_speed: Real,
+    /// Particles the safety clamps had to push out of the floor, a wall or an obstacle.
+    /// Boundary particles should keep this at zero; a non-zero count means the boundary
+    /// pressure was not enough.
+    pub clamped: usize,
+}
+
+/// A WCSPH simulation: fluid particles, static boundaries, and the step's work buffers.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    params: WcsphParams,
+    kernels: Kernels,
+    mass: Real,
+    /// The fluid. Particles may be added and removed between steps (see [`FluidParticles`]).
+    pub fluid: FluidParticles,
+    domain: Domain,
+    obstacles: Vec<Obstacle>,
+    boundary: BoundaryParticles,
+    grid: NeighbourGrid,
+    fluid_neighbours: NeighbourList,
+    boundary_neighbours: NeighbourList,
+    accelerations: Vec<Vec3>,
+    time: f64,
+    steps: u64,
+}
+
+impl Simulation {
+    /// A simulation in `domain` around `obstacles`, with no fluid yet.
+    pub fn new(
+        params: WcsphParams,
+        domain: Domain,
+        obstacles: Vec<Obstacle>,
+    ) -> Result<Self, SphError> {
+        params.validate()?;
+        domain.validate()?;
+        // Enough lattice layers behind each wall to fill the kernel support of a particle that
+        // touches the wall.
+        let layers = (params.support_radius / params.spacing).ceil() as usize + 1;
+        let mut positions = domain.sample(params.spacing, layers);
+        let mut volumes = vec![params.particle_mass() / params.rest_density; positions.len()];
+        for o in &obstacles {
+            let samples = o.sample_surface(params.spacing);
+            volumes.extend(akinci_volumes(&samples, params.support_radius)?);
+            positions.extend(samples);
+        }
+        let boundary = BoundaryParticles::new(positions, volumes, params.support_radius)?;
+        Ok(Self {
+            kernels: Kernels::new(params.support_radius),
+            mass: params.particle_mass(),
+            params,
+            fluid: FluidParticles::new(),
+            domain,
+            obstacles,
+            boundary,
+            grid: NeighbourGrid::default(),
+            fluid_neighbours: NeighbourList::default(),
+            boundary_neighbours: NeighbourList::default(),
+            accelerations: Vec::new(),
+            time: 0.0,
+            steps: 0,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &WcsphParams {
+        &self.params
+    }
+
+    /// The kernels (support radius = `params().support_radius`).
+    pub fn kernels(&self) -> &Kernels {
+        &self.kernels
+    }
+
+    /// The mass of every fluid particle (kg).
+    pub fn particle_mass(&self) -> Real {
+        self.mass
+    }
+
+    /// The container.
+    pub fn domain(&self) -> &Domain {
+        &self.domain
+    }
+
+    /// The obstacles.
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
+    }
+
+    /// The boundary particles (floor, walls, obstacle surfaces).
+    pub fn boundary(&self) -> &BoundaryParticles {
+        &self.boundary
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Add a fluid particle at rest density; returns its id.
+    pub fn add_particle(&mut self, position: Vec3, velocity: Vec3) -> Result<u32, SphError> {
+        self.fluid
+            .push(position, velocity, self.params.rest_density)
+    }
+
+    /// The accelerations of the last step (same order as the fluid arrays were then).
+    pub fn accelerations(&self) -> &[Vec3] {
+        &self.accelerations
+    }
+
+    /// Kinetic energy `Σ ½ m v²` (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        let m = self.mass as f64;
+        self.fluid
+            .velocities
+            .iter()
+            .map(|v| 0.5 * m * v.norm_squared() as f64)
+            .sum()
+    }
+
+    /// Gravitational potential energy `Σ −m g·x` (J), zero at the origin.
+    pub fn potential_energy(&self) -> f64 {
+        let m = self.mass as f64;
+        let g = self.params.gravity;
+        self.fluid
+            .positions
+            .iter()
+            .map(|p| -m * g.dot(p) as f64)
+            .sum()
+    }
+
+    /// Advance by one CFL-limited step of at most `max_dt` seconds.
+    ///
+    /// `external`, when given, is an extra acceleration (m/s²) per fluid particle, in the
+    /// current order of `self.fluid` (the guiding forces of eq. 10). Particle indices may change
+    /// at the end of a step (cell reordering); ids do not.
+    pub fn step(&mut self, max_dt: Real, external: Option<&[Vec3]>) -> Result<StepInfo, SphError> {
+        positive("max_dt", max_dt)?;
+        self.fluid.validate()?;
+        let n = self.fluid.len();
+        if let Some(ext) = external {
+            if ext.len() != n {
+                return Err(SphError::LengthMismatch {
+                    what: "external accelerations",
+                    actual: ext.len(),
+                    expected: n,
+                });
+            }
+            if let Some(index) = ext.iter().position(|a| !a.iter().all(|c| c.is_finite())) {
+                return Err(SphError::NonFinite {
+                    index,
+                    what: "external acceleration",
+                });
+            }
+        }
+        if n == 0 {
+            self.time += max_dt as f64;
+            self.steps += 1;
+            return Ok(StepInfo {
+                dt: max_dt,
+                ..StepInfo::default()
+            });
+        }
+        let p = self.params;
+        let h = p.support_radius;
+        self.grid.rebuild(&self.fluid.positions, h, p.parallel)?;
+        self.grid.query_into(
+            &self.fluid.positions,
+            h,
+            p.parallel,
+            &mut self.fluid_neighbours,
+        );
+        self.boundary.grid().query_into(
+            &self.fluid.positions,
+            h,
+            p.parallel,
+            &mut self.boundary_neighbours,
+        );
+
+        compute_densities(
+            &self.fluid.positions,
+            &self.fluid_neighbours,
+            &self.boundary,
+            &self.boundary_neighbours,
+            &self.kernels,
+            self.mass,
+            &p,
+            &mut self.fluid.densities,
+        );
+        let pressures = &mut self.fluid.pressures;
+        let densities = &self.fluid.densities;
+        pressures
+            .iter_mut()
+            .zip(densities)
+            .for_each(|(pr, &rho)| *pr = p.pressure(rho));
+
+        self.accelerations.resize(n, Vec3::zeros());
+        compute_accelerations(
+            &self.fluid,
+            &self.fluid_neighbours,
+            &self.boundary,
+            &self.boundary_neighbours,
+            &self.kernels,
+            self.mass,
+            &p,
+            external,
+            &mut self.accelerations,
+        );
+
+        // Time step: CFL on the current velocities and the force criterion.
+        let (v_max, a_max) = self
+            .fluid
+            .velocities
+            .iter()
+            .zip(&self.accelerations)
+            .fold((0.0f32, 0.0f32), |(v, a), (vi, ai)| {
+                (v.max(vi.norm_squared()), a.max(ai.norm_squared()))
+            });
+        let (v_max, a_max) = (v_max.sqrt(), a_max.sqrt());
+        let mut dt = max_dt.min(p.cfl * p.spacing / (p.speed_of_sound + v_max));
+        if a_max > 0.0 {
+            dt = dt.min(0.25 * (p.spacing / a_max).sqrt());
+        }
+
+        // Symplectic Euler and the safety clamps.
+        let domain = self.domain;
+        let obstacles = &self.obstacles;
+        let damping = 1.0 / (1.0 + p.velocity_damping * dt);
+        let integrate = |((x, v), a): ((&mut Vec3, &mut Vec3), &Vec3)| -> usize {
+            *v = (*v + a * dt) * damping;
+            *x += *v * dt;
+            let mut hit = domain.clamp(x, v);
+            for o in obstacles {
+                hit |= o.clamp(x, v);
+            }
+            usize::from(hit)
+        };
+        let fluid = &mut self.fluid;
+        let clamped: usize = if p.parallel {
+            fluid
+                .positions
+                .par_iter_mut()
+                .zip(fluid.velocities.par_iter_mut())
+                .zip(self.accelerations.par_iter())
+                .map(integrate)
+                .sum()
+        } else {
+            fluid
+                .positions
+                .iter_mut()
+                .zip(fluid.velocities.iter_mut())
+                .zip(self.accelerations.iter())
+                .map(integrate)
+                .sum()
+        };
+        let max_speed = fluid
+            .velocities
+            .iter()
+            .fold(0.0f32, |m, v| m.max(v.norm_squared()))
+            .sqrt();
+
+        self.steps += 1;
+        self.time += dt as f64;
+        if p.reorder_interval > 0 && self.steps.is_multiple_of(p.reorder_interval as u64) {
+            // The grid was built from the positions at the start of the step: still a good
+            // locality order for the next one.
+            let order = self.grid.sorted_order().to_vec();
+            self.fluid.permute(&order);
+            self.accelerations = order
+                .iter()
+                .map(|&i| self.accelerations[i as usize])
+                .collect();
+        }
+        Ok(StepInfo {
+            dt,
+            max_speed,
+            clamped,
+        })
+    }
+
+    /// Bring the fluid to rest: step with velocity damping `damping` (1/s) until the kinetic
+    /// energy per particle falls below `energy_per_particle` (J) or `max_duration` seconds
+    /// have passed. Returns the number of steps taken. The damping is switched off again
+    /// afterwards.
+    pub fn settle(
+        &mut self,
+        max_duration: Real,
+        max_dt: Real,
+        damping: Real,
+        energy_per_particle: f64,
+    ) -> Result<usize, SphError> {
+        non_negative("damping", damping)?;
+        non_negative("max_duration", max_duration)?;
+        let saved = self.params.velocity_damping;
+        self.params.velocity_damping = damping;
+        let end = self.time + max_duration as f64;
+        let mut steps = 0;
+        let result = loop {
+            if self.time >= end {
+                break Ok(steps);
+            }
+            if let Err(e) = self.step(max_dt, None) {
+                break Err(e);
+            }
+            steps += 1;
+            let n = self.fluid.len().max(1) as f64;
+            // A few steps first: a fresh lattice starts at rest before gravity acts.
+            if steps > 10 && self.kinetic_energy() / n < energy_per_particle {
+                break Ok(steps);
+            }
+        };
+        self.params.velocity_damping = saved;
+        result
+    }
+
+    /// Step until `duration` seconds have passed (the last step is shortened to land exactly),
+    /// with no external forces. Returns the info of every step.
+    pub fn advance(&mut self, duration: Real, max_dt: Real) -> Result<Vec<StepInfo>, SphError> {
+        non_negative("duration", duration)?;
+        let end = self.time + duration as f64;
+        let mut infos = Vec::new();
+        while self.time < end - 1e-9 {
+            let remaining = (end - self.time) as Real;
+            infos.push(self.step(max_dt.min(remaining), None)?);
+        }
+        Ok(infos)
+    }
+}
+
+/// Densities `ρ_i = Σ_j m W_ij + ρ₀ Σ_b V_b W_ib` (the fluid list includes `i` itself).
+#[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
+pub fn compute_densities(
+    positions: &[Vec3],
+    fluid_neighbours: &NeighbourList,
+    boundary: &BoundaryParticles,
+    boundary_neighbours: &NeighbourList,
+    kernels: &Kernels,
+    mass: Real,
+    params: &WcsphParams,
+    out: &mut [Real],
+) {
+    let w = &kernels.cubic;
+    let density = |(i, rho): (usize, &mut Real)| {
+        let xi = positions[i];
+        let mut sum = 0.0;
+        for &j in fluid_neighbours.neighbours(i) {
+            sum += w.value((xi - positions[j as usize]).norm());
+        }
+        let mut sb = 0.0;
+        for &b in boundary_neighbours.neighbours(i) {
+            sb += boundary.volumes[b as usize]
+                * w.value((xi - boundary.positions[b as usize]).norm());
+        }
+        *rho = mass * sum + params.rest_density * sb;
+    };
+    if params.parallel {
+        out.par_iter_mut().enumerate().for_each(density);
+    } else {
+        out.iter_mut().enumerate().for_each(density);
+    }
+}
+
+/// Accelerations of eq. 10 divided by the mass: pressure ([`PressureForm`]) + viscosity (eq. 9) +
+/// boundary pressure and friction + gravity + `external`.
+#[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
+pub fn compute_accelerations(
+    fluid: &FluidParticles,
+    fluid_neighbours: &NeighbourList,
+    boundary: &BoundaryParticles,
+    boundary_neighbours: &NeighbourList,
+    kernels: &Kernels,
+    mass: Real,
+    params: &WcsphParams,
+    external: Option<&[Vec3]>,
+    out: &mut [Vec3],
+) {
+    let (x, v, rho, pr) = (
+        &fluid.positions,
+        &fluid.velocities,
+        &fluid.densities,
+        &fluid.pressures,
+    );
+    let rho0 = params.rest_density;
+    let symmetric = params.pressure_form == PressureForm::Symmetric;
+    let accel = |(i, a): (usize, &mut Vec3)| {
+        let (xi, vi, pi, rhoi) = (x[i], v[i], pr[i], rho[i]);
+        let mut f_p = Vec3::zeros();
+        let mut f_v = Vec3::zeros();
+        for &j in fluid_neighbours.neighbours(i) {
+            let j = j as usize;
+            if j == i {
+                continue;
+            }
+            let xij = xi - x[j];
+            let r = xij.norm();
+            // Both forms are accumulated as force densities (multiplied by ρ_i) and divided
+            // by ρ_i below.
+            if symmetric {
+                f_p -= kernels.cubic.gradient(&xij)
+                    * (mass * rhoi * (pi / (rhoi * rhoi) + pr[j] / (rho[j] * rho[j])));
+            } else {
+                f_p -= kernels.spiky.gradient(&xij) * (mass * (pi + pr[j]) / (2.0 * rho[j]));
+            }
+            f_v += (v[j] - vi) * (mass / rho[j] * kernels.viscosity.value(r));
+        }
+        let mut f_b = Vec3::zeros();
+        let mut f_bv = Vec3::zeros();
+        for &b in boundary_neighbours.neighbours(i) {
+            let b = b as usize;
+            let xib = xi - boundary.positions[b];
+            let vb = boundary.volumes[b];
+            // Akinci 2012: the boundary mirrors the fluid particle's own pressure.
+            // Akinci et al. 2012: one term `p_i/ρ_i²`, the derivative of the fluid particle's
+            // own energy through the boundary's share of its density. Mirroring the pressure
+            // into a second equal term (as if the boundary were fluid) is not energy
+            // consistent: measured, it kept a settled tank ~10× noisier.
+            if symmetric {
+                f_b -= kernels.cubic.gradient(&xib) * (rho0 * vb * pi / rhoi);
+            } else {
+                f_b -= kernels.spiky.gradient(&xib) * (rho0 * vb * pi / rhoi);
+            }
+            f_bv -= vi * (vb * kernels.viscosity.value(xib.norm()));
+        }
+        let mut acc = (f_p + f_v * params.viscosity + f_b + f_bv * params.boundary_viscosity)
+            / rhoi
+            + params.gravity;
+        if let Some(ext) = external {
+            acc += ext[i];
+        }
+        *a = acc;
+    };
+    if params.parallel {
+        out.par_iter_mut().enumerate().for_each(accel);
+    } else {
+        out.iter_mut().enumerate().for_each(accel);
+    }
+}

@@ -1,0 +1,6 @@
+//! Cross-module scenarios for sph-core: physics tested as physics.
+//!
+//! Sizes depend on the build: small in debug (the default `cargo test`), larger in release.
+
+mod momentum;
+mod scenarios;
