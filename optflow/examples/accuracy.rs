@@ -2,7 +2,7 @@
 //! the test suite (352×288, 16 px border excluded).
 //!
 //! ```text
-//! cargo run --release -p optflow --example accuracy [alpha tolerance max_iterations warps parallel presmoothing_sigma]
+//! cargo run --release -p optflow --example accuracy [alpha tolerance max_iterations warps parallel presmoothing_sigma sor_omega]
 //! ```
 //!
 //! The optional arguments override the defaults of the multiscale solver.
@@ -50,6 +50,9 @@ fn main() -> Result<(), optflow::FlowError> {
     }
     if let Some(a) = arg(5) {
         tuned.presmoothing_sigma = a.parse().expect("presmoothing_sigma");
+    }
+    if let Some(a) = arg(6) {
+        tuned.sor_omega = a.parse().expect("sor_omega");
     }
     let configs = [
         ("pyramid", tuned),

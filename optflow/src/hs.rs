@@ -122,15 +122,20 @@ fn horn_schunck_from(
         gaussian_blur(&data, width, height, params.presmoothing_sigma, par)
     };
 
-    // Pyramids, finest first.
-    let mut pyr1 = vec![normalise(first)];
-    let mut pyr2 = vec![normalise(second)];
-    for l in 1..sizes.len() {
-        let next1 = zoom_out(&pyr1[l - 1], sizes[l - 1], sizes[l], params.zoom, par);
-        let next2 = zoom_out(&pyr2[l - 1], sizes[l - 1], sizes[l], params.zoom, par);
-        pyr1.push(next1);
-        pyr2.push(next2);
-    }
+    // Pyramids, finest first; the two frames' pyramids are independent.
+    let build = |img: &Image| -> Vec<Vec<f32>> {
+        let mut pyramid = vec![normalise(img)];
+        for l in 1..sizes.len() {
+            let next = zoom_out(&pyramid[l - 1], sizes[l - 1], sizes[l], params.zoom, par);
+            pyramid.push(next);
+        }
+        pyramid
+    };
+    let (pyr1, pyr2) = if par {
+        rayon::join(|| build(first), || build(second))
+    } else {
+        (build(first), build(second))
+    };
 
     let coarsest = sizes.len() - 1;
     let (cw, ch) = sizes[coarsest];

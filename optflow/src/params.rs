@@ -19,7 +19,7 @@ pub struct HornSchunckParams {
     /// (≈ 15 on a 0–255 scale; the IPOL reference uses 7 there).
     pub alpha: f32,
     /// Convergence tolerance in pixels: the SOR iterations of a warp stop once the root mean
-    /// square change of the flow vectors in one sweep drops below it. Default `2e-3`.
+    /// square change of the flow vectors in one sweep drops below it. Default `1e-3`.
     pub tolerance: f32,
     /// Cap on the SOR sweeps per warp (per pyramid level). Default `50`.
     pub max_iterations: usize,
@@ -35,7 +35,8 @@ pub struct HornSchunckParams {
     /// Default `2`.
     pub warps: usize,
     /// Over-relaxation factor ω of the SOR sweeps, in `(0, 2)`; `1` is Gauss–Seidel.
-    /// Default `1.9`, as in the IPOL reference.
+    /// Default `1.6`: on textured frames it reaches the accuracy of the IPOL reference's 1.9
+    /// in about half the sweeps.
     pub sor_omega: f32,
     /// Standard deviation, in pixels, of the Gaussian applied to both frames before anything
     /// else; `0` disables it. Default `1.0` (the IPOL reference uses 0.8); it damps the
@@ -51,12 +52,12 @@ impl Default for HornSchunckParams {
     fn default() -> Self {
         Self {
             alpha: 0.06,
-            tolerance: 2e-3,
+            tolerance: 1e-3,
             max_iterations: 50,
             levels: 4,
             zoom: 0.5,
             warps: 2,
-            sor_omega: 1.9,
+            sor_omega: 1.6,
             presmoothing_sigma: 1.0,
             parallel: true,
         }

@@ -20,11 +20,22 @@
 //! be updated at once, then all odd rows ("red-black" by rows). Inside a row the even columns
 //! are updated first, then the odd ones, which see their freshly updated left/right neighbours.
 //! This order does not depend on the schedule, so the serial and parallel paths give the same
-//! bits. The flow is kept in two buffers, even rows and odd rows, so the parallel passes need no
-//! `unsafe`.
+//! bits (the convergence test sums per-row partial sums in a fixed order, too).
+//!
+//! # Layout
+//! During the sweeps the flow, the per-pixel change and the data term live in two buffers,
+//! even rows and odd rows, and every row is permuted to `[even columns | odd columns]`
+//! ([`split_layout`]). A pass then mutates one buffer while reading the other, which rayon can
+//! split by rows without `unsafe`, and every neighbour a run of same-colour pixels reads is a
+//! contiguous slice, so the inner loop vectorises.
 
-use crate::filter::{PARALLEL_MIN_PIXELS, for_each_row, sample_bicubic};
+use crate::filter::{for_each_row, sample_bicubic};
 use rayon::prelude::*;
+
+/// Below this many pixels the sweeps stay serial even when asked to run in parallel: a
+/// half-sweep is then shorter than the hand-off between threads (two per sweep). Results are
+/// identical either way.
+const SOR_PARALLEL_MIN_PIXELS: usize = 1 << 16;
 
 const EDGE: f32 = 1.0 / 6.0;
 const DIAG: f32 = 1.0 / 12.0;
@@ -199,7 +210,7 @@ pub(crate) fn sor(
     parallel: bool,
 ) -> usize {
     let (w, h) = (flow.width, flow.height);
-    let parallel = parallel && w * h >= PARALLEL_MIN_PIXELS;
+    let parallel = parallel && w * h >= SOR_PARALLEL_MIN_PIXELS;
     let threshold = f64::from(tolerance) * f64::from(tolerance) * (w * h) as f64;
     let mut sums: Vec<f32> = Vec::with_capacity(h);
     for it in 1..=max_iterations {

@@ -102,3 +102,22 @@ fn interior_mean(values: &[f32], w: usize, h: usize) -> f64 {
     }
     sum / ((w - 2 * BORDER) * (h - 2 * BORDER)) as f64
 }
+
+/// The bounds hold for other textures too: finer and coarser smoothed noise, other seeds.
+#[test]
+fn other_textures_within_bounds() {
+    use crate::synthetic::Texture;
+    let params = HornSchunckParams::default();
+    for (seed, sigma) in [(21, 1.5), (22, 2.0), (23, 4.0)] {
+        let texture = Texture::smoothed_noise(seed, sigma, 300);
+        for (dx, dy, bound) in [(0.5, 0.5, 0.03), (-0.8, 0.3, 0.03), (3.0, -1.0, 0.06)] {
+            let (a, b, truth) = pair(&texture, Motion::translation(dx, dy), CIF);
+            let flow = horn_schunck(&a, &b, &params).unwrap();
+            let e = flow.average_endpoint_error(&truth, BORDER).unwrap();
+            assert!(
+                e <= bound,
+                "texture σ = {sigma} px, shift ({dx}, {dy}): EPE {e} px"
+            );
+        }
+    }
+}
