@@ -4,7 +4,7 @@
 //! - [`load_frames`] / [`FrameReader`]: luminance frames from a folder (natural file order), a
 //!   single PNG/JPEG image, or a video decoded by the system `ffmpeg`, with a
 //!   [`FrameSelection`] of range and stride.
-//! - [`preprocess`] with [`PreprocessParams`]: illumination correction (the paper's adaptive
+//! - [`preprocess()`] with [`PreprocessParams`]: illumination correction (the paper's adaptive
 //!   2D gamma, or the default local-mean division) and a Gaussian low-pass.
 //! - [`estimate_light`]: light direction and albedo from one frame's statistics, when unknown.
 //! - [`SfsSolver`]: builds and factors the sparse normal matrix once per grid and light

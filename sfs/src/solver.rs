@@ -66,7 +66,8 @@ pub struct SfsParams {
     /// intensity error integrates into, but also flattens genuine large-scale relief, so it is
     /// off by default (measured on the test scenes it cost more than it saved). Default 0.
     pub damping: f32,
-    /// Gauss–Newton steps on the full Lambertian model after the linear solve. Default 3.
+    /// Gauss–Newton steps on the full Lambertian model after the linear solve (each costs one
+    /// triangular solve with the stored factor). Default 1.
     pub refinement_iterations: usize,
 }
 
@@ -79,7 +80,7 @@ impl Default for SfsParams {
             width: 1.0,
             depth: 0.1,
             damping: 0.0,
-            refinement_iterations: 3,
+            refinement_iterations: 1,
         }
     }
 }
@@ -287,7 +288,9 @@ impl SfsSolver {
         let w = cell_weights(l);
         let mut albedo = 0.0;
         let mut residual_rms = 0.0;
-        for it in 0..=self.params.refinement_iterations {
+        // Solve 0 is the linear one; the last pass only evaluates the final residual.
+        let solves = self.params.refinement_iterations + 1;
+        for it in 0..=solves {
             // Current gradients, reflectance and linear part per cell.
             let mut rsum = 0.0;
             for r in 0..cr {
@@ -322,7 +325,7 @@ impl SfsSolver {
                 lin[k] += res[k];
             }
             residual_rms = albedo * (ss / ncell as f64).sqrt();
-            if it == self.params.refinement_iterations && it > 0 {
+            if it == solves {
                 break;
             }
             // rhs = Gᵀ (G u + r)
