@@ -2,7 +2,7 @@
 //! the test suite (352×288, 16 px border excluded).
 //!
 //! ```text
-//! cargo run --release -p optflow --example accuracy [alpha tolerance max_iterations warps parallel presmoothing_sigma sor_omega]
+//! cargo run --release -p optflow --example accuracy [alpha tolerance max_iterations warps parallel presmoothing_sigma sor_omega texture_sigma]
 //! ```
 //!
 //! The optional arguments override the defaults of the multiscale solver.
@@ -16,7 +16,13 @@ use optflow::{HornSchunckParams, horn_schunck};
 use synthetic::{CIF, Motion, default_texture, pair};
 
 fn main() -> Result<(), optflow::FlowError> {
-    let texture = default_texture();
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let texture = match args.get(7) {
+        Some(sigma) => {
+            synthetic::Texture::smoothed_noise(4, sigma.parse().expect("texture_sigma"), 300)
+        }
+        None => default_texture(),
+    };
     let cases = [
         ("translation (0.3, 0)", Motion::translation(0.3, 0.0)),
         ("translation (0.5, -0.25)", Motion::translation(0.5, -0.25)),
@@ -30,7 +36,6 @@ fn main() -> Result<(), optflow::FlowError> {
         ),
         ("expansion 1.004", Motion::expansion(1.004, CIF)),
     ];
-    let args: Vec<String> = std::env::args().skip(1).collect();
     let mut tuned = HornSchunckParams::default();
     let arg = |i: usize| args.get(i).map(String::as_str);
     if let Some(a) = arg(0) {

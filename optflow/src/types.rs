@@ -32,6 +32,20 @@ impl Image {
         })
     }
 
+    /// Wraps 8-bit grey levels (e.g. raw `gray` frames piped from `ffmpeg`), row-major, row 0
+    /// at the top.
+    ///
+    /// # Errors
+    /// [`FlowError::DataLength`] if `bytes.len() != width * height`.
+    pub fn from_gray8(width: usize, height: usize, bytes: &[u8]) -> Result<Self, FlowError> {
+        check_len(width, height, bytes.len())?;
+        Ok(Self {
+            width,
+            height,
+            data: bytes.iter().map(|&b| f32::from(b)).collect(),
+        })
+    }
+
     /// Builds an image from a function of `(column, row)`.
     pub fn from_fn(width: usize, height: usize, mut f: impl FnMut(usize, usize) -> f32) -> Self {
         let mut data = Vec::with_capacity(width * height);
