@@ -3,7 +3,7 @@
 //! # Discretisation
 //! For the pixel at column `j`, row `i` the derivatives are the averages over the cube formed
 //! by the 2×2 pixel block `{i, i+1} × {j, j+1}` of the first frame and of the warped second
-//! frame (Horn & Schunck 1981, §7): `Ex`, `Ey` average the four first differences along x or y,
+//! frame (Horn & Schunck 1981): `Ex`, `Ey` average the four first differences along x or y,
 //! `Et` the four differences between the frames. On the last row/column the block moves one
 //! pixel inwards. Because both frames enter the spatial derivatives and both columns/rows enter
 //! the temporal one, all three derivatives are estimates at the same point (no half-frame bias
@@ -46,7 +46,6 @@ pub(crate) type Coeff = [f32; 4];
 
 /// Builds the linearised data term between `i1` and the warped `i2w` (both row-major) around
 /// the current flow, in the layout of [`split_layout`].
-#[allow(clippy::too_many_arguments)] // internal helper; the arguments are one flat problem
 pub(crate) fn data_term(
     i1: &[f32],
     i2w: &[f32],
@@ -269,7 +268,7 @@ impl HalfSweep {
             let down = (r + 1 < h).then_some(r.div_ceil(2));
             let up = up.map(|i| (row_of(ou, i, w), row_of(ov, i, w)));
             let down = down.map(|i| (row_of(ou, i, w), row_of(ov, i, w)));
-            update_row(urow, vrow, drow, up, down, row_of_c(coeffs, k, w), omega);
+            update_row(urow, vrow, drow, up, down, row_of(coeffs, k, w), omega);
             sum_lanes(drow)
         };
         let (mu, mv, md) = mine;
@@ -302,13 +301,9 @@ fn rows_per_task(rows: usize) -> usize {
     rows.div_ceil(rayon::current_num_threads().max(1)).max(1)
 }
 
+/// Row `idx` of a buffer of `w`-long rows.
 #[inline]
-fn row_of(buf: &[f32], idx: usize, w: usize) -> &[f32] {
-    &buf[idx * w..(idx + 1) * w]
-}
-
-#[inline]
-fn row_of_c(buf: &[Coeff], idx: usize, w: usize) -> &[Coeff] {
+fn row_of<T>(buf: &[T], idx: usize, w: usize) -> &[T] {
     &buf[idx * w..(idx + 1) * w]
 }
 
