@@ -30,6 +30,8 @@ fn main() -> Result<(), optflow::FlowError> {
         ("translation (1, 0)", Motion::translation(1.0, 0.0)),
         ("translation (3, 0)", Motion::translation(3.0, 0.0)),
         ("translation (-2, 2.2)", Motion::translation(-2.0, 2.2)),
+        ("translation (6, -4)", Motion::translation(6.0, -4.0)),
+        ("translation (10, 0)", Motion::translation(10.0, 0.0)),
         (
             "rotation 0.25°",
             Motion::rotation(0.25f64.to_radians(), CIF),

@@ -41,12 +41,12 @@ fn three_pixel_shift_needs_the_pyramid() {
 }
 
 #[test]
-fn diagonal_large_shift_with_the_pyramid() {
-    let (e, _, _) = epe(
-        Motion::translation(-2.0, 2.2),
-        &HornSchunckParams::default(),
-    );
-    assert!(e <= 0.06, "EPE {e} px");
+fn large_shifts_with_the_default_pyramid() {
+    // The default 4 levels reach 44×36 px at the coarsest: displacements up to ~10 px.
+    for (dx, dy) in [(-2.0, 2.2), (6.0, -4.0), (10.0, 0.0)] {
+        let (e, _, _) = epe(Motion::translation(dx, dy), &HornSchunckParams::default());
+        assert!(e <= 0.06, "shift ({dx}, {dy}): EPE {e} px");
+    }
 }
 
 #[test]
