@@ -29,9 +29,10 @@ where
     }
 }
 
-/// Normalised Gaussian taps of standard deviation `sigma`, radius `ceil(3σ)`.
-fn gaussian_kernel(sigma: f32) -> Vec<f32> {
-    let radius = (3.0 * sigma).ceil().max(1.0) as usize;
+/// Normalised Gaussian taps of standard deviation `sigma`, radius `ceil(3σ)` but at most
+/// `max_radius` (taps farther out than the image is long would only re-read its border).
+fn gaussian_kernel(sigma: f32, max_radius: usize) -> Vec<f32> {
+    let radius = ((3.0 * sigma).ceil().max(1.0) as usize).min(max_radius.max(1));
     let taps: Vec<f32> = (0..=2 * radius)
         .map(|i| {
             let x = i as f32 - radius as f32;
@@ -53,7 +54,7 @@ pub(crate) fn gaussian_blur(
     if sigma <= 0.0 || src.is_empty() {
         return src.to_vec();
     }
-    let k = gaussian_kernel(sigma);
+    let k = gaussian_kernel(sigma, width.max(height));
     let r = k.len() / 2;
     let mut tmp = vec![0.0f32; src.len()];
     for_each_row(&mut tmp, width, parallel, |i, row| {
@@ -204,12 +205,21 @@ mod tests {
     #[test]
     fn gaussian_kernel_sums_to_one_and_is_symmetric() {
         for sigma in [0.3f32, 0.8, 1.04, 2.5] {
-            let k = gaussian_kernel(sigma);
+            let k = gaussian_kernel(sigma, 100);
             assert!((k.iter().sum::<f32>() - 1.0).abs() < 1e-6);
             for (a, b) in k.iter().zip(k.iter().rev()) {
                 assert!((a - b).abs() < 1e-7);
             }
         }
+    }
+
+    #[test]
+    fn huge_sigma_is_capped_by_the_image_size() {
+        let (w, h) = (12, 9);
+        let img: Vec<f32> = (0..w * h).map(|i| i as f32).collect();
+        let out = gaussian_blur(&img, w, h, 1e30, false);
+        assert_eq!(gaussian_kernel(1e30, 12).len(), 25);
+        assert!(out.iter().all(|x| x.is_finite()));
     }
 
     #[test]

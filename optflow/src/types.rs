@@ -147,7 +147,7 @@ impl Flow {
             });
         }
         let (w, h) = (self.width, self.height);
-        if 2 * border >= w || 2 * border >= h {
+        if border.checked_mul(2).is_none_or(|b| b >= w || b >= h) {
             return Err(FlowError::InvalidParameter {
                 name: "border",
                 reason: format!("a border of {border} px leaves no pixel of a {w}×{h} field"),

@@ -182,6 +182,47 @@ fn invalid_parameters_are_named() {
 }
 
 #[test]
+fn extreme_but_valid_parameters_do_not_panic() {
+    let a = frame(64, 64);
+    let b = Image::from_fn(64, 64, |x, y| ((x * 5 + y * 11) % 17) as f32);
+    for params in [
+        HornSchunckParams {
+            presmoothing_sigma: 1e30,
+            ..HornSchunckParams::default()
+        },
+        HornSchunckParams {
+            alpha: 1e30,
+            ..HornSchunckParams::default()
+        },
+        HornSchunckParams {
+            alpha: 1e-30,
+            ..HornSchunckParams::default()
+        },
+        HornSchunckParams {
+            zoom: 0.99,
+            levels: 10,
+            ..HornSchunckParams::default()
+        },
+        HornSchunckParams {
+            zoom: 0.125,
+            levels: 2,
+            ..HornSchunckParams::default()
+        },
+        HornSchunckParams {
+            tolerance: 0.0,
+            max_iterations: 3,
+            ..HornSchunckParams::default()
+        },
+    ] {
+        let flow = horn_schunck(&a, &b, &params).unwrap();
+        assert!(
+            flow.u.iter().chain(&flow.v).all(|x| x.is_finite()),
+            "{params:?}"
+        );
+    }
+}
+
+#[test]
 fn initial_flow_must_match() {
     let a = frame(64, 64);
     let params = HornSchunckParams::default();

@@ -24,6 +24,7 @@ fn endpoint_error_of_a_known_offset() {
     let b = Flow::from_fn(10, 10, |_, _| (3.0, 4.0));
     assert!((a.average_endpoint_error(&b, 2).unwrap() - 5.0).abs() < 1e-6);
     assert!(a.average_endpoint_error(&b, 5).is_err());
+    assert!(a.average_endpoint_error(&b, usize::MAX).is_err());
     assert!(a.average_endpoint_error(&Flow::zeros(9, 10), 0).is_err());
 }
 
@@ -40,6 +41,16 @@ fn png_round_trip() {
     // Centre pixel has (almost) zero flow: white.
     let centre = &rgb[(16 * 48 + 24) * 3..(16 * 48 + 24) * 3 + 3];
     assert_eq!(centre, &[255, 255, 255]);
+}
+
+#[test]
+fn empty_flow_does_not_panic() {
+    let flow = Flow::zeros(0, 0);
+    assert!(flow_to_rgb(&flow, None).unwrap().is_empty());
+    let path = std::env::temp_dir().join(format!("optflow-empty-{}.png", std::process::id()));
+    let _ = write_flow_png(&flow, &path, None);
+    std::fs::remove_file(&path).ok();
+    assert!(flow.to_domain_velocity(1.0, 1.0).is_err());
 }
 
 #[test]
