@@ -17,12 +17,35 @@
 //! `y = (rows − row − 0.5)·dx`, `z` up. `sfs` knows nothing of particles.
 //!
 //! # Which illumination correction, and why
-//! Measured on a 176×144 sum-of-waves surface lit at 45° and multiplied by a smooth ±35 %
-//! illumination ramp (see `tests/preprocessing.rs`; figures from
-//! `cargo test -p sfs --test lib -- --nocapture preprocessing`), relative height RMSE
-//! of SfS was: no correction ≈ 2.6, paper 2D gamma ≈ 2.2, local-mean division (σ = 15 px)
-//! ≈ 0.3. The 2D gamma is kept as asked by the paper but the local-mean division is the
-//! default.
+//! Relative height RMSE of SfS (176×144, light tilt 0°, albedo calibrated, no low-pass),
+//! on frames multiplied by a smooth ±35 % illumination ramp, measured with
+//! `cargo run -p sfs --release --example preprocess_eval`:
+//!
+//! | scene, slant | none | 2D gamma (paper) | local mean σ=15 | polynomial deg 2 |
+//! |---|---|---|---|---|
+//! | waves, 30° | 10.6 | 8.38 | 0.350 | 0.423 |
+//! | waves, 45° | 6.02 | 4.17 | 0.268 | 0.421 |
+//! | bumps, 30° | 17.7 | 13.9 | 0.663 | 0.388 |
+//! | bumps, 45° | 9.97 | 6.89 | 0.587 | 0.348 |
+//!
+//! On the evenly lit frames the same corrections raise the error (waves 45°: none 0.147,
+//! local mean 0.224, polynomial 0.385; bumps 45°: none 0.176, local mean 0.539, polynomial
+//! 0.294), because they also remove genuine large-scale shading. Hence the default: the paper's
+//! 2D gamma is kept (it is much too weak on its own), the degree-2 polynomial division is the
+//! default for its best worst case, and it is applied only when the fitted illumination varies
+//! by more than 10 % across the frame (evenly lit rendered frames measure 0.8–3 %, the ramp
+//! 69 %), so clean frames keep their accuracy (default pipeline: waves 45° 0.155, bumps 45°
+//! 0.177).
+//!
+//! # Accuracy and cost
+//! Relative height RMSE `rms(z − z_true) / std(z_true)` on analytic renders at 176×144
+//! (`cargo run -p sfs --release --example evaluate`; default parameters, calibrated albedo):
+//! waves at 30° slant 0.170 (tilt 0°) and 0.178 (tilt 40°), at 45° 0.147 and 0.162; Gaussian
+//! bumps at 30° 0.180, at 45° 0.176. The remaining error is mostly the part of the surface that
+//! is constant along the light's tilt direction (per-line integration constants), which a single
+//! shaded image does not observe; waves running at right angles to the light's tilt are
+//! invisible (relative RMSE up to 0.9). At 352×288 (`cargo bench -p sfs`) the one-off
+//! factorisation takes ≈ 270 ms and each frame ≈ 26 ms (13 ms for the linear solve alone).
 //!
 //! # Example
 //! ```

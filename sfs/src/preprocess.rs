@@ -1,15 +1,23 @@
 //! Video preprocessing (paper §7.1): illumination correction and a Gaussian low-pass.
 //!
-//! Two illumination corrections are offered:
+//! Three illumination corrections are offered, all judged by their effect on SfS error (a
+//! smooth intensity error integrates into a frame-scale height error, so "looks even" is not
+//! the criterion):
 //! - [`IlluminationCorrection::Gamma2d`], the paper's adaptive 2D gamma (Liu et al. 2016): the
 //!   illumination component `L` is the equally weighted mean of Gaussian blurs at 15, 80 and
 //!   250 px, and each pixel becomes `O = I^γ` with `γ = 0.5^((m − L)/m)`, `m = mean(L)`.
 //!   It brightens dark regions and darkens bright ones, but only partly flattens a smooth
 //!   illumination change, which still integrates into a large SfS height error.
-//! - [`IlluminationCorrection::LocalMean`] (the default): divide by a local mean,
-//!   `O = I · m / G_σ(I)` with `σ` = [`PreprocessParams::local_mean_sigma_px`]. It removes a
-//!   multiplicative illumination field completely at scales above `σ`, and measured far better
-//!   by its effect on SfS error (see the crate documentation for the figures).
+//! - [`IlluminationCorrection::LocalMean`]: divide by a local mean,
+//!   `O = I · m / G_σ(I)` with `σ` = [`PreprocessParams::local_mean_sigma_px`]. It removes any
+//!   illumination shape at scales above `σ`, but also the shading of broad bumps and swells.
+//! - [`IlluminationCorrection::Polynomial`] (the default): divide by `exp(P)`, `P` a degree-2
+//!   polynomial fitted to `ln I`. It models ramps and vignetting exactly and leaves everything
+//!   finer than the frame alone; it had the best worst case in our measurements (see the crate
+//!   documentation).
+//!
+//! Any correction also removes some genuine large-scale shading, so it is applied only when the
+//! frame's smooth illumination varies by more than [`PreprocessParams::illumination_threshold`].
 
 use image::{ImageBuffer, Luma};
 
@@ -24,18 +32,18 @@ pub enum IlluminationCorrection {
     /// The paper's adaptive 2D gamma on the multi-scale Gaussian illumination component.
     Gamma2d,
     /// Divide by the local mean (Gaussian of σ = `local_mean_sigma_px`), keeping the global mean.
-    #[default]
     LocalMean,
     /// Divide by `exp(P(x, y))`, `P` the least-squares polynomial of degree
     /// `polynomial_degree` fitted to `ln I`: removes smooth illumination (ramps, broad spots)
     /// without touching structure finer than the frame.
+    #[default]
     Polynomial,
 }
 
 /// Preprocessing parameters; each step can be switched off.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PreprocessParams {
-    /// Illumination correction. Default [`IlluminationCorrection::LocalMean`].
+    /// Illumination correction. Default [`IlluminationCorrection::Polynomial`].
     pub illumination: IlluminationCorrection,
     /// Gaussian scales (σ, px) of the illumination component for the 2D gamma, weighted
     /// equally. Default `[15, 80, 250]` (Liu et al. 2016).
@@ -59,7 +67,7 @@ pub struct PreprocessParams {
 impl Default for PreprocessParams {
     fn default() -> Self {
         Self {
-            illumination: IlluminationCorrection::LocalMean,
+            illumination: IlluminationCorrection::Polynomial,
             gamma_scales_px: vec![15.0, 80.0, 250.0],
             local_mean_sigma_px: 15.0,
             illumination_threshold: 0.1,

@@ -19,13 +19,23 @@ fn large_scale_variation(f: &Frame) -> f32 {
     v.sqrt() / m
 }
 
+/// A radial vignetting: bright centre, edges darker by `amount`.
+fn vignette(frame: &Frame, amount: f32) -> Frame {
+    let (w, h) = (frame.width as f32, frame.height as f32);
+    Frame::from_fn(frame.width, frame.height, |c, r| {
+        let dx = (c as f32 + 0.5) / w - 0.45;
+        let dy = (r as f32 + 0.5) / h - 0.55;
+        let f = 1.0 - amount * (dx * dx + dy * dy) / 0.5;
+        frame.get(c, r) * f
+    })
+}
+
 #[test]
 fn illumination_correction_flattens_the_ramp_and_lowers_sfs_error() {
     let scene = waves_scene();
     let light = Light::new(45.0, 0.0);
     let gt = scene.height_field(COLS, ROWS, 1.0, 0.1);
     let clean = scene.render(COLS, ROWS, 1.0, &light, 0.7);
-    let lit = illumination_ramp(&clean, 0.35);
     let solver = SfsSolver::new(
         COLS,
         ROWS,
@@ -36,36 +46,48 @@ fn illumination_correction_flattens_the_ramp_and_lowers_sfs_error() {
     )
     .unwrap();
     let rel = |f: &Frame| relative_rmse(&solver.solve(f).unwrap(), &gt);
-    let raw_var = large_scale_variation(&lit);
-    let raw_rel = rel(&lit);
-    println!("no correction: large-scale variation {raw_var:.4}, SfS relative RMSE {raw_rel:.3}");
-    let mut results = Vec::new();
-    for mode in [
-        IlluminationCorrection::Gamma2d,
-        IlluminationCorrection::LocalMean,
+    for (field, lit) in [
+        ("ramp", illumination_ramp(&clean, 0.35)),
+        ("vignette", vignette(&clean, 0.4)),
     ] {
-        let params = PreprocessParams {
-            illumination: mode,
-            ..PreprocessParams::default()
-        };
-        let out = preprocess(&lit, &params);
+        let raw_var = large_scale_variation(&lit);
+        let raw_rel = rel(&lit);
+        println!(
+            "{field}, no correction: large-scale variation {raw_var:.4}, SfS relative RMSE {raw_rel:.3}"
+        );
+        let mut results = Vec::new();
+        for mode in [
+            IlluminationCorrection::Gamma2d,
+            IlluminationCorrection::LocalMean,
+            IlluminationCorrection::Polynomial,
+        ] {
+            let params = PreprocessParams {
+                illumination: mode,
+                ..PreprocessParams::default()
+            };
+            let out = preprocess(&lit, &params);
+            let (v, r) = (large_scale_variation(&out), rel(&out));
+            println!("{field}, {mode:?}: large-scale variation {v:.4}, SfS relative RMSE {r:.3}");
+            results.push((mode, v, r));
+        }
+        // The default correction halves the variation and lowers the SfS error.
+        let out = preprocess(&lit, &PreprocessParams::default());
         let (v, r) = (large_scale_variation(&out), rel(&out));
-        println!("{mode:?}: large-scale variation {v:.4}, SfS relative RMSE {r:.3}");
-        results.push((mode, v, r));
+        assert!(v <= 0.5 * raw_var, "{field}: variation {v} vs {raw_var}");
+        assert!(r < raw_rel, "{field}: SfS error {r} vs {raw_rel}");
+        // The paper's 2D gamma reduces the variation too, but is the weakest correction.
+        let (_, vg, rg) = results[0];
+        assert!(vg < raw_var, "{field}: gamma variation {vg} vs {raw_var}");
+        assert!(
+            results[1].2 < rg && results[2].2 < rg,
+            "{field}: {results:?}"
+        );
     }
-    // The default correction (local mean) halves the variation and lowers the SfS error.
-    let (_, v, r) = results[1];
-    assert!(v <= 0.5 * raw_var, "variation {v} vs {raw_var}");
-    assert!(r < raw_rel, "SfS error {r} vs {raw_rel}");
-    // The paper's 2D gamma reduces the variation too (it is the weaker correction).
-    let (_, vg, rg) = results[0];
-    assert!(vg < raw_var, "gamma variation {vg} vs {raw_var}");
-    assert!(r < rg, "local mean {r} should beat 2D gamma {rg}");
-    // The default pipeline on a clean frame stays within the 45° floor.
+    // The default pipeline leaves an evenly lit frame (almost) alone: within the 45° floor.
     let pre_clean = preprocess(&clean, &PreprocessParams::default());
     let r_clean = rel(&pre_clean);
     println!("default preprocessing on the clean frame: SfS relative RMSE {r_clean:.3}");
-    assert!(r_clean <= 0.2, "{r_clean}");
+    assert!(r_clean <= 0.17, "{r_clean}");
 }
 
 #[test]
