@@ -1,1 +1,55 @@
-fn main() {}
+//! fluidrec's developer tasks, run as `cargo xtask <task>` (the alias in `.cargo/config.toml`
+//! builds this crate in release).
+//!
+//! - `cargo xtask bench sph [--particles N]... [--seconds S]`: our WCSPH against salva3d's
+//!   DFSPH on the same dam break ([`bench_sph`]); writes `target/bench/sph.{md,csv}`.
+
+mod bench_sph;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Debug, Parser)]
+#[command(name = "xtask", about = "fluidrec's developer tasks")]
+struct Cli {
+    #[command(subcommand)]
+    task: Task,
+}
+
+#[derive(Debug, Subcommand)]
+enum Task {
+    /// Benchmarks; results go to target/bench/.
+    Bench {
+        #[command(subcommand)]
+        which: Bench,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum Bench {
+    /// sph-core WCSPH vs salva3d 0.11 DFSPH on one dam-break block, side by side.
+    Sph(bench_sph::Args),
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.task {
+        Task::Bench { which } => match which {
+            Bench::Sph(args) => bench_sph::run(&args, &bench_dir()),
+        },
+    }
+}
+
+/// `<target dir>/bench`: `CARGO_TARGET_DIR` when set, else the workspace's `target/`.
+fn bench_dir() -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join("target"));
+    target.join("bench")
+}
+
+fn workspace_root() -> PathBuf {
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    manifest.parent().map(PathBuf::from).unwrap_or(manifest)
+}

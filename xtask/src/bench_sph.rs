@@ -1,0 +1,463 @@
+//! `cargo xtask bench sph`: sph-core's WCSPH against salva3d 0.11's DFSPH on one dam break.
+//!
+//! Both solvers run the same scene in the same process, one after the other: a block of
+//! `side × side × 2·side` particles on the simple cubic lattice of spacing 0.05 m (kernel support
+//! 0.1 m, ρ₀ = 1000 kg/m³) in the corner of a closed tank twice the block's length, as wide as the
+//! block and 1.5 × its height, gravity −z. Each run simulates `--seconds` of the collapse; the
+//! steps after `--warmup` simulated seconds are timed one by one.
+//!
+//! Each library is used as its own documentation and examples use it:
+//! - **sph-core**: [`WcsphParams::for_spacing`] for the block's depth (speed of sound from it),
+//!   `Simulation::step(max_dt, None)`, which takes one CFL-limited step; rayon on.
+//! - **salva3d**: `LiquidWorld` with its default `DFSPHSolver` (cubic spline kernels, default
+//!   tolerances), particle radius = spacing / 2 and smoothing factor 2 (so the kernel radius is
+//!   0.1), `ArtificialViscosity::new(1.0, 0.0)` as in salva's examples, the tank as one static
+//!   `Boundary` of particles (salva computes their Akinci volumes itself), its `parallel` feature
+//!   on. salva 0.11 does no time-step control of its own (`TimestepManager` returns the step it
+//!   is given; the CFL code is disabled with a FIXME), so we choose each step as that disabled
+//!   code would: `dt = min(max_dt, cfl · 2r / v_max)` with salva's CFL number 0.4.
+//!
+//! "Left the tank" counts particles beyond the centre plane of the first boundary layer (half a
+//! spacing behind the floor or a wall) or with a non-finite position at the end. sph-core's
+//! walls also clamp positions as a safety net; how often that fired is reported ("clamped",
+//! particle-steps), since a clamp keeps a particle in that would otherwise have left.
+
+use anyhow::{Context, Result, ensure};
+use salva3d::LiquidWorld;
+use salva3d::math::Vector as SalvaVec;
+use salva3d::object::interaction_groups::InteractionGroups;
+use salva3d::object::{Boundary, Fluid};
+use salva3d::solver::{ArtificialViscosity, DFSPHSolver};
+use sph_core::{Domain, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block};
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+/// Particle spacing (m).
+const SPACING: Real = 0.05;
+/// Kernel support radius (m).
+const SUPPORT: Real = 0.1;
+/// Rest density (kg/m³).
+const REST_DENSITY: Real = 1000.0;
+/// salva's CFL number (its `TimestepManager`'s `cfl_coeff`).
+const SALVA_CFL: Real = 0.4;
+
+/// Options of `cargo xtask bench sph`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Particle count of a run, rounded to a side × side × 2·side block; repeat the flag or
+    /// separate with commas for several sizes.
+    #[arg(long = "particles", value_name = "N", value_delimiter = ',',
+          default_values_t = [8_000usize, 32_000])]
+    pub particles: Vec<usize>,
+    /// Simulated time of each run (s).
+    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    pub seconds: f64,
+    /// Simulated time before the timed window starts (s).
+    #[arg(long, value_name = "S", default_value_t = 0.05)]
+    pub warmup: f64,
+    /// Largest time step either solver may take (s). sph-core's acoustic CFL limit is far below
+    /// it; salva's steps reach it while the block is still slow.
+    #[arg(long, value_name = "S", default_value_t = 0.005)]
+    pub max_dt: Real,
+    /// Layers of boundary particles behind each face of salva's tank (sph-core always uses
+    /// its own: enough layers to fill the kernel support, i.e. 3 here).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub salva_layers: usize,
+}
+
+/// The dam break of one run.
+struct Scene {
+    block: [usize; 3],
+    domain: Domain,
+}
+
+impl Scene {
+    fn new(target: usize) -> Result<Self> {
+        let side = ((target as f64 / 2.0).cbrt().round() as usize).max(2);
+        let block = [side, side, 2 * side];
+        let width = side as Real * SPACING;
+        let height = block[2] as Real * SPACING;
+        let domain = Domain::new(
+            Vec3::zeros(),
+            Vec3::new(2.0 * width, width, 1.5 * height),
+            SideWalls::CLOSED,
+        )?;
+        Ok(Self { block, domain })
+    }
+
+    fn height(&self) -> Real {
+        self.block[2] as Real * SPACING
+    }
+
+    fn fluid(&self) -> Vec<Vec3> {
+        lattice_block(self.domain.min, self.block, SPACING)
+    }
+
+    /// True if a particle has left the tank through the floor or a wall, or is not finite.
+    fn outside(&self, p: [Real; 3]) -> bool {
+        let (lo, hi, tol) = (self.domain.min, self.domain.max, 0.5 * SPACING);
+        !p.iter().all(|c| c.is_finite())
+            || p[0] < lo.x - tol
+            || p[0] > hi.x + tol
+            || p[1] < lo.y - tol
+            || p[1] > hi.y + tol
+            || p[2] < lo.z - tol
+    }
+}
+
+/// Step times over the timed window of one run.
+#[derive(Debug, Clone)]
+struct Timing {
+    /// Steps in the timed window.
+    steps: usize,
+    /// Steps in the whole run, warm-up included.
+    total_steps: usize,
+    /// Simulated time covered by the timed window (s).
+    sim_time: f64,
+    /// Wall time of the timed window (s).
+    wall: f64,
+    /// Median wall time of one step (s).
+    median: f64,
+    dt_min: f64,
+    dt_max: f64,
+    /// Largest particle speed seen after any step (m/s).
+    peak_speed: f64,
+}
+
+impl Timing {
+    fn dt_mean(&self) -> f64 {
+        self.sim_time / self.steps as f64
+    }
+    fn steps_per_sim_second(&self) -> f64 {
+        self.steps as f64 / self.sim_time
+    }
+    fn wall_per_sim_second(&self) -> f64 {
+        self.wall / self.sim_time
+    }
+}
+
+/// Step until `seconds` of simulated time have passed, timing every step that starts after
+/// `warmup`. `step` takes one step and returns its `dt` and the largest speed after it.
+fn timed_run(
+    seconds: f64,
+    warmup: f64,
+    mut step: impl FnMut() -> Result<(Real, Real)>,
+) -> Result<Timing> {
+    let (mut t, mut total_steps, mut peak) = (0.0f64, 0usize, 0.0f64);
+    let (mut walls, mut dts) = (Vec::new(), Vec::new());
+    while t < seconds {
+        let start = Instant::now();
+        let (dt, speed) = step()?;
+        let wall = start.elapsed().as_secs_f64();
+        ensure!(
+            dt.is_finite() && dt > 0.0,
+            "step {total_steps} returned dt = {dt}"
+        );
+        if t >= warmup {
+            walls.push(wall);
+            dts.push(dt as f64);
+        }
+        t += dt as f64;
+        total_steps += 1;
+        peak = peak.max(speed as f64);
+    }
+    ensure!(!walls.is_empty(), "no step after the warm-up");
+    let wall = walls.iter().sum();
+    let sim_time = dts.iter().sum();
+    walls.sort_by(f64::total_cmp);
+    let n = walls.len();
+    let median = if n % 2 == 1 {
+        walls[n / 2]
+    } else {
+        0.5 * (walls[n / 2 - 1] + walls[n / 2])
+    };
+    Ok(Timing {
+        steps: n,
+        total_steps,
+        sim_time,
+        wall,
+        median,
+        dt_min: dts.iter().copied().fold(f64::INFINITY, f64::min),
+        dt_max: dts.iter().copied().fold(0.0, f64::max),
+        peak_speed: peak,
+    })
+}
+
+/// One solver's run of one scene.
+#[derive(Debug, Clone)]
+struct Outcome {
+    solver: &'static str,
+    particles: usize,
+    boundary_particles: usize,
+    timing: Timing,
+    /// Particles outside the tank at the end.
+    left: usize,
+    /// sph-core only: particle-steps in which a wall clamp fired.
+    clamped: Option<u64>,
+}
+
+impl Outcome {
+    fn particle_steps_per_second(&self) -> f64 {
+        self.particles as f64 / self.timing.median
+    }
+}
+
+fn run_sph_core(scene: &Scene, args: &Args) -> Result<Outcome> {
+    let params = WcsphParams::for_spacing(SPACING, scene.height());
+    ensure!(
+        params.support_radius == SUPPORT && params.rest_density == REST_DENSITY,
+        "WcsphParams::for_spacing no longer gives support {SUPPORT} and ρ₀ {REST_DENSITY}"
+    );
+    let mut sim = Simulation::new(params, scene.domain, vec![])?;
+    for p in scene.fluid() {
+        sim.add_particle(p, Vec3::zeros())?;
+    }
+    let mut clamped = 0u64;
+    let timing = timed_run(args.seconds, args.warmup, || {
+        let info = sim.step(args.max_dt, None)?;
+        clamped += info.clamped as u64;
+        Ok((info.dt, info.max_speed))
+    })?;
+    let left = sim
+        .fluid
+        .positions
+        .iter()
+        .filter(|p| scene.outside([p.x, p.y, p.z]))
+        .count();
+    Ok(Outcome {
+        solver: "sph-core WCSPH",
+        particles: sim.fluid.len(),
+        boundary_particles: sim.boundary().len(),
+        timing,
+        left,
+        clamped: Some(clamped),
+    })
+}
+
+fn run_salva(scene: &Scene, args: &Args) -> Result<Outcome> {
+    let radius = 0.5 * SPACING;
+    let solver: DFSPHSolver = DFSPHSolver::new();
+    // Kernel radius = particle radius × smoothing factor × 2.
+    let mut world = LiquidWorld::new(solver, radius, SUPPORT / (2.0 * radius), 1.0);
+    ensure!(
+        (world.h() - SUPPORT).abs() < 1e-6,
+        "salva kernel radius {}",
+        world.h()
+    );
+    let to_salva = |p: &Vec3| SalvaVec::new(p.x, p.y, p.z);
+    let walls: Vec<_> = scene
+        .domain
+        .sample(SPACING, args.salva_layers)
+        .iter()
+        .map(to_salva)
+        .collect();
+    let boundary_particles = walls.len();
+    let _tank = world.add_boundary(Boundary::new(walls, InteractionGroups::default()));
+    let positions = scene.fluid().iter().map(to_salva).collect();
+    let mut fluid = Fluid::new(
+        positions,
+        radius,
+        REST_DENSITY,
+        InteractionGroups::default(),
+    );
+    fluid
+        .nonpressure_forces
+        .push(Box::new(ArtificialViscosity::new(1.0, 0.0)));
+    let handle = world.add_fluid(fluid);
+    let gravity = SalvaVec::new(0.0, 0.0, -sph_core::math::GRAVITY);
+
+    let max_speed = |world: &LiquidWorld| -> Result<Real> {
+        let fluid = world.fluids().get(handle).context("salva lost the fluid")?;
+        let v2 = fluid
+            .velocities
+            .iter()
+            .fold(0.0, |m: Real, v| m.max(v.norm_squared()));
+        Ok(v2.sqrt())
+    };
+    let mut speed = 0.0;
+    let timing = timed_run(args.seconds, args.warmup, || {
+        let mut dt = args.max_dt;
+        if speed > 0.0 {
+            dt = dt.min(SALVA_CFL * 2.0 * radius / speed);
+        }
+        world.step(dt, &gravity);
+        speed = max_speed(&world)?;
+        Ok((dt, speed))
+    })?;
+    let fluid = world.fluids().get(handle).context("salva lost the fluid")?;
+    let left = fluid
+        .positions
+        .iter()
+        .filter(|p| scene.outside([p.x, p.y, p.z]))
+        .count();
+    Ok(Outcome {
+        solver: "salva3d DFSPH",
+        particles: fluid.num_particles(),
+        boundary_particles,
+        timing,
+        left,
+        clamped: None,
+    })
+}
+
+/// Run the benchmark and write `sph.md` and `sph.csv` into `out_dir`.
+pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
+    ensure!(!args.particles.is_empty(), "no --particles given");
+    ensure!(
+        args.seconds > args.warmup && args.warmup >= 0.0,
+        "--seconds must exceed --warmup ≥ 0"
+    );
+    ensure!(args.max_dt > 0.0, "--max-dt must be positive");
+    ensure!(args.salva_layers >= 1, "--salva-layers must be at least 1");
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let load_before = load_average();
+    let mut outcomes = Vec::new();
+    for &n in &args.particles {
+        let scene = Scene::new(n)?;
+        for (name, run) in [
+            (
+                "sph-core",
+                run_sph_core as fn(&Scene, &Args) -> Result<Outcome>,
+            ),
+            ("salva3d", run_salva),
+        ] {
+            let count: usize = scene.block.iter().product();
+            eprintln!(
+                "bench sph: {name}, {count} particles, {} s simulated …",
+                args.seconds
+            );
+            let start = Instant::now();
+            let outcome = run(&scene, args).with_context(|| format!("{name} at {count}"))?;
+            eprintln!(
+                "  {:.1} s wall, {} steps, {:.2} ms/step median",
+                start.elapsed().as_secs_f64(),
+                outcome.timing.total_steps,
+                1e3 * outcome.timing.median
+            );
+            outcomes.push(outcome);
+        }
+    }
+    let load_after = load_average();
+
+    let md = markdown(args, &outcomes, threads, &load_before, &load_after);
+    print!("{md}");
+    std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let md_path = out_dir.join("sph.md");
+    std::fs::write(&md_path, &md).with_context(|| format!("writing {}", md_path.display()))?;
+    let csv_path = out_dir.join("sph.csv");
+    std::fs::write(&csv_path, csv(&outcomes))
+        .with_context(|| format!("writing {}", csv_path.display()))?;
+    eprintln!("wrote {} and {}", md_path.display(), csv_path.display());
+    Ok(())
+}
+
+/// The 1/5/15-minute load averages, where the system tells them.
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+fn markdown(
+    args: &Args,
+    outcomes: &[Outcome],
+    threads: usize,
+    load_before: &str,
+    load_after: &str,
+) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# SPH step benchmark: sph-core WCSPH vs salva3d 0.11 DFSPH\n"
+    );
+    let _ = writeln!(
+        s,
+        "Dam break: side × side × 2·side block, spacing {SPACING} m, support {SUPPORT} m, \
+         ρ₀ = {REST_DENSITY} kg/m³, closed tank 2 × the block's length. {} s simulated per run, \
+         steps after the first {} s timed; max dt {} s; salva CFL {SALVA_CFL}, {} boundary \
+         layer(s). {threads} threads; load average {load_before} before, {load_after} after.\n",
+        args.seconds, args.warmup, args.max_dt, args.salva_layers
+    );
+    let _ = writeln!(
+        s,
+        "| solver | particles | boundary particles | ms/step (median) | dt mean (ms) | \
+         dt range (ms) | steps / sim s | wall s / sim s | particle-steps/s | left tank | \
+         peak speed (m/s) | clamped |"
+    );
+    let _ = writeln!(
+        s,
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for o in outcomes {
+        let t = &o.timing;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.2} | {:.3} | {:.3}–{:.3} | {:.0} | {:.1} | {:.2e} | {} | {:.2} | {} |",
+            o.solver,
+            o.particles,
+            o.boundary_particles,
+            1e3 * t.median,
+            1e3 * t.dt_mean(),
+            1e3 * t.dt_min,
+            1e3 * t.dt_max,
+            t.steps_per_sim_second(),
+            t.wall_per_sim_second(),
+            o.particle_steps_per_second(),
+            o.left,
+            t.peak_speed,
+            o.clamped.map_or("–".to_string(), |c| c.to_string()),
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nSpeed-up of sph-core over salva3d (salva's time / ours; > 1 means sph-core is faster):\n"
+    );
+    let _ = writeln!(s, "| particles | per step | per simulated second |");
+    let _ = writeln!(s, "|---:|---:|---:|");
+    for pair in outcomes.chunks(2) {
+        if let [ours, salva] = pair {
+            let _ = writeln!(
+                s,
+                "| {} | {:.2} | {:.2} |",
+                ours.particles,
+                salva.timing.median / ours.timing.median,
+                salva.timing.wall_per_sim_second() / ours.timing.wall_per_sim_second(),
+            );
+        }
+    }
+    s
+}
+
+fn csv(outcomes: &[Outcome]) -> String {
+    let mut s = String::from(
+        "solver,particles,boundary_particles,timed_steps,total_steps,timed_sim_s,timed_wall_s,\
+         median_step_ms,dt_mean_ms,dt_min_ms,dt_max_ms,steps_per_sim_s,wall_s_per_sim_s,\
+         particle_steps_per_s,left_tank,peak_speed_m_s,clamped\n",
+    );
+    for o in outcomes {
+        let t = &o.timing;
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{},{:.4},{}",
+            o.solver,
+            o.particles,
+            o.boundary_particles,
+            t.steps,
+            t.total_steps,
+            t.sim_time,
+            t.wall,
+            1e3 * t.median,
+            1e3 * t.dt_mean(),
+            1e3 * t.dt_min,
+            1e3 * t.dt_max,
+            t.steps_per_sim_second(),
+            t.wall_per_sim_second(),
+            o.particle_steps_per_second(),
+            o.left,
+            t.peak_speed,
+            o.clamped.map_or(String::new(), |c| c.to_string()),
+        );
+    }
+    s
+}
