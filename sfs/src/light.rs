@@ -16,8 +16,10 @@
 //!   fixes `v` for each slant, and the albedo-free skewness ratio
 //!   `μ₃ / (μ₂ · mean(I)) ≈ −3v` (the darkening `1/√(1+|∇z|²)` correlates with the squared
 //!   slope) then fixes the slant. Both moments are computed exactly for the Gaussian slope
-//!   model by quadrature, image noise is estimated (Immerkær 1996) and removed from the
-//!   variance, and the albedo follows as `mean(I) / E[n·l]`.
+//!   model by quadrature. Image noise is estimated (Immerkær 1996) and removed from the
+//!   variance, and the albedo follows as `mean(I) / E[n·l]`. (Correcting the ratio for a
+//!   non-Gaussian slope kurtosis read off the image, or off a first SfS solution, was tried:
+//!   it helped bump fields and hurt wave fields, and did worse overall on the test scenes.)
 //!
 //! The estimate rests on the Gaussian-slope prior; for surfaces far from it (one single wave,
 //! say) slant and slope amplitude are genuinely not separable from shading, and a known light
@@ -86,6 +88,31 @@ fn v_for_cv(nodes: &[(f64, f64)], slant: f64, cv: f64) -> f64 {
     for _ in 0..40 {
         let mid = 0.5 * (lo + hi);
         if model_moments(nodes, slant, mid.max(1e-12)).1 < cv {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Slant (radians) whose Gaussian-model moments reproduce the coefficient of variation `cv`
+/// and the skewness ratio `c3` (bisection; `c3` rises towards 0 with the slant).
+fn slant_for(nodes: &[(f64, f64)], cv: f64, c3: f64) -> f64 {
+    let c3_at = |s: f64| {
+        let v = v_for_cv(nodes, s, cv);
+        model_moments(nodes, s, v.max(1e-12)).2
+    };
+    let (mut lo, mut hi) = (0.5f64.to_radians(), 85f64.to_radians());
+    if c3 <= c3_at(lo) {
+        return lo;
+    }
+    if c3 >= c3_at(hi) {
+        return hi;
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if c3_at(mid) < c3 {
             lo = mid;
         } else {
             hi = mid;
@@ -165,7 +192,7 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
         ));
     }
     let cv = mu2_signal.sqrt() / mean;
-    let c3 = mu3 / (mu2_signal * mean);
+    let c3_raw = mu3 / (mu2_signal * mean);
 
     // Tilt axis from the structure tensor (y up: ∂/∂y = −∂/∂row).
     let (mut jxx, mut jxy, mut jyy) = (0.0, 0.0, 0.0);
@@ -184,37 +211,10 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
     let disc = ((jxx - jyy).powi(2) + 4.0 * jxy * jxy).sqrt();
     let anisotropy = ((tr + disc) / (tr - disc).max(1e-30)) as f32;
 
-    // Slant: find σ whose v(σ) reproduces the skewness ratio.
     let nodes = normal_nodes();
-    let c3_at = |s: f64| {
-        let v = v_for_cv(&nodes, s, cv);
-        (model_moments(&nodes, s, v.max(1e-12)).2, v)
-    };
-    let (mut lo, mut hi) = (0.5f64.to_radians(), 85f64.to_radians());
-    // c3 is negative and grows towards 0 as the slant increases (v shrinks).
-    let (c3_lo, _) = c3_at(lo);
-    let (c3_hi, _) = c3_at(hi);
-    let slant = if c3 <= c3_lo {
-        lo
-    } else if c3 >= c3_hi {
-        hi
-    } else {
-        for _ in 0..40 {
-            let mid = 0.5 * (lo + hi);
-            if c3_at(mid).0 < c3 {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        0.5 * (lo + hi)
-    };
-    let v = v_for_cv(&nodes, slant, cv).max(1e-12);
-    let (m1, _, _) = model_moments(&nodes, slant, v);
-    let albedo = (mean / m1) as f32;
+    let slant = slant_for(&nodes, cv, c3_raw);
 
-    // Tilt sign from the positive-skewness prior on a small linear solve.
-    let small = downsample(frame, 96);
+    let small = downsample(frame, 128);
     let mut tilt = axis.to_degrees() as f32;
     let params = SfsParams {
         light: Light::new(slant.to_degrees() as f32, tilt),
@@ -224,6 +224,7 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
     if let Ok(solver) = SfsSolver::new(small.width, small.height, &params)
         && let Ok(z) = solver.solve(&small)
     {
+        // Tilt sign: the positive-skewness prior on the heights.
         let m = z.mean();
         let (mut s2, mut s3) = (0.0f64, 0.0f64);
         for &v in &z.data {
@@ -235,6 +236,9 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
             tilt += 180.0;
         }
     }
+    let v = v_for_cv(&nodes, slant, cv).max(1e-12);
+    let (m1, _, _) = model_moments(&nodes, slant, v);
+    let albedo = (mean / m1) as f32;
     let tilt = (tilt + 180.0).rem_euclid(360.0) - 180.0;
     Ok(LightEstimate {
         light: Light::new(slant.to_degrees() as f32, tilt),
