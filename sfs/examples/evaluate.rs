@@ -20,12 +20,27 @@ fn main() {
     let d = SfsParams::default();
     let lambdas = list(std::env::args().nth(1), d.smoothness);
     let iters = list(std::env::args().nth(2), d.refinement_iterations);
+    // Optional Gaussian image noise σ, then the default preprocessing.
+    let noise: f32 = std::env::args()
+        .nth(3)
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(0.0);
     for (name, s) in [("waves", waves_scene()), ("bumps", bumps_scene())] {
         let gt = s.height_field(cols, rows, 1.0, 0.1);
         for slant in [30.0f32, 45.0, 60.0] {
             for tilt in [0.0f32, 40.0, 120.0] {
                 let light = Light::new(slant, tilt);
-                let img = s.render(cols, rows, 1.0, &light, 0.8);
+                let mut img = s.render(cols, rows, 1.0, &light, 0.8);
+                if noise > 0.0 {
+                    use rand::{Rng, SeedableRng};
+                    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+                    for v in &mut img.data {
+                        // Sum of 12 uniforms: approximately normal.
+                        let g: f32 = (0..12).map(|_| rng.random::<f32>()).sum::<f32>() - 6.0;
+                        *v = (*v + noise * g).clamp(0.0, 1.0);
+                    }
+                    img = sfs::preprocess(&img, &sfs::PreprocessParams::default());
+                }
                 for &smoothness in &lambdas {
                     for &it in &iters {
                         let mut line = format!(

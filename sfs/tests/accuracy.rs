@@ -112,3 +112,33 @@ fn one_factorisation_serves_many_frames() {
         assert!((z.mean() - 0.3).abs() < 1e-5);
     }
 }
+
+#[test]
+fn noisy_frames_with_default_preprocessing_stay_accurate() {
+    use rand::{Rng, SeedableRng};
+    use sfs::{PreprocessParams, preprocess};
+    let scene = waves_scene();
+    let light = Light::new(45.0, 0.0);
+    let gt = scene.height_field(COLS, ROWS, 1.0, 0.1);
+    let mut img = scene.render(COLS, ROWS, 1.0, &light, 0.8);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for v in &mut img.data {
+        let g: f32 = (0..12).map(|_| rng.random::<f32>()).sum::<f32>() - 6.0;
+        *v = (*v + 0.02 * g).clamp(0.0, 1.0);
+    }
+    let params = SfsParams {
+        light,
+        ..SfsParams::default()
+    };
+    let solver = SfsSolver::new(COLS, ROWS, &params).unwrap();
+    let raw = relative_rmse(&solver.solve(&img).unwrap(), &gt);
+    let pre = relative_rmse(
+        &solver
+            .solve(&preprocess(&img, &PreprocessParams::default()))
+            .unwrap(),
+        &gt,
+    );
+    println!("noise σ = 0.02: raw {raw:.4}, preprocessed {pre:.4}");
+    assert!(pre < raw, "{pre} vs {raw}");
+    assert!(pre <= 0.2, "{pre}");
+}

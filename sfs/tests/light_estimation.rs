@@ -63,3 +63,22 @@ fn tilt_sign_follows_positive_bumps() {
     let d = (e.light.tilt_deg - 30.0).rem_euclid(360.0);
     assert!(d.min(360.0 - d) <= 30.0, "{e:?}");
 }
+
+#[test]
+fn slant_survives_an_illumination_ramp_after_preprocessing() {
+    use crate::scenes::illumination_ramp;
+    use sfs::{PreprocessParams, preprocess};
+    for (name, scene) in [("waves", waves_scene()), ("bumps", bumps_scene())] {
+        for slant in [30.0f32, 45.0] {
+            let img = scene.render(176, 144, 1.0, &Light::new(slant, 0.0), 0.8);
+            let lit = illumination_ramp(&img, 0.35);
+            let raw = estimate_light(&lit).unwrap();
+            let e = estimate_light(&preprocess(&lit, &PreprocessParams::default())).unwrap();
+            println!(
+                "{name} slant {slant} with ramp: raw estimate {:.2}, after preprocessing {:.2}",
+                raw.light.slant_deg, e.light.slant_deg
+            );
+            assert!((e.light.slant_deg - slant).abs() <= 5.0, "{name}: {e:?}");
+        }
+    }
+}
