@@ -1,1 +1,11 @@
-//! placeholder
+//! The library half of the `fluidrec` command line tool: output formats, atomic output
+//! folders and the composed pipelines. `main.rs` only parses arguments and reports errors.
+//!
+//! - [`ply`]: binary little-endian PLY particle files (ParaView, Blender, Houdini load them).
+//! - [`output`]: results are written into a temporary folder beside the target and renamed
+//!   at the end, so a failed run never leaves a half-written folder that looks complete.
+//! - [`pipeline`]: the runs the subcommands perform.
+
+pub mod output;
+pub mod pipeline;
+pub mod ply;
