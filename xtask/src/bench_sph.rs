@@ -191,10 +191,47 @@ struct Outcome {
     particles: usize,
     boundary_particles: usize,
     timing: Timing,
-    /// Particles outside the tank at the end.
-    left: usize,
+    end: EndState,
     /// sph-core only: particle-steps in which a wall clamp fired.
     clamped: Option<u64>,
+}
+
+/// Sanity figures of the fluid at the end of a run.
+#[derive(Debug, Clone, Copy)]
+struct EndState {
+    /// Particles outside the tank ([`Scene::outside`]).
+    left: usize,
+    /// 99th percentile of the particle speeds (m/s): the bulk flow, free of single splashes.
+    p99_speed: f64,
+    /// Height of the centre of mass (m), over the finite particles.
+    com_z: f64,
+}
+
+impl EndState {
+    fn new(scene: &Scene, positions: &[[Real; 3]], velocities: &[[Real; 3]]) -> Self {
+        let left = positions.iter().filter(|p| scene.outside(**p)).count();
+        let finite: Vec<f64> = positions
+            .iter()
+            .filter(|p| p.iter().all(|c| c.is_finite()))
+            .map(|p| p[2] as f64)
+            .collect();
+        let com_z = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+        let mut speeds: Vec<f64> = velocities
+            .iter()
+            .map(|v| v.iter().map(|c| (*c as f64).powi(2)).sum::<f64>().sqrt())
+            .collect();
+        speeds.sort_by(f64::total_cmp);
+        let p99_speed = speeds
+            .get((speeds.len() as f64 * 0.99) as usize)
+            .or(speeds.last())
+            .copied()
+            .unwrap_or(0.0);
+        Self {
+            left,
+            p99_speed,
+            com_z,
+        }
+    }
 }
 
 impl Outcome {
@@ -219,18 +256,18 @@ fn run_sph_core(scene: &Scene, args: &Args) -> Result<Outcome> {
         clamped += info.clamped as u64;
         Ok((info.dt, info.max_speed))
     })?;
-    let left = sim
-        .fluid
-        .positions
-        .iter()
-        .filter(|p| scene.outside([p.x, p.y, p.z]))
-        .count();
+    let arrays = |v: &[Vec3]| v.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>();
+    let end = EndState::new(
+        scene,
+        &arrays(&sim.fluid.positions),
+        &arrays(&sim.fluid.velocities),
+    );
     Ok(Outcome {
         solver: "sph-core WCSPH",
         particles: sim.fluid.len(),
         boundary_particles: sim.boundary().len(),
         timing,
-        left,
+        end,
         clamped: Some(clamped),
     })
 }
@@ -286,17 +323,14 @@ fn run_salva(scene: &Scene, args: &Args) -> Result<Outcome> {
         Ok((dt, speed))
     })?;
     let fluid = world.fluids().get(handle).context("salva lost the fluid")?;
-    let left = fluid
-        .positions
-        .iter()
-        .filter(|p| scene.outside([p.x, p.y, p.z]))
-        .count();
+    let arrays = |v: &[SalvaVec<Real>]| v.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>();
+    let end = EndState::new(scene, &arrays(&fluid.positions), &arrays(&fluid.velocities));
     Ok(Outcome {
         solver: "salva3d DFSPH",
         particles: fluid.num_particles(),
         boundary_particles,
         timing,
-        left,
+        end,
         clamped: None,
     })
 }
@@ -367,36 +401,31 @@ fn markdown(
     load_after: &str,
 ) -> String {
     let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "# SPH step benchmark: sph-core WCSPH vs salva3d 0.11 DFSPH\n"
-    );
+    let command: Vec<String> = std::env::args().skip(1).collect();
+    let _ = writeln!(s, "# SPH: sph-core WCSPH vs salva3d 0.11 DFSPH\n");
+    let _ = writeln!(s, "Command: `cargo xtask {}`\n", command.join(" "));
     let _ = writeln!(
         s,
         "Dam break: side × side × 2·side block, spacing {SPACING} m, support {SUPPORT} m, \
-         ρ₀ = {REST_DENSITY} kg/m³, closed tank 2 × the block's length. {} s simulated per run, \
-         steps after the first {} s timed; max dt {} s; salva CFL {SALVA_CFL}, {} boundary \
-         layer(s). {threads} threads; load average {load_before} before, {load_after} after.\n",
+         ρ₀ = {REST_DENSITY} kg/m³, in a closed tank twice the block's length. {} s simulated per \
+         run, steps after the first {} s timed; max dt {} s for both; salva: CFL {SALVA_CFL}, {} \
+         boundary layer(s). {threads} threads; load average {load_before} before, {load_after} \
+         after.\n",
         args.seconds, args.warmup, args.max_dt, args.salva_layers
     );
     let _ = writeln!(
         s,
-        "| solver | particles | boundary particles | ms/step (median) | dt mean (ms) | \
-         dt range (ms) | steps / sim s | wall s / sim s | particle-steps/s | left tank | \
-         peak speed (m/s) | clamped |"
+        "| solver | particles | ms/step (median) | dt mean (ms) | dt range (ms) | steps / sim s \
+         | wall s / sim s | particle-steps/s |"
     );
-    let _ = writeln!(
-        s,
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
-    );
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|");
     for o in outcomes {
         let t = &o.timing;
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.2} | {:.3} | {:.3}–{:.3} | {:.0} | {:.1} | {:.2e} | {} | {:.2} | {} |",
+            "| {} | {} | {:.2} | {:.3} | {:.3}–{:.3} | {:.0} | {:.1} | {:.2e} |",
             o.solver,
             o.particles,
-            o.boundary_particles,
             1e3 * t.median,
             1e3 * t.dt_mean(),
             1e3 * t.dt_min,
@@ -404,14 +433,17 @@ fn markdown(
             t.steps_per_sim_second(),
             t.wall_per_sim_second(),
             o.particle_steps_per_second(),
-            o.left,
-            t.peak_speed,
-            o.clamped.map_or("–".to_string(), |c| c.to_string()),
         );
     }
     let _ = writeln!(
         s,
-        "\nSpeed-up of sph-core over salva3d (salva's time / ours; > 1 means sph-core is faster):\n"
+        "\nms/step: median wall time of one step in the timed window. wall s / sim s: the \
+         window's total wall time over the simulated time it covered. particle-steps/s: \
+         particles / median step.\n"
+    );
+    let _ = writeln!(
+        s,
+        "Speed-up of sph-core over salva3d (salva's time / ours; > 1: sph-core is faster):\n"
     );
     let _ = writeln!(s, "| particles | per step | per simulated second |");
     let _ = writeln!(s, "|---:|---:|---:|");
@@ -426,6 +458,35 @@ fn markdown(
             );
         }
     }
+    let _ = writeln!(s, "\nSanity, at the end of each run:\n");
+    let _ = writeln!(
+        s,
+        "| solver | particles | boundary particles | left tank | clamped | peak speed (m/s) \
+         | p99 speed (m/s) | centre of mass z (m) |"
+    );
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|");
+    for o in outcomes {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.3} |",
+            o.solver,
+            o.particles,
+            o.boundary_particles,
+            o.end.left,
+            o.clamped.map_or("–".to_string(), |c| c.to_string()),
+            o.timing.peak_speed,
+            o.end.p99_speed,
+            o.end.com_z,
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nleft tank: particles beyond the first boundary layer (half a spacing behind the floor \
+         or a wall) or not finite. clamped: particle-steps in which sph-core's wall clamp, its \
+         safety net behind the boundary particles, fired (salva has none). peak speed: the \
+         largest particle speed after any step; p99 speed: 99th percentile of the final speeds. \
+         The block's centre of mass starts at half its height."
+    );
     s
 }
 
@@ -433,13 +494,13 @@ fn csv(outcomes: &[Outcome]) -> String {
     let mut s = String::from(
         "solver,particles,boundary_particles,timed_steps,total_steps,timed_sim_s,timed_wall_s,\
          median_step_ms,dt_mean_ms,dt_min_ms,dt_max_ms,steps_per_sim_s,wall_s_per_sim_s,\
-         particle_steps_per_s,left_tank,peak_speed_m_s,clamped\n",
+         particle_steps_per_s,left_tank,clamped,peak_speed_m_s,p99_speed_m_s,com_z_m\n",
     );
     for o in outcomes {
         let t = &o.timing;
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{},{:.4},{}",
+            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{},{},{:.4},{:.4},{:.4}",
             o.solver,
             o.particles,
             o.boundary_particles,
@@ -454,9 +515,11 @@ fn csv(outcomes: &[Outcome]) -> String {
             t.steps_per_sim_second(),
             t.wall_per_sim_second(),
             o.particle_steps_per_second(),
-            o.left,
-            t.peak_speed,
+            o.end.left,
             o.clamped.map_or(String::new(), |c| c.to_string()),
+            t.peak_speed,
+            o.end.p99_speed,
+            o.end.com_z,
         );
     }
     s
