@@ -79,4 +79,4 @@ pub use frame::{Frame, FrameError, FrameReader, FrameSelection, load_frames, loa
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
 pub use light::{LightEstimate, estimate_light};
 pub use preprocess::{IlluminationCorrection, PreprocessParams, preprocess};
-pub use solver::{SfsError, SfsParams, SfsSolution, SfsSolver};
+pub use solver::{SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace};

@@ -241,6 +241,34 @@ impl SfsSolver {
 
     /// Recover the height field of one frame, with the albedo used and the residual.
     pub fn solve_detailed(&self, frame: &Frame) -> Result<SfsSolution, SfsError> {
+        self.solve_with(frame, &mut SfsWorkspace::default())
+    }
+
+    /// Solve many frames with the one factorisation; `parallel` spreads the frames over the
+    /// rayon pool (same results as the serial path). Stops at the first failing frame.
+    pub fn solve_batch(
+        &self,
+        frames: &[Frame],
+        parallel: bool,
+    ) -> Result<Vec<SfsSolution>, SfsError> {
+        if parallel {
+            use rayon::prelude::*;
+            frames
+                .par_iter()
+                .map_init(SfsWorkspace::default, |ws, f| self.solve_with(f, ws))
+                .collect()
+        } else {
+            let mut ws = SfsWorkspace::default();
+            frames.iter().map(|f| self.solve_with(f, &mut ws)).collect()
+        }
+    }
+
+    /// [`SfsSolver::solve_detailed`] reusing the buffers of `ws` across frames.
+    pub fn solve_with(
+        &self,
+        frame: &Frame,
+        ws: &mut SfsWorkspace,
+    ) -> Result<SfsSolution, SfsError> {
         let (cols, rows) = (self.cols, self.rows);
         if frame.width != cols || frame.height != rows || !frame.is_consistent() {
             return Err(SfsError::FrameSize {
@@ -253,8 +281,16 @@ impl SfsSolver {
         let l = self.light;
         let (cc, cr) = (cols - 1, rows - 1);
         let ncell = cc * cr;
+        let n = cols * rows;
+        ws.resize(n, ncell);
+        let SfsWorkspace {
+            icell,
+            u,
+            rhs,
+            res,
+            lin,
+        } = ws;
         // Cell intensities: mean of each 2×2 block.
-        let mut icell = vec![0.0f64; ncell];
         let mut isum = 0.0;
         for r in 0..cr {
             for c in 0..cc {
@@ -279,12 +315,7 @@ impl SfsSolver {
                 "mean brightness {imean:.2e} is too dark to calibrate"
             )));
         }
-        let n = cols * rows;
-        let mut u = vec![0.0f64; n];
-        let mut rhs = vec![0.0f64; n];
-        // Per cell: residual r and the linear model G u.
-        let mut res = vec![0.0f64; ncell];
-        let mut lin = vec![0.0f64; ncell];
+        u.iter_mut().for_each(|v| *v = 0.0);
         let w = cell_weights(l);
         let mut albedo = 0.0;
         let mut residual_rms = 0.0;
@@ -296,7 +327,7 @@ impl SfsSolver {
             for r in 0..cr {
                 for c in 0..cc {
                     let k = r * cc + c;
-                    let (p, q) = cell_gradient(&u, cols, r, c);
+                    let (p, q) = cell_gradient(u, cols, r, c);
                     let refl = (l[2] - l[0] * p - l[1] * q) / (1.0 + p * p + q * q).sqrt();
                     res[k] = refl;
                     lin[k] = l[0] * p + l[1] * q;
@@ -341,8 +372,8 @@ impl SfsSolver {
                 }
             }
             self.llt
-                .solve_in_place(MatMut::from_column_major_slice_mut(&mut rhs, n, 1));
-            std::mem::swap(&mut u, &mut rhs);
+                .solve_in_place(MatMut::from_column_major_slice_mut(rhs, n, 1));
+            std::mem::swap(u, rhs);
         }
         let dx = f64::from(self.params.width) / cols as f64;
         let mean_u = u.iter().sum::<f64>() / u.len() as f64;
@@ -364,6 +395,26 @@ impl SfsSolver {
             albedo: albedo as f32,
             residual_rms: residual_rms as f32,
         })
+    }
+}
+
+/// Reusable per-frame buffers for [`SfsSolver::solve_with`] (resized on first use).
+#[derive(Debug, Clone, Default)]
+pub struct SfsWorkspace {
+    icell: Vec<f64>,
+    u: Vec<f64>,
+    rhs: Vec<f64>,
+    res: Vec<f64>,
+    lin: Vec<f64>,
+}
+
+impl SfsWorkspace {
+    fn resize(&mut self, n: usize, ncell: usize) {
+        self.icell.resize(ncell, 0.0);
+        self.res.resize(ncell, 0.0);
+        self.lin.resize(ncell, 0.0);
+        self.u.resize(n, 0.0);
+        self.rhs.resize(n, 0.0);
     }
 }
 

@@ -40,6 +40,18 @@ proptest! {
     }
 
     #[test]
+    fn batch_parallel_equals_serial_and_single_solves(frames in prop::collection::vec(prop::collection::vec(0.05f32..1.0, 8 * 6), 1..5)) {
+        let frames: Vec<Frame> = frames.into_iter().map(|data| Frame { width: 8, height: 6, data }).collect();
+        let s = SfsSolver::new(8, 6, &SfsParams::default()).unwrap();
+        let serial = s.solve_batch(&frames, false).unwrap();
+        let parallel = s.solve_batch(&frames, true).unwrap();
+        prop_assert_eq!(&serial, &parallel);
+        for (f, sol) in frames.iter().zip(&serial) {
+            prop_assert_eq!(&s.solve_detailed(f).unwrap(), sol);
+        }
+    }
+
+    #[test]
     fn render_is_bounded_and_flat_is_uniform(h in 0.0f32..1.0, slant in 0f32..80.0, albedo in 0.0f32..1.0) {
         let flat = HeightField::from_fn(6, 5, 0.1, |_, _| h);
         let f = render_lambertian(&flat, &Light::new(slant, 30.0), albedo);
