@@ -25,6 +25,7 @@ fn main() {
         .nth(3)
         .map(|s| s.parse().unwrap())
         .unwrap_or(0.0);
+    let newtons = list(std::env::args().nth(4), d.newton_iterations);
     for (name, s) in [("waves", waves_scene()), ("bumps", bumps_scene())] {
         let gt = s.height_field(cols, rows, 1.0, 0.1);
         for slant in [30.0f32, 45.0, 60.0] {
@@ -43,33 +44,36 @@ fn main() {
                 }
                 for &smoothness in &lambdas {
                     for &it in &iters {
-                        let mut line = format!(
-                            "{name} slant {slant:2} tilt {tilt:3} smoothness {smoothness} iterations {it}:"
-                        );
-                        for albedo in [Some(0.8), None] {
-                            let p = SfsParams {
-                                light,
-                                albedo,
-                                smoothness,
-                                refinement_iterations: it,
-                                ..SfsParams::default()
-                            };
-                            let sol = SfsSolver::new(cols, rows, &p)
-                                .unwrap()
-                                .solve_detailed(&img)
-                                .unwrap();
-                            let tag = if albedo.is_some() {
-                                "known"
-                            } else {
-                                "calibrated"
-                            };
-                            line += &format!(
-                                " {tag} {:.4} (albedo {:.4})",
-                                relative_rmse(&sol.height, &gt),
-                                sol.albedo
+                        for &newton in &newtons {
+                            let mut line = format!(
+                                "{name} slant {slant:2} tilt {tilt:3} smoothness {smoothness} iterations {it} newton {newton}:"
                             );
+                            for albedo in [Some(0.8), None] {
+                                let p = SfsParams {
+                                    light,
+                                    albedo,
+                                    smoothness,
+                                    refinement_iterations: it,
+                                    newton_iterations: newton,
+                                    ..SfsParams::default()
+                                };
+                                let sol = SfsSolver::new(cols, rows, &p)
+                                    .unwrap()
+                                    .solve_detailed(&img)
+                                    .unwrap();
+                                let tag = if albedo.is_some() {
+                                    "known"
+                                } else {
+                                    "calibrated"
+                                };
+                                line += &format!(
+                                    " {tag} {:.4} (albedo {:.4})",
+                                    relative_rmse(&sol.height, &gt),
+                                    sol.albedo
+                                );
+                            }
+                            println!("{line}");
                         }
-                        println!("{line}");
                     }
                 }
             }

@@ -35,8 +35,8 @@
 //! (1e-8) only makes `M` definite without touching its sparsity (a dense row would).
 
 use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::Llt;
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
 use faer::{MatMut, Side};
 
 use crate::frame::Frame;
@@ -66,6 +66,11 @@ pub struct SfsParams {
     /// intensity error integrates into, but also flattens genuine large-scale relief, so it is
     /// off by default (measured on the test scenes it cost more than it saved). Default 0.
     pub damping: f32,
+    /// Full Gauss–Newton steps after the fixed-matrix ones: the true Jacobian (which also sees
+    /// the slope across the light's tilt through the `1/√(1+p²+q²)` term) is refactored
+    /// numerically on the stored symbolic factorisation each step, so each costs about one
+    /// factorisation. Default 0.
+    pub newton_iterations: usize,
     /// Gauss–Newton steps on the full Lambertian model after the linear solve (each costs one
     /// triangular solve with the stored factor). Default 1.
     pub refinement_iterations: usize,
@@ -81,6 +86,7 @@ impl Default for SfsParams {
             depth: 0.1,
             damping: 0.0,
             refinement_iterations: 1,
+            newton_iterations: 0,
         }
     }
 }
@@ -140,6 +146,11 @@ pub struct SfsSolver {
     params: SfsParams,
     light: [f64; 3],
     llt: Llt<usize, f64>,
+    /// Sparsity pattern, triplet order and symbolic factorisation, kept for refactoring with
+    /// new values in the full Gauss–Newton steps.
+    structure: SymbolicSparseColMat<usize>,
+    argsort: Argsort<usize>,
+    symbolic: SymbolicLlt<usize>,
 }
 
 /// Per-cell stencil weights of `G = l_x ∂x + l_y ∂y` on pixels (r,c), (r,c+1), (r+1,c), (r+1,c+1).
@@ -169,51 +180,18 @@ impl SfsSolver {
         let n = cols * rows;
         let w = cell_weights(light);
         let lambda = f64::from(params.smoothness);
-        let mut trip: Vec<Triplet<usize, usize, f64>> =
-            Vec::with_capacity((cols - 1) * (rows - 1) * 10 + 2 * n * 3 + n);
-        for r in 0..rows - 1 {
-            for c in 0..cols - 1 {
-                let idx = [
-                    r * cols + c,
-                    r * cols + c + 1,
-                    (r + 1) * cols + c,
-                    (r + 1) * cols + c + 1,
-                ];
-                for i in 0..4 {
-                    for j in 0..4 {
-                        if idx[i] >= idx[j] {
-                            trip.push(Triplet::new(idx[i], idx[j], w[i] * w[j]));
-                        }
-                    }
-                }
-            }
-        }
-        let mut edge = |a: usize, b: usize| {
-            let (hi, lo) = if a > b { (a, b) } else { (b, a) };
-            trip.push(Triplet::new(lo, lo, lambda));
-            trip.push(Triplet::new(hi, hi, lambda));
-            trip.push(Triplet::new(hi, lo, -lambda));
-        };
-        for r in 0..rows {
-            for c in 0..cols {
-                let i = r * cols + c;
-                if c + 1 < cols {
-                    edge(i, i + 1);
-                }
-                if r + 1 < rows {
-                    edge(i, i + cols);
-                }
-            }
-        }
         let diag = EPSILON.max(f64::from(params.damping));
-        for i in 0..n {
-            trip.push(Triplet::new(i, i, diag));
-        }
-        let mat = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &trip)
+        let pairs = pattern(cols, rows);
+        let (structure, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
             .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
-        drop(trip);
-        let llt = mat
-            .sp_cholesky(Side::Lower)
+        drop(pairs);
+        let mut vals = Vec::new();
+        values(cols, rows, lambda, diag, |_| w, &mut vals);
+        let mat = SparseColMat::new_from_argsort(structure.clone(), &argsort, &vals)
+            .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
+        let symbolic = SymbolicLlt::try_new(mat.symbolic(), Side::Lower)
+            .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
+        let llt = Llt::try_new_with_symbolic(symbolic.clone(), mat.as_ref(), Side::Lower)
             .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
         Ok(Self {
             cols,
@@ -221,6 +199,9 @@ impl SfsSolver {
             params: params.clone(),
             light,
             llt,
+            structure,
+            argsort,
+            symbolic,
         })
     }
 
@@ -289,6 +270,7 @@ impl SfsSolver {
             rhs,
             res,
             lin,
+            extra,
         } = ws;
         // Cell intensities: mean of each 2×2 block.
         let mut isum = 0.0;
@@ -375,6 +357,11 @@ impl SfsSolver {
                 .solve_in_place(MatMut::from_column_major_slice_mut(rhs, n, 1));
             std::mem::swap(u, rhs);
         }
+        if self.params.newton_iterations > 0 {
+            let (a, r) = self.newton(u, icell, imean, extra)?;
+            albedo = a;
+            residual_rms = r;
+        }
         let dx = f64::from(self.params.width) / cols as f64;
         let mean_u = u.iter().sum::<f64>() / u.len() as f64;
         let depth = f64::from(self.params.depth);
@@ -398,6 +385,87 @@ impl SfsSolver {
     }
 }
 
+/// Lower-triangle index pairs of the normal matrix, in the order [`values`] fills them.
+fn pattern(cols: usize, rows: usize) -> Vec<Pair<usize, usize>> {
+    let n = cols * rows;
+    let mut out = Vec::with_capacity((cols - 1) * (rows - 1) * 10 + 2 * n * 3 + n);
+    for r in 0..rows - 1 {
+        for c in 0..cols - 1 {
+            let idx = cell_pixels(cols, r, c);
+            for i in 0..4 {
+                for j in 0..4 {
+                    if idx[i] >= idx[j] {
+                        out.push(Pair {
+                            row: idx[i],
+                            col: idx[j],
+                        });
+                    }
+                }
+            }
+        }
+    }
+    for_each_edge(cols, rows, |lo, hi| {
+        out.push(Pair { row: lo, col: lo });
+        out.push(Pair { row: hi, col: hi });
+        out.push(Pair { row: hi, col: lo });
+    });
+    for i in 0..n {
+        out.push(Pair { row: i, col: i });
+    }
+    out
+}
+
+/// Values of `Σ_cells w wᵀ + λ L + diag·I` in [`pattern`] order; `cell_w(k)` gives the
+/// stencil weights of cell `k = r·(cols−1) + c`.
+fn values(
+    cols: usize,
+    rows: usize,
+    lambda: f64,
+    diag: f64,
+    cell_w: impl Fn(usize) -> [f64; 4],
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    for r in 0..rows - 1 {
+        for c in 0..cols - 1 {
+            let idx = cell_pixels(cols, r, c);
+            let w = cell_w(r * (cols - 1) + c);
+            for i in 0..4 {
+                for j in 0..4 {
+                    if idx[i] >= idx[j] {
+                        out.push(w[i] * w[j]);
+                    }
+                }
+            }
+        }
+    }
+    for_each_edge(cols, rows, |_, _| {
+        out.extend_from_slice(&[lambda, lambda, -lambda]);
+    });
+    out.extend(std::iter::repeat_n(diag, cols * rows));
+}
+
+/// Pixels (r,c), (r,c+1), (r+1,c), (r+1,c+1) of the cell with top-left pixel (r, c).
+fn cell_pixels(cols: usize, r: usize, c: usize) -> [usize; 4] {
+    let a = r * cols + c;
+    [a, a + 1, a + cols, a + cols + 1]
+}
+
+/// Every horizontal and vertical neighbour pair `(lower index, higher index)`.
+fn for_each_edge(cols: usize, rows: usize, mut f: impl FnMut(usize, usize)) {
+    for r in 0..rows {
+        for c in 0..cols {
+            let i = r * cols + c;
+            if c + 1 < cols {
+                f(i, i + 1);
+            }
+            if r + 1 < rows {
+                f(i, i + cols);
+            }
+        }
+    }
+}
+
 /// Reusable per-frame buffers for [`SfsSolver::solve_with`] (resized on first use).
 #[derive(Debug, Clone, Default)]
 pub struct SfsWorkspace {
@@ -406,6 +474,18 @@ pub struct SfsWorkspace {
     rhs: Vec<f64>,
     res: Vec<f64>,
     lin: Vec<f64>,
+    extra: NewtonBuffers,
+}
+
+/// Buffers of the full Gauss–Newton steps.
+#[derive(Debug, Clone, Default)]
+struct NewtonBuffers {
+    res: Vec<f64>,
+    rp: Vec<f64>,
+    rq: Vec<f64>,
+    grad: Vec<f64>,
+    trial: Vec<f64>,
+    vals: Vec<f64>,
 }
 
 impl SfsWorkspace {
@@ -415,6 +495,158 @@ impl SfsWorkspace {
         self.lin.resize(ncell, 0.0);
         self.u.resize(n, 0.0);
         self.rhs.resize(n, 0.0);
+    }
+}
+
+impl SfsSolver {
+    /// Albedo (given or calibrated) and data residuals `R(∇u) − I/ρ` with the derivatives
+    /// `∂R/∂p`, `∂R/∂q` per cell; returns `(albedo, Σ r²)`.
+    fn cell_terms(
+        &self,
+        u: &[f64],
+        icell: &[f64],
+        imean: f64,
+        res: &mut [f64],
+        rp: &mut [f64],
+        rq: &mut [f64],
+    ) -> Result<(f64, f64), SfsError> {
+        let (cols, rows) = (self.cols, self.rows);
+        let cc = cols - 1;
+        let l = self.light;
+        let mut rsum = 0.0;
+        for r in 0..rows - 1 {
+            for c in 0..cc {
+                let k = r * cc + c;
+                let (p, q) = cell_gradient(u, cols, r, c);
+                let inv_n = 1.0 / (1.0 + p * p + q * q).sqrt();
+                let refl = (l[2] - l[0] * p - l[1] * q) * inv_n;
+                res[k] = refl;
+                rp[k] = (-l[0] - refl * inv_n * p) * inv_n;
+                rq[k] = (-l[1] - refl * inv_n * q) * inv_n;
+                rsum += refl;
+            }
+        }
+        let ncell = res.len() as f64;
+        let albedo = match self.params.albedo {
+            Some(a) => f64::from(a),
+            None => {
+                let rmean = rsum / ncell;
+                if rmean <= 1e-9 {
+                    return Err(SfsError::BadFrame(
+                        "surface turned away from the light; albedo cannot be calibrated"
+                            .to_string(),
+                    ));
+                }
+                imean / rmean
+            }
+        };
+        let inv = 1.0 / albedo;
+        let mut ss = 0.0;
+        for (rv, iv) in res.iter_mut().zip(icell) {
+            *rv -= iv * inv;
+            ss += *rv * *rv;
+        }
+        Ok((albedo, ss))
+    }
+
+    /// `λ Σ_edges (u_i − u_j)² + d Σ u²`.
+    fn prior_energy(&self, u: &[f64]) -> f64 {
+        let lambda = f64::from(self.params.smoothness);
+        let diag = EPSILON.max(f64::from(self.params.damping));
+        let mut e = diag * u.iter().map(|v| v * v).sum::<f64>();
+        for_each_edge(self.cols, self.rows, |a, b| {
+            e += lambda * (u[a] - u[b]).powi(2);
+        });
+        e
+    }
+
+    /// Full Gauss–Newton steps (true Jacobian, numeric refactorisation on the stored symbolic
+    /// factorisation, step halving when the objective does not drop). Returns the final
+    /// `(albedo, residual RMS)`.
+    fn newton(
+        &self,
+        u: &mut [f64],
+        icell: &[f64],
+        imean: f64,
+        b: &mut NewtonBuffers,
+    ) -> Result<(f64, f64), SfsError> {
+        let (cols, rows) = (self.cols, self.rows);
+        let n = cols * rows;
+        let ncell = icell.len();
+        let cc = cols - 1;
+        let lambda = f64::from(self.params.smoothness);
+        let diag = EPSILON.max(f64::from(self.params.damping));
+        b.res.resize(ncell, 0.0);
+        b.rp.resize(ncell, 0.0);
+        b.rq.resize(ncell, 0.0);
+        b.grad.resize(n, 0.0);
+        b.trial.resize(n, 0.0);
+        let (mut albedo, mut ss) =
+            self.cell_terms(u, icell, imean, &mut b.res, &mut b.rp, &mut b.rq)?;
+        let mut energy = ss + self.prior_energy(u);
+        for _ in 0..self.params.newton_iterations {
+            // grad = Jᵀ r + λ L u + d u
+            for (g, &v) in b.grad.iter_mut().zip(u.iter()) {
+                *g = diag * v;
+            }
+            for r in 0..rows - 1 {
+                for c in 0..cc {
+                    let k = r * cc + c;
+                    let w = dir_weights(b.rp[k], b.rq[k]);
+                    let idx = cell_pixels(cols, r, c);
+                    for i in 0..4 {
+                        b.grad[idx[i]] += w[i] * b.res[k];
+                    }
+                }
+            }
+            for_each_edge(cols, rows, |a, bb| {
+                let d = lambda * (u[a] - u[bb]);
+                b.grad[a] += d;
+                b.grad[bb] -= d;
+            });
+            let (rp, rq) = (&b.rp, &b.rq);
+            values(
+                cols,
+                rows,
+                lambda,
+                diag,
+                |k| dir_weights(rp[k], rq[k]),
+                &mut b.vals,
+            );
+            let mat =
+                SparseColMat::new_from_argsort(self.structure.clone(), &self.argsort, &b.vals)
+                    .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
+            let llt = Llt::try_new_with_symbolic(self.symbolic.clone(), mat.as_ref(), Side::Lower)
+                .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
+            // Step δ = −H⁻¹ grad, stored in grad.
+            b.grad.iter_mut().for_each(|g| *g = -*g);
+            llt.solve_in_place(MatMut::from_column_major_slice_mut(&mut b.grad, n, 1));
+            let mut t = 1.0;
+            let mut accepted = false;
+            for _ in 0..4 {
+                for ((tv, &uv), &d) in b.trial.iter_mut().zip(u.iter()).zip(&b.grad) {
+                    *tv = uv + t * d;
+                }
+                let (a2, ss2) =
+                    self.cell_terms(&b.trial, icell, imean, &mut b.res, &mut b.rp, &mut b.rq)?;
+                let e2 = ss2 + self.prior_energy(&b.trial);
+                if e2 < energy {
+                    u.copy_from_slice(&b.trial);
+                    (albedo, ss, energy) = (a2, ss2, e2);
+                    accepted = true;
+                    break;
+                }
+                t *= 0.5;
+            }
+            if !accepted {
+                // Restore the terms of the current iterate and stop.
+                let (a2, ss2) =
+                    self.cell_terms(u, icell, imean, &mut b.res, &mut b.rp, &mut b.rq)?;
+                (albedo, ss) = (a2, ss2);
+                break;
+            }
+        }
+        Ok((albedo, albedo * (ss / ncell as f64).sqrt()))
     }
 }
 

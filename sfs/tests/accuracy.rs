@@ -142,3 +142,31 @@ fn noisy_frames_with_default_preprocessing_stay_accurate() {
     assert!(pre < raw, "{pre} vs {raw}");
     assert!(pre <= 0.2, "{pre}");
 }
+
+#[test]
+fn full_gauss_newton_steps_improve_a_wave_field() {
+    // The true Jacobian sees the slope across the tilt (second order); on the wave field it
+    // lowers the error (on bump fields it does not, which is why it is off by default).
+    let scene = waves_scene();
+    let light = Light::new(45.0, 40.0);
+    let gt = scene.height_field(COLS, ROWS, 1.0, 0.1);
+    let img = scene.render(COLS, ROWS, 1.0, &light, 0.8);
+    let rel = |newton_iterations: usize| {
+        let params = SfsParams {
+            light,
+            newton_iterations,
+            ..SfsParams::default()
+        };
+        let z = SfsSolver::new(COLS, ROWS, &params)
+            .unwrap()
+            .solve(&img)
+            .unwrap();
+        assert!((z.mean() - 0.1).abs() < 1e-5);
+        relative_rmse(&z, &gt)
+    };
+    let (plain, newton) = (rel(0), rel(2));
+    println!(
+        "waves 45° tilt 40°: fixed-matrix {plain:.4}, with 2 full Gauss–Newton steps {newton:.4}"
+    );
+    assert!(newton < plain, "{newton} vs {plain}");
+}
