@@ -257,6 +257,32 @@ fn is_video(path: &Path) -> bool {
     extension_of(path).is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.as_str()))
 }
 
+/// Write a frame as an 8-bit grayscale PNG (values clamped to `[0, 1]`), e.g. to store a
+/// rendered synthetic sequence that [`load_frames`] reads back.
+pub fn save_png(frame: &Frame, path: &Path) -> Result<(), FrameError> {
+    let bad = |reason: String| FrameError::Unreadable {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if !frame.is_consistent() || frame.width == 0 || frame.height == 0 {
+        return Err(bad(format!(
+            "frame data holds {} values for {}×{} pixels",
+            frame.data.len(),
+            frame.width,
+            frame.height
+        )));
+    }
+    let bytes: Vec<u8> = frame
+        .data
+        .iter()
+        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
+    let img = image::GrayImage::from_raw(frame.width as u32, frame.height as u32, bytes)
+        .ok_or_else(|| bad("frame too large for an image".to_string()))?;
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| bad(e.to_string()))
+}
+
 /// Decode one PNG/JPEG file to a luminance frame (Rec. 709 weights, as `image` computes them).
 pub fn load_image(path: &Path) -> Result<Frame, FrameError> {
     if !path.exists() {

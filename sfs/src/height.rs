@@ -100,6 +100,25 @@ impl HeightField {
         self.data[row * self.cols + col]
     }
 
+    /// Root-mean-square difference to another height field of the same grid (the paper's
+    /// depth error `e = √(Σ (z_gt − z)² / n)`, §7.2); `None` when the grids differ.
+    pub fn rmse(&self, other: &HeightField) -> Option<f32> {
+        if self.cols != other.cols || self.rows != other.rows || self.data.len() != other.data.len()
+        {
+            return None;
+        }
+        if self.data.is_empty() {
+            return Some(0.0);
+        }
+        let ss: f64 = self
+            .data
+            .iter()
+            .zip(&other.data)
+            .map(|(&a, &b)| (f64::from(a) - f64::from(b)).powi(2))
+            .sum();
+        Some((ss / self.data.len() as f64).sqrt() as f32)
+    }
+
     /// Surface gradient `(∂z/∂x, ∂z/∂y)` at every pixel by central differences (one-sided at the
     /// border), with y up (so `∂z/∂y` is taken towards row − 1).
     pub fn gradients(&self) -> Vec<[f32; 2]> {
@@ -188,6 +207,16 @@ mod tests {
         }
         // Row 0 is the top: it has the largest y.
         assert!(h.get(0, 0) < h.get(0, 4));
+    }
+
+    #[test]
+    fn rmse_of_a_shift_is_the_shift() {
+        let a = HeightField::from_fn(4, 3, 0.1, |x, y| x + y);
+        let mut b = a.clone();
+        b.data.iter_mut().for_each(|v| *v += 0.25);
+        assert!((a.rmse(&b).unwrap() - 0.25).abs() < 1e-6);
+        let c = HeightField::from_fn(3, 3, 0.1, |_, _| 0.0);
+        assert!(a.rmse(&c).is_none());
     }
 
     #[test]

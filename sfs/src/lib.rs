@@ -75,7 +75,9 @@ pub mod light;
 pub mod preprocess;
 pub mod solver;
 
-pub use frame::{Frame, FrameError, FrameReader, FrameSelection, load_frames, load_image};
+pub use frame::{
+    Frame, FrameError, FrameReader, FrameSelection, load_frames, load_image, save_png,
+};
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
 pub use light::{LightEstimate, estimate_light};
 pub use preprocess::{IlluminationCorrection, PreprocessParams, preprocess};

@@ -19,7 +19,16 @@
 //! After the linear solve, `refinement_iterations` Gauss–Newton steps on the full Lambertian
 //! model are taken with the flat-surface Jacobian `−G` (a quasi-Newton step that reuses the
 //! *numeric* factorisation, not just the symbolic one): `u ← M⁻¹ Gᵀ(G u + R(∇u) − I/ρ)`. This
-//! removes the `1/√(1+p²+q²)` darkening bias of the linear model.
+//! removes the `1/√(1+p²+q²)` darkening bias of the linear model; with a known albedo the
+//! linear solve alone tilts the test wave field to a relative error of 0.54, one step brings it
+//! to 0.14. Each step costs one triangular solve.
+//!
+//! Optionally, `newton_iterations` full Gauss–Newton steps follow, with the true Jacobian
+//! (which also sees the slope across the light's tilt through the normalisation): the matrix
+//! values are rebuilt and refactored numerically on the stored symbolic factorisation, with
+//! step halving. Measured at 176×144 they lower the error of the wave field (45°, tilt 40°:
+//! 0.162 → 0.151) but raise that of the bump field (45°: 0.176 → 0.213), and each costs about a
+//! factorisation, so they are off by default.
 //!
 //! # Albedo calibration
 //! Water has no mean slope, but albedo and mean tilt are not separable from shading alone: a

@@ -198,3 +198,22 @@ fn broken_video_names_the_file() {
     assert!(matches!(e, FrameError::Video { .. }), "{e}");
     assert!(e.to_string().contains("broken.mp4"), "{e}");
 }
+
+#[test]
+fn saved_frames_read_back_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    for i in 0..12 {
+        let f = sfs::Frame::from_fn(10, 7, |c, r| ((c + r + i) % 5) as f32 / 4.0);
+        sfs::save_png(&f, &dir.path().join(format!("render_{i}.png"))).unwrap();
+    }
+    let frames = load_frames(dir.path(), &FrameSelection::default()).unwrap();
+    assert_eq!(frames.len(), 12);
+    for (i, f) in frames.iter().enumerate() {
+        let expected = sfs::Frame::from_fn(10, 7, |c, r| ((c + r + i) % 5) as f32 / 4.0);
+        assert_eq!((f.width, f.height), (10, 7));
+        // 8-bit quantisation: within half a grey level.
+        for (a, b) in f.data.iter().zip(&expected.data) {
+            assert!((a - b).abs() <= 0.5 / 255.0 + 1e-6, "frame {i}: {a} vs {b}");
+        }
+    }
+}
