@@ -1,1 +1,91 @@
-//! placeholder
+//! `guiding`: target particles and the adaptive multilayer external-force guiding model
+//! (paper §4, §5.2), with the single-layer model of Nie et al. 2019 as a baseline.
+//!
+//! It sits on `sph-core` (the WCSPH solver) and `emitters` (generation and extinction) and
+//! takes its inputs as plain grids ([`Grid2`]): it knows nothing of images or the CLI.
+//!
+//! - [`vertical_velocity`], [`amend_velocities`]: the 3D surface velocity (SfS + optical
+//!   flow hybrid) and the still-region amendment of eq. 11.
+//! - [`surface_targets`], [`multilayer`]: target particles with stable ids (eqs. 3–5).
+//! - [`guiding_accelerations`]: `F_X` and `F_V` of eqs. 6–7 as external accelerations; the
+//!   force convention (what `w_a = 0.018/h` and `w_V = 0.005/h` mean) is in [`forces`].
+//! - [`GuidedRun`] / [`guide`]: settle, then guide frame by frame; [`fluid_surface_map`]: the
+//!   fluid's surface height on the input pixel grid.
+//!
+//! # Example
+//! ```
+//! use guiding::{Grid2, GuidedRun, RunParams, Scene, SurfaceFrame};
+//!
+//! let scene = Scene { width: 0.2, height: 0.12, depth: 0.06 };
+//! let mut params = RunParams::for_scene(&scene, 0.02);
+//! params.settle_max_time = 0.2;
+//! params.settle_min_time = 0.1;
+//! params.iterations_per_frame = 2;
+//! let mut run = GuidedRun::new(scene, params)?;
+//! let settled = run.settle()?;
+//! assert!(settled.delta_h > 0.0);
+//! let (cols, rows, dx) = (20, 12, 0.01);
+//! let flat = Grid2::constant(cols, rows, dx, scene.depth);
+//! let zero = Grid2::constant(cols, rows, dx, 0.0);
+//! let frame = SurfaceFrame { height: flat, u: zero.clone(), v: zero.clone(), w: zero };
+//! let targets = run.targets(&frame)?;
+//! let report = run.advance_frame(&targets)?;
+//! assert!(report.steps >= 2);
+//! # Ok::<(), guiding::GuidingError>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod forces;
+mod grid;
+mod run;
+mod surface;
+mod targets;
+
+pub use forces::{
+    FxLayers, GuidingModel, GuidingParams, GuidingWorkspace, coverage_factors,
+    guiding_accelerations,
+};
+pub use grid::Grid2;
+pub use run::{FrameReport, GuidedRun, RunParams, Scene, SettleReport, SurfaceFrame, guide};
+pub use surface::fluid_surface_map;
+pub use targets::{
+    TargetParticles, amend_velocities, multilayer, surface_targets, target_sites, vertical_velocity,
+};
+
+use sph_core::SphError;
+
+/// Errors of the guiding model.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum GuidingError {
+    /// A parameter is out of range.
+    #[error("invalid guiding parameter `{name}`: {reason}")]
+    InvalidParameter {
+        /// Field name.
+        name: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// Grids of the wrong size or an empty grid.
+    #[error("invalid grid: {0}")]
+    InvalidGrid(String),
+    /// A grid value is NaN or infinite.
+    #[error("{what} is not finite at pixel ({col}, {row})")]
+    NonFinite {
+        /// Which grid.
+        what: &'static str,
+        /// Column.
+        col: usize,
+        /// Row.
+        row: usize,
+    },
+    /// Targets or guidance were asked for before the fluid was settled (ΔH is unknown).
+    #[error("the fluid has not been settled yet (ΔH of eq. 3 is unknown)")]
+    NotSettled,
+    /// The SPH layer refused something.
+    #[error(transparent)]
+    Sph(#[from] SphError),
+    /// The emitter layer refused something.
+    #[error(transparent)]
+    Emitters(#[from] emitters::EmitterError),
+}

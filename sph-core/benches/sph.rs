@@ -5,7 +5,9 @@
 //! particles are no longer on a lattice.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use sph_core::{Domain, NeighbourGrid, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block};
+use sph_core::{
+    Domain, NeighbourGrid, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
+};
 use std::hint::black_box;
 
 /// A dam-break block of about `n` particles: square footprint, twice as tall as wide.
@@ -16,7 +18,12 @@ pub fn dam_break(n: usize) -> Simulation {
     let height = block[2] as Real * spacing;
     let params = WcsphParams::for_spacing(spacing, height);
     let len = 2.0 * side as Real * spacing;
-    let domain = Domain::new(Vec3::zeros(), Vec3::new(len, side as Real * spacing, 1.5 * height), SideWalls::CLOSED).unwrap();
+    let domain = Domain::new(
+        Vec3::zeros(),
+        Vec3::new(len, side as Real * spacing, 1.5 * height),
+        SideWalls::CLOSED,
+    )
+    .unwrap();
     let mut sim = Simulation::new(params, domain, vec![]).unwrap();
     for p in lattice_block(Vec3::zeros(), block, spacing) {
         sim.add_particle(p, Vec3::zeros()).unwrap();

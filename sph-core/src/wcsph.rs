@@ -160,6 +160,10 @@ pub struct StepInfo {
     /// Boundary particles should keep this at zero; a non-zero count means the boundary
     /// pressure was not enough.
     pub clamped: usize,
+    /// The particle arrays were reordered by grid cell at the end of this step: new slot `k`
+    /// holds the particle that was at [`Simulation::last_reorder`]`()[k]`. Callers that keep
+    /// per-particle arrays (external accelerations) permute them the same way.
+    pub reordered: bool,
 }
 
 /// A WCSPH simulation: fluid particles, static boundaries, and the step's work buffers.
@@ -221,6 +225,18 @@ impl Simulation {
     /// The parameters.
     pub fn params(&self) -> &WcsphParams {
         &self.params
+    }
+
+    /// Change the velocity damping rate (1/s) between steps (0 for physics).
+    pub fn set_velocity_damping(&mut self, damping: Real) -> Result<(), SphError> {
+        non_negative("velocity_damping", damping)?;
+        self.params.velocity_damping = damping;
+        Ok(())
+    }
+
+    /// The permutation of the last reordering (see [`StepInfo::reordered`]).
+    pub fn last_reorder(&self) -> &[u32] {
+        self.grid.sorted_order()
     }
 
     /// The kernels (support radius = `params().support_radius`).
@@ -422,7 +438,9 @@ impl Simulation {
 
         self.steps += 1;
         self.time += dt as f64;
-        if p.reorder_interval > 0 && self.steps.is_multiple_of(p.reorder_interval as u64) {
+        let reordered =
+            p.reorder_interval > 0 && self.steps.is_multiple_of(p.reorder_interval as u64);
+        if reordered {
             // The grid was built from the positions at the start of the step: still a good
             // locality order for the next one.
             let order = self.grid.sorted_order().to_vec();
@@ -436,6 +454,7 @@ impl Simulation {
             dt,
             max_speed,
             clamped,
+            reordered,
         })
     }
 

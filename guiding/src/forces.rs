@@ -1,0 +1,333 @@
+//! The guiding forces of eqs. 6–7, handed to the WCSPH step as external accelerations.
+//!
+//! # Force convention
+//! The paper gives `F_X(i) = w_a Σ_g α_g (X_g − X_i)/|X_g − X_i| W(X_gi, h)` and
+//! `F_V(i) = w_V Σ_g (V_g − V_i) W(X_gi, h)` with `w_a = 0.018/h`, `w_V = 0.005/h` for every
+//! video, but not the units. fluidrec makes the weights dimensionless so that the paper's
+//! numbers keep their meaning at any resolution:
+//!
+//! - `W` is the normalised cubic spline of support `h` (the density kernel) multiplied by the
+//!   particle volume `d³` (`d` = particle spacing = h/2): `Ŵ = d³ W` is the *coverage* a target
+//!   lends a point, about 1 summed over a full lattice.
+//! - The results are accelerations (m/s²), independent of the particle mass:
+//!   `a_X(i) = (w_a h) · (h / Δt_ref²) · Σ_g α_g · unit(X_g − X_i) · Ŵ_gi` and
+//!   `a_V(i) = (w_V h) / Δt_ref · Σ_g (V_g − V_i) · Ŵ_gi`,
+//!   with `Δt_ref` = 0.002 s, the paper's guiding time step. So `w_a h = 0.018` means "pull by
+//!   1.8 % of a smoothing radius per reference step² per unit coverage" and `w_V h = 0.005`
+//!   "relax 0.5 % of the velocity difference per reference step per unit coverage", for any
+//!   `h` and any video.
+//! - `α_g = 1 − min(1, Σ_i (m_i/ρ_i) W(X_gi, h))` with the same (unscaled) `W`: the fraction
+//!   of target `g`'s support not yet filled with fluid.
+
+use crate::{GuidingError, TargetParticles};
+use rayon::prelude::*;
+use sph_core::{CubicSpline, FluidParticles, NeighbourGrid, Real, Vec3, WcsphParams};
+
+/// Which guiding model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum GuidingModel {
+    /// The paper's adaptive multilayer model (surface layer at `ΔH` from eq. 3, copies every
+    /// `h` down to the floor, full 3D velocity guidance), in the open box with generation and
+    /// extinction.
+    Multilayer,
+    /// The earlier method (Nie et al. 2019): one target layer at `delta_h` (m) relative to
+    /// the settled fluid's surface, vertical velocity guidance only, a fixed particle count in
+    /// a closed box.
+    Nie2019 {
+        /// Height of the target layer relative to the settled surface (m); the paper's
+        /// Fig. 10 compares 0 and −0.015.
+        delta_h: Real,
+    },
+}
+
+/// Which target layers the position force `F_X` sums over. The paper writes eq. 6 over the
+/// surface layer `𝒢` and eq. 7 over all layers `𝒢̂`; both readings are available.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum FxLayers {
+    /// Eq. 6 as printed: the surface layer only.
+    Surface,
+    /// All layers, like eq. 7.
+    All,
+}
+
+/// Parameters of the guiding forces. `Default` is the paper's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuidingParams {
+    /// The model. Default [`GuidingModel::Multilayer`].
+    pub model: GuidingModel,
+    /// `w_a · h` (dimensionless, see the module docs). Default 0.018.
+    pub position_weight: Real,
+    /// `w_V · h` (dimensionless). Default 0.005.
+    pub velocity_weight: Real,
+    /// Layers of `F_X`. Default [`FxLayers::Surface`] (eq. 6 as printed).
+    pub fx_layers: FxLayers,
+    /// `Δt_ref` of the force convention (s). Default 0.002.
+    pub reference_step: Real,
+    /// Speed below which the flow counts as still and is amended by eq. 11, in domain units
+    /// per second. Default 0.005.
+    pub amend_threshold: Real,
+}
+
+impl Default for GuidingParams {
+    fn default() -> Self {
+        Self {
+            model: GuidingModel::Multilayer,
+            position_weight: 0.018,
+            velocity_weight: 0.005,
+            fx_layers: FxLayers::Surface,
+            reference_step: 0.002,
+            amend_threshold: 0.005,
+        }
+    }
+}
+
+impl GuidingParams {
+    /// The single-layer baseline with the same weights.
+    pub fn nie2019(delta_h: Real) -> Self {
+        Self {
+            model: GuidingModel::Nie2019 { delta_h },
+            ..Self::default()
+        }
+    }
+
+    /// Check every field.
+    pub fn validate(&self) -> Result<(), GuidingError> {
+        let bad = |name, reason: &str| {
+            Err(GuidingError::InvalidParameter {
+                name,
+                reason: reason.into(),
+            })
+        };
+        if !(self.position_weight.is_finite() && self.position_weight >= 0.0) {
+            return bad("position_weight", "must be finite and >= 0");
+        }
+        if !(self.velocity_weight.is_finite() && self.velocity_weight >= 0.0) {
+            return bad("velocity_weight", "must be finite and >= 0");
+        }
+        if !(self.reference_step.is_finite() && self.reference_step > 0.0) {
+            return bad("reference_step", "must be > 0");
+        }
+        if !(self.amend_threshold.is_finite() && self.amend_threshold >= 0.0) {
+            return bad("amend_threshold", "must be finite and >= 0");
+        }
+        if let GuidingModel::Nie2019 { delta_h } = self.model
+            && !delta_h.is_finite()
+        {
+            return bad("delta_h", "must be finite");
+        }
+        Ok(())
+    }
+}
+
+/// The coverage factor `α_g = 1 − min(1, Σ_i (m/ρ_i) W(X_gi))` of every target.
+pub fn coverage_factors(
+    targets: &[Vec3],
+    fluid_grid: &NeighbourGrid,
+    fluid: &FluidParticles,
+    mass: Real,
+    kernel: &CubicSpline,
+    parallel: bool,
+) -> Vec<Real> {
+    let h = kernel.support_radius();
+    let alpha = |x: &Vec3| {
+        let mut sum = 0.0;
+        fluid_grid.for_each_neighbour(x, h, |i, p| {
+            sum += mass / fluid.densities[i as usize] * kernel.value((x - p).norm());
+        });
+        1.0 - sum.min(1.0)
+    };
+    if parallel {
+        targets.par_iter().map(alpha).collect()
+    } else {
+        targets.iter().map(alpha).collect()
+    }
+}
+
+/// Reusable buffers for [`guiding_accelerations`].
+#[derive(Debug, Clone, Default)]
+pub struct GuidingWorkspace {
+    fluid_grid: NeighbourGrid,
+    target_grid: NeighbourGrid,
+    alpha: Vec<Real>,
+}
+
+/// External accelerations `a_X + a_V` (eqs. 6–7, convention in the module docs) of every
+/// fluid particle from `targets`, written to `out` (resized to the fluid's length).
+pub fn guiding_accelerations(
+    fluid: &FluidParticles,
+    targets: &TargetParticles,
+    sph: &WcsphParams,
+    params: &GuidingParams,
+    workspace: &mut GuidingWorkspace,
+    out: &mut Vec<Vec3>,
+) -> Result<(), GuidingError> {
+    params.validate()?;
+    let n = fluid.len();
+    out.clear();
+    out.resize(n, Vec3::zeros());
+    if n == 0 || targets.is_empty() {
+        return Ok(());
+    }
+    let h = sph.support_radius;
+    let kernel = CubicSpline::new(h);
+    let mass = sph.particle_mass();
+    let volume = sph.spacing.powi(3);
+    let k_x = params.position_weight * h / (params.reference_step * params.reference_step);
+    let k_v = params.velocity_weight / params.reference_step;
+    let vertical_only = matches!(params.model, GuidingModel::Nie2019 { .. });
+    let fx_all = params.fx_layers == FxLayers::All;
+
+    workspace
+        .fluid_grid
+        .rebuild(&fluid.positions, h, sph.parallel)?;
+    workspace.alpha = coverage_factors(
+        &targets.positions,
+        &workspace.fluid_grid,
+        fluid,
+        mass,
+        &kernel,
+        sph.parallel,
+    );
+    workspace
+        .target_grid
+        .rebuild(&targets.positions, h, sph.parallel)?;
+    let (alpha, tgrid) = (&workspace.alpha, &workspace.target_grid);
+
+    let accel = |(i, a): (usize, &mut Vec3)| {
+        let (xi, vi) = (fluid.positions[i], fluid.velocities[i]);
+        let mut fx = Vec3::zeros();
+        let mut fv = Vec3::zeros();
+        tgrid.for_each_neighbour(&xi, h, |g, xg| {
+            let g = g as usize;
+            let d = xg - xi;
+            let r = d.norm();
+            let w = volume * kernel.value(r);
+            if (fx_all || targets.layers[g] == 0) && r > 1e-9 {
+                fx += d * (alpha[g] * w / r);
+            }
+            let vg = targets.velocities[g];
+            if vertical_only {
+                fv.z += (vg.z - vi.z) * w;
+            } else {
+                fv += (vg - vi) * w;
+            }
+        });
+        *a = fx * k_x + fv * k_v;
+    };
+    if sph.parallel {
+        out.par_iter_mut().enumerate().for_each(accel);
+    } else {
+        out.iter_mut().enumerate().for_each(accel);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use sph_core::lattice_block;
+
+    fn fluid_block(counts: [usize; 3], d: Real) -> FluidParticles {
+        let mut f = FluidParticles::new();
+        for p in lattice_block(Vec3::zeros(), counts, d) {
+            f.push(p, Vec3::zeros(), 1000.0).unwrap();
+        }
+        f
+    }
+
+    fn one_target(x: Vec3, v: Vec3) -> TargetParticles {
+        TargetParticles {
+            positions: vec![x],
+            velocities: vec![v],
+            ids: vec![0],
+            layers: vec![0],
+        }
+    }
+
+    #[test]
+    fn alpha_is_zero_inside_the_fluid_and_one_outside() {
+        let sph = WcsphParams::for_spacing(0.02, 0.2);
+        let f = fluid_block([10, 10, 10], 0.02);
+        let grid = NeighbourGrid::build(&f.positions, sph.support_radius, false).unwrap();
+        let k = CubicSpline::new(sph.support_radius);
+        let a = coverage_factors(
+            &[Vec3::new(0.1, 0.1, 0.1), Vec3::new(0.1, 0.1, 1.0)],
+            &grid,
+            &f,
+            sph.particle_mass(),
+            &k,
+            false,
+        );
+        // Off-lattice the discrete sum deviates from 1 by a fraction of a percent.
+        assert!(a[0] < 0.01, "inside: {}", a[0]);
+        assert_eq!(a[1], 1.0);
+    }
+
+    proptest! {
+        #[test]
+        fn alpha_in_unit_interval(x in 0.0f32..0.3, y in 0.0f32..0.3, z in 0.0f32..0.4) {
+            let sph = WcsphParams::for_spacing(0.02, 0.2);
+            let f = fluid_block([8, 8, 8], 0.02);
+            let grid = NeighbourGrid::build(&f.positions, sph.support_radius, false).unwrap();
+            let k = CubicSpline::new(sph.support_radius);
+            let a = coverage_factors(&[Vec3::new(x, y, z)], &grid, &f, sph.particle_mass(), &k, false)[0];
+            prop_assert!((0.0..=1.0).contains(&a));
+        }
+
+        #[test]
+        fn position_force_points_toward_the_target(dx in -1.0f32..1.0, dy in -1.0f32..1.0, dz in -1.0f32..1.0) {
+            let sph = WcsphParams::for_spacing(0.02, 0.2);
+            let mut f = FluidParticles::new();
+            f.push(Vec3::new(0.5, 0.5, 0.5), Vec3::zeros(), 1000.0).unwrap();
+            let offset = Vec3::new(dx, dy, dz) * 0.03;
+            prop_assume!(offset.norm() > 1e-3 && offset.norm() < sph.support_radius * 0.99);
+            let t = one_target(Vec3::new(0.5, 0.5, 0.5) + offset, Vec3::zeros());
+            let mut out = Vec::new();
+            guiding_accelerations(&f, &t, &sph, &GuidingParams::default(), &mut GuidingWorkspace::default(), &mut out).unwrap();
+            let a = out[0];
+            prop_assert!(a.norm() > 0.0);
+            prop_assert!((a.normalize() - offset.normalize()).norm() < 1e-4);
+        }
+
+        #[test]
+        fn velocity_force_vanishes_when_velocities_match(u in -1.0f32..1.0, v in -1.0f32..1.0, w in -1.0f32..1.0) {
+            let sph = WcsphParams::for_spacing(0.02, 0.2);
+            let vel = Vec3::new(u, v, w);
+            let mut f = FluidParticles::new();
+            f.push(Vec3::new(0.5, 0.5, 0.5), vel, 1000.0).unwrap();
+            // A target exactly at the particle: no direction, so F_X is zero too.
+            let t = one_target(Vec3::new(0.5, 0.5, 0.5), vel);
+            let mut out = Vec::new();
+            guiding_accelerations(&f, &t, &sph, &GuidingParams::default(), &mut GuidingWorkspace::default(), &mut out).unwrap();
+            prop_assert!(out[0].norm() < 1e-5);
+            // A different target velocity drags toward it.
+            let t2 = one_target(Vec3::new(0.5, 0.5, 0.5), vel + Vec3::new(0.5, 0.0, 0.0));
+            guiding_accelerations(&f, &t2, &sph, &GuidingParams::default(), &mut GuidingWorkspace::default(), &mut out).unwrap();
+            prop_assert!(out[0].x > 0.0 && out[0].y.abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn nie2019_guides_vertical_velocity_only() {
+        let sph = WcsphParams::for_spacing(0.02, 0.2);
+        let mut f = FluidParticles::new();
+        f.push(Vec3::new(0.5, 0.5, 0.5), Vec3::zeros(), 1000.0)
+            .unwrap();
+        let t = one_target(Vec3::new(0.5, 0.5, 0.5), Vec3::new(1.0, 1.0, 1.0));
+        let mut out = Vec::new();
+        guiding_accelerations(
+            &f,
+            &t,
+            &sph,
+            &GuidingParams::nie2019(0.0),
+            &mut GuidingWorkspace::default(),
+            &mut out,
+        )
+        .unwrap();
+        assert_eq!((out[0].x, out[0].y), (0.0, 0.0));
+        assert!(out[0].z > 0.0);
+    }
+}

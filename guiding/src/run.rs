@@ -1,0 +1,408 @@
+//! A guided run as a library call: settle, then guide frame by frame.
+
+use crate::forces::{GuidingModel, GuidingParams, GuidingWorkspace, guiding_accelerations};
+use crate::surface::fluid_surface_map;
+use crate::targets::{amend_velocities, multilayer, surface_targets, target_sites};
+use crate::{Grid2, GuidingError, TargetParticles};
+use emitters::{EmitterParams, Emitters};
+use sph_core::{
+    Domain, FluidParticles, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
+};
+
+/// The reconstructed scene: the frame's footprint and the still-water depth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scene {
+    /// Frame width in domain units (x extent).
+    pub width: Real,
+    /// Frame height in domain units (y extent).
+    pub height: Real,
+    /// Still-water depth (m).
+    pub depth: Real,
+}
+
+/// Parameters of a guided run. `RunParams::for_scene` gives the paper's schedule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunParams {
+    /// The SPH solver.
+    pub sph: WcsphParams,
+    /// The guiding forces.
+    pub guiding: GuidingParams,
+    /// Video frame rate (frames per second). Default 25.
+    pub fps: Real,
+    /// Guiding iterations per frame. Default 20 (paper §7.4).
+    pub iterations_per_frame: usize,
+    /// Largest SPH step while settling (s). Default 0.01 (paper §7.4).
+    pub settle_dt: Real,
+    /// Velocity damping while settling (1/s). Default 5.
+    pub settle_damping: Real,
+    /// Settling ends when the kinetic energy per particle is below this (J)…
+    pub settle_energy: f64,
+    /// …but not before this much simulated time (s). Default 0.5.
+    pub settle_min_time: Real,
+    /// …and at the latest after this much (s). Default 3.
+    pub settle_max_time: Real,
+}
+
+impl RunParams {
+    /// The paper's schedule for a scene at particle spacing `spacing`.
+    pub fn for_scene(scene: &Scene, spacing: Real) -> Self {
+        let sph = WcsphParams::for_spacing(spacing, scene.depth);
+        let mass = sph.particle_mass() as f64;
+        Self {
+            sph,
+            guiding: GuidingParams::default(),
+            fps: 25.0,
+            iterations_per_frame: 20,
+            settle_dt: 0.01,
+            settle_damping: 5.0,
+            // ½ m v² with v = 1 % of the shallow-water wave speed.
+            settle_energy: 0.5 * mass * (0.01 * (9.81 * scene.depth as f64).sqrt()).powi(2),
+            settle_min_time: 0.5,
+            settle_max_time: 3.0,
+        }
+    }
+
+    /// Check every field.
+    pub fn validate(&self) -> Result<(), GuidingError> {
+        self.sph.validate()?;
+        self.guiding.validate()?;
+        let bad = |name, reason: &str| {
+            Err(GuidingError::InvalidParameter {
+                name,
+                reason: reason.into(),
+            })
+        };
+        if !(self.fps.is_finite() && self.fps > 0.0) {
+            return bad("fps", "must be > 0");
+        }
+        if self.iterations_per_frame == 0 {
+            return bad("iterations_per_frame", "must be at least 1");
+        }
+        if !(self.settle_dt.is_finite() && self.settle_dt > 0.0) {
+            return bad("settle_dt", "must be > 0");
+        }
+        if !(self.settle_max_time.is_finite()
+            && self.settle_max_time >= self.settle_min_time
+            && self.settle_min_time >= 0.0)
+        {
+            return bad("settle_max_time", "must be >= settle_min_time >= 0");
+        }
+        Ok(())
+    }
+
+    /// The guiding iteration length `1 / (fps · iterations_per_frame)` (0.002 s by default).
+    pub fn iteration_dt(&self) -> Real {
+        1.0 / (self.fps * self.iterations_per_frame as Real)
+    }
+}
+
+/// One frame's surface input: SfS heights (absolute z) and the 3D surface velocity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SurfaceFrame {
+    /// Surface height (m), absolute.
+    pub height: Grid2,
+    /// Horizontal velocity along x (m/s).
+    pub u: Grid2,
+    /// Horizontal velocity along y (m/s).
+    pub v: Grid2,
+    /// Vertical velocity (m/s), e.g. from [`crate::vertical_velocity`].
+    pub w: Grid2,
+}
+
+/// What settling did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SettleReport {
+    /// SPH steps taken.
+    pub steps: usize,
+    /// Simulated time (s).
+    pub time: Real,
+    /// Kinetic energy per particle at the end (J).
+    pub energy_per_particle: f64,
+    /// `ΔH` of eq. 3 (m): the settled fluid's highest particle in the central region plus
+    /// half a spacing (the top of its kernel-sampled surface).
+    pub delta_h: Real,
+    /// Particles at the end.
+    pub particles: usize,
+}
+
+/// What one guided frame did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameReport {
+    /// SPH steps (CFL substeps of the iterations).
+    pub steps: usize,
+    /// Particles generated.
+    pub born: usize,
+    /// Particles removed by extinction.
+    pub died: usize,
+    /// Particles at the end of the frame.
+    pub particles: usize,
+    /// Target particles used.
+    pub targets: usize,
+}
+
+/// A guided reconstruction in progress.
+#[derive(Debug)]
+pub struct GuidedRun {
+    scene: Scene,
+    params: RunParams,
+    sim: Simulation,
+    emitters: Option<Emitters>,
+    delta_h: Option<Real>,
+    workspace: GuidingWorkspace,
+    external: Vec<Vec3>,
+}
+
+impl GuidedRun {
+    /// Fill the scene with fluid at rest: the open box with generators for the multilayer
+    /// model, a closed box for the baseline.
+    pub fn new(scene: Scene, params: RunParams) -> Result<Self, GuidingError> {
+        params.validate()?;
+        let d = params.sph.spacing;
+        for (name, v) in [
+            ("width", scene.width),
+            ("height", scene.height),
+            ("depth", scene.depth),
+        ] {
+            if !(v.is_finite() && v >= d) {
+                return Err(GuidingError::InvalidParameter {
+                    name,
+                    reason: format!("{v} must be at least one particle spacing ({d})"),
+                });
+            }
+        }
+        let (ni, nj) = target_sites(scene.width, scene.height, d);
+        let layers = (scene.depth / d).round().max(1.0) as usize;
+        let (sim, emitters) = match params.guiding.model {
+            GuidingModel::Multilayer => {
+                let ep = EmitterParams::for_region(
+                    [0.0, 0.0],
+                    [ni as Real * d, nj as Real * d],
+                    layers as Real * d,
+                    d,
+                );
+                let emitters = Emitters::new(ep)?;
+                let mut sim = Simulation::new(params.sph, emitters.domain(), vec![])?;
+                emitters.fill(&mut sim)?;
+                (sim, Some(emitters))
+            }
+            GuidingModel::Nie2019 { .. } => {
+                let max = Vec3::new(ni as Real * d, nj as Real * d, 4.0 * scene.depth);
+                let mut sim = Simulation::new(
+                    params.sph,
+                    Domain::new(Vec3::zeros(), max, SideWalls::CLOSED)?,
+                    vec![],
+                )?;
+                for p in lattice_block(Vec3::zeros(), [ni, nj, layers], d) {
+                    sim.add_particle(p, Vec3::zeros())?;
+                }
+                (sim, None)
+            }
+        };
+        Ok(Self {
+            scene,
+            params,
+            sim,
+            emitters,
+            delta_h: None,
+            workspace: GuidingWorkspace::default(),
+            external: Vec::new(),
+        })
+    }
+
+    /// The simulation (fluid particles, boundary, time).
+    pub fn simulation(&self) -> &Simulation {
+        &self.sim
+    }
+
+    /// The fluid particles.
+    pub fn fluid(&self) -> &FluidParticles {
+        &self.sim.fluid
+    }
+
+    /// The emitters, for the multilayer model.
+    pub fn emitters(&self) -> Option<&Emitters> {
+        self.emitters.as_ref()
+    }
+
+    /// Mutable access to the simulation (e.g. to drop tagged particles in for an experiment).
+    pub fn simulation_mut(&mut self) -> &mut Simulation {
+        &mut self.sim
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &RunParams {
+        &self.params
+    }
+
+    /// `ΔH` (eq. 3), known after [`GuidedRun::settle`].
+    pub fn delta_h(&self) -> Option<Real> {
+        self.delta_h
+    }
+
+    fn emit_and_extinguish(&mut self) -> Result<(usize, usize), GuidingError> {
+        match &mut self.emitters {
+            Some(e) => {
+                let born = e.emit(&mut self.sim)?;
+                let died = e.extinguish(&mut self.sim);
+                Ok((born, died))
+            }
+            None => Ok((0, 0)),
+        }
+    }
+
+    /// Pure SPH (with generation and extinction) with the large step and velocity damping
+    /// until equilibrium; then `ΔH` from eq. 3.
+    pub fn settle(&mut self) -> Result<SettleReport, GuidingError> {
+        let p = self.params;
+        self.sim.set_velocity_damping(p.settle_damping)?;
+        let start = self.sim.time();
+        let mut steps = 0;
+        let energy = loop {
+            self.sim.step(p.settle_dt, None)?;
+            steps += 1;
+            self.emit_and_extinguish()?;
+            let e = self.sim.kinetic_energy() / self.sim.fluid.len().max(1) as f64;
+            let t = (self.sim.time() - start) as Real;
+            if (t >= p.settle_min_time && e < p.settle_energy) || t >= p.settle_max_time {
+                break e;
+            }
+        };
+        self.sim.set_velocity_damping(0.0)?;
+        let (w, h) = (self.scene.width, self.scene.height);
+        let top = self
+            .sim
+            .fluid
+            .positions
+            .iter()
+            .filter(|x| x.x >= 0.0 && x.x <= w && x.y >= 0.0 && x.y <= h)
+            .map(|x| x.z)
+            .fold(0.0, Real::max);
+        let delta_h = top + 0.5 * p.sph.spacing;
+        self.delta_h = Some(delta_h);
+        Ok(SettleReport {
+            steps,
+            time: (self.sim.time() - start) as Real,
+            energy_per_particle: energy,
+            delta_h,
+            particles: self.sim.fluid.len(),
+        })
+    }
+
+    /// The target particles for one frame: eq. 11 amendment of the horizontal flow, the
+    /// surface layer at `ΔH + (H − mean H)`, and for the multilayer model the copies below it
+    /// (eqs. 4–5). For the baseline, one layer at `ΔH + delta_h`.
+    ///
+    /// # Errors
+    /// [`GuidingError::NotSettled`] before [`GuidedRun::settle`].
+    pub fn targets(&self, frame: &SurfaceFrame) -> Result<TargetParticles, GuidingError> {
+        let delta_h = self.delta_h.ok_or(GuidingError::NotSettled)?;
+        let d = self.params.sph.spacing;
+        let (mut u, mut v) = (frame.u.clone(), frame.v.clone());
+        let zero;
+        let (u, v) = match self.params.guiding.model {
+            GuidingModel::Multilayer => {
+                amend_velocities(&mut u, &mut v, self.params.guiding.amend_threshold);
+                (&u, &v)
+            }
+            GuidingModel::Nie2019 { .. } => {
+                zero = Grid2::constant(frame.u.cols, frame.u.rows, frame.u.dx, 0.0);
+                (&zero, &zero)
+            }
+        };
+        match self.params.guiding.model {
+            GuidingModel::Multilayer => {
+                let surface = surface_targets(&frame.height, u, v, &frame.w, d, delta_h)?;
+                let stride = surface.len() as u32;
+                Ok(multilayer(
+                    &surface,
+                    self.params.sph.support_radius,
+                    0.5 * d,
+                    stride,
+                ))
+            }
+            GuidingModel::Nie2019 { delta_h: offset } => {
+                surface_targets(&frame.height, u, v, &frame.w, d, delta_h + offset)
+            }
+        }
+    }
+
+    /// Guide the fluid through one video frame with `targets`: `iterations_per_frame`
+    /// iterations of [`RunParams::iteration_dt`], each made of CFL-limited SPH steps with the
+    /// guiding accelerations of the iteration's start, then generation and extinction.
+    pub fn advance_frame(
+        &mut self,
+        targets: &TargetParticles,
+    ) -> Result<FrameReport, GuidingError> {
+        if self.delta_h.is_none() {
+            return Err(GuidingError::NotSettled);
+        }
+        let p = self.params;
+        let mut report = FrameReport {
+            targets: targets.len(),
+            ..FrameReport::default()
+        };
+        for _ in 0..p.iterations_per_frame {
+            guiding_accelerations(
+                &self.sim.fluid,
+                targets,
+                &p.sph,
+                &p.guiding,
+                &mut self.workspace,
+                &mut self.external,
+            )?;
+            let end = self.sim.time() + p.iteration_dt() as f64;
+            while self.sim.time() < end - 1e-9 {
+                let remaining = (end - self.sim.time()) as Real;
+                let info = self.sim.step(remaining, Some(&self.external))?;
+                report.steps += 1;
+                if info.reordered {
+                    let order = self.sim.last_reorder();
+                    self.external = order.iter().map(|&i| self.external[i as usize]).collect();
+                }
+            }
+            let (born, died) = self.emit_and_extinguish()?;
+            report.born += born;
+            report.died += died;
+        }
+        report.particles = self.sim.fluid.len();
+        Ok(report)
+    }
+
+    /// The fluid's surface height on a `cols × rows` pixel grid of pixel size `dx` (NaN where
+    /// there is no fluid): the colour field's 0.5 iso-surface along each column.
+    pub fn surface_map(&self, cols: usize, rows: usize, dx: Real) -> Grid2 {
+        let sph = &self.params.sph;
+        fluid_surface_map(
+            &self.sim.fluid,
+            sph.particle_mass(),
+            sph.support_radius,
+            sph.spacing,
+            cols,
+            rows,
+            dx,
+            sph.parallel,
+        )
+    }
+}
+
+/// Guide a whole sequence: settle, then one [`GuidedRun::advance_frame`] per surface frame.
+/// Returns the settling report and, per frame, its report and the fluid's surface map on the
+/// frames' pixel grid.
+pub fn guide(
+    scene: Scene,
+    params: RunParams,
+    frames: &[SurfaceFrame],
+) -> Result<(SettleReport, Vec<(FrameReport, Grid2)>), GuidingError> {
+    let mut run = GuidedRun::new(scene, params)?;
+    let settle = run.settle()?;
+    let mut out = Vec::with_capacity(frames.len());
+    for f in frames {
+        let targets = run.targets(f)?;
+        let report = run.advance_frame(&targets)?;
+        out.push((
+            report,
+            run.surface_map(f.height.cols, f.height.rows, f.height.dx),
+        ));
+    }
+    Ok((settle, out))
+}

@@ -1,0 +1,154 @@
+//! The reconstructed fluid's surface height map: the 0.5 iso-surface of the SPH colour field
+//! `c(x) = Σ_j (m/ρ_j) W(x − x_j)` along vertical columns.
+
+use crate::Grid2;
+use rayon::prelude::*;
+use sph_core::{CubicSpline, FluidParticles, NeighbourGrid, Real, Vec3};
+
+/// Surface height of `fluid` on a `cols × rows` pixel grid of pixel size `dx` (NaN where a
+/// column holds no fluid). The colour field is evaluated on columns at most half a particle
+/// spacing apart (or at every pixel when pixels are coarser) and interpolated bilinearly to
+/// the pixels.
+#[allow(clippy::too_many_arguments)] // plain data in, one grid out
+pub fn fluid_surface_map(
+    fluid: &FluidParticles,
+    mass: Real,
+    support_radius: Real,
+    spacing: Real,
+    cols: usize,
+    rows: usize,
+    dx: Real,
+    parallel: bool,
+) -> Grid2 {
+    let width = cols as Real * dx;
+    let height = rows as Real * dx;
+    let step = dx.max(0.5 * spacing);
+    let (sc, sr) = (
+        (width / step).ceil() as usize,
+        (height / step).ceil() as usize,
+    );
+    let sdx = width / sc as Real;
+    let coarse = column_heights(fluid, mass, support_radius, spacing, sc, sr, sdx, parallel);
+    if sc == cols && sr == rows {
+        return coarse;
+    }
+    Grid2::from_fn(cols, rows, dx, |x, y| coarse.sample(x, y))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn column_heights(
+    fluid: &FluidParticles,
+    mass: Real,
+    h: Real,
+    spacing: Real,
+    cols: usize,
+    rows: usize,
+    dx: Real,
+    parallel: bool,
+) -> Grid2 {
+    let kernel = CubicSpline::new(h);
+    let flat: Vec<Vec3> = fluid
+        .positions
+        .iter()
+        .map(|p| Vec3::new(p.x, p.y, 0.0))
+        .collect();
+    let Ok(grid) = NeighbourGrid::build(&flat, h, parallel) else {
+        return Grid2::constant(cols, rows, dx, Real::NAN);
+    };
+    let column = |(x, y): (Real, Real)| -> Real {
+        let mut near: Vec<(Real, Real, Real)> = Vec::new();
+        grid.for_each_neighbour(&Vec3::new(x, y, 0.0), h, |j, q| {
+            let j = j as usize;
+            let r2 = (q.x - x).powi(2) + (q.y - y).powi(2);
+            near.push((r2, fluid.positions[j].z, mass / fluid.densities[j]));
+        });
+        if near.is_empty() {
+            return Real::NAN;
+        }
+        let colour = |z: Real| -> Real {
+            near.iter()
+                .map(|&(r2, zj, v)| v * kernel.value((r2 + (z - zj).powi(2)).sqrt()))
+                .sum()
+        };
+        let top = near.iter().map(|n| n.1).fold(Real::NEG_INFINITY, Real::max);
+        let dz = 0.25 * spacing;
+        let mut hi = top + 0.5 * h;
+        let mut lo = hi - dz;
+        while colour(lo) < 0.5 {
+            if lo < 0.0 {
+                return Real::NAN;
+            }
+            hi = lo;
+            lo -= dz;
+        }
+        for _ in 0..10 {
+            let mid = 0.5 * (lo + hi);
+            if colour(mid) >= 0.5 {
+                lo = mid
+            } else {
+                hi = mid
+            }
+        }
+        0.5 * (lo + hi)
+    };
+    let centres: Vec<(Real, Real)> = (0..rows)
+        .flat_map(|r| (0..cols).map(move |c| Grid2::centre_of(c, r, rows, dx)))
+        .collect();
+    let data: Vec<Real> = if parallel {
+        centres.par_iter().map(|&c| column(c)).collect()
+    } else {
+        centres.iter().map(|&c| column(c)).collect()
+    };
+    Grid2 {
+        cols,
+        rows,
+        dx,
+        data,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sph_core::{WcsphParams, lattice_block};
+
+    #[test]
+    fn flat_lattice_surface_is_at_its_nominal_depth() {
+        let d = 0.02;
+        let sph = WcsphParams::for_spacing(d, 0.1);
+        let mut f = FluidParticles::new();
+        for p in lattice_block(Vec3::zeros(), [20, 15, 5], d) {
+            f.push(p, Vec3::zeros(), 1000.0).unwrap();
+        }
+        let map = fluid_surface_map(
+            &f,
+            sph.particle_mass(),
+            sph.support_radius,
+            d,
+            40,
+            30,
+            0.01,
+            true,
+        );
+        // Away from the block's sides the iso-surface is at 5 spacings, within a quarter spacing.
+        for r in 6..24 {
+            for c in 6..34 {
+                let z = map.get(c, r);
+                assert!((z - 0.1).abs() < 0.25 * d, "({c},{r}): {z}");
+            }
+        }
+        // A frame wider than the fluid: no fluid, NaN.
+        let wide = fluid_surface_map(
+            &f,
+            sph.particle_mass(),
+            sph.support_radius,
+            d,
+            80,
+            30,
+            0.01,
+            false,
+        );
+        assert!(wide.get(75, 10).is_nan());
+        assert!(wide.get(10, 10).is_finite());
+    }
+}

@@ -1,0 +1,259 @@
+//! Target particles from a surface height field and velocity field (paper §4, §5.2).
+
+use crate::{Grid2, GuidingError};
+use sph_core::{Real, Vec3};
+
+/// Target particles of one frame. Ids are stable across frames: `layer · sites + site`, with
+/// `site = j · ni + i` the grid site at `x = (i + ½) d`, `y = (j + ½) d`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TargetParticles {
+    /// Positions (domain units, z up).
+    pub positions: Vec<Vec3>,
+    /// Velocities (domain units per second).
+    pub velocities: Vec<Vec3>,
+    /// Stable ids.
+    pub ids: Vec<u32>,
+    /// Layer index: 0 for the surface layer, λ for the copy λ·h below it (eq. 4).
+    pub layers: Vec<u16>,
+}
+
+impl TargetParticles {
+    /// Number of target particles.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// The surface layer only (λ = 0).
+    pub fn surface_layer(&self) -> TargetParticles {
+        self.filter(|layer| layer == 0)
+    }
+
+    fn filter(&self, keep: impl Fn(u16) -> bool) -> TargetParticles {
+        let mut out = TargetParticles::default();
+        for k in 0..self.len() {
+            if keep(self.layers[k]) {
+                out.positions.push(self.positions[k]);
+                out.velocities.push(self.velocities[k]);
+                out.ids.push(self.ids[k]);
+                out.layers.push(self.layers[k]);
+            }
+        }
+        out
+    }
+}
+
+/// The grid of target sites at fluid spacing over a frame: `(ni, nj)` sites.
+pub fn target_sites(width: Real, height: Real, spacing: Real) -> (usize, usize) {
+    (
+        (width / spacing).floor().max(1.0) as usize,
+        (height / spacing).floor().max(1.0) as usize,
+    )
+}
+
+/// The vertical surface velocity `w = ∂H/∂t + u ∂H/∂x + v ∂H/∂y` (material derivative of the
+/// surface height along the horizontal flow), from the heights of the previous and next
+/// frames (`dt` apart each: a central difference; pass the current frame twice at the ends)
+/// and the current one for the spatial slope.
+pub fn vertical_velocity(
+    previous: &Grid2,
+    current: &Grid2,
+    next: &Grid2,
+    u: &Grid2,
+    v: &Grid2,
+    dt_previous: Real,
+    dt_next: Real,
+) -> Result<Grid2, GuidingError> {
+    for g in [previous, next, u, v] {
+        if !g.same_shape(current) {
+            return Err(GuidingError::InvalidGrid(
+                "height and velocity grids differ in size".into(),
+            ));
+        }
+    }
+    let span = dt_previous + dt_next;
+    if !(span.is_finite() && span > 0.0) {
+        return Err(GuidingError::InvalidParameter {
+            name: "dt",
+            reason: "time between frames must be > 0".into(),
+        });
+    }
+    let (cols, rows, dx) = (current.cols, current.rows, current.dx);
+    let mut w = Vec::with_capacity(cols * rows);
+    for r in 0..rows {
+        for c in 0..cols {
+            let (cl, cr) = (c.saturating_sub(1), (c + 1).min(cols - 1));
+            let (ru, rd) = (r.saturating_sub(1), (r + 1).min(rows - 1));
+            let dhdx = (current.get(cr, r) - current.get(cl, r)) / ((cr - cl).max(1) as Real * dx);
+            // Rows grow downward, y grows upward.
+            let dhdy = (current.get(c, ru) - current.get(c, rd)) / ((rd - ru).max(1) as Real * dx);
+            let dhdt = (next.get(c, r) - previous.get(c, r)) / span;
+            w.push(dhdt + u.get(c, r) * dhdx + v.get(c, r) * dhdy);
+        }
+    }
+    Grid2::new(cols, rows, dx, w)
+}
+
+/// Velocity amendment of eq. 11: where the horizontal speed is below `threshold`, the flow is
+/// replaced by the mean of the moving pixels, `Σ u / (n − n₀)`. Returns how many were amended.
+pub fn amend_velocities(u: &mut Grid2, v: &mut Grid2, threshold: Real) -> usize {
+    let t2 = threshold * threshold;
+    let still: Vec<bool> = u
+        .data
+        .iter()
+        .zip(&v.data)
+        .map(|(a, b)| a * a + b * b < t2)
+        .collect();
+    let n0 = still.iter().filter(|&&s| s).count();
+    let n = still.len();
+    if n0 == 0 || n0 == n {
+        return 0;
+    }
+    let su: f64 = u.data.iter().map(|&a| a as f64).sum();
+    let sv: f64 = v.data.iter().map(|&a| a as f64).sum();
+    let (mu, mv) = (
+        (su / (n - n0) as f64) as Real,
+        (sv / (n - n0) as f64) as Real,
+    );
+    for (k, s) in still.iter().enumerate() {
+        if *s {
+            u.data[k] = mu;
+            v.data[k] = mv;
+        }
+    }
+    n0
+}
+
+/// The surface layer: one target per site at fluid spacing, `z = ΔH + (H − mean H)` (eq. 3
+/// gives `ΔH`), velocity `(u, v, w)` sampled at the site.
+pub fn surface_targets(
+    height: &Grid2,
+    u: &Grid2,
+    v: &Grid2,
+    w: &Grid2,
+    spacing: Real,
+    delta_h: Real,
+) -> Result<TargetParticles, GuidingError> {
+    for g in [u, v, w] {
+        if !g.same_shape(height) {
+            return Err(GuidingError::InvalidGrid(
+                "height and velocity grids differ in size".into(),
+            ));
+        }
+    }
+    height.check_finite("height")?;
+    u.check_finite("u velocity")?;
+    v.check_finite("v velocity")?;
+    w.check_finite("w velocity")?;
+    if !(spacing.is_finite() && spacing > 0.0) {
+        return Err(GuidingError::InvalidParameter {
+            name: "spacing",
+            reason: "must be > 0".into(),
+        });
+    }
+    let (ni, nj) = target_sites(height.width(), height.height(), spacing);
+    let mean = height.mean();
+    let mut t = TargetParticles::default();
+    for j in 0..nj {
+        for i in 0..ni {
+            let (x, y) = ((i as Real + 0.5) * spacing, (j as Real + 0.5) * spacing);
+            t.positions
+                .push(Vec3::new(x, y, delta_h + height.sample(x, y) - mean));
+            t.velocities
+                .push(Vec3::new(u.sample(x, y), v.sample(x, y), w.sample(x, y)));
+            t.ids.push((j * ni + i) as u32);
+            t.layers.push(0);
+        }
+    }
+    Ok(t)
+}
+
+/// Adaptive multilayer interpolation (eqs. 4–5): below every surface target, copies every
+/// `layer_step` (the smoothing radius h) down the column with the same x, y and velocity, as
+/// many as stay at least `clearance` above the floor `z = 0`. Ids of layer λ are offset by
+/// `λ · id_stride` (pass the site count).
+pub fn multilayer(
+    surface: &TargetParticles,
+    layer_step: Real,
+    clearance: Real,
+    id_stride: u32,
+) -> TargetParticles {
+    let mut out = TargetParticles::default();
+    for k in 0..surface.len() {
+        let top = surface.positions[k];
+        let mut lambda: u16 = 0;
+        loop {
+            let z = top.z - lambda as Real * layer_step;
+            if z < clearance || lambda == u16::MAX {
+                break;
+            }
+            out.positions.push(Vec3::new(top.x, top.y, z));
+            out.velocities.push(surface.velocities[k]);
+            out.ids.push(surface.ids[k] + lambda as u32 * id_stride);
+            out.layers.push(lambda);
+            lambda += 1;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn amendment_replaces_still_pixels_by_the_moving_mean() {
+        let mut u = Grid2::new(4, 1, 1.0, vec![0.0, 1.0, 3.0, 0.001]).unwrap();
+        let mut v = Grid2::new(4, 1, 1.0, vec![0.0, 0.0, 1.0, 0.0]).unwrap();
+        assert_eq!(amend_velocities(&mut u, &mut v, 0.01), 2);
+        let mu = (1.0 + 3.0 + 0.001) / 2.0;
+        assert!((u.data[0] - mu).abs() < 1e-6 && (u.data[3] - mu).abs() < 1e-6);
+        assert_eq!(u.data[1], 1.0);
+        assert!((v.data[0] - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn vertical_velocity_of_a_travelling_wave() {
+        // H = A sin(k(x − c t)): w = ∂H/∂t + u ∂H/∂x; with u = c the surface moves with the flow
+        // and w vanishes (a frozen pattern advected by the flow).
+        let (k, c, a, dt) = (6.0f32, 0.3f32, 0.01f32, 0.04f32);
+        let h = |t: f32| Grid2::from_fn(64, 8, 1.0 / 64.0, move |x, _| a * (k * (x - c * t)).sin());
+        let u = Grid2::constant(64, 8, 1.0 / 64.0, c);
+        let v = Grid2::constant(64, 8, 1.0 / 64.0, 0.0);
+        let w = vertical_velocity(&h(-dt), &h(0.0), &h(dt), &u, &v, dt, dt).unwrap();
+        let interior = (2..62).map(|cc| w.get(cc, 4).abs()).fold(0.0, f32::max);
+        assert!(interior < 0.02 * a * k * c, "w = {interior}");
+        // Without the advection term, w is the local ∂H/∂t.
+        let w0 = vertical_velocity(&h(-dt), &h(0.0), &h(dt), &v, &v, dt, dt).unwrap();
+        let x = 20.5 / 64.0;
+        assert!((w0.get(20, 4) + a * k * c * (k * x).cos()).abs() < 0.05 * a * k * c);
+    }
+
+    proptest! {
+        #[test]
+        fn layers_never_cross_the_floor(depth in 0.01f32..0.5, amp in 0.0f32..0.05, h in 0.005f32..0.05) {
+            let g = Grid2::from_fn(20, 10, 0.01, |x, y| depth + amp * (9.0 * x + 4.0 * y).sin());
+            let zero = Grid2::constant(20, 10, 0.01, 0.0);
+            let s = surface_targets(&g, &zero, &zero, &zero, h / 2.0, depth).unwrap();
+            let ml = multilayer(&s, h, h / 4.0, s.len() as u32);
+            prop_assert!(ml.positions.iter().all(|p| p.z >= h / 4.0));
+            // Every column goes as deep as it can: the next copy would cross the clearance.
+            for (k, p) in s.positions.iter().enumerate() {
+                let lowest = ml.positions.iter().zip(&ml.ids).filter(|(_, id)| *id % s.len() as u32 == s.ids[k]).map(|(q, _)| q.z).fold(Real::INFINITY, Real::min);
+                if p.z >= h / 4.0 {
+                    prop_assert!(lowest - h < h / 4.0);
+                }
+            }
+            // Ids are unique.
+            let mut ids = ml.ids.clone();
+            ids.sort_unstable();
+            ids.dedup();
+            prop_assert_eq!(ids.len(), ml.len());
+        }
+    }
+}
