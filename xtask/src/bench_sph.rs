@@ -192,6 +192,8 @@ struct Outcome {
     boundary_particles: usize,
     timing: Timing,
     end: EndState,
+    /// Share of the machine's CPU time that other processes used during the run.
+    others_cpu: Option<f64>,
     /// sph-core only: particle-steps in which a wall clamp fired.
     clamped: Option<u64>,
 }
@@ -268,6 +270,7 @@ fn run_sph_core(scene: &Scene, args: &Args) -> Result<Outcome> {
         boundary_particles: sim.boundary().len(),
         timing,
         end,
+        others_cpu: None,
         clamped: Some(clamped),
     })
 }
@@ -331,6 +334,7 @@ fn run_salva(scene: &Scene, args: &Args) -> Result<Outcome> {
         boundary_particles,
         timing,
         end,
+        others_cpu: None,
         clamped: None,
     })
 }
@@ -362,7 +366,9 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
                 args.seconds
             );
             let start = Instant::now();
-            let outcome = run(&scene, args).with_context(|| format!("{name} at {count}"))?;
+            let ticks = CpuTicks::now();
+            let mut outcome = run(&scene, args).with_context(|| format!("{name} at {count}"))?;
+            outcome.others_cpu = ticks.zip(CpuTicks::now()).map(|(a, b)| b.others_share(&a));
             eprintln!(
                 "  {:.1} s wall, {} steps, {:.2} ms/step median",
                 start.elapsed().as_secs_f64(),
@@ -384,6 +390,52 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
         .with_context(|| format!("writing {}", csv_path.display()))?;
     eprintln!("wrote {} and {}", md_path.display(), csv_path.display());
     Ok(())
+}
+
+/// CPU time used so far, in clock ticks, from `/proc` (Linux only).
+#[derive(Debug, Clone, Copy)]
+struct CpuTicks {
+    /// Busy time of all CPUs together.
+    busy: u64,
+    /// Busy and idle time of all CPUs together.
+    total: u64,
+    /// User and system time of this process.
+    own: u64,
+}
+
+impl CpuTicks {
+    fn now() -> Option<Self> {
+        let stat = std::fs::read_to_string("/proc/stat").ok()?;
+        let cpu: Vec<u64> = stat
+            .lines()
+            .next()?
+            .split_whitespace()
+            .skip(1)
+            .map(|f| f.parse().ok())
+            .collect::<Option<_>>()?;
+        // user nice system idle iowait irq softirq steal (guest time is inside user).
+        let field = |i: usize| cpu.get(i).copied().unwrap_or(0);
+        let idle = field(3) + field(4);
+        let busy = field(0) + field(1) + field(2) + field(5) + field(6) + field(7);
+        let own_stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+        // Fields after the parenthesised command name start with the state (field 3);
+        // utime and stime are fields 14 and 15.
+        let rest: Vec<&str> = own_stat.rsplit_once(')')?.1.split_whitespace().collect();
+        let own = rest.get(11)?.parse::<u64>().ok()? + rest.get(12)?.parse::<u64>().ok()?;
+        Some(Self {
+            busy,
+            total: busy + idle,
+            own,
+        })
+    }
+
+    /// The share of all CPU time since `earlier` that other processes used.
+    fn others_share(&self, earlier: &Self) -> f64 {
+        let total = self.total.saturating_sub(earlier.total).max(1) as f64;
+        let busy = self.busy.saturating_sub(earlier.busy);
+        let own = self.own.saturating_sub(earlier.own);
+        busy.saturating_sub(own) as f64 / total
+    }
 }
 
 /// The 1/5/15-minute load averages, where the system tells them.
@@ -416,14 +468,14 @@ fn markdown(
     let _ = writeln!(
         s,
         "| solver | particles | ms/step (median) | dt mean (ms) | dt range (ms) | steps / sim s \
-         | wall s / sim s | particle-steps/s |"
+         | wall s / sim s | particle-steps/s | other processes' CPU |"
     );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     for o in outcomes {
         let t = &o.timing;
         let _ = writeln!(
             s,
-            "| {} | {} | {:.2} | {:.3} | {:.3}–{:.3} | {:.0} | {:.1} | {:.2e} |",
+            "| {} | {} | {:.2} | {:.3} | {:.3}–{:.3} | {:.0} | {:.1} | {:.2e} | {} |",
             o.solver,
             o.particles,
             1e3 * t.median,
@@ -433,13 +485,17 @@ fn markdown(
             t.steps_per_sim_second(),
             t.wall_per_sim_second(),
             o.particle_steps_per_second(),
+            o.others_cpu
+                .map_or("?".to_string(), |c| format!("{:.0} %", 100.0 * c)),
         );
     }
     let _ = writeln!(
         s,
         "\nms/step: median wall time of one step in the timed window. wall s / sim s: the \
          window's total wall time over the simulated time it covered. particle-steps/s: \
-         particles / median step.\n"
+         particles / median step. other processes' CPU: share of the machine's CPU time that \
+         other processes used during the run (from /proc); a quiet machine shows ~0 %, and \
+         runs above a few % were disturbed.\n"
     );
     let _ = writeln!(
         s,
@@ -494,13 +550,13 @@ fn csv(outcomes: &[Outcome]) -> String {
     let mut s = String::from(
         "solver,particles,boundary_particles,timed_steps,total_steps,timed_sim_s,timed_wall_s,\
          median_step_ms,dt_mean_ms,dt_min_ms,dt_max_ms,steps_per_sim_s,wall_s_per_sim_s,\
-         particle_steps_per_s,left_tank,clamped,peak_speed_m_s,p99_speed_m_s,com_z_m\n",
+         particle_steps_per_s,others_cpu_share,left_tank,clamped,peak_speed_m_s,p99_speed_m_s,com_z_m\n",
     );
     for o in outcomes {
         let t = &o.timing;
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{},{},{:.4},{:.4},{:.4}",
+            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{},{},{},{:.4},{:.4},{:.4}",
             o.solver,
             o.particles,
             o.boundary_particles,
@@ -515,6 +571,7 @@ fn csv(outcomes: &[Outcome]) -> String {
             t.steps_per_sim_second(),
             t.wall_per_sim_second(),
             o.particle_steps_per_second(),
+            o.others_cpu.map_or(String::new(), |c| format!("{c:.3}")),
             o.end.left,
             o.clamped.map_or(String::new(), |c| c.to_string()),
             t.peak_speed,
