@@ -6,7 +6,8 @@
 //!   [`FrameSelection`] of range and stride.
 //! - [`preprocess()`] with [`PreprocessParams`]: illumination correction (the paper's adaptive
 //!   2D gamma, or the default local-mean division) and a Gaussian low-pass.
-//! - [`estimate_light`]: light direction and albedo from one frame's statistics, when unknown.
+//! - [`estimate_light`] / [`estimate_light_frames`]: light direction and albedo from image
+//!   statistics (pooled over frames of a video: much steadier), when unknown.
 //! - [`SfsSolver`]: builds and factors the sparse normal matrix once per grid and light
 //!   ([`SfsSolver::new`]), then [`SfsSolver::solve`] recovers a [`HeightField`] per frame whose
 //!   mean is the still-water depth.
@@ -79,6 +80,6 @@ pub use frame::{
     Frame, FrameError, FrameReader, FrameSelection, load_frames, load_image, save_png,
 };
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
-pub use light::{LightEstimate, estimate_light};
+pub use light::{LightEstimate, estimate_light, estimate_light_frames};
 pub use preprocess::{IlluminationCorrection, PreprocessParams, preprocess};
 pub use solver::{SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace};

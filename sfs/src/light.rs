@@ -1,4 +1,4 @@
-//! Light and albedo estimation from the statistics of one frame of a water surface.
+//! Light and albedo estimation from the statistics of water-surface frames.
 //!
 //! Classical estimators (Pentland 1982; Lee & Rosenfeld 1985; Zheng & Chellappa 1991) assume
 //! the normals of an object spread over the whole visible hemisphere; a water surface has
@@ -11,19 +11,25 @@
 //!   `∝ |l_h|² I + 2 l_h l_hᵀ`, whose principal axis is the light's horizontal direction.
 //! - **Tilt sign**: the image of `z` under tilt `τ` equals the image of `−z` under `τ + 180°`
 //!   exactly, so the sign is a prior: the one whose linear SfS solution has positively skewed
-//!   heights (sharp crests, flat troughs, as on real water and on bumps) is chosen.
+//!   heights (sharp crests, flat troughs, as on real water and on bumps) is chosen. On
+//!   symmetric wave fields (sums of sines) it is a coin toss.
 //! - **Slant and slope variance**: the coefficient of variation `std(I)/mean(I) ≈ tan σ · √v`
 //!   fixes `v` for each slant, and the albedo-free skewness ratio
 //!   `μ₃ / (μ₂ · mean(I)) ≈ −3v` (the darkening `1/√(1+|∇z|²)` correlates with the squared
-//!   slope) then fixes the slant. Both moments are computed exactly for the Gaussian slope
-//!   model by quadrature. Image noise is estimated (Immerkær 1996) and removed from the
-//!   variance, and the albedo follows as `mean(I) / E[n·l]`. (Correcting the ratio for a
-//!   non-Gaussian slope kurtosis read off the image, or off a first SfS solution, was tried:
-//!   it helped bump fields and hurt wave fields, and did worse overall on the test scenes.)
+//!   slope) then fixes the slant. The moments are computed exactly for the Gaussian slope model
+//!   by quadrature. For other slope distributions the ratio scales with `(κ − 1)/2`, κ the
+//!   kurtosis of the slope along the tilt; the image is linear in that slope to first order,
+//!   so the observed ratio is rescaled by `(κ_model − 1)/(κ_image − 1)`. Image noise is
+//!   estimated (Immerkær 1996) and removed from the moments, and the albedo follows as
+//!   `mean(I) / E[n·l]`.
 //!
-//! The estimate rests on the Gaussian-slope prior; for surfaces far from it (one single wave,
-//! say) slant and slope amplitude are genuinely not separable from shading, and a known light
-//! should be given instead.
+//! Measured accuracy: the ratio is a subtle second-order effect, and one 176×144 frame holds
+//! few independent waves, so single-frame estimates scatter (isotropic 40-wave seas: median
+//! error 5.7°, worst 13°); pooling 16 frames of the moving sea with [`estimate_light_frames`]
+//! gives median 0.4°, worst 1.8° (`cargo run -p sfs --release --example sea`). On fields far
+//! from the prior (a few dominant waves, a few bumps; `examples/random_scenes.rs`) single-frame
+//! errors have median 8–9° and reach 40–55°: there slant and slope amplitude are genuinely not
+//! separable from shading, and a known light should be given instead.
 
 use crate::frame::Frame;
 use crate::height::{Light, lambertian};
@@ -65,9 +71,15 @@ fn normal_nodes() -> Vec<(f64, f64)> {
 /// `(mean, std/mean, μ₃/(μ₂·mean))` of `max(0, n·l)` for slopes `N(0, v·I)`, light of slant σ
 /// along +x.
 fn model_moments(nodes: &[(f64, f64)], slant: f64, v: f64) -> (f64, f64, f64) {
+    let m = model_moments4(nodes, slant, v);
+    (m.0, m.1, m.2)
+}
+
+/// [`model_moments`] plus the kurtosis `μ₄/μ₂²` of the image.
+fn model_moments4(nodes: &[(f64, f64)], slant: f64, v: f64) -> (f64, f64, f64, f64) {
     let l = [slant.sin() as f32, 0.0, slant.cos() as f32];
     let sd = v.sqrt();
-    let (mut m1, mut m2, mut m3) = (0.0, 0.0, 0.0);
+    let (mut m1, mut m2, mut m3, mut m4) = (0.0, 0.0, 0.0, 0.0);
     for &(a, wa) in nodes {
         for &(b, wb) in nodes {
             let f = f64::from(lambertian((a * sd) as f32, (b * sd) as f32, l));
@@ -75,11 +87,13 @@ fn model_moments(nodes: &[(f64, f64)], slant: f64, v: f64) -> (f64, f64, f64) {
             m1 += w * f;
             m2 += w * f * f;
             m3 += w * f * f * f;
+            m4 += w * f * f * f * f;
         }
     }
-    let var = (m2 - m1 * m1).max(0.0);
+    let var = (m2 - m1 * m1).max(1e-30);
     let mu3 = m3 - 3.0 * m1 * m2 + 2.0 * m1 * m1 * m1;
-    (m1, var.sqrt() / m1, mu3 / (var.max(1e-30) * m1))
+    let mu4 = m4 - 4.0 * m1 * m3 + 6.0 * m1 * m1 * m2 - 3.0 * m1.powi(4);
+    (m1, var.sqrt() / m1, mu3 / (var * m1), mu4 / (var * var))
 }
 
 /// Slope variance `v` matching a coefficient of variation `cv` at slant `slant` (bisection).
@@ -98,21 +112,26 @@ fn v_for_cv(nodes: &[(f64, f64)], slant: f64, cv: f64) -> f64 {
 
 /// Slant (radians) whose Gaussian-model moments reproduce the coefficient of variation `cv`
 /// and the skewness ratio `c3` (bisection; `c3` rises towards 0 with the slant).
-fn slant_for(nodes: &[(f64, f64)], cv: f64, c3: f64) -> f64 {
-    let c3_at = |s: f64| {
+///
+/// `kurtosis` is the observed image kurtosis: the observed ratio is rescaled by
+/// `(κ_model − 1)/(κ_obs − 1)` at each candidate, `κ_model` the Gaussian model's image kurtosis.
+fn slant_for(nodes: &[(f64, f64)], cv: f64, c3: f64, kurtosis: f64) -> f64 {
+    // g(σ) = model ratio − rescaled observed ratio; rises through 0 at the estimate.
+    let g = |s: f64| {
         let v = v_for_cv(nodes, s, cv);
-        model_moments(nodes, s, v.max(1e-12)).2
+        let (_, _, c3m, km) = model_moments4(nodes, s, v.max(1e-12));
+        c3m - c3 * (km - 1.0).max(0.1) / (kurtosis - 1.0)
     };
     let (mut lo, mut hi) = (0.5f64.to_radians(), 85f64.to_radians());
-    if c3 <= c3_at(lo) {
+    if g(lo) >= 0.0 {
         return lo;
     }
-    if c3 >= c3_at(hi) {
+    if g(hi) <= 0.0 {
         return hi;
     }
     for _ in 0..40 {
         let mid = 0.5 * (lo + hi);
-        if c3_at(mid) < c3 {
+        if g(mid) < 0.0 {
             lo = mid;
         } else {
             hi = mid;
@@ -161,9 +180,21 @@ fn downsample(f: &Frame, max_cols: usize) -> Frame {
     })
 }
 
-/// Estimate the light direction and albedo from one frame (use the frame after illumination
-/// correction but before a strong low-pass, which changes the moments).
-pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
+/// Albedo-free statistics of one frame.
+struct FrameStats {
+    mean: f64,
+    /// `μ₂ / mean²` with the noise variance removed.
+    cv2: f64,
+    /// `μ₃ / (μ₂ · mean)`.
+    c3: f64,
+    /// `μ₄ / μ₂²`, noise removed.
+    kurtosis: f64,
+    /// Structure tensor of the image gradient divided by `mean²`.
+    j: [f64; 3],
+    noise: f64,
+}
+
+fn frame_stats(frame: &Frame) -> Result<FrameStats, SfsError> {
     let (w, h) = (frame.width, frame.height);
     if w < 5 || h < 5 || !frame.is_consistent() {
         return Err(SfsError::GridTooSmall { cols: w, rows: h });
@@ -175,25 +206,26 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
             "mean brightness {mean:.2e} is too dark to estimate the light"
         )));
     }
-    let (mut mu2, mut mu3) = (0.0, 0.0);
+    let (mut mu2, mut mu3, mut mu4) = (0.0, 0.0, 0.0);
     for &v in &frame.data {
         let d = f64::from(v) - mean;
         mu2 += d * d;
         mu3 += d * d * d;
+        mu4 += d * d * d * d;
     }
     mu2 /= n;
     mu3 /= n;
+    mu4 /= n;
     let sn = noise_sigma(frame);
-    let mu2_signal = mu2 - sn * sn;
+    let s2n = sn * sn;
+    let mu2_signal = mu2 - s2n;
     if mu2_signal.is_nan() || mu2_signal <= 1e-10 {
         return Err(SfsError::BadFrame(
             "frame has no shading contrast above the noise; the light cannot be estimated"
                 .to_string(),
         ));
     }
-    let cv = mu2_signal.sqrt() / mean;
-    let c3_raw = mu3 / (mu2_signal * mean);
-
+    let mu4_signal = mu4 - 6.0 * s2n * mu2_signal - 3.0 * s2n * s2n;
     // Tilt axis from the structure tensor (y up: ∂/∂y = −∂/∂row).
     let (mut jxx, mut jxy, mut jyy) = (0.0, 0.0, 0.0);
     let px = |c: usize, r: usize| f64::from(frame.data[r * w + c]);
@@ -206,15 +238,56 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
             jyy += gy * gy;
         }
     }
+    let m2 = mean * mean;
+    Ok(FrameStats {
+        mean,
+        cv2: mu2_signal / m2,
+        c3: mu3 / (mu2_signal * mean),
+        kurtosis: mu4_signal / (mu2_signal * mu2_signal),
+        j: [jxx / m2, jxy / m2, jyy / m2],
+        noise: sn,
+    })
+}
+
+/// Estimate the light direction and albedo from one frame (use the frame after illumination
+/// correction; the default low-pass changes the estimate by well under a degree). One frame
+/// holds few independent waves, so the estimate scatters by several degrees from frame to
+/// frame; prefer [`estimate_light_frames`] on a video.
+pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
+    estimate_light_frames(std::slice::from_ref(frame))
+}
+
+/// Estimate the light direction and albedo from several frames of one video, pooling the
+/// albedo-free image statistics of all frames (the frames must share light and albedo; they
+/// need not share a size). The tilt sign is taken from the first frame.
+pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError> {
+    let Some(first) = frames.first() else {
+        return Err(SfsError::BadFrame(
+            "no frame given to estimate the light from".to_string(),
+        ));
+    };
+    let stats = frames
+        .iter()
+        .map(frame_stats)
+        .collect::<Result<Vec<_>, _>>()?;
+    let k = stats.len() as f64;
+    let avg = |f: fn(&FrameStats) -> f64| stats.iter().map(f).sum::<f64>() / k;
+    let mean = avg(|s| s.mean);
+    let cv = avg(|s| s.cv2).sqrt();
+    let c3_raw = avg(|s| s.c3);
+    let kurtosis = avg(|s| s.kurtosis).clamp(1.5, 9.0);
+    let sn = avg(|s| s.noise);
+    let (jxx, jxy, jyy) = (avg(|s| s.j[0]), avg(|s| s.j[1]), avg(|s| s.j[2]));
     let axis = 0.5 * (2.0 * jxy).atan2(jxx - jyy);
     let tr = jxx + jyy;
     let disc = ((jxx - jyy).powi(2) + 4.0 * jxy * jxy).sqrt();
     let anisotropy = ((tr + disc) / (tr - disc).max(1e-30)) as f32;
 
     let nodes = normal_nodes();
-    let slant = slant_for(&nodes, cv, c3_raw);
+    let slant = slant_for(&nodes, cv, c3_raw, kurtosis);
 
-    let small = downsample(frame, 128);
+    // Tilt sign from the positive-skewness prior on a small linear solve of the first frame.
+    let small = downsample(first, 128);
     let mut tilt = axis.to_degrees() as f32;
     let params = SfsParams {
         light: Light::new(slant.to_degrees() as f32, tilt),
@@ -224,7 +297,6 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
     if let Ok(solver) = SfsSolver::new(small.width, small.height, &params)
         && let Ok(z) = solver.solve(&small)
     {
-        // Tilt sign: the positive-skewness prior on the heights.
         let m = z.mean();
         let (mut s2, mut s3) = (0.0f64, 0.0f64);
         for &v in &z.data {

@@ -177,3 +177,27 @@ pub fn illumination_ramp(frame: &Frame, amount: f32) -> Frame {
         (frame.get(c, r) * f).clamp(0.0, 1.0)
     })
 }
+
+/// An isotropic random sea: `n` waves with uniformly random directions, wavenumbers 15–45
+/// rad/unit and phases, equal slope amplitudes with total RMS slope `slope_rms`.
+pub fn random_sea(seed: u64, n: usize, slope_rms: f32) -> Surface {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let per_wave = slope_rms * (2.0 / n as f32).sqrt();
+    let waves = (0..n)
+        .map(|_| {
+            let k = rng.random_range(15.0..45.0f32);
+            let dir = rng.random_range(0.0..std::f32::consts::TAU);
+            Wave {
+                amp: per_wave / k,
+                kx: k * dir.cos(),
+                ky: k * dir.sin(),
+                phase: rng.random_range(0.0..std::f32::consts::TAU),
+            }
+        })
+        .collect();
+    Surface {
+        waves,
+        bumps: vec![],
+    }
+}
