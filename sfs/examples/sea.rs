@@ -22,7 +22,19 @@ fn main() {
                 .collect();
             let one = sfs::estimate_light(&frames[0]).unwrap().light.slant_deg;
             let pooled = sfs::estimate_light_frames(&frames).unwrap().light.slant_deg;
-            println!("sea {seed} slant {slant}: one frame {one:.2}, 16 frames {pooled:.2}");
+            let gt = scenes::random_sea(seed, 40, 0.12).height_field(176, 144, 1.0, 0.1);
+            let params = sfs::SfsParams {
+                light,
+                ..sfs::SfsParams::default()
+            };
+            let z = sfs::SfsSolver::new(176, 144, &params)
+                .unwrap()
+                .solve(&frames[0])
+                .unwrap();
+            let rel = scenes::relative_rmse(&z, &gt);
+            println!(
+                "sea {seed} slant {slant}: one frame {one:.2}, 16 frames {pooled:.2}; SfS relative RMSE (true light) {rel:.3}"
+            );
             errs1.push((one - slant).abs());
             errs16.push((pooled - slant).abs());
         }

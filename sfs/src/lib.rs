@@ -39,14 +39,26 @@
 //! 0.177).
 //!
 //! # Accuracy and cost
-//! Relative height RMSE `rms(z − z_true) / std(z_true)` on analytic renders at 176×144
-//! (`cargo run -p sfs --release --example evaluate`; default parameters, calibrated albedo):
-//! waves at 30° slant 0.170 (tilt 0°) and 0.178 (tilt 40°), at 45° 0.147 and 0.162; Gaussian
-//! bumps at 30° 0.180, at 45° 0.176. The remaining error is mostly the part of the surface that
-//! is constant along the light's tilt direction (per-line integration constants), which a single
-//! shaded image does not observe; waves running at right angles to the light's tilt are
-//! invisible (relative RMSE up to 0.9). At 352×288 (`cargo bench -p sfs`) the one-off
-//! factorisation takes ≈ 270 ms and each frame ≈ 26 ms (13 ms for the linear solve alone).
+//! Relative height RMSE `rms(z − z_true) / std(z_true)` on analytic renders at 176×144 with the
+//! true light, default parameters, calibrated albedo:
+//! - the test scenes (`cargo run -p sfs --release --example evaluate`): five-wave field at 30°
+//!   slant 0.170 (tilt 0°) and 0.178 (tilt 40°), at 45° 0.147 and 0.162; Gaussian bumps at 30°
+//!   0.180, at 45° 0.176;
+//! - isotropic 40-wave seas (`--example sea`): 0.15–0.59, median ≈ 0.30, nearly independent of
+//!   the slant;
+//! - random few-wave and few-bump fields (`--example random_scenes 24`): median 0.47–0.49,
+//!   worst 0.97.
+//!
+//! Almost all of that error is the part of the surface that is constant along the light's tilt
+//! direction (one integration constant per line along the tilt), which a single shaded image
+//! does not observe: removing the per-line mean of the error leaves 0.02–0.25 on the random
+//! fields. The smoothness prior sets those constants so that the line means are flat, which is
+//! the best guess without further information; waves running at right angles to the tilt are
+//! invisible (relative RMSE up to 0.9). Full Gauss–Newton steps (`newton_iterations`) do not
+//! recover it. Temporal coherence (optical flow across frames) is the remaining lever.
+//!
+//! Cost at 352×288 (`cargo bench -p sfs`): the one-off factorisation ≈ 270 ms, each frame
+//! ≈ 26 ms (13 ms for the linear solve alone, one refinement step doubles it).
 //!
 //! # Example
 //! ```
