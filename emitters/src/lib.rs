@@ -145,6 +145,38 @@ impl EmitterParams {
     }
 }
 
+/// Lattice sites of the four generator strips.
+fn generator_sites(params: &EmitterParams) -> Vec<Vec3> {
+    let d = params.spacing;
+    let [x0, y0] = params.central_min;
+    let [x1, y1] = params.central_max;
+    let nx = ((x1 - x0) / d).floor() as i64;
+    let ny = ((y1 - y0) / d).floor() as i64;
+    let nw = (params.generator_width / d).round().max(1.0) as i64;
+    let nz = (params.fill_height / d).round().max(1.0) as i64;
+    let site = |i: i64, j: i64, k: i64| {
+        Vec3::new(
+            x0 + (i as Real + 0.5) * d,
+            y0 + (j as Real + 0.5) * d,
+            (k as Real + 0.5) * d,
+        )
+    };
+    let mut sites = Vec::new();
+    for k in 0..nz {
+        for w in 0..nw {
+            for i in 0..nx {
+                sites.push(site(i, -1 - w, k)); // front (y < y0)
+                sites.push(site(i, ny + w, k)); // back (y > y1)
+            }
+            for j in 0..ny {
+                sites.push(site(-1 - w, j, k)); // left (x < x0)
+                sites.push(site(nx + w, j, k)); // right (x > x1)
+            }
+        }
+    }
+    sites
+}
+
 /// The generators and the extinction rule of one scene.
 #[derive(Debug, Clone)]
 pub struct Emitters {
@@ -158,39 +190,23 @@ impl Emitters {
     /// Generators for `params`.
     pub fn new(params: EmitterParams) -> Result<Self, EmitterError> {
         params.validate()?;
-        let d = params.spacing;
-        let [x0, y0] = params.central_min;
-        let [x1, y1] = params.central_max;
-        let nx = ((x1 - x0) / d).floor() as i64;
-        let ny = ((y1 - y0) / d).floor() as i64;
-        let nw = (params.generator_width / d).round().max(1.0) as i64;
-        let nz = (params.fill_height / d).round().max(1.0) as i64;
-        let site = |i: i64, j: i64, k: i64| {
-            Vec3::new(
-                x0 + (i as Real + 0.5) * d,
-                y0 + (j as Real + 0.5) * d,
-                (k as Real + 0.5) * d,
-            )
-        };
-        let mut sites = Vec::new();
-        for k in 0..nz {
-            for w in 0..nw {
-                for i in 0..nx {
-                    sites.push(site(i, -1 - w, k)); // front (y < y0)
-                    sites.push(site(i, ny + w, k)); // back (y > y1)
-                }
-                for j in 0..ny {
-                    sites.push(site(-1 - w, j, k)); // left (x < x0)
-                    sites.push(site(nx + w, j, k)); // right (x > x1)
-                }
-            }
-        }
         Ok(Self {
+            sites: generator_sites(&params),
             params,
-            sites,
             last_emission: None,
             grid: NeighbourGrid::default(),
         })
+    }
+
+    /// Change the height the generators fill up to (a level controller raises it to make up
+    /// for what drains over the open sides).
+    pub fn set_fill_height(&mut self, fill_height: Real) -> Result<(), EmitterError> {
+        let mut p = self.params;
+        p.fill_height = fill_height;
+        p.validate()?;
+        self.params = p;
+        self.sites = generator_sites(&p);
+        Ok(())
     }
 
     /// The parameters.

@@ -41,6 +41,13 @@ pub struct RunParams {
     pub settle_min_time: Real,
     /// …and at the latest after this much (s). Default 3.
     pub settle_max_time: Real,
+    /// Emission period of the generators (s). Default: every guiding iteration (0.002 s), so
+    /// the generator strips stay full while the open sides drain.
+    pub emitter_period: Real,
+    /// Thickness of the generator strips, in particle spacings. Default 3.
+    pub generator_width: Real,
+    /// Extinction distance beyond the central region, in particle spacings. Default 6.
+    pub extinction_distance: Real,
 }
 
 impl RunParams {
@@ -59,6 +66,9 @@ impl RunParams {
             settle_energy: 0.5 * mass * (0.01 * (9.81 * scene.depth as f64).sqrt()).powi(2),
             settle_min_time: 0.5,
             settle_max_time: 3.0,
+            emitter_period: 0.002,
+            generator_width: 3.0,
+            extinction_distance: 6.0,
         }
     }
 
@@ -118,8 +128,7 @@ pub struct SettleReport {
     pub time: Real,
     /// Kinetic energy per particle at the end (J).
     pub energy_per_particle: f64,
-    /// `ΔH` of eq. 3 (m): the settled fluid's highest particle in the central region plus
-    /// half a spacing (the top of its kernel-sampled surface).
+    /// `ΔH` of eq. 3 (m): the settled fluid's highest particle in the central region.
     pub delta_h: Real,
     /// Particles at the end.
     pub particles: usize,
@@ -174,12 +183,15 @@ impl GuidedRun {
         let layers = (scene.depth / d).round().max(1.0) as usize;
         let (sim, emitters) = match params.guiding.model {
             GuidingModel::Multilayer => {
-                let ep = EmitterParams::for_region(
+                let mut ep = EmitterParams::for_region(
                     [0.0, 0.0],
                     [ni as Real * d, nj as Real * d],
                     layers as Real * d,
                     d,
                 );
+                ep.period = params.emitter_period;
+                ep.generator_width = params.generator_width * d;
+                ep.extinction_distance = params.extinction_distance * d;
                 let emitters = Emitters::new(ep)?;
                 let mut sim = Simulation::new(params.sph, emitters.domain(), vec![])?;
                 emitters.fill(&mut sim)?;
@@ -250,34 +262,87 @@ impl GuidedRun {
         }
     }
 
+    /// The central region's water level (median over the site columns of the top particle
+    /// centre, + half a spacing), the 95th percentile of the column tops (particle centres),
+    /// and the kinetic energy per particle there.
+    fn central_state(&self) -> (Real, Real, f64) {
+        let d = self.params.sph.spacing;
+        let (ni, nj) = target_sites(self.scene.width, self.scene.height, d);
+        let mut top = vec![Real::NEG_INFINITY; ni * nj];
+        let (mut energy, mut n) = (0.0f64, 0usize);
+        let m = self.sim.particle_mass() as f64;
+        for (x, v) in self
+            .sim
+            .fluid
+            .positions
+            .iter()
+            .zip(&self.sim.fluid.velocities)
+        {
+            let (i, j) = ((x.x / d).floor(), (x.y / d).floor());
+            if i >= 0.0 && j >= 0.0 && (i as usize) < ni && (j as usize) < nj {
+                let c = j as usize * ni + i as usize;
+                top[c] = top[c].max(x.z);
+                energy += 0.5 * m * v.norm_squared() as f64;
+                n += 1;
+            }
+        }
+        let mut filled: Vec<Real> = top.into_iter().filter(|z| z.is_finite()).collect();
+        filled.sort_by(Real::total_cmp);
+        let quantile = |q: Real| {
+            filled
+                .get(((filled.len() as Real - 1.0) * q).round() as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
+        (
+            quantile(0.5) + 0.5 * d,
+            quantile(0.95),
+            energy / n.max(1) as f64,
+        )
+    }
+
     /// Pure SPH (with generation and extinction) with the large step and velocity damping
     /// until equilibrium; then `ΔH` from eq. 3.
+    ///
+    /// In the open box the sides drain, so a level controller raises the generators' fill
+    /// height until the central region stands at the still depth (every 0.1 s of simulated
+    /// time, by the remaining level error). Equilibrium is declared when the level is within
+    /// a quarter spacing of the depth and the central region's kinetic energy per particle is
+    /// below `settle_energy`, after `settle_min_time`; or at `settle_max_time`.
     pub fn settle(&mut self) -> Result<SettleReport, GuidingError> {
         let p = self.params;
+        let d = p.sph.spacing;
         self.sim.set_velocity_damping(p.settle_damping)?;
         let start = self.sim.time();
+        let mut next_control = start + 0.1;
         let mut steps = 0;
         let energy = loop {
             self.sim.step(p.settle_dt, None)?;
             steps += 1;
             self.emit_and_extinguish()?;
-            let e = self.sim.kinetic_energy() / self.sim.fluid.len().max(1) as f64;
+            let (level, _, e) = self.central_state();
+            if self.sim.time() >= next_control {
+                next_control += 0.1;
+                if let Some(em) = &mut self.emitters {
+                    let fill = (em.params().fill_height + self.scene.depth - level)
+                        .clamp(self.scene.depth, 1.5 * self.scene.depth);
+                    em.set_fill_height(fill)?;
+                }
+            }
             let t = (self.sim.time() - start) as Real;
-            if (t >= p.settle_min_time && e < p.settle_energy) || t >= p.settle_max_time {
+            let level_ok = (level - self.scene.depth).abs() < 0.25 * d;
+            if (t >= p.settle_min_time && e < p.settle_energy && level_ok) || t >= p.settle_max_time
+            {
                 break e;
             }
         };
         self.sim.set_velocity_damping(0.0)?;
-        let (w, h) = (self.scene.width, self.scene.height);
-        let top = self
-            .sim
-            .fluid
-            .positions
-            .iter()
-            .filter(|x| x.x >= 0.0 && x.x <= w && x.y >= 0.0 && x.y <= h)
-            .map(|x| x.z)
-            .fold(0.0, Real::max);
-        let delta_h = top + 0.5 * p.sph.spacing;
+        // Eq. 3: ΔH ≥ max z_i(t = 0), "slightly larger": the top of the settled fluid in the
+        // central region, taken as the 95th percentile of its column tops so that one stray
+        // particle does not lift the whole target layer. The guided fluid's surface settles
+        // about half a spacing above the target layer (α_g lets fluid bury the targets), i.e.
+        // at the fluid's own surface.
+        let delta_h = self.central_state().1;
         self.delta_h = Some(delta_h);
         Ok(SettleReport {
             steps,

@@ -1,0 +1,101 @@
+//! Diagnostic: guide a fluid with an analytic travelling wave and print, every 5 frames, the
+//! surface RMSE against the target layer, its correlation and amplitude ratio.
+//! `cargo run --release -p guiding --example wave_follow` (env: WA, WV, ALL, NIE=ΔH, EP, GW, EX, SPEED).
+use guiding::*;
+use sph_core::Real;
+fn main() {
+    let spacing = 0.02;
+    let (w, h) = (0.48, 0.32);
+    let scene = Scene {
+        width: w,
+        height: h,
+        depth: 0.1,
+    };
+    let amp = 0.02;
+    let k = 2.0 * std::f32::consts::PI / 0.32;
+    let speed: f32 = std::env::var("SPEED")
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(0.16);
+    let dx = 0.01;
+    let (cols, rows) = ((w / dx).round() as usize, (h / dx).round() as usize);
+    let mut rp = RunParams::for_scene(&scene, spacing);
+    if let Ok(v) = std::env::var("WA") {
+        rp.guiding.position_weight = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("WV") {
+        rp.guiding.velocity_weight = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("EP") {
+        rp.emitter_period = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("GW") {
+        rp.generator_width = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("EX") {
+        rp.extinction_distance = v.parse().unwrap();
+    }
+    if std::env::var_os("ALL").is_some() {
+        rp.guiding.fx_layers = FxLayers::All;
+    }
+    if let Ok(v) = std::env::var("NIE") {
+        rp.guiding = GuidingParams::nie2019(v.parse().unwrap());
+    }
+    let mut run = GuidedRun::new(scene, rp).unwrap();
+    let s = run.settle().unwrap();
+    println!("settle {:?}", s);
+    let height = |t: Real| {
+        Grid2::from_fn(cols, rows, dx, |x, _y| {
+            scene.depth + amp * (k * (x - speed * t)).sin()
+        })
+    };
+    for f in 0..50 {
+        let t = f as Real / 25.0;
+        let dt = 0.04;
+        let (p, c, n) = (height(t - dt), height(t), height(t + dt));
+        let u = Grid2::constant(cols, rows, dx, speed);
+        let v = Grid2::constant(cols, rows, dx, 0.0);
+        let wv = vertical_velocity(&p, &c, &n, &u, &v, dt, dt).unwrap();
+        let frame = SurfaceFrame {
+            height: c.clone(),
+            u,
+            v,
+            w: wv,
+        };
+        let targets = run.targets(&frame).unwrap();
+        let rep = run.advance_frame(&targets).unwrap();
+        if f % 5 == 4 {
+            let surf = run.surface_map(cols, rows, dx);
+            let m = c.mean();
+            let sm = surf.mean();
+            let (mut sq, mut var, mut cov, mut vs) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+            for r in 4..rows - 4 {
+                for cc in 4..cols - 4 {
+                    let ta = (c.get(cc, r) - m) as f64;
+                    let z = surf.get(cc, r);
+                    if !z.is_finite() {
+                        continue;
+                    }
+                    let sa = (z - sm) as f64;
+                    let target = run.delta_h().unwrap() + c.get(cc, r) - m;
+                    sq += ((z - target) as f64).powi(2);
+                    var += ta * ta;
+                    cov += ta * sa;
+                    vs += sa * sa;
+                }
+            }
+            let vel: f32 =
+                run.fluid().velocities.iter().map(|v| v.x).sum::<f32>() / run.fluid().len() as f32;
+            println!(
+                "f {f} n {} steps {} born {} died {} surf mean {sm:.4} target mean {:.4} rmse/σ {:.3} corr {:.3} amp ratio {:.3} mean vx {vel:.3}",
+                rep.particles,
+                rep.steps,
+                rep.born,
+                rep.died,
+                run.delta_h().unwrap(),
+                (sq / var).sqrt(),
+                cov / (var * vs).sqrt(),
+                (vs / var).sqrt()
+            );
+        }
+    }
+}
