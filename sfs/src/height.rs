@@ -121,6 +121,9 @@ impl HeightField {
 
     /// Surface gradient `(∂z/∂x, ∂z/∂y)` at every pixel by central differences (one-sided at the
     /// border), with y up (so `∂z/∂y` is taken towards row − 1).
+    ///
+    /// # Panics
+    /// When `data.len() < cols * rows`.
     pub fn gradients(&self) -> Vec<[f32; 2]> {
         let (c, r) = (self.cols, self.rows);
         let mut out = Vec::with_capacity(c * r);
@@ -170,6 +173,9 @@ pub fn lambertian(p: f32, q: f32, light: [f32; 3]) -> f32 {
 
 /// Render a height field as an orthographic top view under a distant light:
 /// `I = clamp(ρ · max(0, n·l), 0, 1)`, normals from central differences.
+///
+/// # Panics
+/// When `height.data.len() < cols * rows`.
 pub fn render_lambertian(height: &HeightField, light: &Light, albedo: f32) -> Frame {
     let l = light.direction();
     let data = height

@@ -94,9 +94,14 @@ pub fn gaussian_blur(frame: &Frame, sigma: f32) -> Frame {
     if sigma.is_nan() || sigma <= 0.0 || frame.width == 0 || frame.height == 0 {
         return frame.clone();
     }
-    let img: ImageBuffer<Luma<f32>, Vec<f32>> =
-        ImageBuffer::from_raw(frame.width as u32, frame.height as u32, frame.data.clone())
-            .expect("frame data length equals width × height");
+    let Some(img) = ImageBuffer::<Luma<f32>, Vec<f32>>::from_raw(
+        frame.width as u32,
+        frame.height as u32,
+        frame.data.clone(),
+    ) else {
+        // Inconsistent frame (data length ≠ width × height): nothing sensible to blur.
+        return frame.clone();
+    };
     let out = imageproc::filter::gaussian_blur_f32(&img, sigma);
     Frame {
         width: frame.width,
@@ -169,7 +174,7 @@ pub fn divide_local_mean(frame: &Frame, sigma_px: f32) -> Frame {
 /// normalised pixel coordinates fitted to `ln max(I, 1e-3)`; the global mean is kept.
 pub fn divide_polynomial(frame: &Frame, degree: usize) -> Frame {
     let (w, h) = (frame.width, frame.height);
-    if w == 0 || h == 0 {
+    if w == 0 || h == 0 || !frame.is_consistent() {
         return frame.clone();
     }
     let terms: Vec<(i32, i32)> = (0..=degree as i32)
@@ -274,7 +279,12 @@ pub fn illumination_variation(frame: &Frame) -> f32 {
 
 /// Apply the configured illumination correction (when the frame's illumination varies by more
 /// than `illumination_threshold`), then the low-pass.
+///
+/// A frame whose `data` length is not `width × height` is returned unchanged.
 pub fn preprocess(frame: &Frame, params: &PreprocessParams) -> Frame {
+    if !frame.is_consistent() {
+        return frame.clone();
+    }
     let mode = if params.illumination != IlluminationCorrection::None
         && params.illumination_threshold > 0.0
         && illumination_variation(frame) <= params.illumination_threshold

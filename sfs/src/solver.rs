@@ -260,7 +260,15 @@ impl SfsSolver {
         ws: &mut SfsWorkspace,
     ) -> Result<SfsSolution, SfsError> {
         let (cols, rows) = (self.cols, self.rows);
-        if frame.width != cols || frame.height != rows || !frame.is_consistent() {
+        if !frame.is_consistent() {
+            return Err(SfsError::BadFrame(format!(
+                "frame data holds {} values for {}×{} pixels",
+                frame.data.len(),
+                frame.width,
+                frame.height
+            )));
+        }
+        if frame.width != cols || frame.height != rows {
             return Err(SfsError::FrameSize {
                 width: frame.width,
                 height: frame.height,

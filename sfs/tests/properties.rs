@@ -82,3 +82,19 @@ proptest! {
         prop_assert_eq!(s.contains(i), expected);
     }
 }
+
+#[test]
+fn inconsistent_frames_do_not_panic() {
+    use sfs::{PreprocessParams, preprocess};
+    let bad = Frame {
+        width: 10,
+        height: 10,
+        data: vec![0.5; 37],
+    };
+    assert_eq!(preprocess(&bad, &PreprocessParams::default()), bad);
+    assert_eq!(gaussian_blur(&bad, 2.0), bad);
+    let s = SfsSolver::new(10, 10, &SfsParams::default()).unwrap();
+    let e = s.solve(&bad).unwrap_err();
+    assert!(e.to_string().contains("37 values for 10×10"), "{e}");
+    assert!(sfs::estimate_light(&bad).is_err());
+}
