@@ -57,8 +57,9 @@
 //! invisible (relative RMSE up to 0.9). Full Gauss–Newton steps (`newton_iterations`) do not
 //! recover it. Temporal coherence (optical flow across frames) is the remaining lever.
 //!
-//! Cost at 352×288 (`cargo bench -p sfs`): the one-off factorisation ≈ 270 ms, each frame
-//! ≈ 26 ms (13 ms for the linear solve alone, one refinement step doubles it).
+//! Cost at 352×288 (`cargo bench -p sfs`, medians of two runs on this 2-core machine): the
+//! one-off factorisation 210–270 ms, each frame 21–26 ms (11–13 ms for the linear solve alone;
+//! the default refinement step doubles it), default preprocessing ≈ 9 ms.
 //!
 //! # Example
 //! ```

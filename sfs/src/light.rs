@@ -259,13 +259,13 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
 
 /// Estimate the light direction and albedo from several frames of one video, pooling the
 /// albedo-free image statistics of all frames (the frames must share light and albedo; they
-/// need not share a size). The tilt sign is taken from the first frame.
+/// need not share a size). The tilt sign is a vote of up to eight frames.
 pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError> {
-    let Some(first) = frames.first() else {
+    if frames.is_empty() {
         return Err(SfsError::BadFrame(
             "no frame given to estimate the light from".to_string(),
         ));
-    };
+    }
     let stats = frames
         .iter()
         .map(frame_stats)
@@ -286,17 +286,25 @@ pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError
     let nodes = normal_nodes();
     let slant = slant_for(&nodes, cv, c3_raw, kurtosis);
 
-    // Tilt sign from the positive-skewness prior on a small linear solve of the first frame.
-    let small = downsample(first, 128);
+    // Tilt sign from the positive-skewness prior on small linear solves: a vote over up to
+    // eight frames spread through the sequence.
     let mut tilt = axis.to_degrees() as f32;
     let params = SfsParams {
         light: Light::new(slant.to_degrees() as f32, tilt),
         refinement_iterations: 0,
         ..SfsParams::default()
     };
-    if let Ok(solver) = SfsSolver::new(small.width, small.height, &params)
-        && let Ok(z) = solver.solve(&small)
-    {
+    let step = frames.len().div_ceil(8).max(1);
+    let mut vote = 0.0f64;
+    let mut solver: Option<SfsSolver> = None;
+    for f in frames.iter().step_by(step) {
+        let small = downsample(f, 128);
+        if solver.as_ref().map(SfsSolver::size) != Some((small.width, small.height)) {
+            solver = SfsSolver::new(small.width, small.height, &params).ok();
+        }
+        let Some(z) = solver.as_ref().and_then(|s| s.solve(&small).ok()) else {
+            continue;
+        };
         let m = z.mean();
         let (mut s2, mut s3) = (0.0f64, 0.0f64);
         for &v in &z.data {
@@ -304,9 +312,12 @@ pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError
             s2 += d * d;
             s3 += d * d * d;
         }
-        if s3 < 0.0 && s2 > 0.0 {
-            tilt += 180.0;
+        if s2 > 0.0 {
+            vote += s3 / s2.powf(1.5);
         }
+    }
+    if vote < 0.0 {
+        tilt += 180.0;
     }
     let v = v_for_cv(&nodes, slant, cv).max(1e-12);
     let (m1, _, _) = model_moments(&nodes, slant, v);

@@ -124,3 +124,9 @@ fn slant_survives_an_illumination_ramp_after_preprocessing() {
         }
     }
 }
+
+#[test]
+fn empty_frame_list_is_an_error() {
+    let e = estimate_light_frames(&[]).unwrap_err();
+    assert!(e.to_string().contains("no frame"), "{e}");
+}
