@@ -68,6 +68,7 @@ fn main() {
             .solve(&img)
             .unwrap();
             let rel = relative_rmse(&z, &gt);
+            let variation = sfs::preprocess::illumination_variation(&img);
             // Diagnostics: error left after removing its mean along each tilt line (the part a
             // single image cannot see), and after removing a best-fit plane.
             let (tc, ts) = (tilt.to_radians().cos(), tilt.to_radians().sin());
@@ -101,7 +102,7 @@ fn main() {
                 .map(|e| e.light.slant_deg - slant)
                 .unwrap_or(f32::NAN);
             println!(
-                "slant {slant} scene {i} ({}) tilt {tilt:.0}: relative RMSE {rel:.3} (without per-tilt-line error means {lines_removed:.3}), slant estimate error {est:.1}°",
+                "slant {slant} scene {i} ({}) tilt {tilt:.0}: illumination variation {variation:.3}, relative RMSE {rel:.3} (without per-tilt-line error means {lines_removed:.3}), slant estimate error {est:.1}°",
                 if i % 2 == 0 { "waves" } else { "bumps" }
             );
             rels.push(rel);

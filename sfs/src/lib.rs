@@ -34,7 +34,7 @@
 //! 0.294), because they also remove genuine large-scale shading. Hence the default: the paper's
 //! 2D gamma is kept (it is much too weak on its own), the degree-2 polynomial division is the
 //! default for its best worst case, and it is applied only when the fitted illumination varies
-//! by more than 10 % across the frame (evenly lit rendered frames measure 0.8–3 %, the ramp
+//! by more than 10 % across the frame (evenly lit rendered frames measure 0.8–6.4 %, the ramp
 //! 69 %), so clean frames keep their accuracy (default pipeline: waves 45° 0.155, bumps 45°
 //! 0.177).
 //!
