@@ -54,8 +54,9 @@ pub struct PreprocessParams {
     /// degree-2 polynomial fit of `ln I`) varies by more than this fraction of its mean across
     /// the frame; `0` always corrects. Every correction also removes some genuine large-scale
     /// shading of the waves, which SfS integrates into frame-scale height errors, so frames
-    /// that are already evenly lit are better left alone. Default 0.1 (measured: clean
-    /// rendered frames 0.008–0.03, a ±35 % ramp 0.69).
+    /// that are already evenly lit are better left alone. Default 0.1 (measured: evenly lit
+    /// rendered frames 0.008–0.064, a ±35 % ramp 0.69; ramps weaker than about ±5 % are
+    /// therefore left alone).
     pub illumination_threshold: f32,
     /// Degree of the polynomial of [`IlluminationCorrection::Polynomial`]. Default 2.
     pub polynomial_degree: usize,
