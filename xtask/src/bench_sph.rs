@@ -64,7 +64,14 @@ pub struct Args {
     /// its own: enough layers to fill the kernel support, i.e. 3 here).
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub salva_layers: usize,
+    /// Re-run a measurement up to this many times while other processes took more than 5 % of
+    /// the machine's CPU during it (a shared machine); the least disturbed run is kept.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub retries: usize,
 }
+
+/// Other processes' CPU share above which a run counts as disturbed.
+const DISTURBED: f64 = 0.05;
 
 /// The dam break of one run.
 struct Scene {
@@ -365,16 +372,35 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
                 "bench sph: {name}, {count} particles, {} s simulated …",
                 args.seconds
             );
-            let start = Instant::now();
-            let ticks = CpuTicks::now();
-            let mut outcome = run(&scene, args).with_context(|| format!("{name} at {count}"))?;
-            outcome.others_cpu = ticks.zip(CpuTicks::now()).map(|(a, b)| b.others_share(&a));
-            eprintln!(
-                "  {:.1} s wall, {} steps, {:.2} ms/step median",
-                start.elapsed().as_secs_f64(),
-                outcome.timing.total_steps,
-                1e3 * outcome.timing.median
-            );
+            let mut best: Option<Outcome> = None;
+            for attempt in 0..=args.retries {
+                let start = Instant::now();
+                let ticks = CpuTicks::now();
+                let mut outcome =
+                    run(&scene, args).with_context(|| format!("{name} at {count}"))?;
+                outcome.others_cpu = ticks.zip(CpuTicks::now()).map(|(a, b)| b.others_share(&a));
+                let others = outcome.others_cpu.unwrap_or(0.0);
+                eprintln!(
+                    "  {:.1} s wall, {} steps, {:.2} ms/step median, other processes {:.0} % CPU",
+                    start.elapsed().as_secs_f64(),
+                    outcome.timing.total_steps,
+                    1e3 * outcome.timing.median,
+                    100.0 * others
+                );
+                let better = best
+                    .as_ref()
+                    .is_none_or(|b| others < b.others_cpu.unwrap_or(0.0));
+                if better {
+                    best = Some(outcome);
+                }
+                if others <= DISTURBED {
+                    break;
+                }
+                if attempt < args.retries {
+                    eprintln!("  disturbed; again ({} of {})", attempt + 1, args.retries);
+                }
+            }
+            let outcome = best.context("no run")?;
             outcomes.push(outcome);
         }
     }
