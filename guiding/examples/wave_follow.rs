@@ -34,6 +34,9 @@ fn main() {
     if let Ok(v) = std::env::var("EX") {
         rp.extinction_distance = v.parse().unwrap();
     }
+    if let Ok(v) = std::env::var("GAIN") {
+        rp.level_gain = v.parse().unwrap();
+    }
     if std::env::var_os("ALL").is_some() {
         rp.guiding.fx_layers = FxLayers::All;
     }

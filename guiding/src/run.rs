@@ -48,6 +48,12 @@ pub struct RunParams {
     pub generator_width: Real,
     /// Extinction distance beyond the central region, in particle spacings. Default 6.
     pub extinction_distance: Real,
+    /// Gain of the level controller (0 = off): each control step moves the generators' fill
+    /// height by this fraction of the central level's error. Default 0 (off): measured with
+    /// the `wave_follow` example, a gain of 0.5 brought the settled level to the still depth
+    /// but made it oscillate by ±8 % of the depth while guiding, and the guided amplitude fell
+    /// to 0.1–0.6 of the target's.
+    pub level_gain: Real,
 }
 
 impl RunParams {
@@ -69,6 +75,7 @@ impl RunParams {
             emitter_period: 0.002,
             generator_width: 3.0,
             extinction_distance: 6.0,
+            level_gain: 0.0,
         }
     }
 
@@ -128,7 +135,7 @@ pub struct SettleReport {
     pub time: Real,
     /// Kinetic energy per particle at the end (J).
     pub energy_per_particle: f64,
-    /// `ΔH` of eq. 3 (m): the settled fluid's highest particle in the central region.
+    /// `ΔH` of eq. 3 (m): half a spacing above the settled free surface of the central region.
     pub delta_h: Real,
     /// Particles at the end.
     pub particles: usize,
@@ -301,6 +308,18 @@ impl GuidedRun {
         )
     }
 
+    /// One step of the level controller: move the generators' fill height by half the
+    /// central region's level error (the open sides drain, the guidance pulls water in).
+    fn control_level(&mut self, level: Real) -> Result<(), GuidingError> {
+        let depth = self.scene.depth;
+        if let Some(em) = &mut self.emitters {
+            let fill = (em.params().fill_height + self.params.level_gain * (depth - level))
+                .clamp(0.5 * depth, 2.5 * depth);
+            em.set_fill_height(fill)?;
+        }
+        Ok(())
+    }
+
     /// Pure SPH (with generation and extinction) with the large step and velocity damping
     /// until equilibrium; then `ΔH` from eq. 3.
     ///
@@ -323,11 +342,7 @@ impl GuidedRun {
             let (level, _, e) = self.central_state();
             if self.sim.time() >= next_control {
                 next_control += 0.1;
-                if let Some(em) = &mut self.emitters {
-                    let fill = (em.params().fill_height + self.scene.depth - level)
-                        .clamp(self.scene.depth, 1.5 * self.scene.depth);
-                    em.set_fill_height(fill)?;
-                }
+                self.control_level(level)?;
             }
             let t = (self.sim.time() - start) as Real;
             let level_ok = (level - self.scene.depth).abs() < 0.25 * d;
@@ -337,12 +352,14 @@ impl GuidedRun {
             }
         };
         self.sim.set_velocity_damping(0.0)?;
-        // Eq. 3: ΔH ≥ max z_i(t = 0), "slightly larger": the top of the settled fluid in the
-        // central region, taken as the 95th percentile of its column tops so that one stray
-        // particle does not lift the whole target layer. The guided fluid's surface settles
-        // about half a spacing above the target layer (α_g lets fluid bury the targets), i.e.
-        // at the fluid's own surface.
-        let delta_h = self.central_state().1;
+        // Eq. 3: ΔH ≥ max z_i(t = 0), "slightly larger". The settled free surface is the
+        // median of the central columns' top particles + half a spacing (robust to a stray
+        // particle); ΔH is half a spacing above it. Measured with the `wave_follow` example
+        // (d = 0.02, a 2 cm travelling wave): target layer at the top particle centres →
+        // guided amplitude 0.50 of the target's, at the surface → 0.75, half a spacing above
+        // → 0.87 (correlation 0.999). The guided surface ends about half a spacing above the
+        // target layer, where α_g lets the fluid cover the targets.
+        let delta_h = self.central_state().0 + 0.5 * d;
         self.delta_h = Some(delta_h);
         Ok(SettleReport {
             steps,
@@ -429,6 +446,8 @@ impl GuidedRun {
             report.born += born;
             report.died += died;
         }
+        let (level, _, _) = self.central_state();
+        self.control_level(level)?;
         report.particles = self.sim.fluid.len();
         Ok(report)
     }

@@ -1,0 +1,3 @@
+//! Guided scenarios: the fluid follows analytic targets.
+
+mod scenario;

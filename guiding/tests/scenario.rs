@@ -1,0 +1,151 @@
+use guiding::{Grid2, GuidedRun, GuidingParams, RunParams, Scene, SurfaceFrame, vertical_velocity};
+use sph_core::Real;
+
+const RELEASE: bool = !cfg!(debug_assertions);
+
+/// A travelling sine wave plus a gentle cross wave, sampled on the frame's pixel grid.
+struct Wave {
+    depth: Real,
+    amplitude: Real,
+    k: Real,
+    speed: Real,
+}
+
+impl Wave {
+    fn height(&self, cols: usize, rows: usize, dx: Real, t: Real) -> Grid2 {
+        Grid2::from_fn(cols, rows, dx, |x, y| {
+            self.depth
+                + self.amplitude
+                    * ((self.k * (x - self.speed * t)).sin() + 0.3 * (0.7 * self.k * y + 1.0).sin())
+        })
+    }
+
+    fn frame(&self, cols: usize, rows: usize, dx: Real, t: Real, fps: Real) -> SurfaceFrame {
+        let dt = 1.0 / fps;
+        let (prev, cur, next) = (
+            self.height(cols, rows, dx, t - dt),
+            self.height(cols, rows, dx, t),
+            self.height(cols, rows, dx, t + dt),
+        );
+        let u = Grid2::constant(cols, rows, dx, self.speed);
+        let v = Grid2::constant(cols, rows, dx, 0.0);
+        let w = vertical_velocity(&prev, &cur, &next, &u, &v, dt, dt).unwrap();
+        SurfaceFrame {
+            height: cur,
+            u,
+            v,
+            w,
+        }
+    }
+}
+
+struct Outcome {
+    /// RMSE of the surface anomaly (mean removed) against the target anomaly, over σ.
+    shape_rmse_over_std: Real,
+    /// Mean fluid surface minus mean target layer height (m).
+    offset: Real,
+    /// Samples whose surface is more than a spacing below the target (or without fluid).
+    holes: usize,
+    samples: usize,
+}
+
+/// Guide for `seconds` and measure the last five frames' surface against the target layer.
+fn run(params: GuidingParams, seconds: Real) -> Outcome {
+    let spacing = 0.02;
+    let (w, h) = if RELEASE { (0.8, 0.48) } else { (0.48, 0.32) };
+    let scene = Scene {
+        width: w,
+        height: h,
+        depth: 0.1,
+    };
+    let wave = Wave {
+        depth: scene.depth,
+        amplitude: 0.02,
+        k: 2.0 * std::f32::consts::PI / 0.32,
+        speed: 0.16,
+    };
+    let dx = 0.01;
+    let (cols, rows) = ((w / dx).round() as usize, (h / dx).round() as usize);
+    let mut rp = RunParams::for_scene(&scene, spacing);
+    rp.guiding = params;
+    let mut run = GuidedRun::new(scene, rp).unwrap();
+    let settled = run.settle().unwrap();
+    let frames = (seconds * rp.fps).round() as usize;
+    let border = (2.0 * spacing / dx) as usize;
+    let (mut sq, mut var, mut offset_sum, mut holes, mut samples, mut frames_measured) =
+        (0.0f64, 0.0f64, 0.0f64, 0, 0, 0);
+    for f in 0..frames {
+        let t = f as Real / rp.fps;
+        let frame = wave.frame(cols, rows, dx, t, rp.fps);
+        let targets = run.targets(&frame).unwrap();
+        run.advance_frame(&targets).unwrap();
+        if f + 5 >= frames {
+            let surf = run.surface_map(cols, rows, dx);
+            let mean_h = frame.height.mean();
+            let delta_h = run.delta_h().unwrap();
+            let mut pairs = Vec::new();
+            for r in border..rows - border {
+                for c in border..cols - border {
+                    let target = delta_h + frame.height.get(c, r) - mean_h;
+                    let z = surf.get(c, r);
+                    samples += 1;
+                    if !z.is_finite() || z < target - spacing {
+                        holes += 1;
+                    }
+                    if z.is_finite() {
+                        pairs.push((z, target));
+                    }
+                }
+            }
+            let mz = pairs.iter().map(|p| p.0 as f64).sum::<f64>() / pairs.len() as f64;
+            let mt = pairs.iter().map(|p| p.1 as f64).sum::<f64>() / pairs.len() as f64;
+            for (z, t) in &pairs {
+                sq += ((*z as f64 - mz) - (*t as f64 - mt)).powi(2);
+                var += (*t as f64 - mt).powi(2);
+            }
+            offset_sum += mz - mt;
+            frames_measured += 1;
+        }
+    }
+    let out = Outcome {
+        shape_rmse_over_std: (sq / var).sqrt() as Real,
+        offset: (offset_sum / frames_measured as f64) as Real,
+        holes,
+        samples,
+    };
+    eprintln!(
+        "{:?}: ΔH {:.4}, {} particles; shape RMSE / σ = {:.3}, level offset {:.4} m, holes {} of {}",
+        params.model,
+        settled.delta_h,
+        run.fluid().len(),
+        out.shape_rmse_over_std,
+        out.offset,
+        out.holes,
+        out.samples
+    );
+    out
+}
+
+#[test]
+fn multilayer_follows_a_travelling_wave_with_fewer_holes_than_the_baseline() {
+    let seconds = 2.0;
+    let spacing = 0.02;
+    let ours = run(GuidingParams::default(), seconds);
+    let nie = run(GuidingParams::nie2019(0.0), seconds);
+    assert!(
+        ours.shape_rmse_over_std <= 0.35,
+        "multilayer surface RMSE / σ = {}",
+        ours.shape_rmse_over_std
+    );
+    // The surface sits about half a spacing above the target layer (α_g), never a spacing.
+    assert!(ours.offset.abs() < spacing, "level offset {}", ours.offset);
+    assert!(
+        ours.holes < nie.holes
+            || (ours.holes == 0
+                && nie.holes == 0
+                && ours.shape_rmse_over_std < nie.shape_rmse_over_std),
+        "holes: multilayer {} vs Nie 2019 {}",
+        ours.holes,
+        nie.holes
+    );
+}
