@@ -65,12 +65,13 @@ pub struct Args {
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub salva_layers: usize,
     /// Re-run a measurement up to this many times while other processes took more than 5 % of
-    /// the machine's CPU during it (a shared machine); the least disturbed run is kept.
+    /// the machine's CPU during it, beyond the cores the solvers leave idle (a shared
+    /// machine); the least disturbed run is kept.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub retries: usize,
 }
 
-/// Other processes' CPU share above which a run counts as disturbed.
+/// Other processes' CPU share, beyond the idle cores' share, above which a run is disturbed.
 const DISTURBED: f64 = 0.05;
 
 /// The dam break of one run.
@@ -355,7 +356,14 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
     );
     ensure!(args.max_dt > 0.0, "--max-dt must be positive");
     ensure!(args.salva_layers >= 1, "--salva-layers must be at least 1");
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // Both solvers run on rayon's global pool, which honours RAYON_NUM_THREADS.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|t| t.parse::<usize>().ok())
+        .filter(|&t| t > 0)
+        .unwrap_or(cores);
+    let idle_share = cores.saturating_sub(threads) as f64 / cores as f64;
     let load_before = load_average();
     let mut outcomes = Vec::new();
     for &n in &args.particles {
@@ -393,7 +401,7 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
                 if better {
                     best = Some(outcome);
                 }
-                if others <= DISTURBED {
+                if others <= idle_share + DISTURBED {
                     break;
                 }
                 if attempt < args.retries {
@@ -406,7 +414,7 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
     }
     let load_after = load_average();
 
-    let md = markdown(args, &outcomes, threads, &load_before, &load_after);
+    let md = markdown(args, &outcomes, (threads, cores), &load_before, &load_after);
     print!("{md}");
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let md_path = out_dir.join("sph.md");
@@ -474,7 +482,7 @@ fn load_average() -> String {
 fn markdown(
     args: &Args,
     outcomes: &[Outcome],
-    threads: usize,
+    (threads, cores): (usize, usize),
     load_before: &str,
     load_after: &str,
 ) -> String {
@@ -487,7 +495,7 @@ fn markdown(
         "Dam break: side × side × 2·side block, spacing {SPACING} m, support {SUPPORT} m, \
          ρ₀ = {REST_DENSITY} kg/m³, in a closed tank twice the block's length. {} s simulated per \
          run, steps after the first {} s timed; max dt {} s for both; salva: CFL {SALVA_CFL}, {} \
-         boundary layer(s). {threads} threads; load average {load_before} before, {load_after} \
+         boundary layer(s). {threads} rayon threads on {cores} cores; load average {load_before} before, {load_after} \
          after.\n",
         args.seconds, args.warmup, args.max_dt, args.salva_layers
     );
@@ -520,8 +528,9 @@ fn markdown(
         "\nms/step: median wall time of one step in the timed window. wall s / sim s: the \
          window's total wall time over the simulated time it covered. particle-steps/s: \
          particles / median step. other processes' CPU: share of the machine's CPU time that \
-         other processes used during the run (from /proc); a quiet machine shows ~0 %, and \
-         runs above a few % were disturbed.\n"
+         other processes used during the run (from /proc); a quiet machine shows ~0 %; a run was \
+         disturbed when it exceeds the share of the cores left idle (1 − threads/cores) by more \
+         than a few %.\n"
     );
     let _ = writeln!(
         s,
