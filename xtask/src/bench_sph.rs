@@ -21,6 +21,20 @@
 //! spacing behind the floor or a wall) or with a non-finite position at the end. sph-core's
 //! walls also clamp positions as a safety net; how often that fired is reported ("clamped",
 //! particle-steps), since a clamp keeps a particle in that would otherwise have left.
+//!
+//! Fairness notes (measured on the 2-core development machine):
+//! - sph-core samples its static walls once, in `Simulation::new`, outside the timing; salva
+//!   re-inserts its boundary particles into its grid and recomputes their contacts and volumes
+//!   every step (it is built for moving boundaries), which is inside the timing. That is why
+//!   salva gets one boundary layer by default, the sampling salva's own helpers produce: three
+//!   layers made its 8k step ~1.7× slower and kept no more particles in.
+//! - `--max-dt 0.01` let salva take larger early steps, but the block then overshot (peak speed
+//!   ~18 m/s, one particle out) and the CFL cut its steps to ~1 ms: slower per simulated second
+//!   than the default 0.005.
+//! - salva's particle mass is `0.8 ρ₀ d³` (its choice, after SPlisHSPlasH), sph-core's is the
+//!   mass that gives `ρ₀` on the lattice; the collapsed heights differ partly because of that.
+//! - Both run on rayon's global pool (`RAYON_NUM_THREADS` sets its size). Each run reports the
+//!   CPU share other processes took meanwhile; `--retries N` repeats disturbed runs.
 
 use anyhow::{Context, Result, ensure};
 use salva3d::LiquidWorld;
