@@ -485,9 +485,11 @@ mod tests {
         let all: Vec<Vec3> = pts.iter().chain(&fluid).copied().collect();
         let grid = NeighbourGrid::build(&all, 0.051, false).unwrap();
         let n = grid.query(&fluid[..1], 0.051, false).pair_count();
+        // Itself, three fluid neighbours (+x, +y, +z), the x_min wall (−x) and the floor (−z);
+        // the y_min side is open, so nothing at −y.
         assert_eq!(
-            n, 7,
-            "a corner fluid particle has its 6 lattice neighbours plus itself"
+            n, 6,
+            "a corner fluid particle sees the lattice continued through the walls"
         );
         assert!(Domain::new(Vec3::zeros(), Vec3::new(1.0, 0.0, 1.0), SideWalls::OPEN).is_err());
     }
