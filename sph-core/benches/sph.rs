@@ -1,6 +1,7 @@
 //! Neighbour search and full WCSPH steps at 10k, 50k and 200k particles.
 //!
-//! `cargo bench -p sph-core`. The scene is a dam-break block (spacing 0.05, support 0.1,
+//! `cargo bench -p sph-core`. The neighbour search is timed as the solver runs it (cells of
+//! half the support radius). The scene is a dam-break block (spacing 0.05, support 0.1,
 //! ρ₀ = 1000) in a closed tank twice the block's length, advanced 20 steps before timing so the
 //! particles are no longer on a lattice.
 
@@ -46,7 +47,7 @@ fn benches(c: &mut Criterion) {
             let mut grid = NeighbourGrid::default();
             let mut list = Default::default();
             b.iter(|| {
-                grid.rebuild(&sim.fluid.positions, h, true).unwrap();
+                grid.rebuild(&sim.fluid.positions, 0.5 * h, true).unwrap();
                 grid.query_into(&sim.fluid.positions, h, true, &mut list);
                 black_box(list.pair_count())
             })
