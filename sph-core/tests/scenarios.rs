@@ -31,18 +31,26 @@ fn hydrostatic_tank_settles_at_rest_density() {
     let v_scale = (2.0 * 9.81 * depth).sqrt();
     // Settle with velocity damping (the paper settles before guiding), then run free: an
     // equilibrium must stay at rest without the damping.
+    let rms = |sim: &Simulation| {
+        (2.0 * sim.kinetic_energy() / (sim.particle_mass() as f64 * sim.fluid.len() as f64)).sqrt()
+            as Real
+    };
     let mut early_speed: Real = 0.0;
+    let mut early_rms: Real = 0.0;
     while sim.time() < 0.3 {
         early_speed = early_speed.max(sim.step(0.01, None).unwrap().max_speed);
+        early_rms = early_rms.max(rms(&sim));
     }
     sim.settle(2.0, 0.01, 5.0, 1e-9).unwrap();
     let mut max_clamped = 0;
     let mut late_speed: Real = 0.0;
+    let mut late_rms: Real = 0.0;
     let t_free = sim.time() + 1.0;
     while sim.time() < t_free {
         let info = sim.step(0.01, None).unwrap();
         max_clamped = max_clamped.max(info.clamped);
         late_speed = late_speed.max(info.max_speed);
+        late_rms = late_rms.max(rms(&sim));
     }
     let rho0 = sim.params().rest_density;
     let f = &sim.fluid;
@@ -75,17 +83,25 @@ fn hydrostatic_tank_settles_at_rest_density() {
         "density error over all particles {mean_all}"
     );
     eprintln!(
-        "tank {n}x{n}x{layers}: mean |ρ/ρ0−1| interior {mean_err:.4}, compression {compression:.4}, speed early {early_speed:.3} late {late_speed:.4}, clamped {max_clamped}"
+        "tank {n}x{n}x{layers}: mean |ρ/ρ0−1| interior {mean_err:.4}, compression {compression:.4}, \
+         max speed early {early_speed:.3} late {late_speed:.4}, RMS speed early {early_rms:.4} late {late_rms:.4}, \
+         clamped {max_clamped}"
     );
     assert!(mean_err < 0.01, "interior density error {mean_err}");
     assert!(compression < 0.01, "compression {compression}");
+    // At rest: the bulk (RMS speed) below 1 % of the free-fall speed and a tenth of what the
+    // filling stirred up; single surface particles jitter more, so the maximum gets 5 %.
     assert!(
-        late_speed < 0.03 * v_scale,
-        "still moving: {late_speed} m/s"
+        late_rms < 0.01 * v_scale,
+        "still moving: RMS {late_rms} m/s"
     );
     assert!(
-        late_speed < 0.2 * early_speed,
-        "speed did not decay: {early_speed} → {late_speed}"
+        late_rms < 0.1 * early_rms,
+        "RMS speed did not decay: {early_rms} → {late_rms}"
+    );
+    assert!(
+        late_speed < 0.05 * v_scale,
+        "a particle still moves at {late_speed} m/s"
     );
     assert_eq!(max_clamped, 0, "the floor/walls needed the safety clamp");
     assert!(f.positions.iter().all(|p| p.z >= 0.0));
