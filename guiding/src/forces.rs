@@ -179,20 +179,33 @@ pub fn guiding_accelerations(
     let vertical_only = matches!(params.model, GuidingModel::Nie2019 { .. });
     let fx_all = params.fx_layers == FxLayers::All;
 
+    // Grids with cells of half the support radius (fewer candidates per query, as in
+    // sph-core's own search).
     workspace
         .fluid_grid
-        .rebuild(&fluid.positions, h, sph.parallel)?;
-    workspace.alpha = coverage_factors(
-        &targets.positions,
+        .rebuild(&fluid.positions, 0.5 * h, sph.parallel)?;
+    // α_g only matters for the targets that F_X sums over: with the surface reading that is
+    // one layer of many, so only those are evaluated (the rest get 0 and are never read).
+    let fx_targets: Vec<usize> = (0..targets.len())
+        .filter(|&g| fx_all || targets.layers[g] == 0)
+        .collect();
+    let fx_positions: Vec<Vec3> = fx_targets.iter().map(|&g| targets.positions[g]).collect();
+    let alpha_fx = coverage_factors(
+        &fx_positions,
         &workspace.fluid_grid,
         fluid,
         mass,
         &kernel,
         sph.parallel,
     );
+    workspace.alpha.clear();
+    workspace.alpha.resize(targets.len(), 0.0);
+    for (&g, a) in fx_targets.iter().zip(alpha_fx) {
+        workspace.alpha[g] = a;
+    }
     workspace
         .target_grid
-        .rebuild(&targets.positions, h, sph.parallel)?;
+        .rebuild(&targets.positions, 0.5 * h, sph.parallel)?;
     let (alpha, tgrid) = (&workspace.alpha, &workspace.target_grid);
 
     let accel = |(i, a): (usize, &mut Vec3)| {
