@@ -270,9 +270,8 @@ impl GuidedRun {
     }
 
     /// The central region's water level (median over the site columns of the top particle
-    /// centre, + half a spacing), the 95th percentile of the column tops (particle centres),
-    /// and the kinetic energy per particle there.
-    fn central_state(&self) -> (Real, Real, f64) {
+    /// centre, + half a spacing) and the kinetic energy per particle there.
+    fn central_state(&self) -> (Real, f64) {
         let d = self.params.sph.spacing;
         let (ni, nj) = target_sites(self.scene.width, self.scene.height, d);
         let mut top = vec![Real::NEG_INFINITY; ni * nj];
@@ -295,17 +294,8 @@ impl GuidedRun {
         }
         let mut filled: Vec<Real> = top.into_iter().filter(|z| z.is_finite()).collect();
         filled.sort_by(Real::total_cmp);
-        let quantile = |q: Real| {
-            filled
-                .get(((filled.len() as Real - 1.0) * q).round() as usize)
-                .copied()
-                .unwrap_or(0.0)
-        };
-        (
-            quantile(0.5) + 0.5 * d,
-            quantile(0.95),
-            energy / n.max(1) as f64,
-        )
+        let median = filled.get(filled.len() / 2).copied().unwrap_or(0.0);
+        (median + 0.5 * d, energy / n.max(1) as f64)
     }
 
     /// One step of the level controller: move the generators' fill height by half the
@@ -339,7 +329,7 @@ impl GuidedRun {
             self.sim.step(p.settle_dt, None)?;
             steps += 1;
             self.emit_and_extinguish()?;
-            let (level, _, e) = self.central_state();
+            let (level, e) = self.central_state();
             if self.sim.time() >= next_control {
                 next_control += 0.1;
                 self.control_level(level)?;
@@ -379,21 +369,11 @@ impl GuidedRun {
     pub fn targets(&self, frame: &SurfaceFrame) -> Result<TargetParticles, GuidingError> {
         let delta_h = self.delta_h.ok_or(GuidingError::NotSettled)?;
         let d = self.params.sph.spacing;
-        let (mut u, mut v) = (frame.u.clone(), frame.v.clone());
-        let zero;
-        let (u, v) = match self.params.guiding.model {
-            GuidingModel::Multilayer => {
-                amend_velocities(&mut u, &mut v, self.params.guiding.amend_threshold);
-                (&u, &v)
-            }
-            GuidingModel::Nie2019 { .. } => {
-                zero = Grid2::constant(frame.u.cols, frame.u.rows, frame.u.dx, 0.0);
-                (&zero, &zero)
-            }
-        };
         match self.params.guiding.model {
             GuidingModel::Multilayer => {
-                let surface = surface_targets(&frame.height, u, v, &frame.w, d, delta_h)?;
+                let (mut u, mut v) = (frame.u.clone(), frame.v.clone());
+                amend_velocities(&mut u, &mut v, self.params.guiding.amend_threshold);
+                let surface = surface_targets(&frame.height, &u, &v, &frame.w, d, delta_h)?;
                 let stride = surface.len() as u32;
                 Ok(multilayer(
                     &surface,
@@ -403,7 +383,9 @@ impl GuidedRun {
                 ))
             }
             GuidingModel::Nie2019 { delta_h: offset } => {
-                surface_targets(&frame.height, u, v, &frame.w, d, delta_h + offset)
+                // Vertical guidance only: the horizontal flow is not used.
+                let zero = Grid2::constant(frame.u.cols, frame.u.rows, frame.u.dx, 0.0);
+                surface_targets(&frame.height, &zero, &zero, &frame.w, d, delta_h + offset)
             }
         }
     }
@@ -446,7 +428,7 @@ impl GuidedRun {
             report.born += born;
             report.died += died;
         }
-        let (level, _, _) = self.central_state();
+        let (level, _) = self.central_state();
         self.control_level(level)?;
         report.particles = self.sim.fluid.len();
         Ok(report)
