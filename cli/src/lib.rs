@@ -4,8 +4,10 @@
 //! - [`ply`]: binary little-endian PLY particle files (ParaView, Blender, Houdini load them).
 //! - [`output`]: results are written into a temporary folder beside the target and renamed
 //!   at the end, so a failed run never leaves a half-written folder that looks complete.
+//! - [`manifest`]: `run.json`, read back by the later stages.
 //! - [`pipeline`]: the runs the subcommands perform.
 
+pub mod manifest;
 pub mod output;
 pub mod pipeline;
 pub mod ply;

@@ -130,6 +130,7 @@ pub fn dam_break(
                 velocities: &f.velocities,
                 densities: Some(&f.densities),
                 ids: &f.ids,
+                layers: None,
             },
         )?;
         counts.push(f.len());

@@ -1,7 +1,8 @@
 //! Binary little-endian PLY particle files.
 //!
 //! Vertex properties: `x y z` (float), `vx vy vz` (float), then optional `density` (float),
-//! then `id` (uint). Every value is 4 bytes, little endian.
+//! then `id` (uint), then optional `layer` (uint: the target layer λ of eq. 4, 0 = surface).
+//! Every value is 4 bytes, little endian. The reader finds properties by name.
 
 use anyhow::{Context, Result};
 use sph_core::Vec3;
@@ -18,6 +19,8 @@ pub struct PlyParticles<'a> {
     pub densities: Option<&'a [f32]>,
     /// Stable ids.
     pub ids: &'a [u32],
+    /// Target layers, if any.
+    pub layers: Option<&'a [u16]>,
 }
 
 /// Write `particles` to `path` as binary little-endian PLY.
@@ -26,7 +29,8 @@ pub fn write_ply(path: &Path, particles: &PlyParticles<'_>) -> Result<()> {
     anyhow::ensure!(
         particles.velocities.len() == n
             && particles.ids.len() == n
-            && particles.densities.is_none_or(|d| d.len() == n),
+            && particles.densities.is_none_or(|d| d.len() == n)
+            && particles.layers.is_none_or(|l| l.len() == n),
         "particle arrays of different lengths"
     );
     let file =
@@ -41,7 +45,11 @@ pub fn write_ply(path: &Path, particles: &PlyParticles<'_>) -> Result<()> {
     if particles.densities.is_some() {
         header.push_str("property float density\n");
     }
-    header.push_str("property uint id\nend_header\n");
+    header.push_str("property uint id\n");
+    if particles.layers.is_some() {
+        header.push_str("property uint layer\n");
+    }
+    header.push_str("end_header\n");
     w.write_all(header.as_bytes())?;
     for i in 0..n {
         let (p, v) = (particles.positions[i], particles.velocities[i]);
@@ -52,6 +60,9 @@ pub fn write_ply(path: &Path, particles: &PlyParticles<'_>) -> Result<()> {
             w.write_all(&d[i].to_le_bytes())?;
         }
         w.write_all(&particles.ids[i].to_le_bytes())?;
+        if let Some(l) = particles.layers {
+            w.write_all(&u32::from(l[i]).to_le_bytes())?;
+        }
     }
     w.flush()
         .with_context(|| format!("cannot write {}", path.display()))?;
@@ -69,6 +80,8 @@ pub struct PlyData {
     pub densities: Option<Vec<f32>>,
     /// Ids.
     pub ids: Vec<u32>,
+    /// Target layers, when the file has them.
+    pub layers: Option<Vec<u16>>,
 }
 
 /// Read back a file written by [`write_ply`].
@@ -99,13 +112,21 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
         .filter_map(|l| l.strip_prefix("property "))
         .filter_map(|l| l.split_whitespace().nth(1))
         .collect();
-    let expected = ["x", "y", "z", "vx", "vy", "vz"];
+    let index = |name: &str| props.iter().position(|p| *p == name);
+    let required = ["x", "y", "z", "vx", "vy", "vz", "id"];
+    let missing: Vec<&str> = required
+        .iter()
+        .copied()
+        .filter(|r| index(r).is_none())
+        .collect();
     anyhow::ensure!(
-        props.len() >= 7 && props[..6] == expected && props.last() == Some(&"id"),
-        "{}: unexpected vertex properties {props:?}",
+        missing.is_empty(),
+        "{}: vertex properties {missing:?} are missing (has {props:?})",
         path.display()
     );
-    let has_density = props.len() == 8 && props[6] == "density";
+    let col = |name: &str| index(name).map(|k| k * 4);
+    let [x, y, z, vx, vy, vz, id] = required.map(|r| col(r).expect("checked above"));
+    let (density, layer) = (col("density"), col("layer"));
     let stride = props.len() * 4;
     let body = &bytes[split..];
     anyhow::ensure!(
@@ -115,31 +136,33 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
         body.len(),
         n * stride
     );
-    let f = |o: usize| f32::from_le_bytes(body[o..o + 4].try_into().expect("4 bytes"));
-    let (mut pos, mut vel, mut den, mut ids) = (
-        Vec::with_capacity(n),
-        Vec::with_capacity(n),
-        Vec::new(),
-        Vec::with_capacity(n),
-    );
+    let word = |o: usize| -> [u8; 4] { body[o..o + 4].try_into().expect("4 bytes") };
+    let f = |o: usize| f32::from_le_bytes(word(o));
+    let u = |o: usize| u32::from_le_bytes(word(o));
+    let mut data = PlyData {
+        positions: Vec::with_capacity(n),
+        velocities: Vec::with_capacity(n),
+        densities: density.map(|_| Vec::with_capacity(n)),
+        ids: Vec::with_capacity(n),
+        layers: layer.map(|_| Vec::with_capacity(n)),
+    };
     for i in 0..n {
         let o = i * stride;
-        pos.push(Vec3::new(f(o), f(o + 4), f(o + 8)));
-        vel.push(Vec3::new(f(o + 12), f(o + 16), f(o + 20)));
-        if has_density {
-            den.push(f(o + 24));
+        data.positions.push(Vec3::new(f(o + x), f(o + y), f(o + z)));
+        data.velocities
+            .push(Vec3::new(f(o + vx), f(o + vy), f(o + vz)));
+        data.ids.push(u(o + id));
+        if let (Some(d), Some(c)) = (data.densities.as_mut(), density) {
+            d.push(f(o + c));
         }
-        let io = o + stride - 4;
-        ids.push(u32::from_le_bytes(
-            body[io..io + 4].try_into().expect("4 bytes"),
-        ));
+        if let (Some(l), Some(c)) = (data.layers.as_mut(), layer) {
+            let value = u(o + c);
+            l.push(u16::try_from(value).with_context(|| {
+                format!("{}: layer {value} of vertex {i} is out of range", path.display())
+            })?);
+        }
     }
-    Ok(PlyData {
-        positions: pos,
-        velocities: vel,
-        densities: has_density.then_some(den),
-        ids,
-    })
+    Ok(data)
 }
 
 #[cfg(test)]
@@ -152,13 +175,17 @@ mod tests {
         let pos = vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(-1.0, 0.5, 0.25)];
         let vel = vec![Vec3::new(0.1, 0.2, 0.3), Vec3::zeros()];
         let ids = vec![7, 42];
-        for den in [None, Some(vec![1000.0f32, 998.5])] {
+        for (den, layers) in [
+            (None, Some(vec![0u16, 3])),
+            (Some(vec![1000.0f32, 998.5]), None),
+        ] {
             let path = dir.path().join("p.ply");
             let parts = PlyParticles {
                 positions: &pos,
                 velocities: &vel,
                 densities: den.as_deref(),
                 ids: &ids,
+                layers: layers.as_deref(),
             };
             write_ply(&path, &parts).unwrap();
             let back = read_ply(&path).unwrap();
@@ -166,8 +193,9 @@ mod tests {
             assert_eq!(back.velocities, vel);
             assert_eq!(back.densities, den);
             assert_eq!(back.ids, ids);
+            assert_eq!(back.layers, layers);
             let size = std::fs::metadata(&path).unwrap().len() as usize;
-            let stride = if den.is_some() { 32 } else { 28 };
+            let stride = 32;
             assert!(size > 2 * stride && size < 2 * stride + 400);
         }
     }
@@ -184,6 +212,7 @@ mod tests {
                 velocities: &pos,
                 densities: None,
                 ids: &[1, 2, 3],
+                layers: None,
             },
         )
         .unwrap();

@@ -1,0 +1,141 @@
+//! `run.json`: what a reconstruction did, with every resolved parameter. Later stages
+//! (`simulate`, `edit`, `mesh`) read it back to know the grid, the spacing and `ΔH`.
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The file name inside a result folder.
+pub const MANIFEST_FILE: &str = "run.json";
+
+/// The input video or frame folder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InputInfo {
+    /// Path as given (or a description for built-in inputs).
+    pub name: String,
+    /// Frame width in pixels.
+    pub cols: usize,
+    /// Frame height in pixels.
+    pub rows: usize,
+    /// Frames read (after range and stride).
+    pub frames: usize,
+}
+
+/// The simulation domain, in domain units (metres by convention).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DomainInfo {
+    /// Frame width (x extent).
+    pub width: f32,
+    /// Frame height (y extent) = `width · rows / cols`.
+    pub height: f32,
+    /// Still-water depth.
+    pub depth: f32,
+    /// Pixel size `width / cols`.
+    pub dx: f32,
+    /// Lower corner of the central region (the frame's footprint), floor at z = 0.
+    pub origin: [f32; 3],
+    /// Extent of the central region (x, y) and the domain height (z).
+    pub extent: [f32; 3],
+    /// Unit of length.
+    pub units: String,
+}
+
+/// The light used by shape from shading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LightInfo {
+    /// Unit direction towards the light (z up).
+    pub direction: [f32; 3],
+    /// Slant from the vertical (degrees).
+    pub slant_deg: f32,
+    /// Tilt in the image plane (degrees).
+    pub tilt_deg: f32,
+    /// Albedo.
+    pub albedo: f32,
+    /// True when estimated from the frames, false when given.
+    pub estimated: bool,
+}
+
+/// The particle grid the guidance ran on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ParticleInfo {
+    /// Fluid particle spacing `d` (smoothing radius `h = 2d`).
+    pub spacing: f32,
+    /// Target sites `(ni, nj)`: the surface layer has one target per site, id `j·ni + i`.
+    pub sites: [usize; 2],
+    /// `ΔH` of eq. 3: where the surface layer of a flat frame sits.
+    pub delta_h: f32,
+    /// `multilayer` or `nie2019`.
+    pub method: String,
+}
+
+/// One frame's record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameRecord {
+    /// Frame index in the output (0-based, `NNNN` in the file names).
+    pub index: usize,
+    /// Fluid particles at the end of the frame.
+    pub fluid_particles: usize,
+    /// Target particles (all layers).
+    pub target_particles: usize,
+    /// Particles generated during the frame.
+    pub born: usize,
+    /// Particles removed by extinction during the frame.
+    pub died: usize,
+    /// SPH steps.
+    pub steps: usize,
+    /// Wall-clock seconds of the guided simulation of this frame.
+    pub simulate_seconds: f64,
+}
+
+/// The whole manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunManifest {
+    /// `fluidrec` version that wrote it.
+    pub version: String,
+    /// Which command wrote it (`reconstruct`, `demo`, `targets`, `simulate`).
+    pub command: String,
+    /// The input.
+    pub input: InputInfo,
+    /// The domain.
+    pub domain: DomainInfo,
+    /// The light.
+    pub light: Option<LightInfo>,
+    /// The particles.
+    pub particles: ParticleInfo,
+    /// Every resolved parameter, as the command saw them.
+    pub parameters: serde_json::Value,
+    /// Wall-clock seconds per stage.
+    pub timings: BTreeMap<String, f64>,
+    /// Per frame.
+    pub frames: Vec<FrameRecord>,
+    /// Files per kind, relative to the folder (e.g. `"fluid": "fluid/NNNN.ply"`).
+    pub outputs: BTreeMap<String, String>,
+}
+
+impl RunManifest {
+    /// Write as pretty JSON into `dir/run.json`.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let path = dir.join(MANIFEST_FILE);
+        std::fs::write(&path, serde_json::to_string_pretty(self)?)
+            .with_context(|| format!("cannot write {}", path.display()))
+    }
+
+    /// Read `dir/run.json`.
+    pub fn read(dir: &Path) -> Result<Self> {
+        let path = dir.join(MANIFEST_FILE);
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!(
+                "cannot read {} (is {} a fluidrec result folder?)",
+                path.display(),
+                dir.display()
+            )
+        })?;
+        serde_json::from_str(&text).with_context(|| format!("{} is not valid", path.display()))
+    }
+}
+
+/// `dir/<kind>/NNNN.<ext>`.
+pub fn frame_path(dir: &Path, kind: &str, index: usize, ext: &str) -> std::path::PathBuf {
+    dir.join(kind).join(format!("{index:04}.{ext}"))
+}
