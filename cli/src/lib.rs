@@ -8,6 +8,10 @@
 //! - [`pipeline`]: the runs the subcommands perform.
 
 pub mod manifest;
+pub mod npy;
+pub mod obstacles;
 pub mod output;
 pub mod pipeline;
 pub mod ply;
+pub mod preview;
+pub mod synthetic;

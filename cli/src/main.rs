@@ -1,10 +1,13 @@
 //! `fluidrec`: monocular water video → guided 3D SPH fluid volume.
 
-use anyhow::Result;
-use clap::{Parser, Subcommand};
-use fluidrec::pipeline::{DamBreakConfig, dam_break};
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use fluidrec::pipeline::{
+    Method, Progress, ReconstructConfig, SimulateConfig, demo, reconstruct, simulate, targets_only,
+};
+use fluidrec::synthetic::SyntheticVideo;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -16,14 +19,22 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Command,
-    /// No progress bars.
+    /// No progress bars and no summary.
     #[arg(long, global = true)]
     quiet: bool,
 }
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the built-in demo scene (a dam break) and write PLY frames.
+    /// Video (file, folder of frames or one image) → heights, target particles and guided
+    /// fluid, with previews.
+    Reconstruct {
+        /// A video file (needs a system ffmpeg), a folder of images or one image.
+        input: PathBuf,
+        #[command(flatten)]
+        common: CommonArgs,
+    },
+    /// Render the built-in synthetic wave video, reconstruct it and report the accuracy.
     Demo {
         /// Output folder.
         #[arg(long, default_value = "out/demo")]
@@ -31,65 +42,380 @@ enum Command {
         /// Replace an existing output folder.
         #[arg(long)]
         force: bool,
-        /// Frames to write (25 per simulated second).
+        /// Frames to render.
         #[arg(long, default_value_t = 50)]
         frames: usize,
-        /// Particle spacing in metres.
-        #[arg(long, default_value_t = 0.03)]
-        spacing: f32,
+        /// Frame size in pixels, COLSxROWS.
+        #[arg(long, default_value = "176x144", value_parser = parse_size)]
+        size: (usize, usize),
+        /// Fluid particle spacing (m); default from the frame size.
+        #[arg(long)]
+        spacing: Option<f32>,
+        /// Worker threads (all cores by default).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Video → target particles only (no fluid); `simulate --targets` makes the fluid.
+    Targets {
+        /// A video file, a folder of images or one image.
+        input: PathBuf,
+        #[command(flatten)]
+        common: CommonArgs,
+    },
+    /// Target particles of a result folder (e.g. an edited one) → guided fluid.
+    Simulate {
+        /// Result folder with run.json and targets/NNNN.ply.
+        #[arg(long)]
+        targets: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace an existing output folder.
+        #[arg(long)]
+        force: bool,
+        /// TOML file listing obstacles (`[[obstacle]]` with `shape = "box" | "ball" | "mesh"`).
+        #[arg(long)]
+        obstacles: Option<PathBuf>,
+        /// A different still-water depth (m).
+        #[arg(long)]
+        depth: Option<f32>,
+        /// Worker threads.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Skip the preview images.
+        #[arg(long)]
+        no_previews: bool,
     },
 }
 
-fn progress_bar(quiet: bool, total: usize, what: &str) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
+#[derive(Copy, Clone, PartialEq, Eq, ValueEnum)]
+enum MethodArg {
+    /// The paper's adaptive multilayer model (open box, generation and extinction).
+    Multilayer,
+    /// The single-layer baseline of Nie et al. 2019.
+    Nie2019,
+}
+
+/// Options shared by `reconstruct` and `targets`; each can also be set in `--config`.
+#[derive(Args)]
+struct CommonArgs {
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace an existing output folder (only once the new result is complete).
+    #[arg(long)]
+    force: bool,
+    /// TOML file with any of the parameters below (flags win).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Frames per second of the video [default: 25].
+    #[arg(long)]
+    fps: Option<f32>,
+    /// Domain width of a frame in metres [default: 1.0].
+    #[arg(long)]
+    width: Option<f32>,
+    /// Still-water depth in metres [default: 0.1].
+    #[arg(long)]
+    depth: Option<f32>,
+    /// Direction towards the light, LX,LY,LZ (z up); estimated when absent.
+    #[arg(long, value_parser = parse_light, allow_hyphen_values = true)]
+    light: Option<[f32; 3]>,
+    /// Surface albedo; calibrated per frame when absent.
+    #[arg(long)]
+    albedo: Option<f32>,
+    /// Frame range START..END (0-based, END exclusive; either side may be empty).
+    #[arg(long, value_parser = parse_range)]
+    frames: Option<(usize, Option<usize>)>,
+    /// Keep every N-th frame [default: 1].
+    #[arg(long)]
+    stride: Option<usize>,
+    /// Fluid particle spacing in metres [default: min(width/48, depth/5)].
+    #[arg(long)]
+    spacing: Option<f32>,
+    /// Guiding model [default: multilayer].
+    #[arg(long, value_enum)]
+    method: Option<MethodArg>,
+    /// Offset of the baseline's single layer from ΔH, in metres (with --method nie2019).
+    #[arg(long, allow_hyphen_values = true)]
+    baseline_offset: Option<f32>,
+    /// Do not correct uneven illumination.
+    #[arg(long)]
+    no_illumination: bool,
+    /// σ in pixels of the Gaussian low-pass (0 = off) [default: 1.5].
+    #[arg(long)]
+    lowpass: Option<f32>,
+    /// Worker threads (all cores by default; results do not depend on it).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Skip the preview images.
+    #[arg(long)]
+    no_previews: bool,
+}
+
+impl CommonArgs {
+    fn config(&self) -> Result<ReconstructConfig> {
+        let mut c = match &self.config {
+            Some(path) => ReconstructConfig::from_toml_file(path)?,
+            None => ReconstructConfig::default(),
+        };
+        macro_rules! set {
+            ($($field:ident),*) => { $( if let Some(v) = self.$field { c.$field = v; } )* };
+        }
+        set!(fps, width, depth, stride);
+        if self.light.is_some() {
+            c.light = self.light;
+        }
+        if self.albedo.is_some() {
+            c.albedo = self.albedo;
+        }
+        if self.spacing.is_some() {
+            c.spacing = self.spacing;
+        }
+        if let Some((start, end)) = self.frames {
+            c.start = start;
+            c.end = end;
+        }
+        match self.method {
+            Some(MethodArg::Multilayer) => c.method = Method::Multilayer,
+            Some(MethodArg::Nie2019) => {
+                c.method = Method::Nie2019 {
+                    delta_h: self.baseline_offset.unwrap_or(0.0),
+                }
+            }
+            None => {}
+        }
+        if let (Some(off), Method::Nie2019 { delta_h }) = (self.baseline_offset, &mut c.method) {
+            *delta_h = off;
+        } else if self.baseline_offset.is_some() {
+            anyhow::bail!("--baseline-offset needs --method nie2019");
+        }
+        if self.no_illumination {
+            c.illumination = false;
+        }
+        if let Some(s) = self.lowpass {
+            c.lowpass_sigma_px = s;
+        }
+        if self.threads.is_some() {
+            c.threads = self.threads;
+        }
+        if self.no_previews {
+            c.previews = false;
+        }
+        c.validate()?;
+        Ok(c)
     }
-    let bar = ProgressBar::new(total as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{msg:>10} [{bar:30}] {pos}/{len} frames, {per_sec}, ETA {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+}
+
+fn parse_light(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("expected LX,LY,LZ: {e}"))?;
+    <[f32; 3]>::try_from(v).map_err(|v| format!("expected three numbers, got {}", v.len()))
+}
+
+fn parse_range(s: &str) -> Result<(usize, Option<usize>), String> {
+    let (a, b) = s
+        .split_once("..")
+        .ok_or_else(|| format!("expected START..END, got {s:?}"))?;
+    let start = if a.is_empty() {
+        0
+    } else {
+        a.parse().map_err(|e| format!("bad start {a:?}: {e}"))?
+    };
+    let end = if b.is_empty() {
+        None
+    } else {
+        Some(b.parse().map_err(|e| format!("bad end {b:?}: {e}"))?)
+    };
+    Ok((start, end))
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (a, b) = s
+        .split_once('x')
+        .ok_or_else(|| format!("expected COLSxROWS, got {s:?}"))?;
+    let c = a.parse().map_err(|e| format!("bad width {a:?}: {e}"))?;
+    let r = b.parse().map_err(|e| format!("bad height {b:?}: {e}"))?;
+    Ok((c, r))
+}
+
+/// Progress bars, one per stage.
+struct Bars {
+    quiet: bool,
+    bar: Option<ProgressBar>,
+}
+
+impl Bars {
+    fn new(quiet: bool) -> Self {
+        Self { quiet, bar: None }
+    }
+
+    fn update(&mut self, p: Progress<'_>) {
+        if self.quiet {
+            return;
+        }
+        match p {
+            Progress::Stage { name, total } => {
+                if let Some(b) = self.bar.take() {
+                    b.finish();
+                }
+                let bar = if total > 1 {
+                    let b = ProgressBar::new(total as u64);
+                    b.set_style(
+                        ProgressStyle::with_template(
+                            "{msg:>18} [{bar:30}] {pos}/{len} frames, {per_sec}, ETA {eta}",
+                        )
+                        .expect("valid template")
+                        .progress_chars("=> "),
+                    );
+                    b
+                } else {
+                    let b = ProgressBar::new_spinner();
+                    b.set_style(
+                        ProgressStyle::with_template("{msg:>18} {spinner} {elapsed}")
+                            .expect("valid template"),
+                    );
+                    b.enable_steady_tick(std::time::Duration::from_millis(200));
+                    b
+                };
+                bar.set_message(name.to_string());
+                self.bar = Some(bar);
+            }
+            Progress::Advance { done } => {
+                if let Some(b) = &self.bar {
+                    b.set_position(done as u64);
+                }
+            }
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish();
+        }
+    }
+}
+
+fn summary(quiet: bool, out: &Path, m: &fluidrec::manifest::RunManifest) {
+    if quiet {
+        return;
+    }
+    let total: f64 = m.timings.values().sum();
+    println!(
+        "{} frames of {}×{} in {total:.1} s; {} fluid particles at the end (spacing {} m)",
+        m.input.frames,
+        m.input.cols,
+        m.input.rows,
+        m.frames.last().map_or(0, |f| f.fluid_particles),
+        m.particles.spacing
     );
-    bar.set_message(what.to_string());
-    bar
+    for (stage, s) in &m.timings {
+        println!("  {stage:>18}: {s:7.2} s");
+    }
+    if let Some(l) = &m.light {
+        println!(
+            "light: slant {:.1}°, tilt {:.1}° ({}), albedo {:.3}",
+            l.slant_deg,
+            l.tilt_deg,
+            if l.estimated { "estimated" } else { "given" },
+            l.albedo
+        );
+    }
+    println!("results: {}", out.display());
+    if m.outputs.contains_key("preview") {
+        println!(
+            "preview: {}",
+            out.join("preview").join("index.html").display()
+        );
+    }
 }
 
 fn run(cli: Cli) -> Result<()> {
+    let quiet = cli.quiet;
+    let mut bars = Bars::new(quiet);
     match cli.command {
+        Command::Reconstruct { input, common } => {
+            let config = common.config()?;
+            let m = reconstruct(&input, &config, &common.out, common.force, &mut |p| {
+                bars.update(p)
+            })?;
+            bars.finish();
+            summary(quiet, &common.out, &m);
+        }
+        Command::Targets { input, common } => {
+            let config = common.config()?;
+            let m = targets_only(&input, &config, &common.out, common.force, &mut |p| {
+                bars.update(p)
+            })?;
+            bars.finish();
+            summary(quiet, &common.out, &m);
+        }
         Command::Demo {
             out,
             force,
             frames,
+            size,
             spacing,
+            threads,
         } => {
-            let config = DamBreakConfig {
+            let video = SyntheticVideo {
+                cols: size.0,
+                rows: size.1,
                 frames,
-                spacing,
-                ..DamBreakConfig::default()
+                ..SyntheticVideo::default()
             };
-            config.validate()?;
-            let bar = progress_bar(cli.quiet, frames, "simulate");
-            let summary = dam_break(&config, &out, force, |done, _| {
-                bar.set_position(done as u64)
-            })?;
-            bar.finish_and_clear();
-            if !cli.quiet {
+            let config = ReconstructConfig {
+                spacing,
+                threads,
+                ..ReconstructConfig::default()
+            };
+            let (m, acc) = demo(&video, &config, &out, force, &mut |p| bars.update(p))?;
+            bars.finish();
+            summary(quiet, &out, &m);
+            if !quiet {
                 println!(
-                    "dam break: {} particles, {} frames in {:.1} s",
-                    summary.particle_counts.first().copied().unwrap_or(0),
-                    frames,
-                    summary.simulate_seconds
-                );
-                println!(
-                    "results: {} (fluid/NNNN.ply, run.json)",
-                    summary.out.display()
+                    "accuracy against the true heights (wave std {:.4} m): SfS RMSE {:.4} m \
+                     ({:.2} std); fluid surface RMSE {:.4} m ({:.4} m = {:.2} std with the \
+                     settled level's offset {:+.4} m removed); {} pixels without fluid",
+                    acc.wave_std,
+                    acc.sfs_rmse,
+                    acc.sfs_rmse / acc.wave_std,
+                    acc.surface_rmse,
+                    acc.surface_rmse_offset_removed,
+                    acc.surface_rmse_offset_removed / acc.wave_std,
+                    acc.surface_offset,
+                    acc.surface_holes
                 );
             }
-            Ok(())
+        }
+        Command::Simulate {
+            targets,
+            out,
+            force,
+            obstacles,
+            depth,
+            threads,
+            no_previews,
+        } => {
+            let obstacles = match &obstacles {
+                Some(path) => fluidrec::obstacles::load_obstacles(path)
+                    .with_context(|| format!("cannot load obstacles from {}", path.display()))?,
+                None => Vec::new(),
+            };
+            let config = SimulateConfig {
+                obstacles,
+                depth,
+                threads,
+                previews: !no_previews,
+            };
+            let m = simulate(&targets, &config, &out, force, &mut |p| bars.update(p))?;
+            bars.finish();
+            summary(quiet, &out, &m);
         }
     }
+    Ok(())
 }
 
 fn main() -> ExitCode {

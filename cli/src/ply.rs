@@ -158,7 +158,10 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
         if let (Some(l), Some(c)) = (data.layers.as_mut(), layer) {
             let value = u(o + c);
             l.push(u16::try_from(value).with_context(|| {
-                format!("{}: layer {value} of vertex {i} is out of range", path.display())
+                format!(
+                    "{}: layer {value} of vertex {i} is out of range",
+                    path.display()
+                )
             })?);
         }
     }

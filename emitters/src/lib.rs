@@ -251,6 +251,10 @@ impl Emitters {
             .into_iter()
             .chain(self.sites.iter().copied())
         {
+            // No water inside the solid obstacles of the simulation.
+            if sim.obstacles().iter().any(|o| o.contains(&x)) {
+                continue;
+            }
             sim.add_particle(x, Vec3::zeros())?;
             n += 1;
         }

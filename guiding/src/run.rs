@@ -6,7 +6,7 @@ use crate::targets::{amend_velocities, multilayer, surface_targets, target_sites
 use crate::{Grid2, GuidingError, TargetParticles};
 use emitters::{EmitterParams, Emitters};
 use sph_core::{
-    Domain, FluidParticles, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
+    Domain, FluidParticles, Obstacle, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
 };
 
 /// The reconstructed scene: the frame's footprint and the still-water depth.
@@ -172,6 +172,16 @@ impl GuidedRun {
     /// Fill the scene with fluid at rest: the open box with generators for the multilayer
     /// model, a closed box for the baseline.
     pub fn new(scene: Scene, params: RunParams) -> Result<Self, GuidingError> {
+        Self::with_obstacles(scene, params, Vec::new())
+    }
+
+    /// [`GuidedRun::new`] with solid obstacles in the water (the paper's application scenes:
+    /// reconstructed water re-simulated around new geometry). Fluid is not placed inside them.
+    pub fn with_obstacles(
+        scene: Scene,
+        params: RunParams,
+        obstacles: Vec<Obstacle>,
+    ) -> Result<Self, GuidingError> {
         params.validate()?;
         let d = params.sph.spacing;
         for (name, v) in [
@@ -200,7 +210,7 @@ impl GuidedRun {
                 ep.generator_width = params.generator_width * d;
                 ep.extinction_distance = params.extinction_distance * d;
                 let emitters = Emitters::new(ep)?;
-                let mut sim = Simulation::new(params.sph, emitters.domain(), vec![])?;
+                let mut sim = Simulation::new(params.sph, emitters.domain(), obstacles)?;
                 emitters.fill(&mut sim)?;
                 (sim, Some(emitters))
             }
@@ -209,10 +219,12 @@ impl GuidedRun {
                 let mut sim = Simulation::new(
                     params.sph,
                     Domain::new(Vec3::zeros(), max, SideWalls::CLOSED)?,
-                    vec![],
+                    obstacles,
                 )?;
                 for p in lattice_block(Vec3::zeros(), [ni, nj, layers], d) {
-                    sim.add_particle(p, Vec3::zeros())?;
+                    if !sim.obstacles().iter().any(|o| o.contains(&p)) {
+                        sim.add_particle(p, Vec3::zeros())?;
+                    }
                 }
                 (sim, None)
             }

@@ -1,0 +1,80 @@
+//! NumPy `.npy` files of `float32` grids (heights and surface maps), through `npyz`.
+
+use anyhow::{Context, Result, ensure};
+use npyz::WriterBuilder;
+use std::io::BufWriter;
+use std::path::Path;
+
+/// Write a `rows × cols` row-major `float32` array (C order).
+pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: &[f32]) -> Result<()> {
+    ensure!(
+        data.len() == rows * cols,
+        "{} values do not make a {rows}×{cols} array",
+        data.len()
+    );
+    let file =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut writer = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(&[rows as u64, cols as u64])
+        .writer(BufWriter::new(file))
+        .begin_nd()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    writer
+        .extend(data.iter().copied())
+        .and_then(|()| writer.finish())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Read a 2D `float32` array: `(rows, cols, row-major data)`.
+pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let npy = npyz::NpyFile::new(&bytes[..])
+        .with_context(|| format!("{} is not a .npy file", path.display()))?;
+    let shape = npy.shape().to_vec();
+    ensure!(
+        shape.len() == 2,
+        "{}: expected a 2D array, found shape {shape:?}",
+        path.display()
+    );
+    ensure!(
+        npy.order() == npyz::Order::C,
+        "{}: only C-order arrays are supported",
+        path.display()
+    );
+    let data: Vec<f32> = npy
+        .into_vec()
+        .with_context(|| format!("{}: not a float32 array", path.display()))?;
+    Ok((shape[0] as usize, shape[1] as usize, data))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_keeps_shape_values_and_nan() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.npy");
+        let data: Vec<f32> = (0..12).map(|i| i as f32 * 0.5).chain([f32::NAN]).collect();
+        assert!(write_npy_f32(&path, 3, 4, &data).is_err());
+        write_npy_f32(&path, 3, 4, &data[..12]).unwrap();
+        let (r, c, back) = read_npy_f32(&path).unwrap();
+        assert_eq!((r, c), (3, 4));
+        assert_eq!(back, &data[..12]);
+        let mut with_nan = data[..12].to_vec();
+        with_nan[5] = f32::NAN;
+        write_npy_f32(&path, 4, 3, &with_nan).unwrap();
+        let (r, c, back) = read_npy_f32(&path).unwrap();
+        assert_eq!((r, c), (4, 3));
+        assert!(back[5].is_nan() && back[4] == with_nan[4]);
+        // numpy's header: magic, version, then a dict with the dtype and the shape.
+        let bytes = std::fs::read(&path).unwrap();
+        let header = String::from_utf8_lossy(&bytes[..128]);
+        assert!(bytes.starts_with(b"\x93NUMPY"));
+        assert!(
+            header.contains("'descr': '<f4'") && header.contains("'shape': (4, 3"),
+            "{header}"
+        );
+    }
+}

@@ -1,0 +1,184 @@
+//! Obstacles for `fluidrec simulate --obstacles scene.toml`: boxes, balls and OBJ meshes
+//! placed in the domain (the paper's application scenes, Fig. 17).
+//!
+//! ```toml
+//! [[obstacle]]
+//! shape = "box"
+//! centre = [0.5, 0.4, 0.05]
+//! half_extents = [0.05, 0.2, 0.1]
+//!
+//! [[obstacle]]
+//! shape = "ball"
+//! centre = [0.2, 0.2, 0.08]
+//! radius = 0.05
+//!
+//! [[obstacle]]
+//! shape = "mesh"
+//! path = "rock.obj"        # relative to the TOML file
+//! centre = [0.7, 0.3, 0.0] # where the mesh's origin goes
+//! scale = 0.1
+//! ```
+
+use anyhow::{Context, Result, bail, ensure};
+use serde::Deserialize;
+use sph_core::{Isometry3, Obstacle, Point3, Vec3};
+use std::path::Path;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObstacleFile {
+    #[serde(default)]
+    obstacle: Vec<ObstacleSpec>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObstacleSpec {
+    shape: String,
+    centre: [f32; 3],
+    half_extents: Option<[f32; 3]>,
+    radius: Option<f32>,
+    path: Option<String>,
+    scale: Option<f32>,
+    /// Rotation about z, degrees.
+    #[serde(default)]
+    rotation_deg: f32,
+}
+
+/// Read the obstacles listed in a TOML file.
+pub fn load_obstacles(path: &Path) -> Result<Vec<Obstacle>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let file: ObstacleFile =
+        toml::from_str(&text).with_context(|| format!("invalid {}", path.display()))?;
+    ensure!(
+        !file.obstacle.is_empty(),
+        "{} lists no [[obstacle]]",
+        path.display()
+    );
+    let base = path.parent().unwrap_or(Path::new("."));
+    file.obstacle
+        .iter()
+        .enumerate()
+        .map(|(k, spec)| build(spec, base).with_context(|| format!("obstacle {}", k + 1)))
+        .collect()
+}
+
+fn build(spec: &ObstacleSpec, base: &Path) -> Result<Obstacle> {
+    let pose = Isometry3::new(
+        Vec3::from(spec.centre),
+        Vec3::z() * spec.rotation_deg.to_radians(),
+    );
+    Ok(match spec.shape.as_str() {
+        "box" => {
+            let h = spec
+                .half_extents
+                .context("a box needs half_extents = [hx, hy, hz]")?;
+            Obstacle::cuboid(Vec3::from(h), pose)?
+        }
+        "ball" => Obstacle::ball(spec.radius.context("a ball needs a radius")?, pose)?,
+        "mesh" => {
+            let rel = spec.path.as_deref().context("a mesh needs a path")?;
+            let (vertices, indices) = load_obj(&base.join(rel), spec.scale.unwrap_or(1.0))?;
+            Obstacle::trimesh(vertices, indices, pose)?
+        }
+        other => bail!("unknown shape {other:?} (expected \"box\", \"ball\" or \"mesh\")"),
+    })
+}
+
+/// All triangles of an OBJ file (faces triangulated), scaled.
+pub fn load_obj(path: &Path, scale: f32) -> Result<(Vec<Point3>, Vec<[u32; 3]>)> {
+    ensure!(scale.is_finite() && scale > 0.0, "scale must be > 0");
+    let (models, _) = tobj::load_obj(
+        path,
+        &tobj::LoadOptions {
+            triangulate: true,
+            single_index: true,
+            ..Default::default()
+        },
+    )
+    .with_context(|| format!("cannot load {}", path.display()))?;
+    let (mut vertices, mut indices) = (Vec::new(), Vec::new());
+    for m in &models {
+        let offset = vertices.len() as u32;
+        vertices.extend(
+            m.mesh
+                .positions
+                .chunks_exact(3)
+                .map(|p| Point3::new(p[0] * scale, p[1] * scale, p[2] * scale)),
+        );
+        indices.extend(
+            m.mesh
+                .indices
+                .chunks_exact(3)
+                .map(|t| [t[0] + offset, t[1] + offset, t[2] + offset]),
+        );
+    }
+    ensure!(!indices.is_empty(), "{} has no triangles", path.display());
+    Ok((vertices, indices))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn boxes_balls_and_meshes_load() {
+        let dir = tempfile::tempdir().unwrap();
+        // A unit tetrahedron, outward oriented.
+        std::fs::write(
+            dir.path().join("t.obj"),
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n",
+        )
+        .unwrap();
+        let toml = r#"
+[[obstacle]]
+shape = "box"
+centre = [0.5, 0.4, 0.05]
+half_extents = [0.05, 0.2, 0.1]
+[[obstacle]]
+shape = "ball"
+centre = [0.2, 0.2, 0.08]
+radius = 0.05
+[[obstacle]]
+shape = "mesh"
+path = "t.obj"
+centre = [0.7, 0.3, 0.0]
+scale = 0.1
+"#;
+        let p = dir.path().join("o.toml");
+        std::fs::write(&p, toml).unwrap();
+        let obs = load_obstacles(&p).unwrap();
+        assert_eq!(obs.len(), 3);
+        assert!(obs[0].contains(&Vec3::new(0.5, 0.4, 0.05)));
+        assert!(!obs[0].contains(&Vec3::new(0.6, 0.4, 0.05)));
+        assert!(obs[1].contains(&Vec3::new(0.2, 0.2, 0.1)));
+        assert!(obs[2].contains(&Vec3::new(0.72, 0.32, 0.02)));
+        assert!(!obs[2].contains(&Vec3::new(0.78, 0.38, 0.05)));
+    }
+
+    #[test]
+    fn bad_specs_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("o.toml");
+        for (text, needle) in [
+            (
+                "[[obstacle]]\nshape = \"cone\"\ncentre = [0,0,0]\n",
+                "unknown shape",
+            ),
+            (
+                "[[obstacle]]\nshape = \"box\"\ncentre = [0,0,0]\n",
+                "half_extents",
+            ),
+            (
+                "[[obstacle]]\nshape = \"mesh\"\ncentre = [0,0,0]\npath = \"none.obj\"\n",
+                "none.obj",
+            ),
+            ("", "no [[obstacle]]"),
+        ] {
+            std::fs::write(&p, text).unwrap();
+            let e = format!("{:#}", load_obstacles(&p).unwrap_err());
+            assert!(e.contains(needle), "{e}");
+        }
+    }
+}
