@@ -54,6 +54,10 @@ enum Command {
         /// Worker threads (all cores by default).
         #[arg(long)]
         threads: Option<usize>,
+        /// Estimate the light from the frames instead of using the one they were rendered
+        /// with (the estimate's tilt sign is a prior that a few-wave scene can defeat).
+        #[arg(long)]
+        estimate_light: bool,
     },
     /// Video → target particles only (no fluid); `simulate --targets` makes the fluid.
     Targets {
@@ -109,19 +113,19 @@ struct CommonArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Frames per second of the video [default: 25].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     fps: Option<f32>,
     /// Domain width of a frame in metres [default: 1.0].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     width: Option<f32>,
     /// Still-water depth in metres [default: 0.1].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     depth: Option<f32>,
     /// Direction towards the light, LX,LY,LZ (z up); estimated when absent.
     #[arg(long, value_parser = parse_light, allow_hyphen_values = true)]
     light: Option<[f32; 3]>,
     /// Surface albedo; calibrated per frame when absent.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     albedo: Option<f32>,
     /// Frame range START..END (0-based, END exclusive; either side may be empty).
     #[arg(long, value_parser = parse_range)]
@@ -130,7 +134,7 @@ struct CommonArgs {
     #[arg(long)]
     stride: Option<usize>,
     /// Fluid particle spacing in metres [default: min(width/48, depth/5)].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     spacing: Option<f32>,
     /// Guiding model [default: multilayer].
     #[arg(long, value_enum)]
@@ -142,7 +146,7 @@ struct CommonArgs {
     #[arg(long)]
     no_illumination: bool,
     /// σ in pixels of the Gaussian low-pass (0 = off) [default: 1.5].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     lowpass: Option<f32>,
     /// Worker threads (all cores by default; results do not depend on it).
     #[arg(long)]
@@ -359,6 +363,7 @@ fn run(cli: Cli) -> Result<()> {
             size,
             spacing,
             threads,
+            estimate_light,
         } => {
             let video = SyntheticVideo {
                 cols: size.0,
@@ -369,6 +374,8 @@ fn run(cli: Cli) -> Result<()> {
             let config = ReconstructConfig {
                 spacing,
                 threads,
+                light: (!estimate_light).then(|| video.light.direction()),
+                albedo: (!estimate_light).then_some(video.albedo),
                 ..ReconstructConfig::default()
             };
             let (m, acc) = demo(&video, &config, &out, force, &mut |p| bars.update(p))?;

@@ -95,6 +95,10 @@ pub struct ReconstructConfig {
     pub previews: bool,
     /// Largest number of fluid particles a run may create (a memory guard). Default 5 million.
     pub max_particles: usize,
+    /// Longest settling time before guidance (simulated seconds). Default 3.
+    pub settle_max_time: f32,
+    /// Guiding iterations per video frame. Default 20 (paper §7.4).
+    pub iterations_per_frame: usize,
 }
 
 impl Default for ReconstructConfig {
@@ -115,6 +119,8 @@ impl Default for ReconstructConfig {
             threads: None,
             previews: true,
             max_particles: 5_000_000,
+            settle_max_time: 3.0,
+            iterations_per_frame: 20,
         }
     }
 }
@@ -176,6 +182,14 @@ impl ReconstructConfig {
             "the low-pass sigma must be >= 0"
         );
         ensure!(self.stride >= 1, "--stride must be at least 1");
+        ensure!(
+            self.settle_max_time.is_finite() && self.settle_max_time >= 0.0,
+            "settle_max_time must be >= 0"
+        );
+        ensure!(
+            self.iterations_per_frame >= 1,
+            "iterations_per_frame must be at least 1"
+        );
         if let Some(end) = self.end {
             ensure!(end > self.start, "--frames {}..{end} is empty", self.start);
         }
@@ -437,6 +451,9 @@ fn scene_and_params(config: &ReconstructConfig, cols: usize, rows: usize) -> (Sc
     };
     let mut params = RunParams::for_scene(&scene, config.resolved_spacing());
     params.fps = config.fps;
+    params.iterations_per_frame = config.iterations_per_frame;
+    params.settle_max_time = config.settle_max_time;
+    params.settle_min_time = params.settle_min_time.min(config.settle_max_time);
     if let Method::Nie2019 { delta_h } = config.method {
         params.guiding = GuidingParams::nie2019(delta_h);
     }
@@ -542,8 +559,14 @@ pub fn reconstruct_into(
         .map(|f| Image::new(f.width, f.height, f.data.clone()))
         .collect::<Result<_, _>>()
         .context("optical flow input")?;
+    // As many pyramid levels (up to the default 4) as keep the coarsest at 8 px or more.
+    let mut levels = 1;
+    while levels < 4 && cols.min(rows) >> levels >= 8 {
+        levels += 1;
+    }
     let flow_params = HornSchunckParams {
         parallel: false,
+        levels,
         ..HornSchunckParams::default()
     };
     let done = std::sync::atomic::AtomicUsize::new(0);

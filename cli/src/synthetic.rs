@@ -49,14 +49,18 @@ impl SyntheticVideo {
         let a = self.amplitude;
         let w = self.width;
         let tau = std::f32::consts::TAU;
-        // Two travelling waves crossing at an angle, plus a mound drifting across the frame.
+        // Two travelling second-order Stokes waves crossing at an angle (sharp crests, flat
+        // troughs: positively skewed heights, as on real water), plus a mound drifting across.
+        let stokes = |amp: f32, k: f32, phase: f32| {
+            amp * (phase.cos() + 0.5 * k * amp * (2.0 * phase).cos())
+        };
         let k1 = tau / (0.45 * w);
         let k2 = tau / (0.3 * w);
-        let wave1 = (k1 * (x - 0.12 * t)).sin();
-        let wave2 = (k2 * (0.8 * x + 0.6 * y + 0.08 * t) + 1.0).sin();
+        let wave1 = stokes(0.6 * a, k1, k1 * (x - 0.12 * t));
+        let wave2 = stokes(0.4 * a, k2, k2 * (0.8 * x + 0.6 * y + 0.08 * t) + 1.0);
         let (mx, my) = (0.3 * w + 0.1 * t, 0.4 * w);
         let r2 = ((x - mx).powi(2) + (y - my).powi(2)) / (0.08 * w).powi(2);
-        self.depth + a * (0.6 * wave1 + 0.4 * wave2 + 0.8 * (-r2).exp())
+        self.depth + wave1 + wave2 + 1.2 * a * (-r2).exp()
     }
 
     /// The true height field of frame `k`.

@@ -37,6 +37,12 @@ fn main() {
     if let Ok(v) = std::env::var("GAIN") {
         rp.level_gain = v.parse().unwrap();
     }
+    if let Ok(v) = std::env::var("SPONGE") {
+        rp.sponge_rate = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("SGAIN") {
+        rp.settle_level_gain = v.parse().unwrap();
+    }
     if std::env::var_os("ALL").is_some() {
         rp.guiding.fx_layers = FxLayers::All;
     }

@@ -54,6 +54,18 @@ pub struct RunParams {
     /// but made it oscillate by ±8 % of the depth while guiding, and the guided amplitude fell
     /// to 0.1–0.6 of the target's.
     pub level_gain: Real,
+    /// Gain of the same controller while settling, every 0.1 s of simulated time.
+    pub settle_level_gain: Real,
+    /// Largest rate (1/s) of the absorbing layer outside the central region: particles there
+    /// are slowed by `−k(s) v` with `k = sponge_rate · s²`, `s` their distance outside the
+    /// central region over the extinction distance. 0 switches it off. Default 500 (capped
+    /// at half the inverse CFL step, so the explicit damping stays stable). Measured with the
+    /// `wave_follow` example (d = 0.02, depth 0.1, 2 cm travelling wave): without it the open
+    /// sides drain the settled level to 0.072 m (ΔH) and 190 particles per frame are born and
+    /// killed; with 500 ΔH is 0.092 m, the guided surface's mean is 0.101 m (the still depth),
+    /// 20 particles per frame are born and killed, and the shape follows as well (correlation
+    /// 0.995–0.998, amplitude ratio 0.82–0.86 in both).
+    pub sponge_rate: Real,
 }
 
 impl RunParams {
@@ -76,6 +88,8 @@ impl RunParams {
             generator_width: 3.0,
             extinction_distance: 6.0,
             level_gain: 0.0,
+            settle_level_gain: 0.0,
+            sponge_rate: 500.0,
         }
     }
 
@@ -310,13 +324,37 @@ impl GuidedRun {
         (median + 0.5 * d, energy / n.max(1) as f64)
     }
 
+    fn sponge_active(&self) -> bool {
+        self.params.sponge_rate > 0.0 && self.emitters.is_some()
+    }
+
+    /// Add the absorbing layer's `−k(s) v` to `self.external` (one entry per particle).
+    fn add_sponge_to_external(&mut self) {
+        let Some(em) = &self.emitters else { return };
+        let ep = *em.params();
+        let sph = &self.params.sph;
+        let cfl_step = sph.cfl * sph.spacing / sph.speed_of_sound;
+        let rate = self.params.sponge_rate.min(0.5 / cfl_step);
+        for ((a, x), v) in self
+            .external
+            .iter_mut()
+            .zip(&self.sim.fluid.positions)
+            .zip(&self.sim.fluid.velocities)
+        {
+            let s = (ep.distance_outside(x) / ep.extinction_distance).min(1.0);
+            if s > 0.0 {
+                *a -= rate * s * s * v;
+            }
+        }
+    }
+
     /// One step of the level controller: move the generators' fill height by half the
     /// central region's level error (the open sides drain, the guidance pulls water in).
-    fn control_level(&mut self, level: Real) -> Result<(), GuidingError> {
+    fn control_level(&mut self, level: Real, gain: Real) -> Result<(), GuidingError> {
         let depth = self.scene.depth;
         if let Some(em) = &mut self.emitters {
-            let fill = (em.params().fill_height + self.params.level_gain * (depth - level))
-                .clamp(0.5 * depth, 2.5 * depth);
+            let fill =
+                (em.params().fill_height + gain * (depth - level)).clamp(0.5 * depth, 2.5 * depth);
             em.set_fill_height(fill)?;
         }
         Ok(())
@@ -328,8 +366,10 @@ impl GuidedRun {
     /// In the open box the sides drain, so a level controller raises the generators' fill
     /// height until the central region stands at the still depth (every 0.1 s of simulated
     /// time, by the remaining level error). Equilibrium is declared when the level is within
-    /// a quarter spacing of the depth and the central region's kinetic energy per particle is
-    /// below `settle_energy`, after `settle_min_time`; or at `settle_max_time`.
+    /// a quarter spacing of the depth (when the controller is on) and either the central
+    /// region's kinetic energy per particle is below `settle_energy` or its level moved less
+    /// than a tenth of a spacing in the last 0.5 s, after `settle_min_time`; or at
+    /// `settle_max_time`.
     pub fn settle(&mut self) -> Result<SettleReport, GuidingError> {
         let p = self.params;
         let d = p.sph.spacing;
@@ -337,18 +377,36 @@ impl GuidedRun {
         let start = self.sim.time();
         let mut next_control = start + 0.1;
         let mut steps = 0;
+        // The level every 0.1 s, to see when it has stopped moving.
+        let mut levels: Vec<Real> = Vec::new();
         let energy = loop {
-            self.sim.step(p.settle_dt, None)?;
+            if self.sponge_active() {
+                self.external.clear();
+                self.external.resize(self.sim.fluid.len(), Vec3::zeros());
+                self.add_sponge_to_external();
+                let ext = std::mem::take(&mut self.external);
+                self.sim.step(p.settle_dt, Some(&ext))?;
+                self.external = ext;
+            } else {
+                self.sim.step(p.settle_dt, None)?;
+            }
             steps += 1;
             self.emit_and_extinguish()?;
             let (level, e) = self.central_state();
             if self.sim.time() >= next_control {
                 next_control += 0.1;
-                self.control_level(level)?;
+                self.control_level(level, p.settle_level_gain)?;
+                levels.push(level);
             }
             let t = (self.sim.time() - start) as Real;
-            let level_ok = (level - self.scene.depth).abs() < 0.25 * d;
-            if (t >= p.settle_min_time && e < p.settle_energy && level_ok) || t >= p.settle_max_time
+            let level_ok =
+                p.settle_level_gain == 0.0 || (level - self.scene.depth).abs() < 0.25 * d;
+            // Steady: the level moved less than a tenth of a spacing over the last 0.5 s (the
+            // open sides keep a slow drainage flow going, so the energy alone may never drop).
+            let steady = levels.len() > 5
+                && (levels[levels.len() - 1] - levels[levels.len() - 6]).abs() < 0.1 * d;
+            if (t >= p.settle_min_time && level_ok && (e < p.settle_energy || steady))
+                || t >= p.settle_max_time
             {
                 break e;
             }
@@ -427,9 +485,21 @@ impl GuidedRun {
                 &mut self.external,
             )?;
             let end = self.sim.time() + p.iteration_dt() as f64;
+            let sponge = self.sponge_active();
+            let mut total = Vec::new();
             while self.sim.time() < end - 1e-9 {
                 let remaining = (end - self.sim.time()) as Real;
-                let info = self.sim.step(remaining, Some(&self.external))?;
+                let info = if sponge {
+                    // The guiding part is held over the iteration; the absorbing part follows
+                    // the current velocities every step.
+                    total.clone_from(&self.external);
+                    std::mem::swap(&mut total, &mut self.external);
+                    self.add_sponge_to_external();
+                    std::mem::swap(&mut total, &mut self.external);
+                    self.sim.step(remaining, Some(&total))?
+                } else {
+                    self.sim.step(remaining, Some(&self.external))?
+                };
                 report.steps += 1;
                 if info.reordered {
                     let order = self.sim.last_reorder();
@@ -441,7 +511,7 @@ impl GuidedRun {
             report.died += died;
         }
         let (level, _) = self.central_state();
-        self.control_level(level)?;
+        self.control_level(level, p.level_gain)?;
         report.particles = self.sim.fluid.len();
         Ok(report)
     }

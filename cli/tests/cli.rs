@@ -1,0 +1,322 @@
+//! End-to-end tests of the `fluidrec` binary on a small rendered video: the output contract,
+//! the agreement of `surface/` with the fluid particles, determinism across thread counts,
+//! `targets` + `simulate`, and every bad input's message (with no output folder left).
+
+use fluidrec::manifest::RunManifest;
+use fluidrec::npy::read_npy_f32;
+use fluidrec::ply::read_ply;
+use fluidrec::synthetic::SyntheticVideo;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn video() -> SyntheticVideo {
+    SyntheticVideo {
+        cols: 60,
+        rows: 48,
+        frames: 5,
+        width: 0.4,
+        depth: 0.06,
+        amplitude: 0.004,
+        ..SyntheticVideo::default()
+    }
+}
+
+/// Render the test video into `dir/frames/` and write a config that keeps the run small.
+fn setup(dir: &Path) -> (PathBuf, PathBuf) {
+    let v = video();
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for k in 0..v.frames {
+        sfs::save_png(&v.frame(k), &frames.join(format!("f{k}.png"))).unwrap();
+    }
+    let l = v.light.direction();
+    let config = dir.join("scene.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "width = {}\ndepth = {}\nspacing = 0.02\nlight = [{}, {}, {}]\n\
+             settle_max_time = 0.2\niterations_per_frame = 4\n",
+            v.width, v.depth, l[0], l[1], l[2]
+        ),
+    )
+    .unwrap();
+    (frames, config)
+}
+
+fn fluidrec(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_fluidrec"))
+        .args(args)
+        .arg("--quiet")
+        .output()
+        .expect("run fluidrec");
+    let text =
+        String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    (out.status.success(), text)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// No folder and no leftover temporary folder beside it.
+fn assert_nothing_written(out: &Path) {
+    assert!(!out.exists(), "{} was created", out.display());
+    let parent = out.parent().unwrap();
+    if parent.exists() {
+        for e in std::fs::read_dir(parent).unwrap() {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            assert!(!name.contains(".partial-"), "left {name}");
+        }
+    }
+}
+
+#[test]
+fn reconstruct_writes_the_whole_contract_and_is_thread_independent() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    let out1 = tmp.path().join("one");
+    let out2 = tmp.path().join("two");
+    let (ok, text) = fluidrec(&[
+        "reconstruct",
+        s(&frames),
+        "--out",
+        s(&out1),
+        "--config",
+        s(&config),
+        "--threads",
+        "1",
+    ]);
+    assert!(ok, "{text}");
+    let (ok, text) = fluidrec(&[
+        "reconstruct",
+        s(&frames),
+        "--out",
+        s(&out2),
+        "--config",
+        s(&config),
+        "--threads",
+        "2",
+        "--no-previews",
+    ]);
+    assert!(ok, "{text}");
+
+    let m = RunManifest::read(&out1).unwrap();
+    let v = video();
+    assert_eq!(m.command, "reconstruct");
+    assert_eq!((m.input.cols, m.input.rows, m.input.frames), (60, 48, 5));
+    assert_eq!(m.frames.len(), 5);
+    assert!(m.timings.contains_key("shape from shading") && m.timings.contains_key("guide"));
+    assert!(!m.light.as_ref().unwrap().estimated);
+    let d = m.particles.spacing;
+    assert_eq!(d, 0.02);
+    for k in 0..5 {
+        let name = format!("{k:04}");
+        let (r, c, h) = read_npy_f32(&out1.join(format!("heights/{name}.npy"))).unwrap();
+        assert_eq!((r, c), (48, 60));
+        let mean = h.iter().sum::<f32>() / h.len() as f32;
+        assert!((mean - v.depth).abs() < 1e-4, "mean height {mean}");
+        let (r, c, surf) = read_npy_f32(&out1.join(format!("surface/{name}.npy"))).unwrap();
+        assert_eq!((r, c), (48, 60));
+        let targets = read_ply(&out1.join(format!("targets/{name}.ply"))).unwrap();
+        assert!(targets.layers.as_ref().unwrap().contains(&0));
+        assert_eq!(targets.positions.len(), m.frames[k].target_particles);
+        let fluid = read_ply(&out1.join(format!("fluid/{name}.ply"))).unwrap();
+        assert_eq!(fluid.positions.len(), m.frames[k].fluid_particles);
+        let mut densities = fluid.densities.clone().unwrap();
+        assert!(densities.iter().all(|&r| r.is_finite() && r > 0.0));
+        densities.sort_by(f32::total_cmp);
+        let median = densities[densities.len() / 2];
+        // A third of the particles of this shallow test (3 layers) sit at the free surface,
+        // where SPH density is deficient by design.
+        assert!((850.0..1050.0).contains(&median), "median density {median}");
+
+        // surface/ agrees with the highest fluid particle of each pixel column.
+        let dx = m.domain.dx;
+        let (mut checked, mut worst) = (0, 0.0f32);
+        for row in (0..48).step_by(4) {
+            for col in (0..60).step_by(4) {
+                let (x, y) = ((col as f32 + 0.5) * dx, (48.0 - row as f32 - 0.5) * dx);
+                let top = fluid
+                    .positions
+                    .iter()
+                    .filter(|p| (p.x - x).hypot(p.y - y) < 0.5 * d)
+                    .map(|p| p.z)
+                    .fold(f32::NEG_INFINITY, f32::max);
+                let z = surf[row * 60 + col];
+                if top.is_finite() && z.is_finite() {
+                    worst = worst.max((z - top).abs());
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 100, "only {checked} columns compared");
+        assert!(
+            worst <= d,
+            "surface and top particle differ by {worst} > {d}"
+        );
+
+        // Byte-identical particles whatever --threads says.
+        for kind in ["fluid", "targets"] {
+            let a = std::fs::read(out1.join(format!("{kind}/{name}.ply"))).unwrap();
+            let b = std::fs::read(out2.join(format!("{kind}/{name}.ply"))).unwrap();
+            assert!(a == b, "{kind}/{name}.ply differs between 1 and 2 threads");
+        }
+        for kind in ["maps", "view"] {
+            let p = out1.join(format!("preview/{kind}/{name}.png"));
+            assert!(image::open(&p).is_ok(), "{}", p.display());
+        }
+    }
+    for f in ["index.html", "particles.png", "time.png"] {
+        assert!(out1.join("preview").join(f).exists(), "preview/{f}");
+    }
+    assert!(!out2.join("preview").exists());
+
+    // The targets can be re-simulated, here around a box standing in the water.
+    let obstacles = tmp.path().join("obstacles.toml");
+    std::fs::write(
+        &obstacles,
+        "[[obstacle]]\nshape = \"box\"\ncentre = [0.2, 0.16, 0.05]\nhalf_extents = [0.04, 0.04, 0.06]\n",
+    )
+    .unwrap();
+    let sim = tmp.path().join("sim");
+    let (ok, text) = fluidrec(&[
+        "simulate",
+        "--targets",
+        s(&out1),
+        "--out",
+        s(&sim),
+        "--obstacles",
+        s(&obstacles),
+        "--no-previews",
+    ]);
+    assert!(ok, "{text}");
+    let ms = RunManifest::read(&sim).unwrap();
+    assert_eq!(ms.command, "simulate");
+    assert_eq!(ms.frames.len(), 5);
+    let fluid = read_ply(&sim.join("fluid/0004.ply")).unwrap();
+    let inside = fluid
+        .positions
+        .iter()
+        .filter(|p| (p.x - 0.2).abs() < 0.03 && (p.y - 0.16).abs() < 0.03 && p.z < 0.1)
+        .count();
+    assert_eq!(inside, 0, "fluid inside the obstacle");
+
+    // Without --force an existing folder is refused and kept as it was.
+    let before = std::fs::read(out1.join("run.json")).unwrap();
+    let (ok, text) = fluidrec(&[
+        "reconstruct",
+        s(&frames),
+        "--out",
+        s(&out1),
+        "--config",
+        s(&config),
+    ]);
+    assert!(!ok && text.contains("already exists"), "{text}");
+    assert_eq!(std::fs::read(out1.join("run.json")).unwrap(), before);
+}
+
+#[test]
+fn targets_then_simulate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    let t = tmp.path().join("t");
+    let (ok, text) = fluidrec(&[
+        "targets",
+        s(&frames),
+        "--out",
+        s(&t),
+        "--config",
+        s(&config),
+        "--frames",
+        "1..4",
+    ]);
+    assert!(ok, "{text}");
+    let m = RunManifest::read(&t).unwrap();
+    assert_eq!((m.command.as_str(), m.frames.len()), ("targets", 3));
+    assert!(t.join("targets/0002.ply").exists() && !t.join("fluid").exists());
+    let f = tmp.path().join("f");
+    let (ok, text) = fluidrec(&["simulate", "--targets", s(&t), "--out", s(&f)]);
+    assert!(ok, "{text}");
+    assert!(f.join("fluid/0002.ply").exists() && f.join("preview/index.html").exists());
+}
+
+#[test]
+fn bad_inputs_are_refused_with_a_message_and_leave_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    let out = tmp.path().join("results").join("out");
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let mixed = tmp.path().join("mixed");
+    std::fs::create_dir(&mixed).unwrap();
+    sfs::save_png(&video().frame(0), &mixed.join("a.png")).unwrap();
+    sfs::save_png(&sfs::Frame::filled(30, 20, 0.5), &mixed.join("b.png")).unwrap();
+    let nope = tmp.path().join("nope");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec![s(&nope)], "nope"),
+        (vec![s(&empty)], "no PNG"),
+        (vec![s(&mixed)], "b.png"),
+        (vec![s(&frames), "--spacing", "-0.1"], "spacing"),
+        (vec![s(&frames), "--light", "0.3,0.2,-0.9"], "points down"),
+        (vec![s(&frames), "--spacing", "0.0005"], "particles"),
+        (vec![s(&frames), "--fps", "0"], "fps"),
+        (vec![s(&frames), "--frames", "4..2"], "empty"),
+        (vec![s(&frames), "--frames", "50.."], "no frames"),
+    ];
+    for (args, needle) in cases {
+        let mut all = vec!["reconstruct"];
+        all.extend(&args);
+        all.extend(["--out", s(&out), "--config", s(&config)]);
+        let (ok, text) = fluidrec(&all);
+        assert!(!ok, "{args:?} succeeded");
+        assert!(
+            text.to_lowercase().contains(&needle.to_lowercase()),
+            "{args:?}: {text}"
+        );
+        assert!(!text.contains("panicked"), "{args:?}: {text}");
+        assert_nothing_written(&out);
+    }
+    let (ok, text) = fluidrec(&["simulate", "--targets", s(&empty), "--out", s(&out)]);
+    assert!(!ok && text.contains("run.json"), "{text}");
+    assert_nothing_written(&out);
+    let bad_config = tmp.path().join("bad.toml");
+    std::fs::write(&bad_config, "widht = 2\n").unwrap();
+    let (ok, text) = fluidrec(&[
+        "reconstruct",
+        s(&frames),
+        "--out",
+        s(&out),
+        "--config",
+        s(&bad_config),
+    ]);
+    assert!(!ok && text.contains("widht"), "{text}");
+    assert_nothing_written(&out);
+}
+
+#[test]
+fn demo_runs_at_a_small_size() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("demo");
+    let (ok, text) = fluidrec(&[
+        "demo",
+        "--out",
+        s(&out),
+        "--frames",
+        "3",
+        "--size",
+        "40x32",
+        "--spacing",
+        "0.05",
+    ]);
+    assert!(ok, "{text}");
+    for f in [
+        "run.json",
+        "accuracy.json",
+        "input/0002.png",
+        "truth/0002.npy",
+        "fluid/0002.ply",
+        "preview/index.html",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+}
