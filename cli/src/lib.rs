@@ -8,6 +8,7 @@
 //! - [`pipeline`]: the runs the subcommands perform.
 
 pub mod manifest;
+pub mod mesh;
 pub mod npy;
 pub mod obstacles;
 pub mod output;

@@ -66,6 +66,20 @@ enum Command {
         #[command(flatten)]
         common: CommonArgs,
     },
+    /// Surface meshes of a result's fluid (OBJ and PLY per frame, splashsurf_lib).
+    Mesh {
+        /// Result folder with fluid/NNNN.ply.
+        dir: PathBuf,
+        /// Also write the particles as BGEO (Houdini).
+        #[arg(long)]
+        bgeo: bool,
+        /// Marching-cubes cell size in particle spacings.
+        #[arg(long, default_value_t = 0.5)]
+        cube_size: f32,
+        /// Replace existing mesh/ (and bgeo/) folders.
+        #[arg(long)]
+        force: bool,
+    },
     /// Target particles of a result folder (e.g. an edited one) → guided fluid.
     Simulate {
         /// Result folder with run.json and targets/NNNN.ply.
@@ -394,6 +408,30 @@ fn run(cli: Cli) -> Result<()> {
                     acc.surface_rmse_offset_removed / acc.wave_std,
                     acc.surface_offset,
                     acc.surface_holes
+                );
+            }
+        }
+        Command::Mesh {
+            dir,
+            bgeo,
+            cube_size,
+            force,
+        } => {
+            let params = fluidrec::mesh::MeshParams {
+                bgeo,
+                cube_size,
+                ..Default::default()
+            };
+            let summary =
+                fluidrec::mesh::mesh_folder(&dir, &params, force, &mut |p| bars.update(p))?;
+            bars.finish();
+            if !quiet {
+                let total: usize = summary.triangles.iter().sum();
+                println!(
+                    "{} meshes ({} triangles on average) in {}",
+                    summary.frames,
+                    total / summary.frames.max(1),
+                    dir.join("mesh").display()
                 );
             }
         }

@@ -36,7 +36,7 @@ impl Default for SyntheticVideo {
             fps: 25.0,
             width: 1.0,
             depth: 0.1,
-            amplitude: 0.01,
+            amplitude: 0.02,
             light: Light::new(45.0, 30.0),
             albedo: 0.85,
         }

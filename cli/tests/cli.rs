@@ -130,26 +130,29 @@ fn reconstruct_writes_the_whole_contract_and_is_thread_independent() {
         // where SPH density is deficient by design.
         assert!((850.0..1050.0).contains(&median), "median density {median}");
 
-        // surface/ agrees with the highest fluid particle of each pixel column.
+        // surface/ agrees with the highest fluid particle of each pixel column (the top of
+        // that particle: its centre + its radius d/2).
         let dx = m.domain.dx;
         let (mut checked, mut worst) = (0, 0.0f32);
-        for row in (0..48).step_by(4) {
-            for col in (0..60).step_by(4) {
+        // Away from the frame's edge (three spacings), where the water of this short, barely
+        // settled run still spreads into the generator strips.
+        for row in (9..39).step_by(3) {
+            for col in (9..51).step_by(3) {
                 let (x, y) = ((col as f32 + 0.5) * dx, (48.0 - row as f32 - 0.5) * dx);
                 let top = fluid
                     .positions
                     .iter()
-                    .filter(|p| (p.x - x).hypot(p.y - y) < 0.5 * d)
+                    .filter(|p| (p.x - x).hypot(p.y - y) < d)
                     .map(|p| p.z)
                     .fold(f32::NEG_INFINITY, f32::max);
                 let z = surf[row * 60 + col];
                 if top.is_finite() && z.is_finite() {
-                    worst = worst.max((z - top).abs());
+                    worst = worst.max((z - top - 0.5 * d).abs());
                     checked += 1;
                 }
             }
         }
-        assert!(checked > 100, "only {checked} columns compared");
+        assert!(checked > 80, "only {checked} columns compared");
         assert!(
             worst <= d,
             "surface and top particle differ by {worst} > {d}"
@@ -201,6 +204,16 @@ fn reconstruct_writes_the_whole_contract_and_is_thread_independent() {
         .count();
     assert_eq!(inside, 0, "fluid inside the obstacle");
 
+    // Surface meshes of the fluid, and the particles for Houdini.
+    let (ok, text) = fluidrec(&["mesh", s(&out1), "--bgeo"]);
+    assert!(ok, "{text}");
+    let obj = std::fs::read_to_string(out1.join("mesh/0004.obj")).unwrap();
+    let faces = obj.lines().filter(|l| l.starts_with("f ")).count();
+    assert!(faces > 100, "only {faces} triangles");
+    assert!(out1.join("mesh/0004.ply").exists() && out1.join("bgeo/0004.bgeo").exists());
+    let (ok, text) = fluidrec(&["mesh", s(&out1)]);
+    assert!(!ok && text.contains("already exists"), "{text}");
+
     // Without --force an existing folder is refused and kept as it was.
     let before = std::fs::read(out1.join("run.json")).unwrap();
     let (ok, text) = fluidrec(&[
@@ -234,6 +247,9 @@ fn targets_then_simulate() {
     let m = RunManifest::read(&t).unwrap();
     assert_eq!((m.command.as_str(), m.frames.len()), ("targets", 3));
     assert!(t.join("targets/0002.ply").exists() && !t.join("fluid").exists());
+    let (ok, text) = fluidrec(&["mesh", s(&t)]);
+    assert!(!ok && text.contains("no fluid particles"), "{text}");
+    assert!(!t.join("mesh").exists());
     let f = tmp.path().join("f");
     let (ok, text) = fluidrec(&["simulate", "--targets", s(&t), "--out", s(&f)]);
     assert!(ok, "{text}");

@@ -1,3 +1,5 @@
+//! Diagnostic: how the settled level (ΔH of eq. 3) evolves with the settling time.
+//! `cargo run --release -p guiding --example settle_trace` (env: D = spacing, SPONGE = rate).
 use guiding::*;
 fn main() {
     let scene = Scene {
