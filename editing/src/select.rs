@@ -107,10 +107,12 @@ impl View {
         let fc_hi = (x + radius - self.origin[0]) / p - 0.5;
         let fr_lo = self.rows as Real - 0.5 - (y + radius - self.origin[1]) / p;
         let fr_hi = self.rows as Real - 0.5 - (y - radius - self.origin[1]) / p;
-        let c0 = (fc_lo.floor() as i64 - 1).max(0);
-        let c1 = (fc_hi.ceil() as i64 + 1).min(self.cols as i64 - 1);
-        let r0 = (fr_lo.floor() as i64 - 1).max(0);
-        let r1 = (fr_hi.ceil() as i64 + 1).min(self.rows as i64 - 1);
+        // floor/ceil already give up to a pixel of slack on each side, far more than the
+        // rounding of the four bounds.
+        let c0 = (fc_lo.floor() as i64).max(0);
+        let c1 = (fc_hi.ceil() as i64).min(self.cols as i64 - 1);
+        let r0 = (fr_lo.floor() as i64).max(0);
+        let r1 = (fr_hi.ceil() as i64).min(self.rows as i64 - 1);
         (c0 <= c1 && r0 <= r1).then_some([c0 as usize, c1 as usize, r0 as usize, r1 as usize])
     }
 }
