@@ -7,6 +7,7 @@
 //! - [`manifest`]: `run.json`, read back by the later stages.
 //! - [`pipeline`]: the runs the subcommands perform.
 
+pub mod edit;
 pub mod manifest;
 pub mod output;
 pub mod pipeline;

@@ -658,7 +658,7 @@ mod tests {
         p.placement.scale = 1.0;
         let err = fuse(&scene, 2.0 * D, &m, &feature, &p).unwrap_err();
         assert!(matches!(err, EditError::SpacingMismatch { .. }), "{err}");
-        assert!(err.to_string().contains("resample"), "{err}");
+        assert!(err.to_string().contains("resampled"), "{err}");
     }
 
     #[test]

@@ -115,22 +115,23 @@ pub enum EditError {
     },
     /// A requested frame range does not overlap the frames there are.
     #[error(
-        "{what} frames {start}..{end} do not overlap the {available} frames it has (0..{available})"
+        "{what} frames {start}..{} do not overlap the {available} frames it has (0..{available})",
+        if *end == usize::MAX { String::new() } else { end.to_string() }
     )]
     FramesDoNotOverlap {
         /// `"scene"` or `"feature"`.
         what: &'static str,
         /// First requested frame.
         start: usize,
-        /// One past the last requested frame.
+        /// One past the last requested frame (`usize::MAX`: open-ended).
         end: usize,
         /// Frames available.
         available: usize,
     },
     /// The feature and the scene were sampled at different particle spacings.
     #[error(
-        "the feature's particle spacing {feature} differs from the scene's {scene}; its heights \
-         would have to be resampled onto the scene's lattice (allow it with `resample`)"
+        "the feature's particle spacing {feature} differs from the scene's {scene}: its heights \
+         would have to be resampled onto the scene's lattice, which was not allowed"
     )]
     SpacingMismatch {
         /// The feature's spacing.
