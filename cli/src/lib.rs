@@ -9,6 +9,10 @@
 
 pub mod edit;
 pub mod manifest;
+pub mod npy;
+pub mod obstacles;
 pub mod output;
 pub mod pipeline;
 pub mod ply;
+pub mod preview;
+pub mod synthetic;
