@@ -20,7 +20,8 @@
 
 use crate::manifest::{MANIFEST_FILE, RunManifest, frame_path};
 use crate::output::OutputDir;
-use crate::ply::{PlyParticles, read_ply, write_ply};
+use crate::pipeline::read_targets;
+use crate::ply::{PlyParticles, write_ply};
 use anyhow::{Context, Result, bail, ensure};
 use editing::{
     Counting, ExtractParams, Feature, FrameRange, FuseParams, Placement, Region, SelectParams,
@@ -1051,18 +1052,6 @@ pub fn load_feature(dir: &Path) -> Result<(Feature, FeatureManifest)> {
         .validate()
         .with_context(|| format!("{} is not a usable feature", dir.display()))?;
     Ok((feature, manifest))
-}
-
-/// Target particles from a PLY file; files without a `layer` property are a surface layer.
-fn read_targets(path: &Path) -> Result<TargetParticles> {
-    let data = read_ply(path)?;
-    let n = data.positions.len();
-    Ok(TargetParticles {
-        positions: data.positions,
-        velocities: data.velocities,
-        ids: data.ids,
-        layers: data.layers.unwrap_or_else(|| vec![0; n]),
-    })
 }
 
 fn write_targets(path: &Path, t: &TargetParticles) -> Result<()> {

@@ -6,6 +6,7 @@ use fluidrec::edit::{EditCommand, FEATURE_FILE, SELECTION_FILE, parse_batch, run
 use fluidrec::manifest::{
     DomainInfo, FrameRecord, InputInfo, ParticleInfo, RunManifest, frame_path,
 };
+use fluidrec::pipeline::{SimulateConfig, simulate};
 use fluidrec::ply::{PlyParticles, read_ply, write_ply};
 use guiding::{Grid2, TargetParticles, multilayer, surface_targets};
 use std::collections::{BTreeMap, HashMap, HashSet};
@@ -87,7 +88,10 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
             delta_h: DEPTH,
             method: "multilayer".into(),
         },
-        parameters: serde_json::json!({ "config": { "fps": 25.0 } }),
+        // What `simulate` reads back: the domain and spacing of the reconstruction.
+        parameters: serde_json::json!({ "config": {
+            "fps": 25.0, "width": width, "depth": DEPTH, "spacing": d, "previews": false
+        } }),
         timings: BTreeMap::new(),
         frames: records,
         outputs: BTreeMap::from([("targets".into(), "targets/NNNN.ply".into())]),
@@ -610,4 +614,117 @@ fn the_example_batch_files_parse() {
         }
     }
     assert!(n >= 2, "examples/edits holds {n} batch files");
+}
+
+#[test]
+fn an_edited_scene_runs_through_simulate_and_the_fluid_follows_it() {
+    let start = std::time::Instant::now();
+    let root = tempfile::tempdir().unwrap();
+    let path = |n: &str| root.path().join(n);
+    let arg = |n: &str| path(n).display().to_string();
+    // Debug builds run a coarser, shorter version (the settling dominates: ~1/d⁴).
+    let release = !cfg!(debug_assertions);
+    let (d, amp, frames) = if release {
+        (0.02, 0.04, 12)
+    } else {
+        (0.025, 0.04, 12)
+    };
+    let ni = (W / d).round() as usize;
+    let hill = move |_: usize, x: f32, y: f32| {
+        DEPTH + amp * (-((x - 0.08).powi(2) + (y - 0.1).powi(2)) / 0.003).exp()
+    };
+    write_scene(&path("hill"), d, 1, hill);
+    write_scene(&path("flat"), d, frames, |_, _, _| DEPTH);
+    edit(&[
+        "extract",
+        "--scene",
+        &arg("hill"),
+        "--click",
+        "0.08,0.1,0.08",
+        "--out",
+        &arg("feature"),
+    ])
+    .unwrap();
+    edit(&[
+        "fuse",
+        "--scene",
+        &arg("flat"),
+        "--feature",
+        &arg("feature"),
+        "--click",
+        "0.21,0.1,0.1",
+        "--at",
+        "0.21,0.1",
+        "--out",
+        &arg("edited"),
+    ])
+    .unwrap();
+    let config = SimulateConfig {
+        threads: Some(2),
+        ..SimulateConfig::default()
+    };
+    let manifest = simulate(&path("edited"), &config, &path("fluid"), false, &mut |_| {}).unwrap();
+    let shift = manifest.parameters["target_shift"].as_f64().unwrap() as f32;
+    let (cols, rows, dx) = (manifest.input.cols, manifest.input.rows, manifest.domain.dx);
+    // The fluid surface of the last frames against the edited surface layer, as the guiding
+    // scenario test measures it: RMSE of the anomalies over their σ, away from the walls.
+    let mut worst: f32 = 0.0;
+    for k in frames - 3..frames {
+        let targets = read_targets(&frame_path(&path("edited"), "targets", k, "ply"));
+        let (r, c, surface) =
+            fluidrec::npy::read_npy_f32(&frame_path(&path("fluid"), "surface", k, "npy")).unwrap();
+        assert_eq!((r, c), (rows, cols));
+        let mut pairs = vec![];
+        for row in 4..rows - 4 {
+            for col in 4..cols - 4 {
+                let (x, y) = (
+                    (col as f32 + 0.5) * dx,
+                    (rows as f32 - row as f32 - 0.5) * dx,
+                );
+                let (i, j) = ((x / d) as usize, (y / d) as usize);
+                let target = surface_z_of(&targets, ni, i, j) + shift;
+                let z = surface[row * cols + col];
+                assert!(
+                    z.is_finite(),
+                    "no fluid under pixel ({col}, {row}) in frame {k}"
+                );
+                pairs.push((z as f64, target as f64));
+            }
+        }
+        let n = pairs.len() as f64;
+        let (mz, mt) = pairs
+            .iter()
+            .fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
+        let sq: f64 = pairs
+            .iter()
+            .map(|p| ((p.0 - mz) - (p.1 - mt)).powi(2))
+            .sum();
+        let var: f64 = pairs.iter().map(|p| (p.1 - mt).powi(2)).sum();
+        worst = worst.max((sq / var).sqrt() as f32);
+        // The hill stands where it was fused, not where it was taken from.
+        let at = |x: f32, y: f32| {
+            surface[(rows as f32 - y / dx - 0.5) as usize * cols + (x / dx - 0.5) as usize]
+        };
+        assert!(
+            at(0.21, 0.1) - at(0.08, 0.1) > 0.5 * amp,
+            "frame {k}: fluid surface {} at the fused hill, {} at the hill's source",
+            at(0.21, 0.1),
+            at(0.08, 0.1)
+        );
+    }
+    eprintln!(
+        "simulate on the edited scene: RMSE/σ {worst:.3} in {:.1} s ({:?})",
+        start.elapsed().as_secs_f64(),
+        manifest.timings
+    );
+    assert!(worst < 0.5, "surface shape RMSE / σ = {worst}");
+}
+
+/// Surface height of site `(i, j)` of an `ni`-wide lattice.
+fn surface_z_of(t: &TargetParticles, ni: usize, i: usize, j: usize) -> f32 {
+    let id = (j * ni + i) as u32;
+    let k = (0..t.len())
+        .find(|&k| t.ids[k] == id && t.layers[k] == 0)
+        .unwrap();
+    t.positions[k].z
 }
