@@ -95,7 +95,7 @@ pub enum EditCommand {
         area: RegionArgs,
         /// Where the feature's anchor (the centroid of S) goes, `X,Y` in metres; default the
         /// centroid of M.
-        #[arg(long, value_name = "X,Y", value_parser = parse_pair)]
+        #[arg(long, value_name = "X,Y", value_parser = parse_pair, allow_hyphen_values = true)]
         at: Option<[f32; 2]>,
         /// Rotation of the feature, degrees counter-clockwise seen from the top.
         #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
@@ -157,13 +157,13 @@ pub enum EditCommand {
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct RegionArgs {
     /// A click at X,Y (metres) selecting what the top-view id buffer shows within radius R.
-    #[arg(long, value_name = "X,Y,R", value_parser = parse_click)]
+    #[arg(long, value_name = "X,Y,R", value_parser = parse_click, allow_hyphen_values = true)]
     pub click: Option<[f32; 3]>,
     /// A polygon `X1,Y1;X2,Y2;X3,Y3;…` (metres): the surface targets inside it.
-    #[arg(long, value_name = "X,Y;X,Y;…")]
+    #[arg(long, value_name = "X,Y;X,Y;…", allow_hyphen_values = true)]
     pub polygon: Option<Polygon>,
     /// Surface heights `MIN,MAX` (metres above the floor).
-    #[arg(long, value_name = "MIN,MAX", value_parser = parse_pair)]
+    #[arg(long, value_name = "MIN,MAX", value_parser = parse_pair, allow_hyphen_values = true)]
     pub height: Option<[f32; 2]>,
     /// A selection folder (or its selection.json) written by `fluidrec edit select`.
     #[arg(long, value_name = "DIR")]

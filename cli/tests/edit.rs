@@ -12,10 +12,13 @@ use guiding::{Grid2, TargetParticles, multilayer, surface_targets};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
+/// `fluidrec edit …` as main.rs nests it (with the global `--quiet`).
 #[derive(Parser)]
 struct Cli {
     #[command(subcommand)]
     cmd: EditCommand,
+    #[arg(long, global = true)]
+    quiet: bool,
 }
 
 /// Parse `fluidrec edit <args>` and run it quietly.
@@ -445,11 +448,11 @@ fn errors_are_reported_and_leave_no_output() {
             "--click",
             "0.2,0.1,0.05",
             "--at",
-            "1.5,0.1",
+            "-1.5,0.1",
             "--out",
             &out,
         ],
-        &["feature position (1.5, 0.1)", "outside the scene"],
+        &["feature position (-1.5, 0.1)", "outside the scene"],
     );
     // Frame ranges that do not overlap.
     failing(

@@ -18,7 +18,8 @@ pub struct Placement {
     pub position: Option<[Real; 2]>,
     /// Rotation about the anchor, degrees counter-clockwise seen from the top. Default 0.
     pub rotation_deg: Real,
-    /// Horizontal scale of the feature (> 0). Default 1. Horizontal velocities scale with it.
+    /// Horizontal scale of the feature (0.001 to 1000). Default 1. Horizontal velocities
+    /// scale with it.
     pub scale: Real,
     /// Scale of the feature's heights (relative to its local mean) and vertical velocities.
     /// Default 1.
@@ -244,6 +245,9 @@ pub fn fuse(
                 feature.anchor[0] + cos * dx + sin * dy,
                 feature.anchor[1] - sin * dx + cos * dy,
             ];
+            if !(q[0].is_finite() && q[1].is_finite()) {
+                continue;
+            }
             if let Some((h, v)) = sampler.sample(q) {
                 let vh = [cos * v.x - sin * v.y, sin * v.x + cos * v.y];
                 fused.push((
@@ -318,8 +322,8 @@ fn check_placement(p: &Placement) -> Result<(), EditError> {
     if !p.rotation_deg.is_finite() {
         return bad("rotation_deg", format!("{} is not finite", p.rotation_deg));
     }
-    if !(p.scale.is_finite() && p.scale > 0.0) {
-        return bad("scale", format!("must be > 0 (got {})", p.scale));
+    if !(1e-3..=1e3).contains(&p.scale) {
+        return bad("scale", format!("must be in 0.001..1000 (got {})", p.scale));
     }
     if !p.height_scale.is_finite() {
         return bad("height_scale", format!("{} is not finite", p.height_scale));
