@@ -617,13 +617,14 @@ pub fn run_ops(ops: &[EditOp], force: bool, quiet: bool) -> Result<Vec<PathBuf>>
             let dir = OutputDir::create(out, force)?;
             runner
                 .redirect
-                .insert(out.to_path_buf(), dir.path().to_path_buf());
+                .insert(out.to_path_buf(), (dir.path().to_path_buf(), k));
             runner.staged.push(dir);
         }
     }
     for (k, op) in ops.iter().enumerate() {
         let start = Instant::now();
         let what = format!("operation {} ({})", k + 1, op.kind());
+        runner.current = k;
         let summary = match op {
             EditOp::Select(s) => runner.select(s),
             EditOp::Extract(e) => runner.extract(e),
@@ -663,7 +664,10 @@ impl Scene {
 
 struct Runner {
     staged: Vec<OutputDir>,
-    redirect: HashMap<PathBuf, PathBuf>,
+    /// Output folder → (its staged folder, the operation writing it).
+    redirect: HashMap<PathBuf, (PathBuf, usize)>,
+    /// The operation running.
+    current: usize,
     scenes: HashMap<PathBuf, Rc<Scene>>,
     selections: HashMap<String, (Selection, [usize; 2])>,
     features: HashMap<String, PathBuf>,
@@ -674,34 +678,38 @@ impl Runner {
         Self {
             staged: Vec::new(),
             redirect: HashMap::new(),
+            current: 0,
             scenes: HashMap::new(),
             selections: HashMap::new(),
             features: HashMap::new(),
         }
     }
 
-    /// Where the files of `path` are now (staged outputs of this batch are still temporary).
+    /// Where the files of `path` are now: the staged folder when an earlier operation of
+    /// this batch wrote it, else the path itself (also when this or a later operation is
+    /// about to replace it, e.g. an in-place `fuse` with `--force`).
     fn resolve(&self, path: &Path) -> PathBuf {
-        self.redirect
-            .get(path)
-            .cloned()
-            .unwrap_or_else(|| path.to_path_buf())
+        match self.redirect.get(path) {
+            Some((staged, writer)) if *writer < self.current => staged.clone(),
+            _ => path.to_path_buf(),
+        }
     }
 
     /// The staged folder of an output.
     fn staged(&self, out: &Path) -> PathBuf {
-        self.redirect.get(out).cloned().expect("created up front")
+        self.redirect.get(out).expect("created up front").0.clone()
     }
 
     fn scene(&mut self, path: &Path) -> Result<Rc<Scene>> {
-        if let Some(s) = self.scenes.get(path) {
+        let dir = self.resolve(path);
+        if let Some(s) = self.scenes.get(&dir) {
             return Ok(s.clone());
         }
         let scene = Rc::new(
-            load_scene(path, &self.resolve(path))
+            load_scene(path, &dir)
                 .with_context(|| format!("cannot load the scene {}", path.display()))?,
         );
-        self.scenes.insert(path.to_path_buf(), scene.clone());
+        self.scenes.insert(dir, scene.clone());
         Ok(scene)
     }
 

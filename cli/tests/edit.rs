@@ -604,6 +604,49 @@ fn errors_are_reported_and_leave_no_output() {
 }
 
 #[test]
+fn an_in_place_edit_replaces_the_scene_only_when_forced() {
+    let s = Scenes::new();
+    let (fountain, calm, feature) = (s.arg("fountain"), s.arg("calm"), s.arg("feature"));
+    edit(&[
+        "extract",
+        "--scene",
+        &fountain,
+        "--click",
+        "0.08,0.1,0.05",
+        "--out",
+        &feature,
+    ])
+    .unwrap();
+    let fuse = |force: bool| {
+        let mut args = vec![
+            "fuse",
+            "--scene",
+            &calm,
+            "--feature",
+            &feature,
+            "--click",
+            "0.2,0.1,0.07",
+            "--out",
+            &calm,
+        ];
+        if force {
+            args.push("--force");
+        }
+        edit(&args)
+    };
+    let before = read_targets(&frame_path(&s.path("calm"), "targets", 0, "ply"));
+    let err = format!("{:#}", fuse(false).unwrap_err());
+    assert!(err.contains("already exists"), "{err}");
+    fuse(true).unwrap();
+    let after = read_targets(&frame_path(&s.path("calm"), "targets", 0, "ply"));
+    assert!(surface_z(&after, 19, 9) > surface_z(&before, 19, 9) + 0.01);
+    let manifest = RunManifest::read(&s.path("calm")).unwrap();
+    assert_eq!(manifest.parameters["edits"].as_array().unwrap().len(), 1);
+    // Nothing else was left beside it.
+    assert_eq!(s.entries().len(), 4, "{:?}", s.entries());
+}
+
+#[test]
 fn the_example_batch_files_parse() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/edits");
     let mut n = 0;
