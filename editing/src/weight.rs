@@ -1,35 +1,11 @@
-//! The dynamic weight ζ of the feature fusion (paper §6.2, eqs. 13–15).
-//!
-//! The paper overlays "a temporary mesh on the edited area M and the selected feature area S"
-//! and, for a target particle g of M taken as the origin, counts "the total number of particles
-//! (C₁, C₂, C₃, C₄) in each grid cell in its four quadrants"; `D = min(C₁, C₂, C₃, C₄)` (eq. 13)
-//! is its distance to the edge of M. "Given a threshold ϖ of particles number according to
-//! statistics of all C₁, C₂, C₃, C₄", ζ ∝ 1/D below ϖ and ∝ D above it (eq. 14), "unified into"
-//! `ζ = min(D, ϖ) × τ` with "τ the proportion coefficient" (eq. 15).
-//!
-//! Read as written, eq. 14 would make ζ large next to the edge; eq. 15 and the text ("when g is
-//! close to the edge, ζ is as small as possible to ensure the seamless fusion") fix the
-//! meaning: ζ grows with D up to the threshold ϖ and stays there. fluidrec's choices:
-//!
-//! - The grid has cells of the particle spacing `d`, one surface target per cell.
-//! - [`Counting::Axes`] (default): `C₁..C₄` count the particles of the area met walking from
-//!   g's cell along +x, +y, −x, −y up to the first cell outside it: a particle count to the
-//!   edge, so `D = 0` exactly on the edge (a particle with a 4-neighbour outside the area) for
-//!   any shape, and `D` grows by at most one per cell inward on convex areas.
-//!   [`Counting::Quadrants`] is the literal reading: all particles of the area in the four open
-//!   quadrants around g (cells strictly right-and-above, left-and-above, …). It is 0 on the
-//!   edge of a rectangle but not on every edge of a non-convex area, and grows like the product
-//!   of the distances to two sides, so it is kept for comparison only.
-//! - ϖ is `varpi_fraction` (default ½) × the mean of all `C₁..C₄` of the area's particles,
-//!   unless given; τ is `1/ϖ` unless given, so that ζ runs from 0 on the edge to exactly 1 at
-//!   `D ≥ ϖ`. Whatever τ, ζ is clamped to `[0, 1]` (it is a blending weight).
+//! The dynamic weight ζ of the feature fusion (paper §6.2, eqs. 13–15); see [`dynamic_weight`].
 
 use crate::EditError;
 use crate::lattice::CellGrid;
 use serde::{Deserialize, Serialize};
 use sph_core::Real;
 
-/// What `C₁..C₄` of eq. 13 count (see the module docs).
+/// What `C₁..C₄` of eq. 13 count (see [`dynamic_weight`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Counting {
@@ -104,8 +80,32 @@ pub struct DynamicWeight {
     pub tau: Real,
 }
 
-/// The dynamic weight of the particles at `points` (x, y), which make up the area: cells of
-/// `spacing` on the temporary grid, counts and ζ as the module docs describe.
+/// The dynamic weight ζ (paper §6.2, eqs. 13–15) of the particles at `points` (x, y), which
+/// make up the area.
+///
+/// The paper overlays "a temporary mesh on the edited area M and the selected feature area S"
+/// and, for a target particle g of M taken as the origin, counts "the total number of particles
+/// (C₁, C₂, C₃, C₄) in each grid cell in its four quadrants"; `D = min(C₁, C₂, C₃, C₄)` (eq. 13)
+/// is its distance to the edge of M. "Given a threshold ϖ of particles number according to
+/// statistics of all C₁, C₂, C₃, C₄", ζ ∝ 1/D below ϖ and ∝ D above it (eq. 14), "unified into"
+/// `ζ = min(D, ϖ) × τ` with "τ the proportion coefficient" (eq. 15).
+///
+/// Read as written, eq. 14 would make ζ large next to the edge; eq. 15 and the text ("when g is
+/// close to the edge, ζ is as small as possible to ensure the seamless fusion") fix the
+/// meaning: ζ grows with D up to the threshold ϖ and stays there. fluidrec's choices:
+///
+/// - The grid has cells of the particle spacing `d`, one surface target per cell.
+/// - [`Counting::Axes`] (default): `C₁..C₄` count the particles of the area met walking from
+///   g's cell along +x, +y, −x, −y up to the first cell outside it: a particle count to the
+///   edge, so `D = 0` exactly on the edge (a particle with a 4-neighbour outside the area) for
+///   any shape, and `D` grows by at most one per cell inward on convex areas.
+///   [`Counting::Quadrants`] is the literal reading: all particles of the area in the four open
+///   quadrants around g (cells strictly right-and-above, left-and-above, …). It is 0 on the
+///   edge of a rectangle but not on every edge of a non-convex area, and grows like the product
+///   of the distances to two sides, so it is kept for comparison only.
+/// - ϖ is `varpi_fraction` (default ½) × the mean of all `C₁..C₄` of the area's particles,
+///   unless given; τ is `1/ϖ` unless given, so that ζ runs from 0 on the edge to exactly 1 at
+///   `D ≥ ϖ`. Whatever τ, ζ is clamped to `[0, 1]` (it is a blending weight).
 pub fn dynamic_weight(
     points: &[[Real; 2]],
     spacing: Real,
