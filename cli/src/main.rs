@@ -66,6 +66,11 @@ enum Command {
         #[command(flatten)]
         common: CommonArgs,
     },
+    /// Select, extract and fuse features of target particles (paper §6).
+    Edit {
+        #[command(subcommand)]
+        cmd: fluidrec::edit::EditCommand,
+    },
     /// Surface meshes of a result's fluid (OBJ and PLY per frame, splashsurf_lib).
     Mesh {
         /// Result folder with fluid/NNNN.ply.
@@ -411,6 +416,7 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
         }
+        Command::Edit { cmd } => fluidrec::edit::run_edit(&cmd, quiet)?,
         Command::Mesh {
             dir,
             bgeo,
