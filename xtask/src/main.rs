@@ -3,7 +3,10 @@
 //!
 //! - `cargo xtask bench sph [--particles N]... [--seconds S]`: our WCSPH against salva3d's
 //!   DFSPH on the same dam break ([`bench_sph`]); writes `target/bench/sph.{md,csv}`.
+//! - `cargo xtask bench pipeline [--size 352x288] [--frames 250]`: the whole `reconstruct`
+//!   on a rendered video, seconds per stage ([`bench_pipeline`]); writes `target/bench/pipeline.md`.
 
+mod bench_pipeline;
 mod bench_sph;
 
 use anyhow::Result;
@@ -30,6 +33,8 @@ enum Task {
 enum Bench {
     /// sph-core WCSPH vs salva3d 0.11 DFSPH on one dam-break block, side by side.
     Sph(bench_sph::Args),
+    /// `fluidrec reconstruct` on a rendered 352×288 × 250-frame video, seconds per stage.
+    Pipeline(bench_pipeline::Args),
 }
 
 fn main() -> Result<()> {
@@ -37,6 +42,7 @@ fn main() -> Result<()> {
     match cli.task {
         Task::Bench { which } => match which {
             Bench::Sph(args) => bench_sph::run(&args, &bench_dir()),
+            Bench::Pipeline(args) => bench_pipeline::run(&args, &bench_dir()),
         },
     }
 }

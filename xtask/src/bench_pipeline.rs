@@ -1,0 +1,96 @@
+//! `cargo xtask bench pipeline`: time `fluidrec reconstruct` on a rendered video of the
+//! paper's DynTex size (352×288, 250 frames) and report seconds per stage.
+//!
+//! The frames are the built-in synthetic waves (`fluidrec::synthetic`), written as PNGs into a
+//! folder first (not timed); the timed run reads them back like any user input, with every
+//! default (light estimated, default spacing, previews on).
+
+use anyhow::{Context, Result};
+use fluidrec::pipeline::{Progress, ReconstructConfig, reconstruct};
+use fluidrec::synthetic::SyntheticVideo;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+/// Options of `bench pipeline`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Frame size COLSxROWS.
+    #[arg(long, default_value = "352x288")]
+    size: String,
+    /// Number of frames.
+    #[arg(long, default_value_t = 250)]
+    frames: usize,
+    /// Particle spacing (m); the pipeline's default when absent.
+    #[arg(long)]
+    spacing: Option<f32>,
+}
+
+/// Run the benchmark; writes `<dir>/pipeline.md`.
+pub fn run(args: &Args, dir: &Path) -> Result<()> {
+    let (cols, rows) = args
+        .size
+        .split_once('x')
+        .and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?)))
+        .context("--size must be COLSxROWS")?;
+    let video = SyntheticVideo {
+        cols,
+        rows,
+        frames: args.frames,
+        ..SyntheticVideo::default()
+    };
+    std::fs::create_dir_all(dir)?;
+    let frames_dir = dir.join(format!("pipeline-frames-{cols}x{rows}-{}", args.frames));
+    if !frames_dir.join(format!("{:04}.png", args.frames - 1)).exists() {
+        std::fs::create_dir_all(&frames_dir)?;
+        println!("rendering {} frames of {cols}×{rows}…", args.frames);
+        for k in 0..args.frames {
+            sfs::save_png(&video.frame(k), &frames_dir.join(format!("{k:04}.png")))?;
+        }
+    }
+    let config = ReconstructConfig {
+        fps: video.fps,
+        width: video.width,
+        depth: video.depth,
+        spacing: args.spacing,
+        ..ReconstructConfig::default()
+    };
+    let out = dir.join("pipeline-run");
+    let start = Instant::now();
+    let mut last_stage = String::new();
+    let manifest = reconstruct(&frames_dir, &config, &out, true, &mut |p| {
+        if let Progress::Stage { name, .. } = p {
+            if name != last_stage {
+                println!("  {:>7.1} s  {name}", start.elapsed().as_secs_f64());
+                last_stage = name.to_string();
+            }
+        }
+    })?;
+    let total = start.elapsed().as_secs_f64();
+    let mut md = String::new();
+    writeln!(
+        md,
+        "# `fluidrec reconstruct` on {cols}×{rows} × {} frames\n",
+        args.frames
+    )?;
+    writeln!(
+        md,
+        "spacing {} m, {} target sites, {} fluid particles at the end; {} threads\n",
+        manifest.particles.spacing,
+        manifest.particles.sites[0] * manifest.particles.sites[1],
+        manifest.frames.last().map_or(0, |f| f.fluid_particles),
+        rayon::current_num_threads()
+    )?;
+    writeln!(md, "| stage | seconds |\n|---|---|")?;
+    for (stage, s) in &manifest.timings {
+        writeln!(md, "| {stage} | {s:.1} |")?;
+    }
+    writeln!(md, "| **total (wall clock, with reading)** | **{total:.1}** |")?;
+    writeln!(
+        md,
+        "\nThe paper: 220 s per DynTex video (C++ and CUDA). Floor here: 300 s."
+    )?;
+    std::fs::write(dir.join("pipeline.md"), &md)?;
+    print!("{md}");
+    Ok(())
+}
