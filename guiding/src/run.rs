@@ -57,8 +57,10 @@ pub struct RunParams {
     /// Gain of the same controller while settling, every 0.1 s of simulated time.
     pub settle_level_gain: Real,
     /// Largest rate (1/s) of the absorbing layer outside the central region: particles there
-    /// are slowed by `−k(s) v` with `k = sponge_rate · s²`, `s` their distance outside the
-    /// central region over the extinction distance. 0 switches it off. Default 500 (capped
+    /// relax to the far-field flow by `−k(s) (v − v_far)` with `k = sponge_rate · s²`, `s`
+    /// their distance outside the central region over the extinction distance, and `v_far` the
+    /// mean horizontal velocity of the frame's surface targets (0 while settling). 0 switches
+    /// it off. Default 500 (capped
     /// at half the inverse CFL step, so the explicit damping stays stable). Measured with the
     /// `wave_follow` example (d = 0.02, depth 0.1, 2 cm travelling wave): without it the open
     /// sides drain the settled level to 0.072 m (ΔH) and 190 particles per frame are born and
@@ -180,6 +182,9 @@ pub struct GuidedRun {
     delta_h: Option<Real>,
     workspace: GuidingWorkspace,
     external: Vec<Vec3>,
+    /// The far-field flow the absorbing layer relaxes to: the mean horizontal velocity of the
+    /// current frame's surface targets (zero while settling).
+    far_velocity: Vec3,
 }
 
 impl GuidedRun {
@@ -251,6 +256,7 @@ impl GuidedRun {
             delta_h: None,
             workspace: GuidingWorkspace::default(),
             external: Vec::new(),
+            far_velocity: Vec3::zeros(),
         })
     }
 
@@ -328,13 +334,16 @@ impl GuidedRun {
         self.params.sponge_rate > 0.0 && self.emitters.is_some()
     }
 
-    /// Add the absorbing layer's `−k(s) v` to `self.external` (one entry per particle).
+    /// Add the absorbing layer's `−k(s) (v − v_far)` to `self.external` (one entry per
+    /// particle): outside the central region the water relaxes to the far-field flow, so the
+    /// layer absorbs the drainage of a still scene and lets a current pass.
     fn add_sponge_to_external(&mut self) {
         let Some(em) = &self.emitters else { return };
         let ep = *em.params();
         let sph = &self.params.sph;
         let cfl_step = sph.cfl * sph.spacing / sph.speed_of_sound;
         let rate = self.params.sponge_rate.min(0.5 / cfl_step);
+        let far = self.far_velocity;
         for ((a, x), v) in self
             .external
             .iter_mut()
@@ -343,7 +352,7 @@ impl GuidedRun {
         {
             let s = (ep.distance_outside(x) / ep.extinction_distance).min(1.0);
             if s > 0.0 {
-                *a -= rate * s * s * v;
+                *a -= rate * s * s * (v - far);
             }
         }
     }
@@ -474,6 +483,18 @@ impl GuidedRun {
         let mut report = FrameReport {
             targets: targets.len(),
             ..FrameReport::default()
+        };
+        let (mut sum, mut n) = (Vec3::zeros(), 0usize);
+        for (v, &layer) in targets.velocities.iter().zip(&targets.layers) {
+            if layer == 0 {
+                sum += Vec3::new(v.x, v.y, 0.0);
+                n += 1;
+            }
+        }
+        self.far_velocity = if n > 0 {
+            sum / n as Real
+        } else {
+            Vec3::zeros()
         };
         for _ in 0..p.iterations_per_frame {
             guiding_accelerations(

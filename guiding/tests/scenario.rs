@@ -149,3 +149,110 @@ fn multilayer_follows_a_travelling_wave_with_fewer_holes_than_the_baseline() {
         nie.holes
     );
 }
+
+/// What happened to a ball of tagged particles dropped into a guided current.
+struct BallDrop {
+    dropped: usize,
+    /// Tagged particles alive at the end.
+    alive: usize,
+    /// Mean downstream (x) displacement of the living tagged particles (m).
+    mean_dx: Real,
+    /// Mean horizontal displacement of the living tagged particles (m).
+    mean_displacement: Real,
+}
+
+/// Paper Fig. 11: after settling, drop a ball of tagged particles into water guided by a
+/// current along +x (with a small travelling wave on it) and follow it for `seconds`.
+fn ball_drop(params: GuidingParams, seconds: Real) -> BallDrop {
+    let d = 0.02;
+    let scene = Scene {
+        width: if RELEASE { 0.6 } else { 0.4 },
+        height: 0.24,
+        depth: 0.1,
+    };
+    let current = 0.3;
+    let mut rp = RunParams::for_scene(&scene, d);
+    rp.guiding = params;
+    let mut run = GuidedRun::new(scene, rp).unwrap();
+    let level = run.settle().unwrap().delta_h - 0.5 * d;
+    let centre = sph_core::Vec3::new(0.5 * scene.width, 0.5 * scene.height, level + 2.5 * d);
+    let mut start = std::collections::HashMap::new();
+    for i in -1i32..=1 {
+        for j in -1i32..=1 {
+            for k in -1i32..=1 {
+                let p = centre + sph_core::Vec3::new(i as Real, j as Real, k as Real) * d;
+                let id = run
+                    .simulation_mut()
+                    .add_particle(p, sph_core::Vec3::zeros())
+                    .unwrap();
+                start.insert(id, p);
+            }
+        }
+    }
+    let wave = Wave {
+        depth: scene.depth,
+        amplitude: 0.25 * d,
+        k: std::f32::consts::TAU / 0.2,
+        speed: current,
+    };
+    let dx = 0.01;
+    let (cols, rows) = (
+        (scene.width / dx).round() as usize,
+        (scene.height / dx).round() as usize,
+    );
+    let frames = (seconds * 25.0).round() as usize;
+    for f in 0..frames {
+        let frame = wave.frame(cols, rows, dx, f as Real / 25.0, 25.0);
+        let targets = run.targets(&frame).unwrap();
+        run.advance_frame(&targets).unwrap();
+    }
+    let fluid = run.fluid();
+    let (mut alive, mut sx, mut sd) = (0usize, 0.0f32, 0.0f32);
+    for (id, p) in fluid.ids.iter().zip(&fluid.positions) {
+        if let Some(s) = start.get(id) {
+            alive += 1;
+            sx += p.x - s.x;
+            sd += (p.x - s.x).hypot(p.y - s.y);
+        }
+    }
+    let n = alive.max(1) as Real;
+    BallDrop {
+        dropped: start.len(),
+        alive,
+        mean_dx: sx / n,
+        mean_displacement: sd / n,
+    }
+}
+
+#[test]
+fn a_dropped_ball_is_carried_away_by_the_multilayer_model_and_stays_in_the_baseline() {
+    let seconds = if RELEASE { 3.0 } else { 2.0 };
+    let ours = ball_drop(GuidingParams::default(), seconds);
+    let nie = ball_drop(GuidingParams::nie2019(0.0), seconds);
+    eprintln!(
+        "ball drop after {seconds} s: multilayer {} of {} left, mean dx {:.3} m, |d| {:.3} m; \
+         Nie 2019 {} of {} left, mean dx {:.3} m, |d| {:.3} m",
+        ours.alive,
+        ours.dropped,
+        ours.mean_dx,
+        ours.mean_displacement,
+        nie.alive,
+        nie.dropped,
+        nie.mean_dx,
+        nie.mean_displacement
+    );
+    // Carried downstream by the guided current, and leaving through extinction.
+    assert!(ours.alive < ours.dropped, "no tagged particle left the box");
+    assert!(
+        ours.alive == 0 || ours.mean_dx > 0.1,
+        "tagged particles moved only {} m downstream",
+        ours.mean_dx
+    );
+    // The baseline guides vertically in a closed box: the ball stays and barely moves.
+    assert_eq!(nie.alive, nie.dropped);
+    assert!(
+        nie.mean_displacement < 0.5 * ours.mean_dx.max(0.1),
+        "baseline ball moved {} m",
+        nie.mean_displacement
+    );
+}
