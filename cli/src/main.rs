@@ -404,7 +404,7 @@ fn run(cli: Cli) -> Result<()> {
                 println!(
                     "accuracy against the true heights (wave std {:.4} m): SfS RMSE {:.4} m \
                      ({:.2} std); fluid surface RMSE {:.4} m ({:.4} m = {:.2} std with the \
-                     settled level's offset {:+.4} m removed); {} pixels without fluid",
+                     settled level's offset {:+.4} m removed; frames after the first {}); {} pixels without fluid",
                     acc.wave_std,
                     acc.sfs_rmse,
                     acc.sfs_rmse / acc.wave_std,
@@ -412,6 +412,7 @@ fn run(cli: Cli) -> Result<()> {
                     acc.surface_rmse_offset_removed,
                     acc.surface_rmse_offset_removed / acc.wave_std,
                     acc.surface_offset,
+                    acc.warmup_frames,
                     acc.surface_holes
                 );
             }

@@ -336,3 +336,47 @@ fn demo_runs_at_a_small_size() {
         assert!(out.join(f).exists(), "{f}");
     }
 }
+
+/// The whole pipeline against the rendered ground truth: the SfS heights and the guided
+/// fluid's surface are compared with the true heights of the synthetic video.
+#[test]
+fn reconstruction_is_accurate_against_the_ground_truth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let video = SyntheticVideo {
+        cols: 128,
+        rows: 96,
+        frames: 40,
+        width: 0.64,
+        amplitude: 0.016,
+        ..SyntheticVideo::default()
+    };
+    let config = fluidrec::pipeline::ReconstructConfig {
+        light: Some(video.light.direction()),
+        albedo: Some(video.albedo),
+        spacing: Some(0.02),
+        previews: false,
+        ..Default::default()
+    };
+    let out = tmp.path().join("acc");
+    let (m, acc) = fluidrec::pipeline::demo(&video, &config, &out, false, &mut |_| {}).unwrap();
+    eprintln!(
+        "wave σ {:.4} m: SfS {:.3}σ, fluid surface {:.3}σ raw, {:.3}σ with the level offset \
+         {:+.4} m removed; {} holes; {} particles",
+        acc.wave_std,
+        acc.sfs_rmse / acc.wave_std,
+        acc.surface_rmse / acc.wave_std,
+        acc.surface_rmse_offset_removed / acc.wave_std,
+        acc.surface_offset,
+        acc.surface_holes,
+        m.frames.last().unwrap().fluid_particles
+    );
+    // The bounds of the crates' own tests: sfs at 45° slant, guiding's wave test.
+    assert!(acc.sfs_rmse / acc.wave_std <= 0.25);
+    assert!(acc.surface_rmse_offset_removed / acc.wave_std <= 0.35);
+    assert!(
+        acc.surface_offset.abs() < 0.02,
+        "level offset {}",
+        acc.surface_offset
+    );
+    assert_eq!(acc.surface_holes, 0);
+}

@@ -94,5 +94,8 @@ pub use frame::{
 };
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
 pub use light::{LightEstimate, estimate_light, estimate_light_frames};
-pub use preprocess::{IlluminationCorrection, PreprocessParams, preprocess};
+pub use preprocess::{
+    IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
+    polynomial_illumination, preprocess,
+};
 pub use solver::{SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace};

@@ -174,9 +174,20 @@ pub fn divide_local_mean(frame: &Frame, sigma_px: f32) -> Frame {
 /// Divide by `exp(P)`, `P` the least-squares polynomial of total degree `degree` in the
 /// normalised pixel coordinates fitted to `ln max(I, 1e-3)`; the global mean is kept.
 pub fn divide_polynomial(frame: &Frame, degree: usize) -> Frame {
+    match polynomial_illumination(frame, degree) {
+        Some(illumination) => divide_illumination(frame, &illumination),
+        None => frame.clone(),
+    }
+}
+
+/// The smooth illumination of `frame`: `exp` of the least-squares polynomial of total degree
+/// `degree` in `ln I` over the frame, scaled to mean 1. `None` for an empty or degenerate
+/// frame. Fitted on the temporal mean of a video, it separates fixed lighting from moving
+/// waves (whose shading averages out), which a per-frame fit cannot.
+pub fn polynomial_illumination(frame: &Frame, degree: usize) -> Option<Frame> {
     let (w, h) = (frame.width, frame.height);
     if w == 0 || h == 0 || !frame.is_consistent() {
-        return frame.clone();
+        return None;
     }
     let terms: Vec<(i32, i32)> = (0..=degree as i32)
         .flat_map(|d| (0..=d).map(move |j| (d - j, j)))
@@ -209,28 +220,44 @@ pub fn divide_polynomial(frame: &Frame, degree: usize) -> Frame {
             }
         }
     }
-    let Some(coef) = solve_dense(&mut ata, &mut atb, nt) else {
-        return frame.clone();
-    };
+    let coef = solve_dense(&mut ata, &mut atb, nt)?;
     let mut data = Vec::with_capacity(w * h);
     for r in 0..h {
         for c in 0..w {
             basis(c, r, &mut phi);
             let p: f64 = phi.iter().zip(&coef).map(|(a, b)| a * b).sum();
-            data.push(f64::from(frame.data[r * w + c]) / p.exp());
+            data.push(p.exp());
         }
     }
-    let m_in = f64::from(frame.mean());
-    let m_out = data.iter().sum::<f64>() / data.len() as f64;
-    let k = if m_out > 0.0 { m_in / m_out } else { 1.0 };
-    Frame {
+    let mean = data.iter().sum::<f64>() / data.len() as f64;
+    Some(Frame {
         width: w,
         height: h,
+        data: data.into_iter().map(|v| (v / mean) as f32).collect(),
+    })
+}
+
+/// `frame / illumination` pixel by pixel, rescaled so the mean is kept.
+pub fn divide_illumination(frame: &Frame, illumination: &Frame) -> Frame {
+    if (frame.width, frame.height) != (illumination.width, illumination.height) {
+        return frame.clone();
+    }
+    let data: Vec<f64> = frame
+        .data
+        .iter()
+        .zip(&illumination.data)
+        .map(|(&v, &l)| f64::from(v) / f64::from(l.max(1e-6)))
+        .collect();
+    let m_in = f64::from(frame.mean());
+    let m_out = data.iter().sum::<f64>() / data.len().max(1) as f64;
+    let k = if m_out > 0.0 { m_in / m_out } else { 1.0 };
+    Frame {
+        width: frame.width,
+        height: frame.height,
         data: data.into_iter().map(|v| (v * k) as f32).collect(),
     }
 }
 
-/// Gaussian elimination with partial pivoting on a small dense system; `None` if singular.
 fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
     for col in 0..n {
         let piv =

@@ -41,7 +41,10 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
     };
     std::fs::create_dir_all(dir)?;
     let frames_dir = dir.join(format!("pipeline-frames-{cols}x{rows}-{}", args.frames));
-    if !frames_dir.join(format!("{:04}.png", args.frames - 1)).exists() {
+    if !frames_dir
+        .join(format!("{:04}.png", args.frames - 1))
+        .exists()
+    {
         std::fs::create_dir_all(&frames_dir)?;
         println!("rendering {} frames of {cols}×{rows}…", args.frames);
         for k in 0..args.frames {
@@ -85,7 +88,10 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
     for (stage, s) in &manifest.timings {
         writeln!(md, "| {stage} | {s:.1} |")?;
     }
-    writeln!(md, "| **total (wall clock, with reading)** | **{total:.1}** |")?;
+    writeln!(
+        md,
+        "| **total (wall clock, with reading)** | **{total:.1}** |"
+    )?;
     writeln!(
         md,
         "\nThe paper: 220 s per DynTex video (C++ and CUDA). Floor here: 300 s."
