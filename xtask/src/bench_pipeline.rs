@@ -62,11 +62,11 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
     let start = Instant::now();
     let mut last_stage = String::new();
     let manifest = reconstruct(&frames_dir, &config, &out, true, &mut |p| {
-        if let Progress::Stage { name, .. } = p {
-            if name != last_stage {
-                println!("  {:>7.1} s  {name}", start.elapsed().as_secs_f64());
-                last_stage = name.to_string();
-            }
+        if let Progress::Stage { name, .. } = p
+            && name != last_stage
+        {
+            println!("  {:>7.1} s  {name}", start.elapsed().as_secs_f64());
+            last_stage = name.to_string();
         }
     })?;
     let total = start.elapsed().as_secs_f64();
