@@ -10,6 +10,8 @@
 //!   writes an edited *scene* folder: `run.json` (the source's, with the edit appended to its
 //!   `parameters.edits`) and `targets/NNNN.ply` with every layer rebuilt by
 //!   [`guiding::multilayer`], so `fluidrec simulate --targets DIR` runs on it.
+//! - `serve` opens the interactive editor ([`crate::serve`]): a local page doing the above
+//!   with live feedback, which logs its operations and writes them as a batch file.
 //! - `batch` runs a TOML file of such operations in order ([`BatchFile`]); later operations
 //!   may use what earlier ones made, by `name` or by their `out` folder. Every output folder
 //!   is staged and only committed when the whole batch succeeded: a failed batch leaves none.
@@ -142,6 +144,23 @@ pub enum EditCommand {
         /// Replace an existing output folder.
         #[arg(long)]
         force: bool,
+    },
+    /// Open the interactive editor: a local web page to select features, place them onto an
+    /// area of a second scene with a live preview of the fused heights, and save, apply and
+    /// write the session as a batch file (see `fluidrec::serve`).
+    Serve {
+        /// Scene folders (run.json and targets/NNNN.ply); the page edits between them.
+        #[arg(value_name = "SCENE_DIR", required = true)]
+        scenes: Vec<PathBuf>,
+        /// Port on 127.0.0.1 (0: any free port).
+        #[arg(long, default_value_t = crate::serve::DEFAULT_PORT)]
+        port: u16,
+        /// Loopback address to bind (127.0.0.1 or ::1).
+        #[arg(long, default_value = "127.0.0.1")]
+        host: std::net::IpAddr,
+        /// Where saved features, fused scenes and batch files go (new folders only).
+        #[arg(long, value_name = "DIR", default_value = "out/edits")]
+        out: PathBuf,
     },
     /// Run a TOML file of edit operations in order (see examples/edits/).
     Batch {
@@ -481,6 +500,27 @@ pub fn run_edit(cmd: &EditCommand, quiet: bool) -> Result<()> {
             let batch =
                 parse_batch(&text).with_context(|| format!("{} is not valid", file.display()))?;
             run_ops(&batch.ops, *force, quiet)?;
+            return Ok(());
+        }
+        EditCommand::Serve {
+            scenes,
+            port,
+            host,
+            out,
+        } => {
+            let server = crate::serve::serve(crate::serve::ServeConfig {
+                scenes: scenes.clone(),
+                out: out.clone(),
+                host: *host,
+                port: *port,
+            })?;
+            // The address is printed even with --quiet: without it the editor cannot be used.
+            println!(
+                "fluidrec editor on {} (writes into {}; Ctrl-C to stop)",
+                server.url(),
+                out.display()
+            );
+            server.wait();
             return Ok(());
         }
         EditCommand::Select {

@@ -6,6 +6,7 @@
 //!   at the end, so a failed run never leaves a half-written folder that looks complete.
 //! - [`manifest`]: `run.json`, read back by the later stages.
 //! - [`pipeline`]: the runs the subcommands perform.
+//! - [`serve`]: the interactive editor's local web server (`fluidrec edit serve`).
 
 pub mod edit;
 pub mod manifest;
@@ -16,4 +17,5 @@ pub mod output;
 pub mod pipeline;
 pub mod ply;
 pub mod preview;
+pub mod serve;
 pub mod synthetic;
