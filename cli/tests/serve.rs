@@ -1085,7 +1085,7 @@ fn browser_end_to_end() {
     let start = Instant::now();
     let e2e = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/e2e");
     let Some(chromium) = chromium() else {
-        return skip_or_fail("chromium is not installed (/usr/bin/chromium)");
+        return skip_or_fail("chromium is not installed (/usr/bin/chromium, or FLUIDREC_CHROMIUM)");
     };
     if std::process::Command::new("node")
         .arg("--version")
