@@ -379,11 +379,12 @@ fn answer(state: &State, mut request: tiny_http::Request) {
                 .into_bytes(),
         ),
     };
+    let len = body.len();
     let mut response = tiny_http::Response::new(
         tiny_http::StatusCode(status),
         vec![],
-        Cursor::new(body.clone()),
-        Some(body.len()),
+        Cursor::new(body),
+        Some(len),
         None,
     )
     .with_chunked_threshold(usize::MAX);
