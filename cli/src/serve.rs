@@ -363,9 +363,11 @@ fn header<'a>(request: &'a tiny_http::Request, name: &str) -> Option<&'a str> {
 }
 
 fn answer(state: &State, mut request: tiny_http::Request) {
-    let outcome =
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| route(state, &mut request)))
-            .unwrap_or_else(|_| Err(err(500, "internal error (a bug: the handler panicked)")));
+    let mut warm = None;
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        route(state, &mut request, &mut warm)
+    }))
+    .unwrap_or_else(|_| Err(err(500, "internal error (a bug: the handler panicked)")));
     let is_html = matches!(&outcome, Ok(Reply::Bytes(t, _)) if t.starts_with("text/html"));
     let (status, content_type, body) = match outcome {
         Ok(Reply::Json(v)) => (200, "application/json", v.to_string().into_bytes()),
@@ -412,10 +414,20 @@ fn answer(state: &State, mut request: tiny_http::Request) {
         }
     }
     let _ = request.respond(response);
+    // A page that fetched a frame will click on it next: render its id buffer now, so that
+    // the first click is as fast as the others.
+    if let Some((s, f)) = warm {
+        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| state.id_buffer(s, f)));
+    }
 }
 
-/// Check the request's origin, then dispatch it.
-fn route(state: &State, request: &mut tiny_http::Request) -> ApiResult {
+/// Check the request's origin, then dispatch it. `warm` is set to a frame whose id buffer
+/// should be rendered once the answer is sent.
+fn route(
+    state: &State,
+    request: &mut tiny_http::Request,
+    warm: &mut Option<(usize, usize)>,
+) -> ApiResult {
     // DNS rebinding and cross-site requests: the Host must be ours, an Origin (browsers send
     // one with every POST and cross-origin fetch) must be ours, and a browser must not mark
     // the request as coming from another site.
@@ -479,7 +491,9 @@ fn route(state: &State, request: &mut tiny_http::Request) -> ApiResult {
                 [s, "frames", f] => {
                     let s = number(s, "scene")?;
                     let f = number(f, "frame")?;
-                    frame_bytes(state, s, f)
+                    let reply = frame_bytes(state, s, f)?;
+                    *warm = Some((s, f));
+                    Ok(reply)
                 }
                 _ => Err(err(404, format!("no such resource `{p}`"))),
             }

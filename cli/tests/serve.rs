@@ -1179,10 +1179,11 @@ fn browser_end_to_end() {
     let lat = res["latency"].as_array().unwrap();
     let ms = |k: &str| median(lat.iter().skip(1).map(|l| l[k].as_f64().unwrap()).collect());
     println!(
-        "browser, 100,489-particle frame: first click {:.1} ms (renders the id buffer); then median \
-         server {:.2} ms, fetch {:.1} ms, click → highlight painted {:.1} ms; preview {:.1} ms \
-         (server {:.1} ms)",
+        "browser, 100,489-particle frame: first click {:.1} ms (server {:.2} ms: the id buffer \
+         was rendered when the frame was fetched); then median server {:.2} ms, fetch {:.1} ms, \
+         click → highlight painted {:.1} ms; preview {:.1} ms (server {:.1} ms)",
         lat[0]["feedbackMs"].as_f64().unwrap(),
+        lat[0]["serverMs"].as_f64().unwrap(),
         ms("serverMs"),
         ms("roundTripMs"),
         ms("feedbackMs"),
