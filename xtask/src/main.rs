@@ -3,8 +3,12 @@
 //!
 //! - `cargo xtask bench sph [--particles N]... [--seconds S]`: our WCSPH against salva3d's
 //!   DFSPH on the same dam break ([`bench_sph`]); writes `target/bench/sph.{md,csv}`.
+//! - `cargo xtask validate [--quick] [--out DIR]`: the reconstruction against synthetic
+//!   ground truth, the paper's Table 1 and Figs. 9–11 as a report ([`validate`]); writes
+//!   `target/validation/report.md` with CSV files and PNG plots. `--quick` is CI's gate.
 
 mod bench_sph;
+mod validate;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -24,6 +28,8 @@ enum Task {
         #[command(subcommand)]
         which: Bench,
     },
+    /// Reconstruct synthetic ground-truth videos and report the errors (paper §7.2–7.3).
+    Validate(validate::Args),
 }
 
 #[derive(Debug, Subcommand)]
@@ -38,15 +44,20 @@ fn main() -> Result<()> {
         Task::Bench { which } => match which {
             Bench::Sph(args) => bench_sph::run(&args, &bench_dir()),
         },
+        Task::Validate(args) => validate::run(&args, &target_dir().join("validation")),
     }
 }
 
-/// `<target dir>/bench`: `CARGO_TARGET_DIR` when set, else the workspace's `target/`.
+/// `<target dir>/bench`.
 fn bench_dir() -> PathBuf {
-    let target = std::env::var_os("CARGO_TARGET_DIR")
+    target_dir().join("bench")
+}
+
+/// `CARGO_TARGET_DIR` when set, else the workspace's `target/`.
+fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join("target"));
-    target.join("bench")
+        .unwrap_or_else(|| workspace_root().join("target"))
 }
 
 fn workspace_root() -> PathBuf {

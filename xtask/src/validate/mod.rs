@@ -1,0 +1,909 @@
+//! `cargo xtask validate [--quick] [--out DIR]`: the method's evidence (paper §7.2–7.3) from
+//! synthetic ground truth, as one report.
+//!
+//! 1. Ground truth ([`scenes`]): an analytic wave scene (travelling sines + a drifting mound),
+//!    optionally degraded (illumination ramp, specks, noise), and a WCSPH sloshing tank, each
+//!    rendered as a top-view Lambertian video under a known light.
+//! 2. Each video goes through the full `reconstruct` pipeline
+//!    ([`fluidrec::pipeline::reconstruct_frames`]), which sees the frames only (and the light
+//!    when a run says "light given"); the SfS heights and the fluid's surface map it writes are
+//!    compared per frame with the truth ([`metrics`]): the paper's Table 1.
+//! 3. The same video with the single-layer baseline (Nie et al. 2019) at ΔH = 0 and
+//!    ΔH = −0.015: surface error, holes, detail kept, run time (Figs. 9–10).
+//! 4. The ball drop of Fig. 11 on the guiding crate directly ([`balldrop`]).
+//!
+//! Output in `DIR` (default `<target>/validation`): `report.md`, CSV files, PNG plots, and the
+//! pipeline's result folders under `runs/`. `--quick` runs the analytic scene small and fails
+//! (exit code 1) when a documented bound is missed; the figures are printed either way.
+
+mod balldrop;
+mod metrics;
+mod plots;
+mod recon;
+mod scenes;
+mod stub;
+mod sweep;
+
+use anyhow::{Context, Result, bail};
+use stub::Method;
+use guiding::GuidingParams;
+use metrics::{FrameMetrics, mean_max};
+use plots::{Panel, Series};
+use recon::{Recon, RunSpec};
+use scenes::{Degradation, GroundTruth};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Bound of `--quick` on the analytic scene: mean SfS error over the wave σ.
+pub const SFS_BOUND: f32 = 0.3;
+/// Bound of `--quick` on the analytic scene: mean fluid-surface shape error over the wave σ.
+pub const SURFACE_BOUND: f32 = 0.45;
+
+/// The paper's Table 1: (frame number, depth error).
+const PAPER_TABLE1: [(usize, f32); 18] = [
+    (1, 0.0052),
+    (11, 0.0026),
+    (21, 0.0026),
+    (31, 0.0067),
+    (41, 0.0074),
+    (51, 0.0022),
+    (61, 0.0032),
+    (71, 0.003),
+    (81, 0.0023),
+    (91, 0.0039),
+    (101, 0.0027),
+    (111, 0.0083),
+    (121, 0.0036),
+    (141, 0.0018),
+    (151, 0.002),
+    (161, 0.0035),
+    (171, 0.0023),
+    (181, 0.021),
+];
+
+/// Options of `cargo xtask validate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Small frames, few frames, the analytic scene only; exit non-zero when a bound fails.
+    #[arg(long)]
+    pub quick: bool,
+    /// Output folder (default: `<target dir>/validation`).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Worker threads of the pipeline (default: all cores).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// Skip the sloshing-tank scene (full mode).
+    #[arg(long)]
+    pub no_sph_scene: bool,
+    /// Skip the ball drop.
+    #[arg(long)]
+    pub no_ball_drop: bool,
+    /// Run only these sections (comma separated: analytic, sweep, degraded, sloshing, balldrop).
+    #[arg(long, value_delimiter = ',', value_name = "SECTION")]
+    pub only: Vec<String>,
+}
+
+impl Args {
+    fn wants(&self, section: &str) -> bool {
+        self.only.is_empty() || self.only.iter().any(|s| s == section)
+    }
+}
+
+/// Sizes of one mode.
+#[derive(Debug, Clone, Copy)]
+struct Sizes {
+    cols: usize,
+    rows: usize,
+    frames: usize,
+    sph_frames: usize,
+    ball_frames: usize,
+}
+
+impl Sizes {
+    fn for_mode(quick: bool) -> Self {
+        if quick {
+            Self {
+                cols: 88,
+                rows: 72,
+                frames: 16,
+                sph_frames: 0,
+                ball_frames: 25,
+            }
+        } else {
+            Self {
+                cols: 176,
+                rows: 144,
+                frames: 60,
+                sph_frames: 50,
+                ball_frames: 75,
+            }
+        }
+    }
+}
+
+/// Domain width of the analytic scene (m).
+const WIDTH: f32 = 0.64;
+/// Still depth (m).
+const DEPTH: f32 = 0.1;
+/// Particle spacing of the reconstructions (m).
+const SPACING: f32 = 0.02;
+/// ΔH of the second baseline run (the paper's Fig. 10(b)).
+const NIE_LOW: f32 = -0.015;
+
+fn specs(light_known_only: bool) -> Vec<RunSpec> {
+    let mut v = vec![RunSpec {
+        label: "multilayer".into(),
+        stem: "multilayer".into(),
+        method: Method::Multilayer,
+        light_known: true,
+        spacing: Some(SPACING),
+    }];
+    if !light_known_only {
+        v.push(RunSpec {
+            label: "multilayer, light estimated".into(),
+            stem: "multilayer_estimated".into(),
+            method: Method::Multilayer,
+            light_known: false,
+            spacing: Some(SPACING),
+        });
+    }
+    v.push(RunSpec {
+        label: "Nie 2019 ΔH=0".into(),
+        stem: "nie0".into(),
+        method: Method::Nie2019 { delta_h: 0.0 },
+        light_known: true,
+        spacing: Some(SPACING),
+    });
+    v.push(RunSpec {
+        label: format!("Nie 2019 ΔH={NIE_LOW}"),
+        stem: "nie_low".into(),
+        method: Method::Nie2019 { delta_h: NIE_LOW },
+        light_known: true,
+        spacing: Some(SPACING),
+    });
+    v
+}
+
+/// Run the validation.
+pub fn run(args: &Args, default_out: &Path) -> Result<()> {
+    let started = Instant::now();
+    let out = args.out.clone().unwrap_or_else(|| default_out.to_path_buf());
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let runs_dir = out.join("runs");
+    let sizes = Sizes::for_mode(args.quick);
+    let mut log = |s: &str| eprintln!("[{:>6.1} s] {s}", started.elapsed().as_secs_f64());
+    let mut report = String::new();
+    let mut gates: Vec<Gate> = Vec::new();
+    let mode = if args.quick { "--quick" } else { "full" };
+    writeln!(
+        report,
+        "# fluidrec validation against synthetic ground truth\n\n\
+         Generated by `cargo xtask validate{}` ({mode} mode). Every number below is measured \
+         by that command; the paper's figures are quoted beside ours.\n",
+        if args.quick { " --quick" } else { "" }
+    )?;
+
+    // 1. The analytic scene.
+    let analytic = scenes::analytic(
+        "analytic",
+        WIDTH,
+        DEPTH,
+        sizes.cols,
+        sizes.rows,
+        sizes.frames,
+        25.0,
+        &Degradation::default(),
+    );
+    if args.wants("analytic") {
+        let runs = run_scene(&analytic, &specs(false), &runs_dir, args.threads, &mut log)?;
+        scene_section(&mut report, &analytic, &runs, &out)?;
+        gates.extend(analytic_gates(&runs));
+        if !args.quick && args.wants("sweep") {
+            if let Some(base) = find(&runs, "multilayer") {
+                sweep_section(&mut report, &analytic, &base.dir, &out, &mut log)?;
+            }
+        }
+    }
+
+    if !args.quick && args.wants("degraded") {
+        let degraded = scenes::analytic(
+            "degraded",
+            WIDTH,
+            DEPTH,
+            sizes.cols,
+            sizes.rows,
+            sizes.frames,
+            25.0,
+            &Degradation {
+                ramp: 0.35,
+                specks: 0.01,
+                noise: 0.02,
+                seed: 7,
+            },
+        );
+        let specs_degraded: Vec<RunSpec> = specs(false)
+            .into_iter()
+            .filter(|s| matches!(s.method, Method::Multilayer))
+            .collect();
+        let runs = run_scene(&degraded, &specs_degraded, &runs_dir, args.threads, &mut log)?;
+        scene_section(&mut report, &degraded, &runs, &out)?;
+    }
+
+    if !args.quick && !args.no_sph_scene && args.wants("sloshing") {
+        let slosh = scenes::sloshing_tank(
+            "sloshing",
+            &scenes::SloshOptions {
+                width: 0.48,
+                depth: DEPTH,
+                cols: sizes.cols,
+                rows: sizes.rows,
+                frames: sizes.sph_frames,
+                fps: 25.0,
+                spacing: 0.01,
+                spin_up: 1.5,
+                shake: 0.6,
+            },
+            &mut log,
+        )?;
+        let runs = run_scene(&slosh, &specs(true), &runs_dir, args.threads, &mut log)?;
+        scene_section(&mut report, &slosh, &runs, &out)?;
+    }
+
+    if !args.no_ball_drop && args.wants("balldrop") {
+        log("ball drop");
+        ball_drop_section(&mut report, &out, sizes.ball_frames, &mut log)?;
+    }
+
+    // Gates.
+    let mut gate_md = String::from(
+        "## Bounds (`--quick` fails when one is missed)\n\n| bound | measured | limit | result |\n|---|---|---|---|\n",
+    );
+    for g in &gates {
+        writeln!(
+            gate_md,
+            "| {} | {} | {} | {} |",
+            g.what,
+            g.measured,
+            g.limit,
+            if g.pass { "pass" } else { "**FAIL**" }
+        )?;
+    }
+    let total = started.elapsed().as_secs_f64();
+    writeln!(
+        gate_md,
+        "\nWall time of the whole command: {total:.0} s (threads: {}).\n",
+        args.threads
+            .map_or_else(|| format!("all {}", rayon::current_num_threads()), |n| n.to_string())
+    )?;
+    let report = report.replacen("\n\n", &format!("\n\n{gate_md}"), 1);
+    let path = out.join("report.md");
+    std::fs::write(&path, &report).with_context(|| format!("cannot write {}", path.display()))?;
+    println!("{gate_md}");
+    println!("report: {}", path.display());
+    let failed: Vec<&Gate> = gates.iter().filter(|g| !g.pass).collect();
+    if args.quick && !failed.is_empty() {
+        bail!(
+            "{} validation bound(s) failed: {}",
+            failed.len(),
+            failed
+                .iter()
+                .map(|g| g.what.as_str())
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
+    }
+    Ok(())
+}
+
+fn run_scene(
+    gt: &GroundTruth,
+    specs: &[RunSpec],
+    runs_dir: &Path,
+    threads: Option<usize>,
+    log: &mut dyn FnMut(&str),
+) -> Result<Vec<Recon>> {
+    let mut out = Vec::new();
+    for spec in specs {
+        let r = recon::reconstruct(gt, spec, runs_dir, threads, log)?;
+        let s = Summary::of(&r.frames);
+        log(&format!(
+            "{} / {}: SfS e/σ {:.3}, surface shape e/σ {:.3} (raw {:.3}), holes {:.1}/frame, \
+             detail gain {:.2}, {:.1} s",
+            gt.name, spec.label, s.sfs_rel, s.surf_shape_rel, s.surf_raw_rel, s.holes_mean,
+            s.detail_gain, r.wall
+        ));
+        out.push(r);
+    }
+    Ok(out)
+}
+
+/// Means and maxima over the frames of one run.
+#[derive(Debug, Clone, Copy, Default)]
+struct Summary {
+    sigma: f32,
+    sfs_raw: (f32, f32),
+    sfs_rel: f32,
+    surf_raw: (f32, f32),
+    surf_shape: (f32, f32),
+    surf_raw_rel: f32,
+    surf_shape_rel: f32,
+    offset: f32,
+    nan_mean: f32,
+    holes_mean: f32,
+    holes_total: usize,
+    interior: usize,
+    detail_gain: f32,
+    hp_energy: f32,
+    particles: f32,
+    simulate: f64,
+}
+
+impl Summary {
+    fn of(f: &[FrameMetrics]) -> Self {
+        let rel = |v: fn(&FrameMetrics) -> f32| mean_max(f.iter().map(|m| v(m) / m.wave_std)).0;
+        let n = f.len().max(1) as f32;
+        Self {
+            sigma: mean_max(f.iter().map(|m| m.wave_std)).0,
+            sfs_raw: mean_max(f.iter().map(|m| m.sfs_raw)),
+            sfs_rel: rel(|m| m.sfs_raw),
+            surf_raw: mean_max(f.iter().map(|m| m.surf_raw)),
+            surf_shape: mean_max(f.iter().map(|m| m.surf_shape)),
+            surf_raw_rel: rel(|m| m.surf_raw),
+            surf_shape_rel: rel(|m| m.surf_shape),
+            offset: mean_max(f.iter().map(|m| m.surf_offset)).0,
+            nan_mean: f.iter().map(|m| m.surf_nan as f32).sum::<f32>() / n,
+            holes_mean: f.iter().map(|m| m.holes as f32).sum::<f32>() / n,
+            holes_total: f.iter().map(|m| m.holes).sum(),
+            interior: f.first().map_or(0, |m| m.interior),
+            detail_gain: mean_max(f.iter().map(|m| m.detail_gain)).0,
+            hp_energy: mean_max(f.iter().map(|m| m.hp_energy)).0,
+            particles: f.iter().map(|m| m.particles as f32).sum::<f32>() / n,
+            simulate: f.iter().map(|m| m.simulate_seconds).sum(),
+        }
+    }
+}
+
+/// One checked bound.
+#[derive(Debug, Clone)]
+struct Gate {
+    what: String,
+    measured: String,
+    limit: String,
+    pass: bool,
+}
+
+fn find<'a>(runs: &'a [Recon], stem: &str) -> Option<&'a Recon> {
+    runs.iter().find(|r| r.spec.stem == stem)
+}
+
+fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
+    let mut g = Vec::new();
+    for stem in ["multilayer", "multilayer_estimated"] {
+        if let Some(r) = find(runs, stem) {
+            let s = Summary::of(&r.frames);
+            g.push(Gate {
+                what: format!("analytic, {}: SfS e / σ (mean over frames)", r.spec.label),
+                measured: format!("{:.3}", s.sfs_rel),
+                limit: format!("≤ {SFS_BOUND}"),
+                pass: s.sfs_rel <= SFS_BOUND,
+            });
+            g.push(Gate {
+                what: format!(
+                    "analytic, {}: fluid surface e / σ, level offset removed (mean)",
+                    r.spec.label
+                ),
+                measured: format!("{:.3}", s.surf_shape_rel),
+                limit: format!("≤ {SURFACE_BOUND}"),
+                pass: s.surf_shape_rel <= SURFACE_BOUND,
+            });
+        }
+    }
+    if let Some(ours) = find(runs, "multilayer") {
+        let o = Summary::of(&ours.frames).holes_total;
+        for stem in ["nie0", "nie_low"] {
+            if let Some(b) = find(runs, stem) {
+                let h = Summary::of(&b.frames).holes_total;
+                g.push(Gate {
+                    what: format!("analytic: holes, multilayer < {}", b.spec.label),
+                    measured: format!("{o} vs {h}"),
+                    limit: "strictly fewer".into(),
+                    pass: o < h,
+                });
+            }
+        }
+    }
+    g
+}
+
+fn f4(v: f32) -> String {
+    if v.is_finite() { format!("{v:.4}") } else { "–".into() }
+}
+
+fn f3(v: f32) -> String {
+    if v.is_finite() { format!("{v:.3}") } else { "–".into() }
+}
+
+fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Path) -> Result<()> {
+    let sigma = gt.wave_std();
+    let (cols, rows) = gt.size();
+    writeln!(report, "## Scene `{}`\n\n{}.\n", gt.name, gt.description)?;
+    writeln!(
+        report,
+        "Wave σ (std of the true height over all frames) = {sigma:.4} m; reconstruction spacing \
+         d = {} m; fluid-surface measures over the interior (a border of 2 d left out).\n",
+        runs.first().map_or(f32::NAN, |r| r.manifest.particles.spacing)
+    )?;
+
+    // Summary table (Figs. 9–10 as numbers).
+    writeln!(
+        report,
+        "| run | light | SfS e mean / max (m) | SfS e/σ | surface e raw mean / max (m) | raw e/σ | \
+         surface e, level removed, mean / max (m) | level-removed e/σ | level offset (m) | NaN px/frame | \
+         holes/frame (of {}) | detail gain | HP energy ratio | fluid particles | guided sim (s) | pipeline wall (s) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        runs.first().and_then(|r| r.frames.first()).map_or(0, |f| f.interior)
+    )?;
+    let mut csv = String::from(
+        "scene,run,light,sfs_raw_mean,sfs_raw_max,sfs_rel,surf_raw_mean,surf_raw_max,surf_raw_rel,\
+         surf_shape_mean,surf_shape_max,surf_shape_rel,offset,nan_per_frame,holes_per_frame,\
+         holes_total,detail_gain,hp_energy,particles,simulate_s,wall_s,settle_s,delta_h,light_slant,light_tilt\n",
+    );
+    for r in runs {
+        let s = Summary::of(&r.frames);
+        let light = r.manifest.light.as_ref();
+        let light_txt = match light {
+            Some(l) if l.estimated => format!(
+                "estimated (slant {:.1}°, tilt {:.1}°, albedo {:.2})",
+                l.slant_deg, l.tilt_deg, l.albedo
+            ),
+            Some(_) => "given".to_string(),
+            None => "–".to_string(),
+        };
+        writeln!(
+            report,
+            "| {} | {} | {} / {} | {} | {} / {} | {} | {} / {} | {} | {} | {:.1} | {:.1} | {} | {} | {:.0} | {:.1} | {:.1} |",
+            r.spec.label,
+            light_txt,
+            f4(s.sfs_raw.0),
+            f4(s.sfs_raw.1),
+            f3(s.sfs_rel),
+            f4(s.surf_raw.0),
+            f4(s.surf_raw.1),
+            f3(s.surf_raw_rel),
+            f4(s.surf_shape.0),
+            f4(s.surf_shape.1),
+            f3(s.surf_shape_rel),
+            f4(s.offset),
+            s.nan_mean,
+            s.holes_mean,
+            f3(s.detail_gain),
+            f3(s.hp_energy),
+            s.particles,
+            s.simulate,
+            r.wall
+        )?;
+        writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            gt.name,
+            r.spec.stem,
+            if r.spec.light_known { "given" } else { "estimated" },
+            s.sfs_raw.0,
+            s.sfs_raw.1,
+            s.sfs_rel,
+            s.surf_raw.0,
+            s.surf_raw.1,
+            s.surf_raw_rel,
+            s.surf_shape.0,
+            s.surf_shape.1,
+            s.surf_shape_rel,
+            s.offset,
+            s.nan_mean,
+            s.holes_mean,
+            s.holes_total,
+            s.detail_gain,
+            s.hp_energy,
+            s.particles,
+            s.simulate,
+            r.wall,
+            r.manifest.timings.get("settle").copied().unwrap_or(f64::NAN),
+            r.manifest.particles.delta_h,
+            light.map_or(f32::NAN, |l| l.slant_deg),
+            light.map_or(f32::NAN, |l| l.tilt_deg),
+        )?;
+        write_frames_csv(&out.join(format!("{}_{}.csv", gt.name, r.spec.stem)), &r.frames)?;
+    }
+    std::fs::write(out.join(format!("{}_summary.csv", gt.name)), csv)?;
+    writeln!(
+        report,
+        "\n*raw* is the paper's e = √(Σ(z_GT − z_RE)²/n) as printed; *level removed* subtracts \
+         each frame's mean difference first (the settled level of the open box can differ from \
+         the still depth, and the baseline's ΔH shifts its level by design). Holes: interior \
+         pixels without fluid or more than d below the run's own surface target layer \
+         ΔH + (H − mean H). Detail gain: ⟨HP_RE, HP_GT⟩/⟨HP_GT, HP_GT⟩ with HP = z − G(3d) z \
+         (the share of the true small-scale relief reproduced in phase); HP energy ratio: \
+         ⟨HP_RE, HP_RE⟩/⟨HP_GT, HP_GT⟩ (noise included). Timings per stage are in each run's \
+         `run.json`.\n"
+    )?;
+    if let Some(r) = runs.first() {
+        let mut t = String::new();
+        for (k, v) in &r.manifest.timings {
+            write!(t, "{k} {v:.1} s, ")?;
+        }
+        writeln!(report, "Stage timings of `{}`: {}\n", r.spec.label, t.trim_end_matches(", "))?;
+    }
+
+    // Table 1 beside ours.
+    if let Some(ours) = runs.first() {
+        writeln!(
+            report,
+            "### Table 1 beside ours (`{}`, `{}`)\n\n| frame | paper e | our SfS e | our surface e raw | our surface e, level removed | / σ |\n|---|---|---|---|---|---|",
+            gt.name, ours.spec.label
+        )?;
+        for (frame, paper) in PAPER_TABLE1 {
+            let ours_txt = ours.frames.get(frame - 1).map_or_else(
+                || "| – | – | – | – |".to_string(),
+                |m| {
+                    format!(
+                        "| {} | {} | {} | {} |",
+                        f4(m.sfs_raw),
+                        f4(m.surf_raw),
+                        f4(m.surf_shape),
+                        f3(m.surf_shape / m.wave_std)
+                    )
+                },
+            );
+            writeln!(report, "| {frame} | {paper} {ours_txt}")?;
+        }
+        let s = Summary::of(&ours.frames);
+        let paper_mean =
+            PAPER_TABLE1.iter().map(|p| p.1).sum::<f32>() / PAPER_TABLE1.len() as f32;
+        writeln!(
+            report,
+            "| **mean** (all {} frames) | {paper_mean:.4} | {} | {} | {} | {} |\n| **max** | 0.021 | {} | {} | {} | |\n",
+            ours.frames.len(),
+            f4(s.sfs_raw.0),
+            f4(s.surf_raw.0),
+            f4(s.surf_shape.0),
+            f3(s.surf_shape_rel),
+            f4(s.sfs_raw.1),
+            f4(s.surf_raw.1),
+            f4(s.surf_shape.1),
+        )?;
+        writeln!(
+            report,
+            "The paper's frame size and units are not given, so its absolute figures compare only \
+             loosely; the ratios to the wave σ are ours to judge by.\n"
+        )?;
+    }
+
+    // Plots.
+    let err: Vec<Series> = runs
+        .iter()
+        .map(|r| Series {
+            name: format!("surface, level removed: {}", r.spec.label),
+            points: r
+                .frames
+                .iter()
+                .map(|m| (m.frame as f32 + 1.0, m.surf_shape))
+                .collect(),
+        })
+        .chain(runs.first().map(|r| Series {
+            name: format!("SfS: {}", r.spec.label),
+            points: r
+                .frames
+                .iter()
+                .map(|m| (m.frame as f32 + 1.0, m.sfs_raw))
+                .collect(),
+        }))
+        .collect();
+    let name = |s: &str| format!("{}_{s}.png", gt.name);
+    plots::line_chart(
+        &out.join(name("error")),
+        &format!("{}: depth error per frame", gt.name),
+        "frame",
+        "e (m)",
+        &err,
+    )?;
+    let raw: Vec<Series> = runs
+        .iter()
+        .map(|r| Series {
+            name: format!("surface raw: {}", r.spec.label),
+            points: r.frames.iter().map(|m| (m.frame as f32 + 1.0, m.surf_raw)).collect(),
+        })
+        .collect();
+    plots::line_chart(
+        &out.join(name("error_raw")),
+        &format!("{}: raw depth error of the fluid surface per frame", gt.name),
+        "frame",
+        "e (m)",
+        &raw,
+    )?;
+    let particles: Vec<Series> = runs
+        .iter()
+        .map(|r| Series {
+            name: r.spec.label.clone(),
+            points: r
+                .frames
+                .iter()
+                .map(|m| (m.frame as f32 + 1.0, m.particles as f32))
+                .collect(),
+        })
+        .collect();
+    plots::line_chart(
+        &out.join(name("particles")),
+        &format!("{}: fluid particles per frame", gt.name),
+        "frame",
+        "particles",
+        &particles,
+    )?;
+    let time: Vec<Series> = runs
+        .iter()
+        .map(|r| Series {
+            name: r.spec.label.clone(),
+            points: r
+                .frames
+                .iter()
+                .map(|m| (m.frame as f32 + 1.0, m.simulate_seconds as f32))
+                .collect(),
+        })
+        .collect();
+    plots::line_chart(
+        &out.join(name("runtime")),
+        &format!("{}: guided simulation time per frame (Fig. 9)", gt.name),
+        "frame",
+        "s",
+        &time,
+    )?;
+    // Residual depth like Fig. 7: the last frame.
+    let k = gt.heights.len() - 1;
+    let truth = &gt.heights[k].data;
+    let mut panels = vec![Panel {
+        title: format!("truth z − depth (frame {})", k + 1),
+        data: truth.iter().map(|z| z - gt.depth).collect(),
+        range: 3.0 * sigma,
+    }];
+    for r in runs {
+        let (_, surf) = recon::read_frame(&r.dir, k)?;
+        panels.push(Panel {
+            title: format!("z_GT − z_RE: {}", r.spec.label),
+            data: truth.iter().zip(&surf).map(|(a, b)| a - b).collect(),
+            range: 3.0 * sigma,
+        });
+    }
+    plots::heat_panels(
+        &out.join(name("residual")),
+        &format!("{}: residual depth of the fluid surface (top view)", gt.name),
+        &panels,
+        cols,
+        rows,
+    )?;
+    if let Some(r) = runs.first() {
+        let (sfs, _) = recon::read_frame(&r.dir, k)?;
+        let panels = vec![
+            Panel {
+                title: "truth z − depth".into(),
+                data: truth.iter().map(|z| z - gt.depth).collect(),
+                range: 3.0 * sigma,
+            },
+            Panel {
+                title: format!("SfS z − depth ({})", r.spec.label),
+                data: sfs.iter().map(|z| z - gt.depth).collect(),
+                range: 3.0 * sigma,
+            },
+            Panel {
+                title: "z_GT − z_SfS".into(),
+                data: truth.iter().zip(&sfs).map(|(a, b)| a - b).collect(),
+                range: 3.0 * sigma,
+            },
+        ];
+        plots::heat_panels(
+            &out.join(name("sfs_residual")),
+            &format!("{}: shape from shading, frame {}", gt.name, k + 1),
+            &panels,
+            cols,
+            rows,
+        )?;
+    }
+    writeln!(
+        report,
+        "Plots: `{0}_error.png`, `{0}_error_raw.png` (per frame), `{0}_particles.png`, \
+         `{0}_runtime.png` (Fig. 9), `{0}_residual.png` (Fig. 7, last frame), \
+         `{0}_sfs_residual.png`; per-frame CSV `{0}_<run>.csv`, summary `{0}_summary.csv`.\n",
+        gt.name
+    )?;
+    Ok(())
+}
+
+fn write_frames_csv(path: &Path, frames: &[FrameMetrics]) -> Result<()> {
+    let mut s = String::from(
+        "frame,wave_std,sfs_raw,sfs_shape,surf_raw,surf_shape,surf_offset,surf_nan,interior,holes,detail_gain,hp_energy,particles,simulate_s\n",
+    );
+    for m in frames {
+        writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            m.frame + 1,
+            m.wave_std,
+            m.sfs_raw,
+            m.sfs_shape,
+            m.surf_raw,
+            m.surf_shape,
+            m.surf_offset,
+            m.surf_nan,
+            m.interior,
+            m.holes,
+            m.detail_gain,
+            m.hp_energy,
+            m.particles,
+            m.simulate_seconds
+        )?;
+    }
+    std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn ball_drop_section(
+    report: &mut String,
+    out: &Path,
+    frames: usize,
+    log: &mut dyn FnMut(&str),
+) -> Result<()> {
+    let o = balldrop::BallDropOptions {
+        width: 0.48,
+        height: 0.32,
+        depth: DEPTH,
+        spacing: SPACING,
+        frames,
+        current: 0.2,
+        radius: 0.04,
+    };
+    let runs = [
+        balldrop::run(&o, "multilayer", GuidingParams::default())?,
+        balldrop::run(&o, "Nie 2019 ΔH=0", GuidingParams::nie2019(0.0))?,
+    ];
+    for r in &runs {
+        let last = r.samples.last();
+        log(&format!(
+            "ball drop / {}: {} dropped, {} left after {} frames, mean displacement {:.3} m, {:.1} s",
+            r.model,
+            r.dropped,
+            last.map_or(0, |s| s.tagged),
+            r.samples.len(),
+            last.map_or(f32::NAN, |s| s.mean_displacement),
+            r.seconds
+        ));
+    }
+    writeln!(
+        report,
+        "## Ball drop (Fig. 11)\n\nA ball of tagged particles (radius {} m, d = {} m) dropped \
+         into the settled water of a {}×{} m frame, {} m deep; then {} frames guided by flowing \
+         water (a {} m/s current along +x carrying a travelling wave). Guiding crate directly.\n",
+        o.radius, o.spacing, o.width, o.height, o.depth, frames, o.current
+    )?;
+    writeln!(
+        report,
+        "| time (s) | {} |\n|---|{}",
+        runs.iter()
+            .map(|r| format!("{0}: tagged left | {0}: mean horizontal displacement (m)", r.model))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|---|".repeat(runs.len())
+    )?;
+    let mut csv = String::from("model,frame,time,tagged,mean_displacement,mean_dx,mean_z,particles\n");
+    let step = (frames / 10).max(1);
+    for k in 0..frames {
+        if k % step == step - 1 || k == 0 {
+            let mut row = format!("| {:.2} |", runs[0].samples[k].time);
+            for r in &runs {
+                let s = &r.samples[k];
+                write!(row, " {} of {} | {} |", s.tagged, r.dropped, f3(s.mean_displacement))?;
+            }
+            writeln!(report, "{row}")?;
+        }
+        for r in &runs {
+            let s = &r.samples[k];
+            writeln!(
+                csv,
+                "{},{},{},{},{},{},{},{}",
+                r.model, s.frame, s.time, s.tagged, s.mean_displacement, s.mean_dx, s.mean_z, s.particles
+            )?;
+        }
+    }
+    std::fs::write(out.join("balldrop.csv"), csv)?;
+    writeln!(
+        report,
+        "\nRun time: {}. Plots `balldrop_tagged.png`, `balldrop_displacement.png`; CSV `balldrop.csv`.\n",
+        runs.iter()
+            .map(|r| format!("{} {:.1} s", r.model, r.seconds))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )?;
+    let series = |f: fn(&balldrop::BallSample) -> f32| -> Vec<Series> {
+        runs.iter()
+            .map(|r| Series {
+                name: r.model.clone(),
+                points: r.samples.iter().map(|s| (s.time, f(s))).collect(),
+            })
+            .collect()
+    };
+    plots::line_chart(
+        &out.join("balldrop_tagged.png"),
+        "Ball drop: tagged particles left",
+        "time since the drop (s)",
+        "tagged particles",
+        &series(|s| s.tagged as f32),
+    )?;
+    plots::line_chart(
+        &out.join("balldrop_displacement.png"),
+        "Ball drop: mean horizontal displacement of the tagged particles",
+        "time since the drop (s)",
+        "m",
+        &series(|s| s.mean_displacement),
+    )?;
+    Ok(())
+}
+
+fn sweep_section(
+    report: &mut String,
+    gt: &GroundTruth,
+    heights_dir: &Path,
+    out: &Path,
+    log: &mut dyn FnMut(&str),
+) -> Result<()> {
+    let frames = sweep::surface_frames(gt, heights_dir)?;
+    writeln!(
+        report,
+        "## Guiding defaults (scene `{}`)\n\nThe guiding crate driven directly with the \
+         pipeline's inputs of the `multilayer` run (its SfS heights, the frames' Horn–Schunck \
+         flow), one parameter changed at a time; d = {SPACING} m. Surface measures as above.\n\n\
+         | variant | surface e, level removed, mean (m) | / σ | raw e / σ | level offset (m) | holes/frame | detail gain | HP energy | amended px/frame | fluid particles | wall (s) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|",
+        gt.name
+    )?;
+    let mut csv = String::from(
+        "variant,surf_shape_mean,surf_shape_rel,surf_raw_rel,offset,holes_per_frame,detail_gain,hp_energy,amended_per_frame,particles,wall_s\n",
+    );
+    for v in sweep::variants() {
+        let r = sweep::run(gt, &frames, SPACING, v)?;
+        let s = Summary::of(&r.frames);
+        log(&format!(
+            "sweep / {}: shape e/σ {:.3}, holes {:.1}, detail {:.2}, {:.0} particles, {:.0} s",
+            v.label, s.surf_shape_rel, s.holes_mean, s.detail_gain, s.particles, r.seconds
+        ));
+        writeln!(
+            report,
+            "| {} | {} | {} | {} | {} | {:.1} | {} | {} | {:.0} | {:.0} | {:.1} |",
+            v.label,
+            f4(s.surf_shape.0),
+            f3(s.surf_shape_rel),
+            f3(s.surf_raw_rel),
+            f4(s.offset),
+            s.holes_mean,
+            f3(s.detail_gain),
+            f3(s.hp_energy),
+            r.amended,
+            s.particles,
+            r.seconds
+        )?;
+        writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            v.label.replace(',', ";"),
+            s.surf_shape.0,
+            s.surf_shape_rel,
+            s.surf_raw_rel,
+            s.offset,
+            s.holes_mean,
+            s.detail_gain,
+            s.hp_energy,
+            r.amended,
+            s.particles,
+            r.seconds
+        )?;
+    }
+    std::fs::write(out.join("guiding_defaults.csv"), csv)?;
+    writeln!(report, "\nCSV `guiding_defaults.csv`.\n")?;
+    Ok(())
+}

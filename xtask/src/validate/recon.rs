@@ -1,0 +1,153 @@
+//! One reconstruction of a ground-truth video through the full `reconstruct` pipeline, and its
+//! per-frame comparison with the truth.
+
+use super::metrics::{self, FrameMetrics};
+use super::scenes::GroundTruth;
+use anyhow::{Context, Result, ensure};
+use fluidrec::manifest::{RunManifest, frame_path};
+use super::stub::{Method, ReconstructConfig, reconstruct_frames};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Which run of a scene.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// Label in the tables (`multilayer`, `nie2019 ΔH=0`, …).
+    pub label: String,
+    /// File-name stem.
+    pub stem: String,
+    /// Guiding method.
+    pub method: Method,
+    /// Hand the pipeline the light the frames were rendered with (else it estimates it).
+    pub light_known: bool,
+    /// Particle spacing (None: the pipeline's default for the frame size).
+    pub spacing: Option<f32>,
+}
+
+/// A finished run with its comparison.
+#[derive(Debug, Clone)]
+pub struct Recon {
+    /// What was run.
+    pub spec: RunSpec,
+    /// The result folder.
+    pub dir: PathBuf,
+    /// Its `run.json`.
+    pub manifest: RunManifest,
+    /// Wall-clock seconds of the whole pipeline call.
+    pub wall: f64,
+    /// Per frame.
+    pub frames: Vec<FrameMetrics>,
+}
+
+/// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
+/// into `out_root/<scene>_<stem>/`, then compare every frame with the truth.
+pub fn reconstruct(
+    gt: &GroundTruth,
+    spec: &RunSpec,
+    out_root: &Path,
+    threads: Option<usize>,
+    log: &mut dyn FnMut(&str),
+) -> Result<Recon> {
+    let dir = out_root.join(format!("{}_{}", gt.name, spec.stem));
+    let config = ReconstructConfig {
+        fps: gt.fps,
+        width: gt.width,
+        depth: gt.depth,
+        light: spec
+            .light_known
+            .then(|| gt.light.direction()),
+        albedo: spec.light_known.then_some(gt.albedo),
+        spacing: spec.spacing,
+        method: spec.method.clone(),
+        previews: false,
+        threads,
+        ..ReconstructConfig::default()
+    };
+    log(&format!("{} / {}: reconstructing {} frames", gt.name, spec.label, gt.frames.len()));
+    let started = Instant::now();
+    let mut last = Instant::now();
+    let manifest = reconstruct_frames(
+        &format!("{} ({})", gt.name, spec.label),
+        gt.frames.clone(),
+        &config,
+        &dir,
+        true,
+        &mut |p| {
+            if last.elapsed().as_secs_f64() > 20.0 {
+                last = Instant::now();
+                eprintln!("    … {p:?}");
+            }
+        },
+    )
+    .with_context(|| format!("reconstruct {} / {}", gt.name, spec.label))?;
+    let wall = started.elapsed().as_secs_f64();
+    let frames = evaluate(gt, &dir, &manifest)?;
+    Ok(Recon {
+        spec: spec.clone(),
+        dir,
+        manifest,
+        wall,
+        frames,
+    })
+}
+
+/// Compare every written frame with the truth.
+pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<Vec<FrameMetrics>> {
+    let (cols, rows) = gt.size();
+    let dx = gt.width / cols as f32;
+    let d = manifest.particles.spacing;
+    let border = (2.0 * d / dx).ceil() as usize;
+    let keep = metrics::interior(cols, rows, border);
+    let sigma_hp = 3.0 * d / dx;
+    let delta_h = manifest.particles.delta_h;
+    let mut out = Vec::with_capacity(gt.heights.len());
+    for (k, truth) in gt.heights.iter().enumerate() {
+        let read = |kind: &str| -> Result<Vec<f32>> {
+            let path = frame_path(dir, kind, k, "npy");
+            let (r, c, data) = super::stub::read_npy_f32(&path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            ensure!(
+                (r, c) == (rows, cols),
+                "{} is {r}×{c}, the frames are {rows}×{cols}",
+                path.display()
+            );
+            Ok(data)
+        };
+        let sfs = read("heights")?;
+        let surf = read("surface")?;
+        let z = &truth.data;
+        let (_, wave_std) = metrics::mean_std(z);
+        let (sfs_raw, sfs_shape, _, _) = metrics::errors(z, &sfs, |_| true);
+        let (surf_raw, surf_shape, surf_offset, finite) = metrics::errors(z, &surf, &keep);
+        let interior = (0..z.len()).filter(|&i| keep(i)).count();
+        let (sfs_mean, _) = metrics::mean_std(&sfs);
+        let target: Vec<f32> = sfs.iter().map(|h| delta_h + h - sfs_mean).collect();
+        let holes = metrics::holes(&surf, &target, d, &keep);
+        let (detail_gain, hp_energy) = metrics::detail(z, &surf, cols, rows, sigma_hp, &keep);
+        let rec = manifest.frames.get(k);
+        out.push(FrameMetrics {
+            frame: k,
+            wave_std,
+            sfs_raw,
+            sfs_shape,
+            surf_raw,
+            surf_shape,
+            surf_offset,
+            surf_nan: interior - finite,
+            interior,
+            holes,
+            detail_gain,
+            hp_energy,
+            particles: rec.map_or(0, |r| r.fluid_particles),
+            simulate_seconds: rec.map_or(0.0, |r| r.simulate_seconds),
+        });
+    }
+    Ok(out)
+}
+
+/// The SfS heights and fluid surface of frame `k` of a finished run.
+pub fn read_frame(dir: &Path, k: usize) -> Result<(Vec<f32>, Vec<f32>)> {
+    let h = super::stub::read_npy_f32(&frame_path(dir, "heights", k, "npy"))?.2;
+    let s = super::stub::read_npy_f32(&frame_path(dir, "surface", k, "npy"))?.2;
+    Ok((h, s))
+}

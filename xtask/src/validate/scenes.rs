@@ -1,0 +1,490 @@
+//! Synthetic ground truth: height fields with known motion, rendered as top-view Lambertian
+//! videos under a known light.
+//!
+//! - [`analytic`]: travelling sines plus a moving Gaussian mound, rendered with the analytic
+//!   normals (not the solver's finite differences: no inverse crime).
+//! - [`sloshing_tank`]: our own WCSPH (sph-core) in a closed tank shaken sideways near its
+//!   first sloshing modes; the free surface of the tank's central window is extracted per
+//!   frame as the colour field's 0.5 iso-surface ([`guiding::fluid_surface_map`]), smoothed
+//!   by a Gaussian of one simulation spacing and rendered with [`sfs::render_lambertian`].
+//!
+//! [`Degradation`] adds what real footage has: a smooth illumination ramp, bright specks
+//! (foam) and sensor noise.
+
+use anyhow::{Context, Result};
+use sfs::{Frame, HeightField, Light, lambertian};
+use sph_core::{Domain, FluidParticles, Real, SideWalls, Simulation, Vec3, WcsphParams};
+
+/// A ground-truth video: the frames the pipeline sees and the heights it must not see.
+#[derive(Debug, Clone)]
+pub struct GroundTruth {
+    /// Short name (file names, tables).
+    pub name: String,
+    /// One line on what it is.
+    pub description: String,
+    /// Frame width in domain units (m).
+    pub width: f32,
+    /// Still-water depth (m): the mean of every ground-truth height field.
+    pub depth: f32,
+    /// Frames per second.
+    pub fps: f32,
+    /// The light the frames were rendered under.
+    pub light: Light,
+    /// The albedo they were rendered with.
+    pub albedo: f32,
+    /// Ground-truth heights per frame (absolute z, row 0 = top).
+    pub heights: Vec<HeightField>,
+    /// The rendered (and possibly degraded) frames.
+    pub frames: Vec<Frame>,
+}
+
+impl GroundTruth {
+    /// Columns and rows of the frames.
+    pub fn size(&self) -> (usize, usize) {
+        (self.heights[0].cols, self.heights[0].rows)
+    }
+
+    /// Standard deviation of the heights over all frames (the wave's σ).
+    pub fn wave_std(&self) -> f32 {
+        let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
+        for h in &self.heights {
+            for &z in &h.data {
+                s += z as f64;
+                s2 += (z as f64).powi(2);
+                n += 1;
+            }
+        }
+        let m = s / n as f64;
+        (s2 / n as f64 - m * m).max(0.0).sqrt() as f32
+    }
+}
+
+/// Image defects added after rendering.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Degradation {
+    /// Peak relative change of a smooth diagonal illumination ramp (0.35 = ±35 %).
+    pub ramp: f32,
+    /// Fraction of pixels covered by bright 3×3 specks (foam).
+    pub specks: f32,
+    /// Standard deviation of additive Gaussian noise (luminance units).
+    pub noise: f32,
+    /// Seed of the specks and the noise.
+    pub seed: u64,
+}
+
+impl Degradation {
+    /// Apply to frame `index` (specks and noise differ per frame, the ramp does not).
+    pub fn apply(&self, frame: &mut Frame, index: usize) {
+        let (w, h) = (frame.width, frame.height);
+        if self.ramp != 0.0 {
+            for r in 0..h {
+                for c in 0..w {
+                    let u = (c as f32 + 0.5) / w as f32 - 0.5;
+                    let v = (r as f32 + 0.5) / h as f32 - 0.5;
+                    let g = 1.0 + self.ramp * (0.7 * 2.0 * u + 0.3 * 2.0 * v);
+                    frame.data[r * w + c] *= g;
+                }
+            }
+        }
+        let mut rng = SplitMix::new(self.seed ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        if self.specks > 0.0 {
+            let n = (self.specks * (w * h) as f32 / 9.0).round() as usize;
+            for _ in 0..n {
+                let (c0, r0) = (rng.below(w), rng.below(h));
+                for r in r0.saturating_sub(1)..(r0 + 2).min(h) {
+                    for c in c0.saturating_sub(1)..(c0 + 2).min(w) {
+                        frame.data[r * w + c] = 1.0;
+                    }
+                }
+            }
+        }
+        if self.noise > 0.0 {
+            for v in &mut frame.data {
+                *v += self.noise * rng.gaussian();
+            }
+        }
+        for v in &mut frame.data {
+            *v = v.clamp(0.0, 1.0);
+        }
+    }
+
+    /// True when nothing is added.
+    pub fn is_clean(&self) -> bool {
+        self.ramp == 0.0 && self.specks == 0.0 && self.noise == 0.0
+    }
+}
+
+/// A small deterministic PRNG (SplitMix64): enough for specks and noise, no dependency.
+#[derive(Debug, Clone)]
+pub struct SplitMix(u64);
+
+impl SplitMix {
+    /// Seeded generator.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// Uniform integer in 0..n.
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n.max(1) as u64) as usize
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn gaussian(&mut self) -> f32 {
+        let u1 = self.uniform().max(1e-7);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+    }
+}
+
+/// One travelling sine: `amp · sin(kx x + ky y − ω t + phase)`.
+#[derive(Debug, Clone, Copy)]
+struct Sine {
+    amp: f32,
+    kx: f32,
+    ky: f32,
+    omega: f32,
+    phase: f32,
+}
+
+/// A Gaussian mound moving at constant velocity.
+#[derive(Debug, Clone, Copy)]
+struct Mound {
+    amp: f32,
+    sigma: f32,
+    x0: f32,
+    y0: f32,
+    vx: f32,
+    vy: f32,
+}
+
+/// The analytic scene's surface.
+#[derive(Debug, Clone)]
+struct Analytic {
+    sines: Vec<Sine>,
+    mound: Mound,
+}
+
+impl Analytic {
+    fn z_grad(&self, x: f32, y: f32, t: f32) -> (f32, [f32; 2]) {
+        let (mut z, mut p, mut q) = (0.0, 0.0, 0.0);
+        for s in &self.sines {
+            let a = s.kx * x + s.ky * y - s.omega * t + s.phase;
+            z += s.amp * a.sin();
+            p += s.amp * s.kx * a.cos();
+            q += s.amp * s.ky * a.cos();
+        }
+        let m = &self.mound;
+        let (dx, dy) = (x - (m.x0 + m.vx * t), y - (m.y0 + m.vy * t));
+        let e = m.amp * (-(dx * dx + dy * dy) / (2.0 * m.sigma * m.sigma)).exp();
+        z += e;
+        p -= e * dx / (m.sigma * m.sigma);
+        q -= e * dy / (m.sigma * m.sigma);
+        (z, [p, q])
+    }
+}
+
+/// The analytic scene: a frame `width` wide (m) over water `depth` deep, `cols × rows`
+/// pixels, `frames` frames at `fps`, light slant 45° from the right (tilt 0°), albedo 0.8.
+///
+/// The surface is a 12 mm sine of wavelength 0.32 m travelling along +x at 0.16 m/s, a 6 mm
+/// sine of wavelength 0.21 m travelling at 60° to it, and a 15 mm Gaussian mound (σ = 5 cm)
+/// drifting at (0.10, 0.05) m/s; the mean is held at `depth` (volume conserved). Wavelengths
+/// are ≥ 10 particle spacings at the reconstruction's 2 cm spacing, slopes ≤ 0.5.
+pub fn analytic(
+    name: &str,
+    width: f32,
+    depth: f32,
+    cols: usize,
+    rows: usize,
+    frames: usize,
+    fps: f32,
+    degradation: &Degradation,
+) -> GroundTruth {
+    let tau = std::f32::consts::TAU;
+    let (k1, k2) = (tau / 0.32, tau / 0.21);
+    let dir2 = 60f32.to_radians();
+    let height_extent = width * rows as f32 / cols as f32;
+    let scene = Analytic {
+        sines: vec![
+            Sine {
+                amp: 0.012,
+                kx: k1,
+                ky: 0.0,
+                omega: k1 * 0.16,
+                phase: 0.4,
+            },
+            Sine {
+                amp: 0.006,
+                kx: k2 * dir2.cos(),
+                ky: k2 * dir2.sin(),
+                omega: k2 * 0.12,
+                phase: 1.3,
+            },
+        ],
+        mound: Mound {
+            amp: 0.015,
+            sigma: 0.05,
+            x0: 0.3 * width,
+            y0: 0.4 * height_extent,
+            vx: 0.10,
+            vy: 0.05,
+        },
+    };
+    let light = Light::new(45.0, 0.0);
+    let albedo = 0.8;
+    let l = light.direction();
+    let dx = width / cols as f32;
+    let mut heights = Vec::with_capacity(frames);
+    let mut out = Vec::with_capacity(frames);
+    for f in 0..frames {
+        let t = f as f32 / fps;
+        let mut h = HeightField::from_fn(cols, rows, dx, |x, y| scene.z_grad(x, y, t).0);
+        let m = h.mean();
+        h.data.iter_mut().for_each(|z| *z += depth - m);
+        let mut frame = Frame::from_fn(cols, rows, |c, r| {
+            let (x, y) = sfs::pixel_centre(c, r, rows, dx);
+            let [p, q] = scene.z_grad(x, y, t).1;
+            (albedo * lambertian(p, q, l)).clamp(0.0, 1.0)
+        });
+        degradation.apply(&mut frame, f);
+        heights.push(h);
+        out.push(frame);
+    }
+    GroundTruth {
+        name: name.into(),
+        description: format!(
+            "analytic: 2 travelling sines (12 mm, λ 0.32 m, 0.16 m/s; 6 mm, λ 0.21 m at 60°) + \
+             a drifting 15 mm Gaussian mound; {cols}×{rows} px, {frames} frames, {width} m wide, \
+             depth {depth} m, light slant 45° tilt 0°, albedo 0.8{}",
+            degradation_note(degradation)
+        ),
+        width,
+        depth,
+        fps,
+        light,
+        albedo,
+        heights,
+        frames: out,
+    }
+}
+
+fn degradation_note(d: &Degradation) -> String {
+    if d.is_clean() {
+        String::new()
+    } else {
+        format!(
+            "; ramp ±{:.0} %, specks {:.1} % of pixels, noise σ {}",
+            100.0 * d.ramp,
+            100.0 * d.specks,
+            d.noise
+        )
+    }
+}
+
+/// Options of the sloshing-tank ground truth.
+#[derive(Debug, Clone, Copy)]
+pub struct SloshOptions {
+    /// Frame width (m); the tank is `margin` wider on every side.
+    pub width: f32,
+    /// Still depth (m).
+    pub depth: f32,
+    /// Frame size in pixels.
+    pub cols: usize,
+    /// Rows.
+    pub rows: usize,
+    /// Frames recorded.
+    pub frames: usize,
+    /// Frames per second.
+    pub fps: f32,
+    /// SPH particle spacing of the ground truth (m).
+    pub spacing: f32,
+    /// Simulated time of shaking before the first recorded frame (s).
+    pub spin_up: f32,
+    /// Peak horizontal acceleration of the shaking (m/s²).
+    pub shake: f32,
+}
+
+/// The sloshing tank: WCSPH water in a closed tank, shaken sideways (a uniform horizontal
+/// body force, which is what shaking the tank is in the tank's frame) at the frequencies of
+/// its first sloshing modes along x and y. The recorded window is the tank's centre, a margin
+/// of three spacings from every wall, so the walls' kernel deficiency stays out of the frame.
+pub fn sloshing_tank(
+    name: &str,
+    o: &SloshOptions,
+    progress: &mut dyn FnMut(&str),
+) -> Result<GroundTruth> {
+    let d = o.spacing;
+    let margin = 3.0 * d;
+    let frame_h = o.width * o.rows as f32 / o.cols as f32;
+    let (lx, ly) = (o.width + 2.0 * margin, frame_h + 2.0 * margin);
+    let (nx, ny) = ((lx / d).round() as usize, (ly / d).round() as usize);
+    let (lx, ly) = (nx as f32 * d, ny as f32 * d);
+    let offset = Vec3::new(0.5 * (lx - o.width), 0.5 * (ly - frame_h), 0.0);
+    let nz = (o.depth / d).round() as usize;
+    let mut params = WcsphParams::for_spacing(d, 1.5 * o.depth);
+    params.parallel = true;
+    let domain = Domain::new(
+        Vec3::zeros(),
+        Vec3::new(lx, ly, 3.0 * o.depth),
+        SideWalls::CLOSED,
+    )?;
+    let mut sim = Simulation::new(params, domain, vec![])?;
+    for p in sph_core::lattice_block(Vec3::zeros(), [nx, ny, nz], d) {
+        sim.add_particle(p, Vec3::zeros())?;
+    }
+    progress(&format!(
+        "sloshing tank: {} particles, tank {lx:.2}×{ly:.2} m, settling",
+        sim.fluid.len()
+    ));
+    let mass = params.particle_mass() as f64;
+    let energy = 0.5 * mass * (0.002f64).powi(2);
+    sim.settle(1.0, 0.005, 5.0, energy)?;
+    // First sloshing modes: ω² = g k tanh(k H), k = π / L.
+    let omega = |l: f32| {
+        let k = std::f32::consts::PI / l;
+        (9.81 * k * (k * o.depth).tanh()).sqrt()
+    };
+    let (wx, wy) = (omega(lx), omega(ly));
+    let start = sim.time();
+    let mut external = Vec::new();
+    let mut advance_to = |sim: &mut Simulation, end: f64| -> Result<()> {
+        while sim.time() < end - 1e-9 {
+            let t = (sim.time() - start) as f32;
+            // Shake along x at the x mode, half as hard along y at the y mode; ramp in over 0.5 s.
+            let ramp = (t / 0.5).min(1.0);
+            let a = Vec3::new(
+                o.shake * ramp * (wx * t).sin(),
+                0.5 * o.shake * ramp * (wy * t).sin(),
+                0.0,
+            );
+            external.clear();
+            external.resize(sim.fluid.len(), a);
+            let remaining = (end - sim.time()) as Real;
+            sim.step(remaining.min(0.002), Some(&external))?;
+        }
+        Ok(())
+    };
+    advance_to(&mut sim, start + o.spin_up as f64)?;
+    let dx = o.width / o.cols as f32;
+    let light = Light::new(45.0, 0.0);
+    let albedo = 0.8;
+    let sigma_px = d / dx;
+    let mut heights = Vec::with_capacity(o.frames);
+    let mut frames = Vec::with_capacity(o.frames);
+    for f in 0..o.frames {
+        let end = start + o.spin_up as f64 + f as f64 / o.fps as f64;
+        advance_to(&mut sim, end)?;
+        let mut window = FluidParticles::new();
+        for (p, rho) in sim.fluid.positions.iter().zip(&sim.fluid.densities) {
+            window
+                .push(p - offset, Vec3::zeros(), *rho)
+                .context("particle state")?;
+        }
+        let map = guiding::fluid_surface_map(
+            &window,
+            params.particle_mass(),
+            params.support_radius,
+            d,
+            o.cols,
+            o.rows,
+            dx,
+            true,
+        );
+        let filled: Vec<f32> = {
+            let mean = map.mean();
+            map.data
+                .iter()
+                .map(|z| if z.is_finite() { *z } else { mean })
+                .collect()
+        };
+        let smooth = blur(&filled, o.cols, o.rows, sigma_px);
+        let mut h = HeightField {
+            cols: o.cols,
+            rows: o.rows,
+            dx,
+            data: smooth,
+        };
+        let m = h.mean();
+        h.data.iter_mut().for_each(|z| *z += o.depth - m);
+        frames.push(sfs::render_lambertian(&h, &light, albedo));
+        heights.push(h);
+        if f % 10 == 9 {
+            progress(&format!("sloshing tank: frame {}/{}", f + 1, o.frames));
+        }
+    }
+    Ok(GroundTruth {
+        name: name.into(),
+        description: format!(
+            "WCSPH sloshing tank (sph-core, spacing {d} m, {} particles), shaken at its first \
+             x/y modes ({:.2}/{:.2} Hz, peak {} m/s²) for {} s before recording; central \
+             {}×{:.3} m window, surface = colour-field iso-surface smoothed by σ = 1 spacing, \
+             mean held at {} m; {}×{} px, {} frames; light slant 45° tilt 0°, albedo 0.8",
+            sim.fluid.len(),
+            wx / std::f32::consts::TAU,
+            wy / std::f32::consts::TAU,
+            o.shake,
+            o.spin_up,
+            o.width,
+            frame_h,
+            o.depth,
+            o.cols,
+            o.rows,
+            o.frames
+        ),
+        width: o.width,
+        depth: o.depth,
+        fps: o.fps,
+        light,
+        albedo,
+        heights,
+        frames,
+    })
+}
+
+/// Separable Gaussian blur of a `cols × rows` grid (σ in px), borders clamped.
+pub fn blur(data: &[f32], cols: usize, rows: usize, sigma: f32) -> Vec<f32> {
+    if sigma <= 0.0 {
+        return data.to_vec();
+    }
+    let radius = (3.0 * sigma).ceil() as isize;
+    let weights: Vec<f32> = (-radius..=radius)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let norm: f32 = weights.iter().sum();
+    let pass = |src: &[f32], along_rows: bool| -> Vec<f32> {
+        let mut out = vec![0.0; src.len()];
+        for r in 0..rows {
+            for c in 0..cols {
+                let mut s = 0.0;
+                for (k, w) in weights.iter().enumerate() {
+                    let o = k as isize - radius;
+                    let (cc, rr) = if along_rows {
+                        ((c as isize + o).clamp(0, cols as isize - 1) as usize, r)
+                    } else {
+                        (c, (r as isize + o).clamp(0, rows as isize - 1) as usize)
+                    };
+                    s += w * src[rr * cols + cc];
+                }
+                out[r * cols + c] = s / norm;
+            }
+        }
+        out
+    };
+    let tmp = pass(data, true);
+    pass(&tmp, false)
+}
