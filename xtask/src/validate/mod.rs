@@ -21,11 +21,10 @@ mod metrics;
 mod plots;
 mod recon;
 mod scenes;
-mod stub;
 mod sweep;
 
 use anyhow::{Context, Result, bail};
-use stub::Method;
+use fluidrec::pipeline::Method;
 use guiding::GuidingParams;
 use metrics::{FrameMetrics, mean_max};
 use plots::{Panel, Series};
@@ -241,8 +240,8 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
                 rows: sizes.rows,
                 frames: sizes.sph_frames,
                 fps: 25.0,
-                spacing: 0.01,
-                spin_up: 1.5,
+                spacing: 0.0125,
+                spin_up: 1.2,
                 shake: 0.6,
             },
             &mut log,
@@ -304,6 +303,17 @@ fn run_scene(
     threads: Option<usize>,
     log: &mut dyn FnMut(&str),
 ) -> Result<Vec<Recon>> {
+    log(&format!(
+        "{}: {} frames {}×{}, wave σ {:.4} m",
+        gt.name,
+        gt.frames.len(),
+        gt.size().0,
+        gt.size().1,
+        gt.wave_std()
+    ));
+    let first = runs_dir.join(format!("{}_input_0000.png", gt.name));
+    std::fs::create_dir_all(runs_dir)?;
+    sfs::frame::save_png(&gt.frames[0], &first)?;
     let mut out = Vec::new();
     for spec in specs {
         let r = recon::reconstruct(gt, spec, runs_dir, threads, log)?;

@@ -5,7 +5,7 @@ use super::metrics::{self, FrameMetrics};
 use super::scenes::GroundTruth;
 use anyhow::{Context, Result, ensure};
 use fluidrec::manifest::{RunManifest, frame_path};
-use super::stub::{Method, ReconstructConfig, reconstruct_frames};
+use fluidrec::pipeline::{Method, ReconstructConfig, reconstruct_frames};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -104,7 +104,7 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
     for (k, truth) in gt.heights.iter().enumerate() {
         let read = |kind: &str| -> Result<Vec<f32>> {
             let path = frame_path(dir, kind, k, "npy");
-            let (r, c, data) = super::stub::read_npy_f32(&path)
+            let (r, c, data) = fluidrec::npy::read_npy_f32(&path)
                 .with_context(|| format!("cannot read {}", path.display()))?;
             ensure!(
                 (r, c) == (rows, cols),
@@ -147,7 +147,7 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
 
 /// The SfS heights and fluid surface of frame `k` of a finished run.
 pub fn read_frame(dir: &Path, k: usize) -> Result<(Vec<f32>, Vec<f32>)> {
-    let h = super::stub::read_npy_f32(&frame_path(dir, "heights", k, "npy"))?.2;
-    let s = super::stub::read_npy_f32(&frame_path(dir, "surface", k, "npy"))?.2;
+    let h = fluidrec::npy::read_npy_f32(&frame_path(dir, "heights", k, "npy"))?.2;
+    let s = fluidrec::npy::read_npy_f32(&frame_path(dir, "surface", k, "npy"))?.2;
     Ok((h, s))
 }

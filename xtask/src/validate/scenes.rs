@@ -353,7 +353,7 @@ pub fn sloshing_tank(
     ));
     let mass = params.particle_mass() as f64;
     let energy = 0.5 * mass * (0.002f64).powi(2);
-    sim.settle(1.0, 0.005, 5.0, energy)?;
+    sim.settle(0.6, 0.005, 5.0, energy)?;
     // First sloshing modes: ω² = g k tanh(k H), k = π / L.
     let omega = |l: f32| {
         let k = std::f32::consts::PI / l;
