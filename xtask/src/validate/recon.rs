@@ -22,6 +22,9 @@ pub struct RunSpec {
     pub light_known: bool,
     /// Particle spacing (None: the pipeline's default for the frame size).
     pub spacing: Option<f32>,
+    /// The pipeline's illumination correction (`ReconstructConfig::illumination`; it is
+    /// applied only to frames whose fitted illumination varies by more than 10 %).
+    pub illumination: bool,
 }
 
 /// A finished run with its comparison.
@@ -58,7 +61,8 @@ pub fn reconstruct(
             .then(|| gt.light.direction()),
         albedo: spec.light_known.then_some(gt.albedo),
         spacing: spec.spacing,
-        method: spec.method.clone(),
+        method: spec.method,
+        illumination: spec.illumination,
         previews: false,
         threads,
         ..ReconstructConfig::default()
@@ -99,7 +103,12 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
     let border = (2.0 * d / dx).ceil() as usize;
     let keep = metrics::interior(cols, rows, border);
     let sigma_hp = 3.0 * d / dx;
-    let delta_h = manifest.particles.delta_h;
+    // The surface target layer of the run: ΔH (+ the baseline's offset) + (H − mean H).
+    let delta_h = manifest.particles.delta_h
+        + match spec_offset(manifest) {
+            Some(o) => o,
+            None => 0.0,
+        };
     let mut out = Vec::with_capacity(gt.heights.len());
     for (k, truth) in gt.heights.iter().enumerate() {
         let read = |kind: &str| -> Result<Vec<f32>> {
@@ -150,4 +159,11 @@ pub fn read_frame(dir: &Path, k: usize) -> Result<(Vec<f32>, Vec<f32>)> {
     let h = fluidrec::npy::read_npy_f32(&frame_path(dir, "heights", k, "npy"))?.2;
     let s = fluidrec::npy::read_npy_f32(&frame_path(dir, "surface", k, "npy"))?.2;
     Ok((h, s))
+}
+
+/// The baseline's ΔH offset, from the configuration recorded in `run.json`.
+fn spec_offset(manifest: &RunManifest) -> Option<f32> {
+    let method = manifest.parameters.get("config")?.get("method")?;
+    let nie = method.get("nie2019")?;
+    nie.get("delta_h")?.as_f64().map(|v| v as f32)
 }

@@ -488,3 +488,4 @@ pub fn blur(data: &[f32], cols: usize, rows: usize, sigma: f32) -> Vec<f32> {
     let tmp = pass(data, true);
     pass(&tmp, false)
 }
+
