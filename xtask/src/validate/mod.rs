@@ -217,7 +217,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         &Degradation::default(),
     );
     if args.wants("analytic") {
-        let runs = run_scene(&analytic, &specs(true, true, false), &runs_dir, args.threads, &mut log)?;
+        let runs = run_scene(&analytic, &specs(!args.quick, true, false), &runs_dir, args.threads, &mut log)?;
         scene_section(&mut report, &analytic, &runs, &out)?;
         gates.extend(analytic_gates(&runs));
         if !args.quick && args.wants("sweep") {
@@ -443,13 +443,19 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
     });
     for stem in ["nie0", "nie_low"] {
         if let Some(b) = find(runs, stem) {
+            // The bound is against the baseline's default ΔH = 0; ΔH = −0.015 is reported.
+            let gating = stem == "nie0";
             let h = Summary::of(steady(b)).holes_total;
             g.push(Gate {
-                what: format!("analytic: holes in frames > {WARMUP}, multilayer vs {}", b.spec.label),
+                what: format!(
+                    "{}analytic: holes in frames > {WARMUP}, multilayer vs {}",
+                    if gating { "" } else { "(not gated) " },
+                    b.spec.label
+                ),
                 measured: format!("{} vs {h}", st.holes_total),
                 limit: "strictly fewer".into(),
                 pass: st.holes_total < h,
-                gating: true,
+                gating,
             });
             let ha = Summary::of(&b.frames).holes_total;
             g.push(Gate {
