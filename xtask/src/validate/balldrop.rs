@@ -9,9 +9,7 @@
 //! their mean horizontal displacement from where they were dropped, their mean height.
 
 use anyhow::Result;
-use guiding::{
-    Grid2, GuidedRun, GuidingParams, RunParams, Scene, SurfaceFrame, vertical_velocity,
-};
+use guiding::{Grid2, GuidedRun, GuidingParams, RunParams, Scene, SurfaceFrame, vertical_velocity};
 use sph_core::{Real, Vec3};
 use std::collections::HashMap;
 use std::time::Instant;

@@ -189,7 +189,10 @@ fn specs(all_defaults: bool, baselines: bool, illumination: bool) -> Vec<RunSpec
 /// Run the validation.
 pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     let started = Instant::now();
-    let out = args.out.clone().unwrap_or_else(|| default_out.to_path_buf());
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out.to_path_buf());
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let runs_dir = out.join("runs");
     let sizes = Sizes::for_mode(args.quick);
@@ -217,13 +220,20 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         &Degradation::default(),
     );
     if args.wants("analytic") {
-        let runs = run_scene(&analytic, &specs(!args.quick, true, false), &runs_dir, args.threads, &mut log)?;
+        let runs = run_scene(
+            &analytic,
+            &specs(!args.quick, true, false),
+            &runs_dir,
+            args.threads,
+            &mut log,
+        )?;
         scene_section(&mut report, &analytic, &runs, &out)?;
         gates.extend(analytic_gates(&runs));
-        if !args.quick && args.wants("sweep") {
-            if let Some(base) = find(&runs, "multilayer") {
-                sweep_section(&mut report, &analytic, &base.dir, &out, &mut log)?;
-            }
+        if !args.quick
+            && args.wants("sweep")
+            && let Some(base) = find(&runs, "multilayer")
+        {
+            sweep_section(&mut report, &analytic, &base.dir, &out, &mut log)?;
         }
     }
 
@@ -243,7 +253,13 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
                 seed: 7,
             },
         );
-        let runs = run_scene(&degraded, &specs(true, false, true), &runs_dir, args.threads, &mut log)?;
+        let runs = run_scene(
+            &degraded,
+            &specs(true, false, true),
+            &runs_dir,
+            args.threads,
+            &mut log,
+        )?;
         scene_section(&mut report, &degraded, &runs, &out)?;
     }
 
@@ -263,7 +279,13 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             },
             &mut log,
         )?;
-        let runs = run_scene(&slosh, &specs(false, true, false), &runs_dir, args.threads, &mut log)?;
+        let runs = run_scene(
+            &slosh,
+            &specs(false, true, false),
+            &runs_dir,
+            args.threads,
+            &mut log,
+        )?;
         scene_section(&mut report, &slosh, &runs, &out)?;
     }
 
@@ -294,8 +316,10 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     writeln!(
         gate_md,
         "\nWall time of the whole command: {total:.0} s (threads: {}).\n",
-        args.threads
-            .map_or_else(|| format!("all {}", rayon::current_num_threads()), |n| n.to_string())
+        args.threads.map_or_else(
+            || format!("all {}", rayon::current_num_threads()),
+            |n| n.to_string()
+        )
     )?;
     let report = report.replacen("\n\n", &format!("\n\n{gate_md}"), 1);
     let path = out.join("report.md");
@@ -342,8 +366,14 @@ fn run_scene(
         log(&format!(
             "{} / {}: SfS e/σ {:.3}, surface shape e/σ {:.3} (raw {:.3}), holes {:.1}/frame, \
              detail gain {:.2}, {:.1} s",
-            gt.name, spec.label, s.sfs_rel, s.surf_shape_rel, s.surf_raw_rel, s.holes_mean,
-            s.detail_gain, r.wall
+            gt.name,
+            spec.label,
+            s.sfs_rel,
+            s.surf_shape_rel,
+            s.surf_raw_rel,
+            s.holes_mean,
+            s.detail_gain,
+            r.wall
         ));
         out.push(r);
     }
@@ -436,7 +466,10 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
     });
     g.push(Gate {
         what: "(not gated) the same over all frames, warm-up included".into(),
-        measured: format!("{:.3} (raw, level kept: {:.3})", all.surf_shape_rel, all.surf_raw_rel),
+        measured: format!(
+            "{:.3} (raw, level kept: {:.3})",
+            all.surf_shape_rel, all.surf_raw_rel
+        ),
         limit: format!("≤ {SURFACE_BOUND}"),
         pass: all.surf_shape_rel <= SURFACE_BOUND,
         gating: false,
@@ -459,7 +492,10 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
             });
             let ha = Summary::of(&b.frames).holes_total;
             g.push(Gate {
-                what: format!("(not gated) holes in all frames, multilayer vs {}", b.spec.label),
+                what: format!(
+                    "(not gated) holes in all frames, multilayer vs {}",
+                    b.spec.label
+                ),
                 measured: format!("{} vs {ha}", all.holes_total),
                 limit: "strictly fewer".into(),
                 pass: all.holes_total < ha,
@@ -482,11 +518,19 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
 }
 
 fn f4(v: f32) -> String {
-    if v.is_finite() { format!("{v:.4}") } else { "–".into() }
+    if v.is_finite() {
+        format!("{v:.4}")
+    } else {
+        "–".into()
+    }
 }
 
 fn f3(v: f32) -> String {
-    if v.is_finite() { format!("{v:.3}") } else { "–".into() }
+    if v.is_finite() {
+        format!("{v:.3}")
+    } else {
+        "–".into()
+    }
 }
 
 fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Path) -> Result<()> {
@@ -497,7 +541,8 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
         report,
         "Wave σ (std of the true height over all frames) = {sigma:.4} m; reconstruction spacing \
          d = {} m; fluid-surface measures over the interior (a border of 2 d left out).\n",
-        runs.first().map_or(f32::NAN, |r| r.manifest.particles.spacing)
+        runs.first()
+            .map_or(f32::NAN, |r| r.manifest.particles.spacing)
     )?;
 
     // Summary table (Figs. 9–10 as numbers).
@@ -507,7 +552,9 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
          surface e, level removed, mean / max (m) | level-removed e/σ | level offset (m) | NaN px/frame | \
          holes/frame (of {}) | detail gain | HP energy ratio | fluid particles | guided sim (s) | pipeline wall (s) |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-        runs.first().and_then(|r| r.frames.first()).map_or(0, |f| f.interior)
+        runs.first()
+            .and_then(|r| r.frames.first())
+            .map_or(0, |f| f.interior)
     )?;
     let mut csv = String::from(
         "scene,run,light,sfs_raw_mean,sfs_raw_max,sfs_rel,surf_raw_mean,surf_raw_max,surf_raw_rel,\
@@ -517,14 +564,22 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
     for r in runs {
         let s = Summary::of(&r.frames);
         let light = r.manifest.light.as_ref();
-        let light_txt = format!("{}{}", match light {
-            Some(l) if l.estimated => format!(
-                "estimated (slant {:.1}°, tilt {:.1}°, albedo {:.2})",
-                l.slant_deg, l.tilt_deg, l.albedo
-            ),
-            Some(_) => "given".to_string(),
-            None => "–".to_string(),
-        }, if r.spec.illumination { ", illumination correction on" } else { ", correction off" });
+        let light_txt = format!(
+            "{}{}",
+            match light {
+                Some(l) if l.estimated => format!(
+                    "estimated (slant {:.1}°, tilt {:.1}°, albedo {:.2})",
+                    l.slant_deg, l.tilt_deg, l.albedo
+                ),
+                Some(_) => "given".to_string(),
+                None => "–".to_string(),
+            },
+            if r.spec.illumination {
+                ", illumination correction on"
+            } else {
+                ", correction off"
+            }
+        );
         writeln!(
             report,
             "| {} | {} | {} / {} | {} | {} / {} | {} | {} / {} | {} | {} | {:.1} | {:.1} | {} | {} | {:.0} | {:.1} | {:.1} |",
@@ -553,7 +608,11 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             gt.name,
             r.spec.stem,
-            if r.spec.light_known { "given" } else { "estimated" },
+            if r.spec.light_known {
+                "given"
+            } else {
+                "estimated"
+            },
             s.sfs_raw.0,
             s.sfs_raw.1,
             s.sfs_rel,
@@ -572,12 +631,19 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
             s.particles,
             s.simulate,
             r.wall,
-            r.manifest.timings.get("settle").copied().unwrap_or(f64::NAN),
+            r.manifest
+                .timings
+                .get("settle")
+                .copied()
+                .unwrap_or(f64::NAN),
             r.manifest.particles.delta_h,
             light.map_or(f32::NAN, |l| l.slant_deg),
             light.map_or(f32::NAN, |l| l.tilt_deg),
         )?;
-        write_frames_csv(&out.join(format!("{}_{}.csv", gt.name, r.spec.stem)), &r.frames)?;
+        write_frames_csv(
+            &out.join(format!("{}_{}.csv", gt.name, r.spec.stem)),
+            &r.frames,
+        )?;
     }
     std::fs::write(out.join(format!("{}_summary.csv", gt.name)), csv)?;
     writeln!(
@@ -618,7 +684,12 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
         for (k, v) in &r.manifest.timings {
             write!(t, "{k} {v:.1} s, ")?;
         }
-        writeln!(report, "Stage timings of `{}`: {}\n", r.spec.label, t.trim_end_matches(", "))?;
+        writeln!(
+            report,
+            "Stage timings of `{}`: {}\n",
+            r.spec.label,
+            t.trim_end_matches(", ")
+        )?;
     }
 
     // Table 1 beside ours.
@@ -644,8 +715,7 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
             writeln!(report, "| {frame} | {paper} {ours_txt}")?;
         }
         let s = Summary::of(&ours.frames);
-        let paper_mean =
-            PAPER_TABLE1.iter().map(|p| p.1).sum::<f32>() / PAPER_TABLE1.len() as f32;
+        let paper_mean = PAPER_TABLE1.iter().map(|p| p.1).sum::<f32>() / PAPER_TABLE1.len() as f32;
         writeln!(
             report,
             "| **mean** (all {} frames) | {paper_mean:.4} | {} | {} | {} | {} |\n| **max** | 0.021 | {} | {} | {} | |\n",
@@ -676,13 +746,15 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
                 .map(|m| (m.frame as f32 + 1.0, m.surf_shape))
                 .collect(),
         })
-        .chain(runs.first().map(|r| Series {
-            name: format!("SfS: {}", r.spec.label),
-            points: r
-                .frames
-                .iter()
-                .map(|m| (m.frame as f32 + 1.0, m.sfs_raw))
-                .collect(),
+        .chain(runs.first().map(|r| {
+            Series {
+                name: format!("SfS: {}", r.spec.label),
+                points: r
+                    .frames
+                    .iter()
+                    .map(|m| (m.frame as f32 + 1.0, m.sfs_raw))
+                    .collect(),
+            }
         }))
         .collect();
     let name = |s: &str| format!("{}_{s}.png", gt.name);
@@ -697,12 +769,19 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
         .iter()
         .map(|r| Series {
             name: format!("surface raw: {}", r.spec.label),
-            points: r.frames.iter().map(|m| (m.frame as f32 + 1.0, m.surf_raw)).collect(),
+            points: r
+                .frames
+                .iter()
+                .map(|m| (m.frame as f32 + 1.0, m.surf_raw))
+                .collect(),
         })
         .collect();
     plots::line_chart(
         &out.join(name("error_raw")),
-        &format!("{}: raw depth error of the fluid surface per frame", gt.name),
+        &format!(
+            "{}: raw depth error of the fluid surface per frame",
+            gt.name
+        ),
         "frame",
         "e (m)",
         &raw,
@@ -761,7 +840,10 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
     }
     plots::heat_panels(
         &out.join(name("residual")),
-        &format!("{}: residual depth of the fluid surface (top view)", gt.name),
+        &format!(
+            "{}: residual depth of the fluid surface (top view)",
+            gt.name
+        ),
         &panels,
         cols,
         rows,
@@ -872,19 +954,29 @@ fn ball_drop_section(
         report,
         "| time (s) | {} |\n|---|{}",
         runs.iter()
-            .map(|r| format!("{0}: tagged left | {0}: mean horizontal displacement (m)", r.model))
+            .map(|r| format!(
+                "{0}: tagged left | {0}: mean horizontal displacement (m)",
+                r.model
+            ))
             .collect::<Vec<_>>()
             .join(" | "),
         "---|---|".repeat(runs.len())
     )?;
-    let mut csv = String::from("model,frame,time,tagged,mean_displacement,mean_dx,mean_z,particles\n");
+    let mut csv =
+        String::from("model,frame,time,tagged,mean_displacement,mean_dx,mean_z,particles\n");
     let step = (frames / 10).max(1);
     for k in 0..frames {
         if k % step == step - 1 || k == 0 {
             let mut row = format!("| {:.2} |", runs[0].samples[k].time);
             for r in &runs {
                 let s = &r.samples[k];
-                write!(row, " {} of {} | {} |", s.tagged, r.dropped, f3(s.mean_displacement))?;
+                write!(
+                    row,
+                    " {} of {} | {} |",
+                    s.tagged,
+                    r.dropped,
+                    f3(s.mean_displacement)
+                )?;
             }
             writeln!(report, "{row}")?;
         }
@@ -893,7 +985,14 @@ fn ball_drop_section(
             writeln!(
                 csv,
                 "{},{},{},{},{},{},{},{}",
-                r.model, s.frame, s.time, s.tagged, s.mean_displacement, s.mean_dx, s.mean_z, s.particles
+                r.model,
+                s.frame,
+                s.time,
+                s.tagged,
+                s.mean_displacement,
+                s.mean_dx,
+                s.mean_z,
+                s.particles
             )?;
         }
     }

@@ -98,7 +98,9 @@ pub fn line_chart(
             let mut segments: Vec<Vec<(f32, f32)>> = vec![Vec::new()];
             for &p in &s.points {
                 if p.1.is_finite() {
-                    segments.last_mut().map(|v| v.push(p));
+                    if let Some(v) = segments.last_mut() {
+                        v.push(p);
+                    }
                 } else if !segments.last().is_some_and(|v| v.is_empty()) {
                     segments.push(Vec::new());
                 }
@@ -145,10 +147,18 @@ fn diverging(v: f32) -> RGBColor {
     let t = v.clamp(-1.0, 1.0);
     let lerp = |a: f32, b: f32, s: f32| (a + (b - a) * s).round() as u8;
     if t >= 0.0 {
-        RGBColor(lerp(255.0, 180.0, t), lerp(255.0, 20.0, t), lerp(255.0, 30.0, t))
+        RGBColor(
+            lerp(255.0, 180.0, t),
+            lerp(255.0, 20.0, t),
+            lerp(255.0, 30.0, t),
+        )
     } else {
         let s = -t;
-        RGBColor(lerp(255.0, 25.0, s), lerp(255.0, 70.0, s), lerp(255.0, 190.0, s))
+        RGBColor(
+            lerp(255.0, 25.0, s),
+            lerp(255.0, 70.0, s),
+            lerp(255.0, 190.0, s),
+        )
     }
 }
 
@@ -184,7 +194,10 @@ pub fn heat_panels(
             for r in 0..rows {
                 for c in 0..cols {
                     let colour = diverging(p.data[r * cols + c] / range);
-                    let (x, y) = (10 + (c as u32 * scale) as i32, 25 + (r as u32 * scale) as i32);
+                    let (x, y) = (
+                        10 + (c as u32 * scale) as i32,
+                        25 + (r as u32 * scale) as i32,
+                    );
                     area.draw(&Rectangle::new(
                         [(x, y), (x + scale as i32, y + scale as i32)],
                         colour.filled(),

@@ -56,9 +56,7 @@ pub fn reconstruct(
         fps: gt.fps,
         width: gt.width,
         depth: gt.depth,
-        light: spec
-            .light_known
-            .then(|| gt.light.direction()),
+        light: spec.light_known.then(|| gt.light.direction()),
         albedo: spec.light_known.then_some(gt.albedo),
         spacing: spec.spacing,
         method: spec.method,
@@ -67,7 +65,12 @@ pub fn reconstruct(
         threads,
         ..ReconstructConfig::default()
     };
-    log(&format!("{} / {}: reconstructing {} frames", gt.name, spec.label, gt.frames.len()));
+    log(&format!(
+        "{} / {}: reconstructing {} frames",
+        gt.name,
+        spec.label,
+        gt.frames.len()
+    ));
     let started = Instant::now();
     let mut last = Instant::now();
     let manifest = reconstruct_frames(
@@ -104,11 +107,7 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
     let keep = metrics::interior(cols, rows, border);
     let sigma_hp = 3.0 * d / dx;
     // The surface target layer of the run: ΔH (+ the baseline's offset) + (H − mean H).
-    let delta_h = manifest.particles.delta_h
-        + match spec_offset(manifest) {
-            Some(o) => o,
-            None => 0.0,
-        };
+    let delta_h = manifest.particles.delta_h + spec_offset(manifest).unwrap_or(0.0);
     let mut out = Vec::with_capacity(gt.heights.len());
     for (k, truth) in gt.heights.iter().enumerate() {
         let read = |kind: &str| -> Result<Vec<f32>> {

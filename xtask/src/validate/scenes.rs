@@ -205,6 +205,7 @@ impl Analytic {
 /// sine of wavelength 0.21 m travelling at 60° to it, and a 15 mm Gaussian mound (σ = 5 cm)
 /// drifting at (0.10, 0.05) m/s; the mean is held at `depth` (volume conserved). Wavelengths
 /// are ≥ 10 particle spacings at the reconstruction's 2 cm spacing, slopes ≤ 0.5.
+#[allow(clippy::too_many_arguments)] // plain scene sizes, one call site per scene
 pub fn analytic(
     name: &str,
     width: f32,
@@ -488,4 +489,3 @@ pub fn blur(data: &[f32], cols: usize, rows: usize, sigma: f32) -> Vec<f32> {
     let tmp = pass(data, true);
     pass(&tmp, false)
 }
-
