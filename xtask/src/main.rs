@@ -6,7 +6,10 @@
 //! - `cargo xtask validate [--quick] [--out DIR]`: the reconstruction against synthetic
 //!   ground truth, the paper's Table 1 and Figs. 9–11 as a report ([`validate`]); writes
 //!   `target/validation/report.md` with CSV files and PNG plots. `--quick` is CI's gate.
+//! - `cargo xtask bench pipeline [--size 352x288] [--frames 250]`: the whole `reconstruct`
+//!   on a rendered video, seconds per stage ([`bench_pipeline`]); writes `target/bench/pipeline.md`.
 
+mod bench_pipeline;
 mod bench_sph;
 mod validate;
 
@@ -36,6 +39,8 @@ enum Task {
 enum Bench {
     /// sph-core WCSPH vs salva3d 0.11 DFSPH on one dam-break block, side by side.
     Sph(bench_sph::Args),
+    /// `fluidrec reconstruct` on a rendered 352×288 × 250-frame video, seconds per stage.
+    Pipeline(bench_pipeline::Args),
 }
 
 fn main() -> Result<()> {
@@ -43,6 +48,7 @@ fn main() -> Result<()> {
     match cli.task {
         Task::Bench { which } => match which {
             Bench::Sph(args) => bench_sph::run(&args, &bench_dir()),
+            Bench::Pipeline(args) => bench_pipeline::run(&args, &bench_dir()),
         },
         Task::Validate(args) => validate::run(&args, &target_dir().join("validation")),
     }

@@ -80,7 +80,7 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
     let d = o.spacing;
     // The ball: lattice sites within `radius` of its centre, 1.5 radii above the surface.
     let level = settled.delta_h - 0.5 * d;
-    let centre = Vec3::new(0.3 * o.width, 0.5 * o.height, level + 1.5 * o.radius + d);
+    let centre = Vec3::new(0.5 * o.width, 0.5 * o.height, level + 1.5 * o.radius + d);
     let n = (o.radius / d).ceil() as i32;
     let mut start: HashMap<u32, Vec3> = HashMap::new();
     for i in -n..=n {

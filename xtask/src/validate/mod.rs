@@ -116,7 +116,7 @@ impl Sizes {
                 rows: 144,
                 frames: 60,
                 sph_frames: 50,
-                ball_frames: 75,
+                ball_frames: 125,
             }
         }
     }
