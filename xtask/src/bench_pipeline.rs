@@ -41,7 +41,10 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
     };
     std::fs::create_dir_all(dir)?;
     let frames_dir = dir.join(format!("pipeline-frames-{cols}x{rows}-{}", args.frames));
-    if !frames_dir.join(format!("{:04}.png", args.frames - 1)).exists() {
+    if !frames_dir
+        .join(format!("{:04}.png", args.frames - 1))
+        .exists()
+    {
         std::fs::create_dir_all(&frames_dir)?;
         println!("rendering {} frames of {cols}×{rows}…", args.frames);
         for k in 0..args.frames {
@@ -59,11 +62,11 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
     let start = Instant::now();
     let mut last_stage = String::new();
     let manifest = reconstruct(&frames_dir, &config, &out, true, &mut |p| {
-        if let Progress::Stage { name, .. } = p {
-            if name != last_stage {
-                println!("  {:>7.1} s  {name}", start.elapsed().as_secs_f64());
-                last_stage = name.to_string();
-            }
+        if let Progress::Stage { name, .. } = p
+            && name != last_stage
+        {
+            println!("  {:>7.1} s  {name}", start.elapsed().as_secs_f64());
+            last_stage = name.to_string();
         }
     })?;
     let total = start.elapsed().as_secs_f64();
@@ -85,7 +88,10 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
     for (stage, s) in &manifest.timings {
         writeln!(md, "| {stage} | {s:.1} |")?;
     }
-    writeln!(md, "| **total (wall clock, with reading)** | **{total:.1}** |")?;
+    writeln!(
+        md,
+        "| **total (wall clock, with reading)** | **{total:.1}** |"
+    )?;
     writeln!(
         md,
         "\nThe paper: 220 s per DynTex video (C++ and CUDA). Floor here: 300 s."
