@@ -22,8 +22,7 @@
 
 use crate::manifest::{MANIFEST_FILE, RunManifest, frame_path};
 use crate::output::OutputDir;
-use crate::pipeline::read_targets;
-use crate::ply::{PlyParticles, write_ply};
+use crate::pipeline::{read_targets, write_targets};
 use anyhow::{Context, Result, bail, ensure};
 use editing::{
     Counting, ExtractParams, Feature, FrameRange, FuseParams, Placement, Region, SelectParams,
@@ -1100,19 +1099,6 @@ pub fn load_feature(dir: &Path) -> Result<(Feature, FeatureManifest)> {
         .validate()
         .with_context(|| format!("{} is not a usable feature", dir.display()))?;
     Ok((feature, manifest))
-}
-
-fn write_targets(path: &Path, t: &TargetParticles) -> Result<()> {
-    write_ply(
-        path,
-        &PlyParticles {
-            positions: &t.positions,
-            velocities: &t.velocities,
-            densities: None,
-            ids: &t.ids,
-            layers: Some(&t.layers),
-        },
-    )
 }
 
 fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {

@@ -388,6 +388,18 @@ pub fn reconstruct(
     force: bool,
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
+    run_input(input, config, out, force, Stop::Fluid, progress)
+}
+
+/// Read `input`, then [`reconstruct_into`] a new folder `out` up to `stop`.
+fn run_input(
+    input: &Path,
+    config: &ReconstructConfig,
+    out: &Path,
+    force: bool,
+    stop: Stop,
+    progress: &mut (dyn FnMut(Progress<'_>) + Send),
+) -> Result<RunManifest> {
     config.validate()?;
     let dir = OutputDir::create(out, force)?;
     let frames = with_threads(config.threads, || read_frames(input, config, progress))??;
@@ -397,7 +409,7 @@ pub fn reconstruct(
             &input.display().to_string(),
             frames,
             config,
-            Stop::Fluid,
+            stop,
             progress,
         )
     })??;
@@ -433,21 +445,7 @@ pub fn targets_only(
     force: bool,
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
-    config.validate()?;
-    let dir = OutputDir::create(out, force)?;
-    let frames = with_threads(config.threads, || read_frames(input, config, progress))??;
-    let manifest = with_threads(config.threads, || {
-        reconstruct_into(
-            dir.path(),
-            &input.display().to_string(),
-            frames,
-            config,
-            Stop::Targets,
-            progress,
-        )
-    })??;
-    dir.commit()?;
-    Ok(manifest)
+    run_input(input, config, out, force, Stop::Targets, progress)
 }
 
 /// How far [`reconstruct_into`] goes.
@@ -852,7 +850,8 @@ fn run_params_json(p: &RunParams) -> serde_json::Value {
     })
 }
 
-fn write_targets(path: &Path, t: &TargetParticles) -> Result<()> {
+/// Write target particles (all layers) as `targets/NNNN.ply` does.
+pub fn write_targets(path: &Path, t: &TargetParticles) -> Result<()> {
     write_ply(
         path,
         &PlyParticles {
