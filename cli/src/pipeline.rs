@@ -689,21 +689,8 @@ pub fn reconstruct_into(
             simulate_seconds: 0.0,
         };
         if stop == Stop::Fluid {
-            let start = Instant::now();
-            let report = run.advance_frame(&targets)?;
-            record.simulate_seconds = start.elapsed().as_secs_f64();
-            record.fluid_particles = report.particles;
-            record.born = report.born;
-            record.died = report.died;
-            record.steps = report.steps;
-            write_fluid(&frame_path(dir, "fluid", k, "ply"), run.fluid())?;
-            let surface = run.surface_map(cols, rows, dx);
-            write_npy_f32(
-                &frame_path(dir, "surface", k, "npy"),
-                rows,
-                cols,
-                &surface.data,
-            )?;
+            let surface;
+            (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;
             if config.previews {
                 previews.push(PreviewFrame::capture(
                     &frames[k],
@@ -792,6 +779,38 @@ pub fn reconstruct_into(
     };
     manifest.write(dir)?;
     Ok(manifest)
+}
+
+/// Guide frame `k` with `targets`, then write `fluid/NNNN.ply` and `surface/NNNN.npy` on the
+/// `(cols, rows, dx)` pixel grid; returns the frame's record and its surface map.
+fn guide_and_write(
+    run: &mut GuidedRun,
+    targets: &TargetParticles,
+    dir: &Path,
+    k: usize,
+    (cols, rows, dx): (usize, usize, f32),
+) -> Result<(FrameRecord, Grid2)> {
+    let start = Instant::now();
+    let report = run.advance_frame(targets)?;
+    let simulate_seconds = start.elapsed().as_secs_f64();
+    write_fluid(&frame_path(dir, "fluid", k, "ply"), run.fluid())?;
+    let surface = run.surface_map(cols, rows, dx);
+    write_npy_f32(
+        &frame_path(dir, "surface", k, "npy"),
+        rows,
+        cols,
+        &surface.data,
+    )?;
+    let record = FrameRecord {
+        index: k,
+        fluid_particles: report.particles,
+        target_particles: targets.len(),
+        born: report.born,
+        died: report.died,
+        steps: report.steps,
+        simulate_seconds,
+    };
+    Ok((record, surface))
 }
 
 /// End the stages; write the previews (timed as their own stage) when asked.
@@ -985,17 +1004,7 @@ fn simulate_into(
             });
         }
         write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
-        let start = Instant::now();
-        let report = run.advance_frame(&targets)?;
-        let seconds = start.elapsed().as_secs_f64();
-        write_fluid(&frame_path(dir, "fluid", k, "ply"), run.fluid())?;
-        let surface = run.surface_map(cols, rows, dx);
-        write_npy_f32(
-            &frame_path(dir, "surface", k, "npy"),
-            rows,
-            cols,
-            &surface.data,
-        )?;
+        let (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;
         if recon.previews {
             // The source's SfS heights when it has them (an edited scene may not).
             let heights = crate::npy::read_npy_f32(&frame_path(targets_dir, "heights", k, "npy"))
@@ -1015,15 +1024,7 @@ fn simulate_into(
                 recon.resolved_spacing(),
             ));
         }
-        records.push(FrameRecord {
-            index: k,
-            fluid_particles: report.particles,
-            target_particles: targets.len(),
-            born: report.born,
-            died: report.died,
-            steps: report.steps,
-            simulate_seconds: seconds,
-        });
+        records.push(record);
         stages.advance(k + 1);
     }
     let timings = finish_with_previews(stages, recon.previews, dir, &previews, &records)?;
