@@ -718,16 +718,12 @@ pub fn reconstruct_into(
 
     let timings = finish_with_previews(stages, config.previews, dir, &previews, &records)?;
 
-    let mut outputs = BTreeMap::new();
-    outputs.insert("heights".into(), "heights/NNNN.npy".into());
-    outputs.insert("targets".into(), "targets/NNNN.ply".into());
-    if stop == Stop::Fluid {
-        outputs.insert("fluid".into(), "fluid/NNNN.ply".into());
-        outputs.insert("surface".into(), "surface/NNNN.npy".into());
-    }
-    if config.previews {
-        outputs.insert("preview".into(), "preview/index.html".into());
-    }
+    let kinds: &[&str] = if stop == Stop::Fluid {
+        &["heights", "targets", "fluid", "surface"]
+    } else {
+        &["heights", "targets"]
+    };
+    let outputs = output_files(kinds, config.previews);
     let mean_albedo = used_albedo.iter().sum::<f32>() / used_albedo.len().max(1) as f32;
     let dir_l = light.direction();
     let manifest = RunManifest {
@@ -811,6 +807,26 @@ fn guide_and_write(
         simulate_seconds,
     };
     Ok((record, surface))
+}
+
+/// The `outputs` map of `run.json`: each kind's file pattern (`.npy` for grids, `.ply` for
+/// particles), plus the preview page when written.
+fn output_files(kinds: &[&str], previews: bool) -> BTreeMap<String, String> {
+    let mut outputs: BTreeMap<String, String> = kinds
+        .iter()
+        .map(|&k| {
+            let ext = if matches!(k, "heights" | "surface") {
+                "npy"
+            } else {
+                "ply"
+            };
+            (k.to_string(), format!("{k}/NNNN.{ext}"))
+        })
+        .collect();
+    if previews {
+        outputs.insert("preview".into(), "preview/index.html".into());
+    }
+    outputs
 }
 
 /// End the stages; write the previews (timed as their own stage) when asked.
@@ -1028,13 +1044,7 @@ fn simulate_into(
         stages.advance(k + 1);
     }
     let timings = finish_with_previews(stages, recon.previews, dir, &previews, &records)?;
-    let mut outputs = BTreeMap::new();
-    outputs.insert("targets".into(), "targets/NNNN.ply".into());
-    outputs.insert("fluid".into(), "fluid/NNNN.ply".into());
-    outputs.insert("surface".into(), "surface/NNNN.npy".into());
-    if recon.previews {
-        outputs.insert("preview".into(), "preview/index.html".into());
-    }
+    let outputs = output_files(&["targets", "fluid", "surface"], recon.previews);
     let manifest = RunManifest {
         version: env!("CARGO_PKG_VERSION").into(),
         command: "simulate".into(),
