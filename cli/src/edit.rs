@@ -10,7 +10,7 @@
 //!   writes an edited *scene* folder: `run.json` (the source's, with the edit appended to its
 //!   `parameters.edits`) and `targets/NNNN.ply` with every layer rebuilt by
 //!   [`guiding::multilayer`], so `fluidrec simulate --targets DIR` runs on it.
-//! - `serve` opens the interactive editor ([`crate::serve`]): a local page doing the above
+//! - `serve` opens the interactive editor (`fluidrec::serve`): a local page doing the above
 //!   with live feedback, which logs its operations and writes them as a batch file.
 //! - `batch` runs a TOML file of such operations in order ([`BatchFile`]); later operations
 //!   may use what earlier ones made, by `name` or by their `out` folder. Every output folder
@@ -152,7 +152,7 @@ pub enum EditCommand {
         #[arg(value_name = "SCENE_DIR", required = true)]
         scenes: Vec<PathBuf>,
         /// Port on 127.0.0.1 (0: any free port).
-        #[arg(long, default_value_t = crate::serve::DEFAULT_PORT)]
+        #[arg(long, default_value_t = DEFAULT_PORT)]
         port: u16,
         /// Loopback address to bind (127.0.0.1 or ::1).
         #[arg(long, default_value = "127.0.0.1")]
@@ -490,7 +490,11 @@ pub struct FeatureManifest {
     pub outputs: BTreeMap<String, String>,
 }
 
-/// Run one `fluidrec edit` subcommand; prints a summary unless `quiet`.
+/// The default port of `fluidrec edit serve`.
+pub const DEFAULT_PORT: u16 = 8765;
+
+/// Run one `fluidrec edit` subcommand except `serve` (see `fluidrec::serve::run`); prints a
+/// summary unless `quiet`.
 pub fn run_edit(cmd: &EditCommand, quiet: bool) -> Result<()> {
     let (op, force) = match cmd {
         EditCommand::Batch { file, force } => {
@@ -501,26 +505,9 @@ pub fn run_edit(cmd: &EditCommand, quiet: bool) -> Result<()> {
             run_ops(&batch.ops, *force, quiet)?;
             return Ok(());
         }
-        EditCommand::Serve {
-            scenes,
-            port,
-            host,
-            out,
-        } => {
-            let server = crate::serve::serve(crate::serve::ServeConfig {
-                scenes: scenes.clone(),
-                out: out.clone(),
-                host: *host,
-                port: *port,
-            })?;
-            // The address is printed even with --quiet: without it the editor cannot be used.
-            println!(
-                "fluidrec editor on {} (writes into {}; Ctrl-C to stop)",
-                server.url(),
-                out.display()
-            );
-            server.wait();
-            return Ok(());
+        EditCommand::Serve { .. } => {
+            // The server (`crate::serve`) builds on this module, not the other way round.
+            bail!("`edit serve` is run by `fluidrec::serve::run`, not by `run_edit`")
         }
         EditCommand::Select {
             scene,
@@ -653,7 +640,7 @@ pub fn run_ops(ops: &[EditOp], force: bool, quiet: bool) -> Result<Vec<PathBuf>>
                 k + 1,
                 out.display()
             );
-            let dir = OutputDir::create(out, force)?;
+            let dir = OutputDir::create(out, force, &external_inputs(ops))?;
             runner
                 .redirect
                 .insert(out.to_path_buf(), (dir.path().to_path_buf(), k));
@@ -679,6 +666,40 @@ pub fn run_ops(ops: &[EditOp], force: bool, quiet: bool) -> Result<Vec<PathBuf>>
         done.push(dir.commit()?);
     }
     Ok(done)
+}
+
+/// The paths the operations read that no earlier operation of the batch writes (scenes,
+/// feature and selection folders): inputs no output folder may overlap.
+fn external_inputs(ops: &[EditOp]) -> Vec<&Path> {
+    let (mut written, mut names, mut inputs) = (Vec::new(), Vec::new(), Vec::new());
+    for op in ops {
+        let (scene, refs, name) = match op {
+            EditOp::Select(s) => (&s.scene, vec![s.selection.as_deref()], s.name.as_deref()),
+            EditOp::Extract(e) => (
+                &e.scene,
+                vec![e.select.selection.as_deref()],
+                e.name.as_deref(),
+            ),
+            EditOp::Fuse(f) => (
+                &f.scene,
+                vec![Some(f.feature.as_str()), f.area.selection.as_deref()],
+                None,
+            ),
+        };
+        let refs = refs
+            .into_iter()
+            .flatten()
+            .filter(|r| !names.contains(r))
+            .map(Path::new);
+        for path in std::iter::once(scene.as_path()).chain(refs) {
+            if !written.contains(&path) {
+                inputs.push(path);
+            }
+        }
+        names.extend(name);
+        written.extend(op.out());
+    }
+    inputs
 }
 
 /// A scene's surface layers, in memory.
@@ -726,7 +747,7 @@ impl Runner {
 
     /// Where the files of `path` are now: the staged folder when an earlier operation of
     /// this batch wrote it, else the path itself (also when this or a later operation is
-    /// about to replace it, e.g. an in-place `fuse` with `--force`).
+    /// about to replace it, which `OutputDir::create` refuses when the path is an input).
     fn resolve(&self, path: &Path) -> PathBuf {
         match self.redirect.get(path) {
             Some((staged, writer)) if *writer < self.current => staged.clone(),

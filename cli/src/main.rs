@@ -2,9 +2,11 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use fluidrec::edit::EditCommand;
 use fluidrec::pipeline::{
     Method, Progress, ReconstructConfig, SimulateConfig, demo, reconstruct, simulate, targets_only,
 };
+use fluidrec::serve::ServeConfig;
 use fluidrec::synthetic::SyntheticVideo;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -417,6 +419,21 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
         }
+        Command::Edit {
+            cmd:
+                EditCommand::Serve {
+                    scenes,
+                    port,
+                    host,
+                    out,
+                },
+        } => fluidrec::serve::run(ServeConfig {
+            scenes,
+            out,
+            host,
+            port,
+            ..ServeConfig::new(vec![], PathBuf::new())
+        })?,
         Command::Edit { cmd } => fluidrec::edit::run_edit(&cmd, quiet)?,
         Command::Mesh {
             dir,
@@ -451,6 +468,9 @@ fn run(cli: Cli) -> Result<()> {
             threads,
             no_previews,
         } => {
+            let input_files = obstacles
+                .as_deref()
+                .map(fluidrec::obstacles::obstacle_files);
             let obstacles = match &obstacles {
                 Some(path) => fluidrec::obstacles::load_obstacles(path)
                     .with_context(|| format!("cannot load obstacles from {}", path.display()))?,
@@ -461,6 +481,7 @@ fn run(cli: Cli) -> Result<()> {
                 depth,
                 threads,
                 previews: !no_previews,
+                input_files: input_files.transpose()?.unwrap_or_default(),
             };
             let m = simulate(&targets, &config, &out, force, &mut |p| bars.update(p))?;
             bars.finish();

@@ -66,9 +66,14 @@ pub fn mesh_folder(
         dir.display()
     );
     let d = manifest.particles.spacing;
-    let mesh_dir = OutputDir::create(&dir.join("mesh"), force)?;
+    let inputs = [dir.join("fluid"), dir.join(crate::manifest::MANIFEST_FILE)];
+    let inputs = [inputs[0].as_path(), inputs[1].as_path()];
+    let mesh_dir = OutputDir::create(&dir.join("mesh"), force, &inputs)?;
+    mesh_dir.mark("mesh")?;
     let bgeo_dir = if params.bgeo {
-        Some(OutputDir::create(&dir.join("bgeo"), force)?)
+        let b = OutputDir::create(&dir.join("bgeo"), force, &inputs)?;
+        b.mark("mesh")?;
+        Some(b)
     } else {
         None
     };

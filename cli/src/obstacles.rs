@@ -22,7 +22,7 @@
 use anyhow::{Context, Result, bail, ensure};
 use serde::Deserialize;
 use sph_core::{Isometry3, Obstacle, Point3, Vec3};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -62,6 +62,23 @@ pub fn load_obstacles(path: &Path) -> Result<Vec<Obstacle>> {
         .enumerate()
         .map(|(k, spec)| build(spec, base).with_context(|| format!("obstacle {}", k + 1)))
         .collect()
+}
+
+/// The files an obstacle list reads: the TOML file and the OBJ meshes it names (inputs that an
+/// output folder must never overlap).
+pub fn obstacle_files(path: &Path) -> Result<Vec<PathBuf>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let file: ObstacleFile =
+        toml::from_str(&text).with_context(|| format!("invalid {}", path.display()))?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    Ok(std::iter::once(path.to_path_buf())
+        .chain(
+            file.obstacle
+                .iter()
+                .filter_map(|o| o.path.as_ref().map(|p| base.join(p))),
+        )
+        .collect())
 }
 
 fn build(spec: &ObstacleSpec, base: &Path) -> Result<Obstacle> {
@@ -150,6 +167,10 @@ scale = 0.1
         std::fs::write(&p, toml).unwrap();
         let obs = load_obstacles(&p).unwrap();
         assert_eq!(obs.len(), 3);
+        assert_eq!(
+            obstacle_files(&p).unwrap(),
+            [p.clone(), dir.path().join("t.obj")]
+        );
         assert!(obs[0].contains(&Vec3::new(0.5, 0.4, 0.05)));
         assert!(!obs[0].contains(&Vec3::new(0.6, 0.4, 0.05)));
         assert!(obs[1].contains(&Vec3::new(0.2, 0.2, 0.1)));

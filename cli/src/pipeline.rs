@@ -99,6 +99,10 @@ pub struct ReconstructConfig {
     pub settle_max_time: f32,
     /// Guiding iterations per video frame. Default 20 (paper §7.4).
     pub iterations_per_frame: usize,
+    /// The TOML file these parameters were read from ([`Self::from_toml_file`]), an input the
+    /// output folder may never overlap. Not a parameter: neither read from TOML nor stored.
+    #[serde(skip)]
+    pub config_file: Option<std::path::PathBuf>,
 }
 
 impl Default for ReconstructConfig {
@@ -121,6 +125,7 @@ impl Default for ReconstructConfig {
             max_particles: 5_000_000,
             settle_max_time: 3.0,
             iterations_per_frame: 20,
+            config_file: None,
         }
     }
 }
@@ -141,7 +146,12 @@ impl ReconstructConfig {
     pub fn from_toml_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read config {}", path.display()))?;
-        toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))
+        let config: Self =
+            toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))?;
+        Ok(Self {
+            config_file: Some(path.to_path_buf()),
+            ..config
+        })
     }
 
     /// The particle spacing in use.
@@ -401,7 +411,10 @@ fn run_input(
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
     config.validate()?;
-    let dir = OutputDir::create(out, force)?;
+    let inputs: Vec<&Path> = std::iter::once(input)
+        .chain(config.config_file.as_deref())
+        .collect();
+    let dir = OutputDir::create(out, force, &inputs)?;
     let frames = with_threads(config.threads, || read_frames(input, config, progress))??;
     let manifest = with_threads(config.threads, || {
         reconstruct_into(
@@ -428,7 +441,8 @@ pub fn reconstruct_frames(
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
     config.validate()?;
-    let dir = OutputDir::create(out, force)?;
+    let inputs: Vec<&Path> = config.config_file.as_deref().into_iter().collect();
+    let dir = OutputDir::create(out, force, &inputs)?;
     let manifest = with_threads(config.threads, || {
         reconstruct_into(dir.path(), name, frames, config, Stop::Fluid, progress)
     })??;
@@ -935,6 +949,9 @@ pub struct SimulateConfig {
     pub threads: Option<usize>,
     /// Write `preview/`.
     pub previews: bool,
+    /// Files the obstacles were read from (see [`crate::obstacles::obstacle_files`]), inputs
+    /// the output folder may never overlap.
+    pub input_files: Vec<std::path::PathBuf>,
 }
 
 /// Target particles of the result folder `targets_dir` (from `reconstruct`, `targets` or an
@@ -972,7 +989,10 @@ pub fn simulate(
         recon.depth = depth;
     }
     recon.validate()?;
-    let dir = OutputDir::create(out, force)?;
+    let inputs: Vec<&Path> = std::iter::once(targets_dir)
+        .chain(config.input_files.iter().map(|p| p.as_path()))
+        .collect();
+    let dir = OutputDir::create(out, force, &inputs)?;
     let manifest = with_threads(config.threads, || {
         simulate_into(dir.path(), targets_dir, &source, &recon, config, progress)
     })??;
@@ -1140,7 +1160,7 @@ pub fn demo(
     };
     config.validate()?;
     ensure!(video.frames > 0, "the demo needs at least one frame");
-    let dir = OutputDir::create(out, force)?;
+    let dir = OutputDir::create(out, force, &[])?;
     let result = with_threads(config.threads, || -> Result<_> {
         progress(Progress::Stage {
             name: "render",

@@ -129,12 +129,13 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
     let (density, layer) = (col("density"), col("layer"));
     let stride = props.len() * 4;
     let body = &bytes[split..];
+    // Checked before anything is allocated: a header may declare any count.
+    let size = n.checked_mul(stride).filter(|&s| s <= body.len());
     anyhow::ensure!(
-        body.len() >= n * stride,
-        "{}: file is truncated ({} bytes of {})",
+        size.is_some(),
+        "{}: file is truncated ({} bytes for {n} vertices of {stride} bytes)",
         path.display(),
         body.len(),
-        n * stride
     );
     let word = |o: usize| -> [u8; 4] { body[o..o + 4].try_into().expect("4 bytes") };
     let f = |o: usize| f32::from_le_bytes(word(o));

@@ -380,3 +380,166 @@ fn reconstruction_is_accurate_against_the_ground_truth() {
     );
     assert_eq!(acc.surface_holes, 0);
 }
+
+/// A complete `targets` result of `frames` frames at `dir`.
+fn assert_complete_targets(dir: &Path, frames: usize, what: &str) {
+    let m = RunManifest::read(dir).unwrap_or_else(|e| panic!("{what}: {e:#}"));
+    assert_eq!(m.frames.len(), frames, "{what}");
+    for k in 0..frames {
+        let p = dir.join(format!("targets/{k:04}.ply"));
+        let t = read_ply(&p).unwrap_or_else(|e| panic!("{what}: {e:#}"));
+        assert!(!t.positions.is_empty(), "{what}: {} is empty", p.display());
+    }
+}
+
+/// The names in `dir`, sorted.
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn a_crash_at_any_step_of_the_output_swap_loses_no_result() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    let out = tmp.path().join("out");
+    let targets = |crash: Option<&str>, force: bool| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_fluidrec"));
+        cmd.args([
+            "targets",
+            s(&frames),
+            "--out",
+            s(&out),
+            "--config",
+            s(&config),
+        ])
+        .args(["--frames", "0..2", "--no-previews", "--quiet"]);
+        if force {
+            cmd.arg("--force");
+        }
+        match crash {
+            Some(step) => cmd.env(fluidrec::output::CRASH_VAR, step),
+            None => cmd.env_remove(fluidrec::output::CRASH_VAR),
+        };
+        let o = cmd.output().unwrap();
+        let text = String::from_utf8_lossy(&o.stderr).into_owned();
+        (o.status.success(), o.status.code(), text)
+    };
+    let clean = || vec!["frames".to_string(), "out".into(), "scene.toml".into()];
+
+    // A fresh target: killed once the new result is complete and journaled, the next run
+    // (even without --force) finds the result in place and refuses to replace it.
+    let (ok, _, text) = targets(Some("journal-written"), false);
+    assert!(!ok, "{text}");
+    assert!(!out.exists() && text.contains("aborting"), "{text}");
+    let (ok, _, text) = targets(None, false);
+    assert!(!ok && text.contains("already exists"), "{text}");
+    assert_complete_targets(&out, 2, "recovered fresh result");
+    assert_eq!(names(tmp.path()), clean());
+
+    for step in fluidrec::output::STEPS {
+        let before = std::fs::read(out.join("run.json")).unwrap();
+        let (ok, code, text) = targets(Some(step), true);
+        assert!(!ok && code != Some(0), "{step}: {text}");
+        assert!(text.contains(step), "{step}: {text}");
+        // Right after the crash a complete result is at the target, or (between the two
+        // renames) beside it under the names the journal records.
+        if step == "old-moved" {
+            assert!(!out.exists(), "{step}");
+            let beside: Vec<String> = names(tmp.path())
+                .into_iter()
+                .filter(|n| n.starts_with(".out."))
+                .collect();
+            assert_eq!(beside.len(), 3, "{step}: {beside:?}");
+            for n in beside.iter().filter(|n| !n.contains(".swap-")) {
+                assert_complete_targets(&tmp.path().join(n), 2, &format!("{step}: {n}"));
+            }
+        } else {
+            assert_complete_targets(&out, 2, step);
+        }
+        if step == "partial-written" || step == "journal-written" {
+            assert_eq!(
+                std::fs::read(out.join("run.json")).unwrap(),
+                before,
+                "{step}"
+            );
+        }
+        // Any next run on the same --out finishes the swap first, even one that then refuses.
+        let (ok, _, text) = targets(None, false);
+        assert!(!ok && text.contains("already exists"), "{step}: {text}");
+        assert_complete_targets(&out, 2, step);
+        assert_eq!(names(tmp.path()), clean(), "{step}");
+        let (ok, _, text) = targets(None, true);
+        assert!(ok, "{step}: {text}");
+        assert_complete_targets(&out, 2, step);
+        assert_eq!(names(tmp.path()), clean(), "{step}");
+    }
+}
+
+#[test]
+fn force_never_replaces_inputs_files_or_foreign_folders() {
+    let tmp = tempfile::tempdir().unwrap();
+    let proj = tmp.path().join("proj");
+    std::fs::create_dir_all(proj.join("notes")).unwrap();
+    std::fs::write(proj.join("notes/thesis.txt"), "years of work").unwrap();
+    let (frames, config) = setup(&proj);
+    let file = tmp.path().join("file.txt");
+    std::fs::write(&file, "keep").unwrap();
+    let link = tmp.path().join("link");
+    std::os::unix::fs::symlink(&proj, &link).unwrap();
+    let run = |out: &Path| {
+        fluidrec(&[
+            "targets",
+            s(&frames),
+            "--out",
+            s(out),
+            "--config",
+            s(&config),
+            "--force",
+            "--frames",
+            "0..2",
+        ])
+    };
+    for (out, needle) in [
+        (proj.clone(), "contains the input"),
+        (frames.clone(), "is the input"),
+        (frames.join("out"), "is inside the input"),
+        (proj.join("notes"), "not a fluidrec result"),
+        (file.clone(), "is a file"),
+        (link.clone(), "symbolic link"),
+    ] {
+        let (ok, text) = run(&out);
+        assert!(!ok && text.contains(needle), "{}: {text}", out.display());
+        assert!(!text.contains("panicked"), "{text}");
+    }
+    // The config file is an input too.
+    let (ok, text) = fluidrec(&[
+        "targets",
+        s(&frames),
+        "--out",
+        s(&proj.join("scene.toml")),
+        "--config",
+        s(&config),
+        "--force",
+    ]);
+    assert!(!ok && text.contains("is the input"), "{text}");
+    assert_eq!(
+        std::fs::read_to_string(proj.join("notes/thesis.txt")).unwrap(),
+        "years of work"
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
+    assert_eq!(names(&frames).len(), 5);
+    assert_eq!(names(tmp.path()), ["file.txt", "link", "proj"]);
+    assert_eq!(names(&proj), ["frames", "notes", "scene.toml"]);
+
+    // A result is replaced; simulate never writes over its targets.
+    let t = tmp.path().join("t");
+    assert!(run(&t).0 && run(&t).0);
+    let (ok, text) = fluidrec(&["simulate", "--targets", s(&t), "--out", s(&t), "--force"]);
+    assert!(!ok && text.contains("is the input"), "{text}");
+    assert_complete_targets(&t, 2, "targets after refused simulate");
+}

@@ -604,7 +604,7 @@ fn errors_are_reported_and_leave_no_output() {
 }
 
 #[test]
-fn an_in_place_edit_replaces_the_scene_only_when_forced() {
+fn an_in_place_edit_is_refused_even_when_forced() {
     let s = Scenes::new();
     let (fountain, calm, feature) = (s.arg("fountain"), s.arg("calm"), s.arg("feature"));
     edit(&[
@@ -634,16 +634,20 @@ fn an_in_place_edit_replaces_the_scene_only_when_forced() {
         }
         edit(&args)
     };
-    let before = read_targets(&frame_path(&s.path("calm"), "targets", 0, "ply"));
-    let err = format!("{:#}", fuse(false).unwrap_err());
-    assert!(err.contains("already exists"), "{err}");
-    fuse(true).unwrap();
-    let after = read_targets(&frame_path(&s.path("calm"), "targets", 0, "ply"));
-    assert!(surface_z(&after, 19, 9) > surface_z(&before, 19, 9) + 0.01);
+    // The scene is an input of the edit: `--force` never replaces an input (issue 14), the
+    // edited scene goes to a new folder.
+    let before = std::fs::read(frame_path(&s.path("calm"), "targets", 0, "ply")).unwrap();
+    let entries = s.entries();
+    for force in [false, true] {
+        let err = format!("{:#}", fuse(force).unwrap_err());
+        assert!(err.contains("is the input"), "{err}");
+    }
+    let after = std::fs::read(frame_path(&s.path("calm"), "targets", 0, "ply")).unwrap();
+    assert_eq!(after, before);
     let manifest = RunManifest::read(&s.path("calm")).unwrap();
-    assert_eq!(manifest.parameters["edits"].as_array().unwrap().len(), 1);
-    // Nothing else was left beside it.
-    assert_eq!(s.entries().len(), 4, "{:?}", s.entries());
+    assert!(manifest.parameters.get("edits").is_none());
+    // Nothing was left beside it.
+    assert_eq!(s.entries(), entries);
 }
 
 #[test]

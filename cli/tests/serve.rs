@@ -9,7 +9,7 @@ use fluidrec::manifest::{
     DomainInfo, FrameRecord, InputInfo, ParticleInfo, RunManifest, frame_path,
 };
 use fluidrec::ply::{PlyParticles, read_ply, write_ply};
-use fluidrec::serve::{ServeConfig, Server, serve};
+use fluidrec::serve::{DEFAULT_TIMEOUT, ServeConfig, Server, serve};
 use guiding::{Grid2, multilayer, surface_targets};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -942,6 +942,155 @@ fn malformed_requests_get_clear_4xx_and_write_nothing() {
     assert_eq!(fx.listing(), before, "nothing was written");
     // The server still answers.
     assert_eq!(get(a, "/api/scenes").status, 200);
+}
+
+/// A server on one small scene (`frames` frames of 10 × 10 surface sites) with a short
+/// request timeout.
+fn small_server(root: &Path, frames: usize, timeout: Duration) -> Server {
+    write_scene(&root.join("s"), (10, 10), frames, false, calm);
+    serve(ServeConfig {
+        scenes: vec![root.join("s")],
+        out: root.join("out"),
+        port: 0,
+        timeout,
+        ..ServeConfig::new(vec![], PathBuf::new())
+    })
+    .unwrap()
+}
+
+/// The status of the answer on `s`, `None` when the server closed without one.
+fn status_of(mut s: TcpStream) -> Option<u16> {
+    let mut buf = Vec::new();
+    let _ = s.read_to_end(&mut buf);
+    let line = String::from_utf8_lossy(&buf).lines().next()?.to_owned();
+    line.split(' ').nth(1)?.parse().ok()
+}
+
+#[test]
+fn stalled_uploads_do_not_block_the_workers() {
+    let root = tempfile::tempdir().unwrap();
+    let timeout = Duration::from_secs(2);
+    let server = small_server(root.path(), 1, timeout);
+    let a = server.addr();
+    // More stalled uploads than worker threads: headers announcing 500 kB, one byte of body,
+    // then nothing.
+    let start = Instant::now();
+    let stalled: Vec<TcpStream> = (0..6)
+        .map(|_| {
+            let mut s = TcpStream::connect(a).unwrap();
+            let head = format!(
+                "POST /api/select HTTP/1.1\r\nHost: {a}\r\nContent-Type: application/json\r\n\
+                 Content-Length: 500000\r\n\r\n{{"
+            );
+            s.write_all(head.as_bytes()).unwrap();
+            s.set_read_timeout(Some(4 * timeout)).unwrap();
+            s
+        })
+        .collect();
+    // And one that trickles a byte every 100 ms: a deadline per request, not per read.
+    let trickle = std::thread::spawn(move || {
+        let mut s = TcpStream::connect(a).unwrap();
+        let head = format!("POST /api/select HTTP/1.1\r\nHost: {a}\r\nContent-Length: 900\r\n\r\n");
+        s.write_all(head.as_bytes()).unwrap();
+        let t0 = Instant::now();
+        while t0.elapsed() < 3 * timeout && s.write_all(b" ").is_ok() {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        s.set_read_timeout(Some(timeout)).unwrap();
+        (status_of(s), t0.elapsed())
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    // While they are open, the API answers at once.
+    for _ in 0..4 {
+        let t = Instant::now();
+        let r = get(a, "/api/scenes");
+        assert_eq!(r.status, 200, "{}", r.text());
+        assert!(
+            t.elapsed() < Duration::from_millis(500),
+            "GET /api/scenes took {:?} with stalled uploads open",
+            t.elapsed()
+        );
+    }
+    let r = post(
+        a,
+        "/api/select",
+        &json!({ "scene": 0, "frame": 0, "x": 0.05, "y": 0.05, "radius": 0.02 }),
+    );
+    assert_eq!(r.status, 200, "{}", r.text());
+    assert!(start.elapsed() < timeout, "the checks ran into the timeout");
+    // At their deadline the stalled uploads get 408 and are closed.
+    for s in stalled {
+        assert_eq!(status_of(s), Some(408));
+    }
+    let waited = start.elapsed();
+    assert!(
+        waited >= timeout && waited < timeout + Duration::from_secs(2),
+        "408 after {waited:?}"
+    );
+    // (Its 408 may be lost: bytes it sent after the answer make the close a reset.)
+    let (status, took) = trickle.join().unwrap();
+    assert!(matches!(status, Some(408) | None), "{status:?}");
+    assert!(
+        took < timeout + Duration::from_secs(1),
+        "the trickle was cut after {took:?}"
+    );
+    assert!(!root.path().join("out").exists());
+    server.stop();
+}
+
+#[test]
+fn a_damaged_frame_answers_an_error_and_the_server_goes_on() {
+    let root = tempfile::tempdir().unwrap();
+    let server = small_server(root.path(), 3, DEFAULT_TIMEOUT);
+    let a = server.addr();
+    let scene = root.path().join("s");
+    // Frame 1 declares 2^59 vertices (its size overflows), frame 2 is cut short.
+    let f1 = frame_path(&scene, "targets", 1, "ply");
+    let text = std::fs::read(&f1).unwrap();
+    let at = text
+        .windows(15)
+        .position(|w| w == b"element vertex ")
+        .unwrap()
+        + 15;
+    let end = at + text[at..].iter().position(|&b| b == b'\n').unwrap();
+    let mut damaged = text[..at].to_vec();
+    damaged.extend_from_slice(b"576460752303423488");
+    damaged.extend_from_slice(&text[end..]);
+    std::fs::write(&f1, damaged).unwrap();
+    let f2 = frame_path(&scene, "targets", 2, "ply");
+    let bytes = std::fs::read(&f2).unwrap();
+    std::fs::write(&f2, &bytes[..bytes.len() / 2]).unwrap();
+    for f in [1, 2] {
+        let r = get(a, &format!("/api/scenes/0/frames/{f}"));
+        assert_eq!(r.status, 500, "{}", r.text());
+        let message = r.json()["error"].as_str().unwrap().to_owned();
+        assert!(message.contains(&format!("frame {f}")), "{message}");
+        assert!(message.contains("truncated"), "{message}");
+        let click = json!({ "scene": 0, "frame": f, "x": 0.05, "y": 0.05, "radius": 0.02 });
+        let r = post(a, "/api/select", &click);
+        assert_eq!(r.status, 500, "{}", r.text());
+    }
+    // The server goes on with the good frame.
+    assert_eq!(get(a, "/api/scenes").status, 200);
+    let r = get(a, "/api/scenes/0/frames/0");
+    assert_eq!(r.status, 200);
+    assert_eq!(decode_frame(&r.body).1.len(), 100);
+    server.stop();
+}
+
+#[test]
+fn two_host_headers_are_refused() {
+    let root = tempfile::tempdir().unwrap();
+    let server = small_server(root.path(), 1, DEFAULT_TIMEOUT);
+    let a = server.addr();
+    let own = a.to_string();
+    for hosts in [[own.as_str(), own.as_str()], [own.as_str(), "evil.example"]] {
+        let extra = [("Host", hosts[0]), ("Host", hosts[1])];
+        request(a, "GET", "/api/scenes", &extra, b"")
+            .assert_client_error(400, &format!("{hosts:?}"));
+    }
+    assert_eq!(get(a, "/api/scenes").status, 200);
+    server.stop();
 }
 
 #[test]
