@@ -600,6 +600,7 @@ mod tests {
         let target = parent.join("out");
         std::fs::create_dir(&partial).unwrap();
         std::fs::write(partial.join("a.txt"), "new").unwrap();
+        write_marker(&partial.join(RESULT_MARKER), "test").unwrap();
         let marker = Marker {
             tool: TOOL.into(),
             command: "partial".into(),
