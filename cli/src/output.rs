@@ -107,6 +107,7 @@ impl OutputDir {
         check_inputs(target, inputs)?;
         if parent.is_dir() {
             recover(&parent, &name)?;
+            remove_stale_partials(&parent, &name);
         }
         if exists(target)? {
             if !force {
@@ -119,7 +120,6 @@ impl OutputDir {
         }
         std::fs::create_dir_all(&parent)
             .with_context(|| format!("cannot create {}", parent.display()))?;
-        remove_stale_partials(&parent, &name);
         let temp = parent.join(format!(".{name}.partial-{}", std::process::id()));
         if temp.exists() {
             std::fs::remove_dir_all(&temp)

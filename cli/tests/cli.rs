@@ -517,23 +517,27 @@ fn force_never_replaces_inputs_files_or_foreign_folders() {
         assert!(!text.contains("panicked"), "{text}");
     }
     // The config file is an input too.
+    let cfg = tmp.path().join("cfg");
+    std::fs::create_dir(&cfg).unwrap();
+    std::fs::copy(&config, cfg.join("scene.toml")).unwrap();
     let (ok, text) = fluidrec(&[
         "targets",
         s(&frames),
         "--out",
-        s(&proj.join("scene.toml")),
+        s(&cfg),
         "--config",
-        s(&config),
+        s(&cfg.join("scene.toml")),
         "--force",
     ]);
-    assert!(!ok && text.contains("is the input"), "{text}");
+    assert!(!ok && text.contains("contains the input"), "{text}");
+    assert_eq!(names(&cfg), ["scene.toml"]);
     assert_eq!(
         std::fs::read_to_string(proj.join("notes/thesis.txt")).unwrap(),
         "years of work"
     );
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
     assert_eq!(names(&frames).len(), 5);
-    assert_eq!(names(tmp.path()), ["file.txt", "link", "proj"]);
+    assert_eq!(names(tmp.path()), ["cfg", "file.txt", "link", "proj"]);
     assert_eq!(names(&proj), ["frames", "notes", "scene.toml"]);
 
     // A result is replaced; simulate never writes over its targets.
