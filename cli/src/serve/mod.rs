@@ -7,7 +7,7 @@
 //! places the edited area M and shows the fused heights of eqs. 12–15 ([`editing::fuse`],
 //! computed here) in the top view and a side view. Saving the feature, applying the fusion and
 //! writing the batch file run the very [`EditOp`]s of `fluidrec edit batch` through
-//! [`run_ops`], and the session's operations are exported as that batch file, so
+//! [`run_ops`](crate::edit::run_ops), and the session's operations are exported as that batch file, so
 //! `fluidrec edit batch` repeats every interactive edit with the same output files.
 //!
 //! # Endpoints
@@ -33,8 +33,7 @@
 //! whole within [`ServeConfig::timeout`] (408), so a stalled client holds only its own
 //! connection, never a worker; a request that fails (a damaged frame, even a bug that panics)
 //! gets its error answer and the server goes on. Nothing is written except by the feature,
-//! apply and export endpoints, each into a new folder or file committed atomically. The guard
-//! is [`guard`], the handlers are [`api`].
+//! apply and export endpoints, each into a new folder or file committed atomically.
 //!
 //! # Modules
 //! - `guard`: the TCP front with its timeouts, the Host/Origin checks, the body limits and the
