@@ -5,7 +5,10 @@
 //! - [`output`]: results are written into a temporary folder beside the target and renamed
 //!   at the end, so a failed run never leaves a half-written folder that looks complete.
 //! - [`manifest`]: `run.json`, read back by the later stages.
-//! - [`pipeline`]: the runs the subcommands perform.
+//! - [`pipeline`]: the runs the subcommands perform ([`pipeline::ReconstructConfig`] resolved
+//!   once into the library parameters).
+//! - [`edit`]: the edit operations and their runner (the binary turns `fluidrec edit …` into
+//!   them).
 //! - [`serve`]: the interactive editor's local web server (`fluidrec edit serve`).
 
 pub mod edit;

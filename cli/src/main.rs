@@ -10,6 +10,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod edit_command;
+
 #[derive(Parser)]
 #[command(
     name = "fluidrec",
@@ -69,7 +71,7 @@ enum Command {
     /// Select, extract and fuse features of target particles (paper §6).
     Edit {
         #[command(subcommand)]
-        cmd: fluidrec::edit::EditCommand,
+        cmd: edit_command::EditCommand,
     },
     /// Surface meshes of a result's fluid (OBJ and PLY per frame, splashsurf_lib).
     Mesh {
@@ -417,7 +419,7 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
         }
-        Command::Edit { cmd } => fluidrec::edit::run_edit(&cmd, quiet)?,
+        Command::Edit { cmd } => edit_command::run_edit(&cmd, quiet)?,
         Command::Mesh {
             dir,
             bgeo,

@@ -59,14 +59,25 @@ pub struct LightInfo {
 /// The particle grid the guidance ran on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParticleInfo {
-    /// Fluid particle spacing `d` (smoothing radius `h = 2d`).
+    /// Fluid particle spacing `d`.
     pub spacing: f32,
+    /// The SPH kernels' support radius `h` (the paper's smooth radius; the layer step of
+    /// eq. 4). Absent in results written before it was recorded, which used `h = 2d`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub support_radius: Option<f32>,
     /// Target sites `(ni, nj)`: the surface layer has one target per site, id `j·ni + i`.
     pub sites: [usize; 2],
     /// `ΔH` of eq. 3: where the surface layer of a flat frame sits.
     pub delta_h: f32,
     /// `multilayer` or `nie2019`.
     pub method: String,
+}
+
+impl ParticleInfo {
+    /// The support radius `h` of the run (`2d` for results that predate its record).
+    pub fn support_radius(&self) -> f32 {
+        self.support_radius.unwrap_or(2.0 * self.spacing)
+    }
 }
 
 /// One frame's record.
@@ -86,6 +97,21 @@ pub struct FrameRecord {
     pub steps: usize,
     /// Wall-clock seconds of the guided simulation of this frame.
     pub simulate_seconds: f64,
+}
+
+impl FrameRecord {
+    /// The record of a frame that was only turned into target particles (no fluid).
+    pub fn targets_only(index: usize, target_particles: usize) -> Self {
+        Self {
+            index,
+            fluid_particles: 0,
+            target_particles,
+            born: 0,
+            died: 0,
+            steps: 0,
+            simulate_seconds: 0.0,
+        }
+    }
 }
 
 /// The whole manifest.

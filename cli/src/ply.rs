@@ -5,6 +5,7 @@
 //! Every value is 4 bytes, little endian. The reader finds properties by name.
 
 use anyhow::{Context, Result};
+use guiding::TargetParticles;
 use sph_core::Vec3;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -166,6 +167,46 @@ pub fn read_ply(path: &Path) -> Result<PlyData> {
         }
     }
     Ok(data)
+}
+
+/// Write target particles (all layers) as `targets/NNNN.ply` does.
+pub fn write_targets(path: &Path, t: &TargetParticles) -> Result<()> {
+    write_ply(
+        path,
+        &PlyParticles {
+            positions: &t.positions,
+            velocities: &t.velocities,
+            densities: None,
+            ids: &t.ids,
+            layers: Some(&t.layers),
+        },
+    )
+}
+
+/// Write fluid particles as `fluid/NNNN.ply` does.
+pub fn write_fluid(path: &Path, f: &sph_core::FluidParticles) -> Result<()> {
+    write_ply(
+        path,
+        &PlyParticles {
+            positions: &f.positions,
+            velocities: &f.velocities,
+            densities: Some(&f.densities),
+            ids: &f.ids,
+            layers: None,
+        },
+    )
+}
+
+/// Read the target particles `targets/NNNN.ply` of a result folder.
+pub fn read_targets(path: &Path) -> Result<TargetParticles> {
+    let data = read_ply(path)?;
+    let n = data.positions.len();
+    Ok(TargetParticles {
+        positions: data.positions,
+        velocities: data.velocities,
+        ids: data.ids,
+        layers: data.layers.unwrap_or_else(|| vec![0; n]),
+    })
 }
 
 #[cfg(test)]

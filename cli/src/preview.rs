@@ -274,6 +274,19 @@ fn line_plot(path: &Path, title: &str, y_label: &str, series: &[(&str, Vec<f64>)
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// Write one frame's `maps/NNNN.png` and `view/NNNN.png` into `dir/` (created), as the run
+/// goes, so the previews of a long video are never held in memory.
+pub fn write_preview_frame(dir: &Path, k: usize, frame: &PreviewFrame) -> Result<()> {
+    for (sub, img) in [("maps", &frame.maps), ("view", &frame.view)] {
+        std::fs::create_dir_all(dir.join(sub))
+            .with_context(|| format!("cannot create {}", dir.join(sub).display()))?;
+        let p = dir.join(sub).join(format!("{k:04}.png"));
+        img.save(&p)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}
+
 /// Write `dir/` (created): `maps/NNNN.png`, `view/NNNN.png`, `particles.png`, `time.png` and
 /// `index.html`.
 pub fn write_previews(
@@ -282,18 +295,22 @@ pub fn write_previews(
     records: &[FrameRecord],
     stage_seconds: &std::collections::BTreeMap<String, f64>,
 ) -> Result<()> {
-    for sub in ["maps", "view"] {
-        std::fs::create_dir_all(dir.join(sub))
-            .with_context(|| format!("cannot create {}", dir.join(sub).display()))?;
-    }
-    frames.par_iter().enumerate().try_for_each(|(k, f)| {
-        for (sub, img) in [("maps", &f.maps), ("view", &f.view)] {
-            let p = dir.join(sub).join(format!("{k:04}.png"));
-            img.save(&p)
-                .with_context(|| format!("cannot write {}", p.display()))?;
-        }
-        Ok::<_, anyhow::Error>(())
-    })?;
+    frames
+        .par_iter()
+        .enumerate()
+        .try_for_each(|(k, f)| write_preview_frame(dir, k, f))?;
+    write_preview_summary(dir, frames.len(), records, stage_seconds)
+}
+
+/// Write the plots and `index.html` of `dir/` for `frames` frames whose PNGs
+/// [`write_preview_frame`] wrote.
+pub fn write_preview_summary(
+    dir: &Path,
+    frames: usize,
+    records: &[FrameRecord],
+    stage_seconds: &std::collections::BTreeMap<String, f64>,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     line_plot(
         &dir.join("particles.png"),
         "Particles per frame",
@@ -362,7 +379,7 @@ document.getElementById('play').addEventListener('click', e => {{
 </script>
 </body></html>
 "#,
-        last = frames.len().saturating_sub(1),
+        last = frames.saturating_sub(1),
     );
     std::fs::write(dir.join("index.html"), html).context("cannot write preview/index.html")
 }

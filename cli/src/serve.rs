@@ -34,7 +34,7 @@
 
 use crate::edit::{BatchFile, EditOp, ExtractOp, FuseOp, Pick, run_ops};
 use crate::manifest::{RunManifest, frame_path};
-use crate::pipeline::read_targets;
+use crate::ply::read_targets;
 use anyhow::{Context, Result, bail, ensure};
 use editing::{
     EditError, ExtractParams, Feature, FuseParams, IdBuffer, Placement, Region, SelectParams,

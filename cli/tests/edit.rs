@@ -1,8 +1,7 @@
 //! `fluidrec edit …` end to end on small scene folders built here: select, extract, fuse,
 //! batch, the error messages, and that failed runs leave no output folder.
 
-use clap::{CommandFactory, Parser};
-use fluidrec::edit::{EditCommand, FEATURE_FILE, SELECTION_FILE, parse_batch, run_edit};
+use fluidrec::edit::{FEATURE_FILE, SELECTION_FILE, parse_batch};
 use fluidrec::manifest::{
     DomainInfo, FrameRecord, InputInfo, ParticleInfo, RunManifest, frame_path,
 };
@@ -12,20 +11,21 @@ use guiding::{Grid2, TargetParticles, multilayer, surface_targets};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
-/// `fluidrec edit …` as main.rs nests it (with the global `--quiet`).
-#[derive(Parser)]
-struct Cli {
-    #[command(subcommand)]
-    cmd: EditCommand,
-    #[arg(long, global = true)]
-    quiet: bool,
-}
-
-/// Parse `fluidrec edit <args>` and run it quietly.
+/// Run `fluidrec --quiet edit <args>`; an error carries the binary's stderr.
 fn edit(args: &[&str]) -> anyhow::Result<()> {
-    let cli = Cli::try_parse_from(std::iter::once("edit").chain(args.iter().copied()))
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    run_edit(&cli.cmd, true)
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fluidrec"))
+        .args(["--quiet", "edit"])
+        .args(args)
+        .output()?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        anyhow::bail!(
+            "exit {:?}: {}",
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    }
 }
 
 const W: f32 = 0.3;
@@ -86,6 +86,7 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
         },
         light: None,
         particles: ParticleInfo {
+            support_radius: None,
             spacing: d,
             sites,
             delta_h: DEPTH,
@@ -174,11 +175,6 @@ fn surface_z(t: &TargetParticles, i: usize, j: usize) -> f32 {
         .find(|&k| t.ids[k] == id && t.layers[k] == 0)
         .unwrap();
     t.positions[k].z
-}
-
-#[test]
-fn the_clap_interface_is_consistent() {
-    Cli::command().debug_assert();
 }
 
 #[test]

@@ -89,6 +89,7 @@ fn write_scene(
         },
         light: None,
         particles: ParticleInfo {
+            support_radius: None,
             spacing: D,
             sites: [ni, nj],
             delta_h: DEPTH,

@@ -23,22 +23,36 @@ use crate::{GuidingError, TargetParticles};
 use rayon::prelude::*;
 use sph_core::{CubicSpline, FluidParticles, NeighbourGrid, Real, Vec3, WcsphParams};
 
-/// Which guiding model.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Which guiding model. With the `serde` feature it (de)serialises as `"multilayer"` or
+/// `{ "nie2019": { "delta_h": … } }`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 #[non_exhaustive]
 pub enum GuidingModel {
     /// The paper's adaptive multilayer model (surface layer at `ΔH` from eq. 3, copies every
     /// `h` down to the floor, full 3D velocity guidance), in the open box with generation and
     /// extinction.
+    #[default]
     Multilayer,
     /// The earlier method (Nie et al. 2019): one target layer at `delta_h` (m) relative to
     /// the settled fluid's surface, vertical velocity guidance only, a fixed particle count in
     /// a closed box.
     Nie2019 {
-        /// Height of the target layer relative to the settled surface (m); the paper's
-        /// Fig. 10 compares 0 and −0.015.
+        /// Height of the target layer relative to `ΔH` of eq. 3 (half a spacing above the
+        /// settled surface), in m; the paper's Fig. 10 compares 0 and −0.015.
         delta_h: Real,
     },
+}
+
+impl GuidingModel {
+    /// The model's name in manifests and on the command line: `multilayer` or `nie2019`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            GuidingModel::Multilayer => "multilayer",
+            GuidingModel::Nie2019 { .. } => "nie2019",
+        }
+    }
 }
 
 /// Which target layers the position force `F_X` sums over. The paper writes eq. 6 over the

@@ -6,7 +6,10 @@
 //!
 //! - [`vertical_velocity`], [`amend_velocities`]: the 3D surface velocity (SfS + optical
 //!   flow hybrid) and the still-region amendment of eq. 11.
-//! - [`surface_targets`], [`multilayer`]: target particles with stable ids (eqs. 3–5).
+//! - [`surface_frame`] / [`surface_frames`]: a frame's guiding input from SfS heights and the
+//!   optical flow's velocity.
+//! - [`surface_targets`], [`multilayer`], [`target_layers`]: target particles with stable ids
+//!   (eqs. 3–5).
 //! - [`guiding_accelerations`]: `F_X` and `F_V` of eqs. 6–7 as external accelerations; the
 //!   force convention (what `w_a = 0.018/h` and `w_V = 0.005/h` mean) is in [`forces`].
 //! - [`GuidedRun`] / [`guide`]: settle, then guide frame by frame; [`fluid_surface_map`]: the
@@ -36,6 +39,7 @@
 #![warn(missing_docs)]
 
 pub mod forces;
+mod frames;
 mod grid;
 mod run;
 mod surface;
@@ -45,11 +49,13 @@ pub use forces::{
     FxLayers, GuidingModel, GuidingParams, GuidingWorkspace, coverage_factors,
     guiding_accelerations,
 };
+pub use frames::{surface_frame, surface_frames, velocity_pair_of};
 pub use grid::Grid2;
 pub use run::{FrameReport, GuidedRun, RunParams, Scene, SettleReport, SurfaceFrame, guide};
 pub use surface::fluid_surface_map;
 pub use targets::{
-    TargetParticles, amend_velocities, multilayer, surface_targets, target_sites, vertical_velocity,
+    TargetParticles, amend_velocities, multilayer, surface_targets, target_layers, target_sites,
+    vertical_velocity,
 };
 
 use sph_core::SphError;

@@ -2,7 +2,7 @@
 
 use crate::forces::{GuidingModel, GuidingParams, GuidingWorkspace, guiding_accelerations};
 use crate::surface::fluid_surface_map;
-use crate::targets::{amend_velocities, multilayer, surface_targets, target_sites};
+use crate::targets::{amend_velocities, surface_targets, target_layers, target_sites};
 use crate::{Grid2, GuidingError, TargetParticles};
 use emitters::{EmitterParams, Emitters};
 use sph_core::{
@@ -121,6 +121,28 @@ impl RunParams {
             return bad("settle_max_time", "must be >= settle_min_time >= 0");
         }
         Ok(())
+    }
+
+    /// An upper estimate of the fluid particles a run of `scene` holds, for memory checks
+    /// before any work: the frame's footprint plus, for the open box of the multilayer model,
+    /// the generator strips, the extinction band and one spacing of slack on every side, filled
+    /// to 1.2 × the still depth.
+    pub fn estimate_fluid_particles(&self, scene: &Scene) -> usize {
+        let d = self.sph.spacing as f64;
+        let band = match self.guiding.model {
+            GuidingModel::Multilayer => {
+                2.0 * (self.generator_width + self.extinction_distance + 1.0) as f64 * d
+            }
+            GuidingModel::Nie2019 { .. } => 0.0,
+        };
+        let estimate = ((scene.width as f64 + band) / d).ceil()
+            * ((scene.height as f64 + band) / d).ceil()
+            * (1.2 * scene.depth as f64 / d).ceil();
+        if estimate.is_finite() && estimate < usize::MAX as f64 {
+            estimate as usize
+        } else {
+            usize::MAX
+        }
     }
 
     /// The guiding iteration length `1 / (fps · iterations_per_frame)` (0.002 s by default).
@@ -372,10 +394,12 @@ impl GuidedRun {
     /// Pure SPH (with generation and extinction) with the large step and velocity damping
     /// until equilibrium; then `ΔH` from eq. 3.
     ///
-    /// In the open box the sides drain, so a level controller raises the generators' fill
-    /// height until the central region stands at the still depth (every 0.1 s of simulated
-    /// time, by the remaining level error). Equilibrium is declared when the level is within
-    /// a quarter spacing of the depth (when the controller is on) and either the central
+    /// In the open box the sides drain; the absorbing layer outside the central region
+    /// ([`RunParams::sponge_rate`]) holds the level. An optional level controller
+    /// ([`RunParams::settle_level_gain`], off by default) can also move the generators' fill
+    /// height by the remaining level error every 0.1 s of simulated time. Equilibrium is
+    /// declared when the level is within a quarter spacing of the depth (only when the
+    /// controller is on) and either the central
     /// region's kinetic energy per particle is below `settle_energy` or its level moved less
     /// than a tenth of a spacing in the last 0.5 s, after `settle_min_time`; or at
     /// `settle_max_time`.
@@ -453,13 +477,7 @@ impl GuidedRun {
                 let (mut u, mut v) = (frame.u.clone(), frame.v.clone());
                 amend_velocities(&mut u, &mut v, self.params.guiding.amend_threshold);
                 let surface = surface_targets(&frame.height, &u, &v, &frame.w, d, delta_h)?;
-                let stride = surface.len() as u32;
-                Ok(multilayer(
-                    &surface,
-                    self.params.sph.support_radius,
-                    0.5 * d,
-                    stride,
-                ))
+                Ok(target_layers(&surface, d, self.params.sph.support_radius))
             }
             GuidingModel::Nie2019 { delta_h: offset } => {
                 // Vertical guidance only: the horizontal flow is not used.

@@ -201,6 +201,18 @@ pub fn multilayer(
     out
 }
 
+/// The target layers of the adaptive multilayer model for one surface layer: [`multilayer`]
+/// with the layer step of eq. 4 (the support radius `h`, which ties the layers to the fluid
+/// spacing), down to half a spacing above the floor, ids offset by the site count. Every
+/// producer of multilayer targets (a guided run, an edit) builds them here.
+pub fn target_layers(
+    surface: &TargetParticles,
+    spacing: Real,
+    support_radius: Real,
+) -> TargetParticles {
+    multilayer(surface, support_radius, 0.5 * spacing, surface.len() as u32)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

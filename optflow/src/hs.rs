@@ -5,6 +5,21 @@ use crate::solver::{Coeff, SplitFlow, data_term, sor, warp};
 use crate::types::check_len;
 use crate::{Flow, FlowError, HornSchunckParams, Image};
 
+/// The flow of every consecutive pair of a sequence, `frames[k] → frames[k + 1]` (one fewer
+/// than the frames; none for fewer than two). The pairs run side by side on the rayon pool;
+/// each pair is solved as `params` says (use [`HornSchunckParams::for_size`], whose sweeps are
+/// serial, so the pool is not oversubscribed). The result does not depend on the thread count.
+///
+/// # Errors
+/// The first error of [`horn_schunck`] on any pair.
+pub fn flow_sequence(frames: &[Image], params: &HornSchunckParams) -> Result<Vec<Flow>, FlowError> {
+    use rayon::prelude::*;
+    frames
+        .par_windows(2)
+        .map(|w| horn_schunck(&w[0], &w[1], params))
+        .collect()
+}
+
 /// Dense Horn–Schunck optical flow from `first` to `second`, coarse to fine with warping.
 ///
 /// Returns the flow in pixels per frame on the grid of `first`:

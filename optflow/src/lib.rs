@@ -10,6 +10,8 @@
 //!   `u` to the right (+column), `v` **down** the image (+row), on the grid of `first`:
 //!   `first(x, y) ≈ second(x + u, y + v)`.
 //! - [`horn_schunck_with_initial`] warm-starts from a previous flow.
+//! - [`flow_sequence`] solves every consecutive pair of a sequence in parallel, with
+//!   [`HornSchunckParams::for_size`] choosing the pyramid for the frame size.
 //! - [`HornSchunckParams`]: smoothness α, tolerance, iteration cap, pyramid levels and zoom,
 //!   warps, SOR ω, pre-smoothing and the `parallel` switch; `Default` is the tuned multiscale
 //!   solver, [`HornSchunckParams::single_scale`] the classic one.
@@ -68,7 +70,7 @@ mod types;
 mod visual;
 
 pub use error::FlowError;
-pub use hs::{horn_schunck, horn_schunck_with_initial};
+pub use hs::{flow_sequence, horn_schunck, horn_schunck_with_initial};
 pub use params::{HornSchunckParams, MIN_LEVEL_SIZE};
 pub use types::{DomainVelocity, Flow, Image};
 pub use visual::{flow_to_rgb, write_flow_png};

@@ -64,6 +64,21 @@ impl Default for HornSchunckParams {
 }
 
 impl HornSchunckParams {
+    /// The defaults for `cols × rows` frames: as many pyramid levels, up to the default 4, as
+    /// keep the coarsest level (halved per level) at [`MIN_LEVEL_SIZE`] pixels or more, and
+    /// serial sweeps, so that many frame pairs can run side by side ([`crate::flow_sequence`]).
+    pub fn for_size(cols: usize, rows: usize) -> Self {
+        let mut levels = 1;
+        while levels < 4 && cols.min(rows) >> levels >= MIN_LEVEL_SIZE {
+            levels += 1;
+        }
+        Self {
+            levels,
+            parallel: false,
+            ..Self::default()
+        }
+    }
+
     /// The classic single-scale solver: one level and one linearisation (no warping), with the
     /// other parameters at their defaults.
     pub fn single_scale() -> Self {
@@ -160,4 +175,28 @@ impl HornSchunckParams {
 /// Side length of the next coarser level: `round(n · zoom)`, at least 1.
 pub(crate) fn zoomed_size(n: usize, zoom: f32) -> usize {
     ((n as f64 * f64::from(zoom)).round() as usize).max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn for_size_gives_a_valid_pyramid_for_every_frame_size() {
+        for (w, h) in [
+            (8, 8),
+            (15, 9),
+            (16, 16),
+            (88, 72),
+            (176, 144),
+            (352, 288),
+            (4000, 9),
+        ] {
+            let p = HornSchunckParams::for_size(w, h);
+            assert!(p.levels >= 1 && p.levels <= 4);
+            assert!(p.level_sizes(w, h).is_ok(), "{w}×{h}: {} levels", p.levels);
+        }
+        assert_eq!(HornSchunckParams::for_size(352, 288).levels, 4);
+        assert_eq!(HornSchunckParams::for_size(20, 20).levels, 2);
+    }
 }

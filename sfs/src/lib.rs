@@ -4,8 +4,10 @@
 //! - [`load_frames`] / [`FrameReader`]: luminance frames from a folder (natural file order), a
 //!   single PNG/JPEG image, or a video decoded by the system `ffmpeg`, with a
 //!   [`FrameSelection`] of range and stride.
-//! - [`preprocess()`] with [`PreprocessParams`]: illumination correction (the paper's adaptive
-//!   2D gamma, or the default local-mean division) and a Gaussian low-pass.
+//! - [`preprocess()`] with [`PreprocessParams`]: illumination correction of one frame (the
+//!   default degree-2 polynomial division, the paper's adaptive 2D gamma, or a local-mean
+//!   division) and a Gaussian low-pass; [`SequencePreprocessor`] fits the illumination once on
+//!   a video's mean frame ([`MeanFrame`], one pass) and applies it frame by frame.
 //! - [`estimate_light`] / [`estimate_light_frames`]: light direction and albedo from image
 //!   statistics (pooled over frames of a video: much steadier), when unknown.
 //! - [`SfsSolver`]: builds and factors the sparse normal matrix once per grid and light
@@ -87,6 +89,7 @@ pub mod frame;
 pub mod height;
 pub mod light;
 pub mod preprocess;
+pub mod sequence;
 pub mod solver;
 
 pub use frame::{
@@ -98,4 +101,5 @@ pub use preprocess::{
     IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
     polynomial_illumination, preprocess,
 };
+pub use sequence::{MeanFrame, SequencePreprocessor, estimate_light_sequence, light_sample_step};
 pub use solver::{SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace};

@@ -1,8 +1,10 @@
 //! Weakly compressible SPH (Becker & Teschner 2007) with the force terms of the paper.
 //!
 //! Per step: neighbour search → density (cubic spline, fluid + boundary) → Tait pressure →
-//! accelerations (pressure eq. 8 with the spiky gradient, viscosity eq. 9, boundary pressure and
-//! friction, gravity, and the caller's external acceleration: the guiding forces of eq. 10) →
+//! accelerations (pressure: by default the symmetric form of Becker & Teschner with the cubic
+//! spline gradient, [`PressureForm::Symmetric`]; the paper's eq. 8 with the spiky gradient is
+//! [`PressureForm::Mueller2003`]; viscosity eq. 9, boundary pressure and friction, gravity, and
+//! the caller's external acceleration: the guiding forces of eq. 10) →
 //! CFL-limited time step → symplectic Euler → boundary clamps → (periodically) reorder the
 //! particle arrays by grid cell.
 //!

@@ -10,8 +10,8 @@
 use super::metrics::{self, FrameMetrics};
 use super::scenes::GroundTruth;
 use anyhow::{Context, Result};
-use guiding::{FxLayers, Grid2, GuidedRun, RunParams, Scene, SurfaceFrame, vertical_velocity};
-use optflow::{HornSchunckParams, Image, horn_schunck};
+use guiding::{FxLayers, Grid2, GuidedRun, RunParams, Scene, SurfaceFrame};
+use optflow::{HornSchunckParams, Image};
 use std::path::Path;
 use std::time::Instant;
 
@@ -104,39 +104,22 @@ pub fn surface_frames(gt: &GroundTruth, run_dir: &Path) -> Result<Vec<SurfaceFra
             Image::new(p.width, p.height, p.data)
         })
         .collect::<Result<_, _>>()?;
-    let params = HornSchunckParams::default();
-    let dt = 1.0 / gt.fps;
-    let mut out = Vec::with_capacity(n);
-    let mut last = None;
-    for k in 0..n {
-        let vel = if k + 1 < n {
-            let f = horn_schunck(&images[k], &images[k + 1], &params)?;
-            let v = f.to_domain_velocity(gt.width, gt.fps)?;
-            last = Some(v.clone());
-            v
-        } else {
-            last.clone().context("one frame only")?
-        };
-        let u = Grid2::new(cols, rows, dx, vel.vx)?;
-        let v = Grid2::new(cols, rows, dx, vel.vy)?;
-        let (kp, kn) = (k.saturating_sub(1), (k + 1).min(n - 1));
-        let w = vertical_velocity(
-            &heights[kp],
-            &heights[k],
-            &heights[kn],
-            &u,
-            &v,
-            if kp < k { dt } else { 0.0 },
-            if kn > k { dt } else { 0.0 },
-        )?;
-        out.push(SurfaceFrame {
-            height: heights[k].clone(),
-            u,
-            v,
-            w,
-        });
-    }
-    Ok(out)
+    let flows = optflow::flow_sequence(&images, &HornSchunckParams::for_size(cols, rows))?;
+    let velocities = flows
+        .iter()
+        .map(|f| {
+            let vel = f.to_domain_velocity(gt.width, gt.fps)?;
+            Ok((
+                Grid2::new(cols, rows, dx, vel.vx)?,
+                Grid2::new(cols, rows, dx, vel.vy)?,
+            ))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(guiding::surface_frames(
+        &heights,
+        &velocities,
+        1.0 / gt.fps,
+    )?)
 }
 
 /// Guide `frames` with one variant and compare with the truth.

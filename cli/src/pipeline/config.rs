@@ -1,0 +1,255 @@
+//! The parameters of a reconstruction ([`ReconstructConfig`], a `--config` TOML file) and their
+//! resolution into the library parameter structs.
+
+use anyhow::{Context, Result, ensure};
+use guiding::{RunParams, Scene, target_sites};
+use serde::{Deserialize, Serialize};
+use sfs::{IlluminationCorrection, Light, PreprocessParams, SfsParams};
+use std::path::Path;
+
+/// The guiding model: the library's [`guiding::GuidingModel`] (`multilayer`, or the
+/// `nie2019` baseline with its layer offset from `ΔH`).
+pub use guiding::GuidingModel as Method;
+
+/// Every parameter of a reconstruction. The defaults are the paper's; a `--config` TOML file
+/// sets any of them by name, and command-line flags win over the file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReconstructConfig {
+    /// Frames per second of the video. Default 25.
+    pub fps: f32,
+    /// Domain width of a frame (m). Default 1.0.
+    pub width: f32,
+    /// Still-water depth (m). Default 0.1.
+    pub depth: f32,
+    /// Direction towards the light `(lx, ly, lz)`, z up (need not be unit). Estimated from
+    /// the frames when absent.
+    pub light: Option<[f32; 3]>,
+    /// Surface albedo. Calibrated per frame when absent.
+    pub albedo: Option<f32>,
+    /// First frame (0-based).
+    pub start: usize,
+    /// One past the last frame; all when absent.
+    pub end: Option<usize>,
+    /// Keep every `stride`-th frame. Default 1.
+    pub stride: usize,
+    /// Fluid particle spacing (m); default `min(width / 48, depth / 5)` (see [`default_spacing`]).
+    pub spacing: Option<f32>,
+    /// Guiding model. Default multilayer.
+    pub method: Method,
+    /// Correct uneven illumination (applied only to frames that need it). Default true.
+    pub illumination: bool,
+    /// σ (px) of the Gaussian low-pass against foam and specks; 0 disables. Default 1.5.
+    pub lowpass_sigma_px: f32,
+    /// Worker threads (all cores when absent). Results do not depend on it.
+    pub threads: Option<usize>,
+    /// Write `preview/` (PNGs, plots, index.html). Default true.
+    pub previews: bool,
+    /// Largest number of fluid particles a run may create (a memory guard). Default 5 million.
+    pub max_particles: usize,
+    /// Longest settling time before guidance (simulated seconds). Default 3.
+    pub settle_max_time: f32,
+    /// Guiding iterations per video frame. Default 20 (paper §7.4).
+    pub iterations_per_frame: usize,
+}
+
+impl Default for ReconstructConfig {
+    fn default() -> Self {
+        Self {
+            fps: 25.0,
+            width: 1.0,
+            depth: 0.1,
+            light: None,
+            albedo: None,
+            start: 0,
+            end: None,
+            stride: 1,
+            spacing: None,
+            method: Method::Multilayer,
+            illumination: true,
+            lowpass_sigma_px: 1.5,
+            threads: None,
+            previews: true,
+            max_particles: 5_000_000,
+            settle_max_time: 3.0,
+            iterations_per_frame: 20,
+        }
+    }
+}
+
+/// The default particle spacing: 48 particles across the frame, at least 5 over the depth.
+/// Measured (`cargo xtask bench pipeline`): the guided run dominates the cost and grows with
+/// `1 / d⁴` (particles × CFL steps).
+pub fn default_spacing(width: f32, depth: f32) -> f32 {
+    (width / 48.0).min(depth / 5.0)
+}
+
+/// Bytes per fluid particle of a run (state, neighbour lists, guiding workspace), measured
+/// from the resident size of runs at two sizes; used for the memory estimate.
+const BYTES_PER_PARTICLE: usize = 1200;
+
+impl ReconstructConfig {
+    /// Load a TOML file of parameters (unknown keys are errors).
+    pub fn from_toml_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read config {}", path.display()))?;
+        toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))
+    }
+
+    /// The particle spacing in use.
+    pub fn resolved_spacing(&self) -> f32 {
+        self.spacing
+            .unwrap_or_else(|| default_spacing(self.width, self.depth))
+    }
+
+    /// Check every parameter before any work.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |name: &str, v: f32| {
+            ensure!(v.is_finite() && v > 0.0, "{name} must be > 0 (got {v})");
+            Ok(())
+        };
+        positive("--fps", self.fps)?;
+        positive("--width", self.width)?;
+        positive("--depth", self.depth)?;
+        positive("--spacing", self.resolved_spacing())?;
+        if let Some(l) = self.light {
+            ensure!(
+                l.iter().all(|c| c.is_finite()),
+                "--light must be three finite numbers"
+            );
+            ensure!(
+                l[2] > 0.0,
+                "--light {},{},{} points down or along the surface: its z component must be > 0 \
+                 (the light shines from above)",
+                l[0],
+                l[1],
+                l[2]
+            );
+        }
+        if let Some(a) = self.albedo {
+            positive("--albedo", a)?;
+        }
+        ensure!(
+            self.lowpass_sigma_px.is_finite() && self.lowpass_sigma_px >= 0.0,
+            "the low-pass sigma must be >= 0"
+        );
+        ensure!(self.stride >= 1, "--stride must be at least 1");
+        ensure!(
+            self.settle_max_time.is_finite() && self.settle_max_time >= 0.0,
+            "settle_max_time must be >= 0"
+        );
+        ensure!(
+            self.iterations_per_frame >= 1,
+            "iterations_per_frame must be at least 1"
+        );
+        if let Some(end) = self.end {
+            ensure!(end > self.start, "--frames {}..{end} is empty", self.start);
+        }
+        if let Some(t) = self.threads {
+            ensure!(t >= 1, "--threads must be at least 1");
+        }
+        if let Method::Nie2019 { delta_h } = self.method {
+            ensure!(
+                delta_h.is_finite() && delta_h.abs() < self.depth,
+                "the baseline's ΔH offset must be smaller than the depth"
+            );
+        }
+        let d = self.resolved_spacing();
+        ensure!(
+            d <= 0.5 * self.depth,
+            "--spacing {d} leaves fewer than two particle layers in depth {}",
+            self.depth
+        );
+        Ok(())
+    }
+
+    /// Resolve the configuration for `cols × rows` frames into the library parameters of the
+    /// run: the scene and the guided run's [`RunParams`] (spacing, schedule, model). Refuses a
+    /// spacing finer than a pixel, a frame of fewer than 4×4 particle sites, and runs whose
+    /// particle count will not fit in memory.
+    pub fn resolve(&self, cols: usize, rows: usize) -> Result<(Scene, RunParams)> {
+        self.validate()?;
+        ensure!(cols > 0 && rows > 0, "the frames are empty ({cols}×{rows})");
+        let d = self.resolved_spacing();
+        let dx = self.width / cols as f32;
+        let scene = Scene {
+            width: self.width,
+            height: dx * rows as f32,
+            depth: self.depth,
+        };
+        let mut params = RunParams::for_scene(&scene, d);
+        params.fps = self.fps;
+        params.iterations_per_frame = self.iterations_per_frame;
+        params.settle_max_time = self.settle_max_time;
+        params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
+        params.guiding.model = self.method;
+        // The memory check first: a spacing far too fine is above all too many particles.
+        self.check_size(&scene, &params)?;
+        ensure!(
+            d >= dx,
+            "--spacing {d} is finer than a pixel ({dx}): the height field cannot guide it"
+        );
+        let (ni, nj) = target_sites(scene.width, scene.height, d);
+        ensure!(
+            ni >= 4 && nj >= 4,
+            "the frame is only {ni}×{nj} particle spacings: use a smaller --spacing"
+        );
+        Ok((scene, params))
+    }
+
+    /// Refuse runs whose particle count will not fit (the estimate of
+    /// [`RunParams::estimate_fluid_particles`]); returns the estimate.
+    pub fn check_size(&self, scene: &Scene, params: &RunParams) -> Result<usize> {
+        let estimate = params.estimate_fluid_particles(scene);
+        let bytes = estimate.saturating_mul(BYTES_PER_PARTICLE);
+        ensure!(
+            estimate <= self.max_particles,
+            "this run would need about {estimate} fluid particles (about {:.1} GiB of memory); the \
+             limit is {} — use a larger --spacing",
+            bytes as f64 / (1u64 << 30) as f64,
+            self.max_particles
+        );
+        if let Some(available) = available_memory() {
+            ensure!(
+                bytes < available,
+                "this run would need about {:.1} GiB of memory for {estimate} particles, but only \
+                 {:.1} GiB are available — use a larger --spacing",
+                bytes as f64 / (1u64 << 30) as f64,
+                available as f64 / (1u64 << 30) as f64
+            );
+        }
+        Ok(estimate)
+    }
+
+    /// The shape-from-shading parameters with the run's light.
+    pub fn sfs_params(&self, light: Light) -> SfsParams {
+        SfsParams {
+            light,
+            albedo: self.albedo,
+            width: self.width,
+            depth: self.depth,
+            ..SfsParams::default()
+        }
+    }
+
+    /// The preprocessing parameters (illumination correction on or off, the low-pass).
+    pub fn preprocess_params(&self) -> PreprocessParams {
+        PreprocessParams {
+            illumination: if self.illumination {
+                IlluminationCorrection::Polynomial
+            } else {
+                IlluminationCorrection::None
+            },
+            lowpass_sigma_px: self.lowpass_sigma_px,
+            ..PreprocessParams::default()
+        }
+    }
+}
+
+/// `MemAvailable` of `/proc/meminfo` (Linux), in bytes.
+pub(crate) fn available_memory() -> Option<usize> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}

@@ -1,0 +1,179 @@
+//! `simulate`: the target particles of a result folder (e.g. after editing) → guided fluid,
+//! optionally around obstacles.
+
+use super::config::ReconstructConfig;
+use super::stages::{
+    Progress, Stages, domain_info, finish_with_previews, guide_and_write, output_files,
+    run_params_json, with_threads,
+};
+use crate::manifest::{InputInfo, ParticleInfo, RunManifest, frame_path};
+use crate::output::OutputDir;
+use crate::ply::{read_targets, write_targets};
+use crate::preview::{self, HeightRange, PreviewFrame};
+use anyhow::{Context, Result, ensure};
+use guiding::{GuidedRun, TargetParticles};
+use sfs::Frame;
+use sph_core::{Obstacle, Vec3};
+use std::path::Path;
+
+/// Parameters of [`simulate`].
+#[derive(Debug, Clone, Default)]
+pub struct SimulateConfig {
+    /// Obstacles to place in the fluid.
+    pub obstacles: Vec<Obstacle>,
+    /// A different still depth (the domain changed); the target layers follow the new level.
+    pub depth: Option<f32>,
+    /// Worker threads.
+    pub threads: Option<usize>,
+    /// Write `preview/`.
+    pub previews: bool,
+}
+
+/// Target particles of the result folder `targets_dir` (from `reconstruct`, `targets` or an
+/// edit) → guided fluid in `out`. The targets are shifted by the difference between the new
+/// settled level and the recorded `ΔH`, so they sit where they did relative to the water.
+pub fn simulate(
+    targets_dir: &Path,
+    config: &SimulateConfig,
+    out: &Path,
+    force: bool,
+    progress: &mut (dyn FnMut(Progress<'_>) + Send),
+) -> Result<RunManifest> {
+    let source = RunManifest::read(targets_dir)?;
+    let n = source.frames.len();
+    ensure!(n > 0, "{} lists no frames", targets_dir.display());
+    for k in 0..n {
+        let p = frame_path(targets_dir, "targets", k, "ply");
+        ensure!(p.exists(), "{} is missing", p.display());
+    }
+    let recon: ReconstructConfig = source
+        .parameters
+        .get("config")
+        .cloned()
+        .map(serde_json::from_value)
+        .transpose()
+        .context("run.json has an unreadable config")?
+        .unwrap_or_default();
+    let mut recon = ReconstructConfig {
+        spacing: Some(source.particles.spacing),
+        threads: config.threads,
+        previews: config.previews,
+        ..recon
+    };
+    if let Some(depth) = config.depth {
+        recon.depth = depth;
+    }
+    recon.validate()?;
+    let dir = OutputDir::create(out, force)?;
+    let manifest = with_threads(config.threads, || {
+        simulate_into(dir.path(), targets_dir, &source, &recon, config, progress)
+    })??;
+    dir.commit()?;
+    Ok(manifest)
+}
+
+fn simulate_into(
+    dir: &Path,
+    targets_dir: &Path,
+    source: &RunManifest,
+    recon: &ReconstructConfig,
+    config: &SimulateConfig,
+    progress: &mut (dyn FnMut(Progress<'_>) + Send),
+) -> Result<RunManifest> {
+    let (cols, rows) = (source.input.cols, source.input.rows);
+    let n = source.frames.len();
+    let dx = source.domain.dx;
+    let (scene, params) = recon.resolve(cols, rows)?;
+    let mut stages = Stages::new(progress);
+    stages.begin("settle", 1);
+    let mut run = GuidedRun::with_obstacles(scene, params, config.obstacles.clone())
+        .context("cannot set up the fluid")?;
+    let settled = run.settle().context("settling failed")?;
+    stages.advance(1);
+    let shift = settled.delta_h - source.particles.delta_h;
+
+    stages.begin("guide", n);
+    for kind in ["fluid", "surface", "targets"] {
+        std::fs::create_dir_all(dir.join(kind))?;
+    }
+    let mut range: Option<HeightRange> = None;
+    let mut records = Vec::with_capacity(n);
+    for k in 0..n {
+        let mut targets = read_targets(&frame_path(targets_dir, "targets", k, "ply"))?;
+        for p in &mut targets.positions {
+            p.z += shift;
+        }
+        // Targets inside an obstacle cannot be reached; dropping them keeps the fluid from
+        // being pulled into the solid.
+        if !config.obstacles.is_empty() {
+            retain_targets(&mut targets, |p| {
+                !config.obstacles.iter().any(|o| o.contains(p))
+            });
+        }
+        write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
+        let (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;
+        if recon.previews {
+            // The source's SfS heights when it has them (an edited scene may not).
+            let heights = crate::npy::read_npy_f32(&frame_path(targets_dir, "heights", k, "npy"))
+                .ok()
+                .filter(|(r, c, _)| (*r, *c) == (rows, cols))
+                .map(|(_, _, h)| h)
+                .unwrap_or_else(|| surface.data.clone());
+            let range = *range.get_or_insert_with(|| HeightRange::of(&heights));
+            let blank = Frame::filled(cols, rows, 0.0);
+            let preview = PreviewFrame::capture(
+                &blank,
+                &heights,
+                Some(&surface.data),
+                run.fluid(),
+                &scene,
+                range,
+                params.sph.spacing,
+            );
+            preview::write_preview_frame(&dir.join("preview"), k, &preview)?;
+        }
+        records.push(record);
+        stages.advance(k + 1);
+    }
+    let timings = finish_with_previews(stages, recon.previews, dir, n, &records)?;
+    let outputs = output_files(&["targets", "fluid", "surface"], recon.previews);
+    let manifest = RunManifest {
+        version: env!("CARGO_PKG_VERSION").into(),
+        command: "simulate".into(),
+        input: InputInfo {
+            name: targets_dir.display().to_string(),
+            ..source.input.clone()
+        },
+        domain: domain_info(&scene, dx, run.simulation()),
+        light: source.light.clone(),
+        particles: ParticleInfo {
+            delta_h: settled.delta_h,
+            support_radius: Some(params.sph.support_radius),
+            ..source.particles.clone()
+        },
+        parameters: serde_json::json!({
+            "config": recon,
+            "obstacles": config.obstacles.len(),
+            "target_shift": shift,
+            "run": run_params_json(&params),
+        }),
+        timings,
+        frames: records,
+        outputs,
+    };
+    manifest.write(dir)?;
+    Ok(manifest)
+}
+
+fn retain_targets(t: &mut TargetParticles, keep: impl Fn(&Vec3) -> bool) {
+    let mut out = TargetParticles::default();
+    for k in 0..t.len() {
+        if keep(&t.positions[k]) {
+            out.positions.push(t.positions[k]);
+            out.velocities.push(t.velocities[k]);
+            out.ids.push(t.ids[k]);
+            out.layers.push(t.layers[k]);
+        }
+    }
+    *t = out;
+}

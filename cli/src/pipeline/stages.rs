@@ -1,0 +1,201 @@
+//! What the runs share: progress reporting and stage timing, the worker pool, one guided
+//! frame and its files, and the parts of `run.json` every command writes.
+
+use crate::manifest::{DomainInfo, FrameRecord, frame_path};
+use crate::npy::write_npy_f32;
+use crate::ply::write_fluid;
+use crate::preview;
+use anyhow::{Context, Result};
+use guiding::{Grid2, GuidedRun, RunParams, Scene, TargetParticles};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+/// What a run reports while it works.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress<'a> {
+    /// A stage begins, with its number of units (frames).
+    Stage {
+        /// Stage name.
+        name: &'a str,
+        /// Units of work.
+        total: usize,
+    },
+    /// `done` units of the current stage are finished.
+    Advance {
+        /// Units done so far.
+        done: usize,
+    },
+}
+
+/// A stage timer that also reports progress.
+pub(crate) struct Stages<'p, 'a> {
+    progress: &'p mut (dyn FnMut(Progress<'a>) + Send),
+    pub(crate) timings: BTreeMap<String, f64>,
+    current: Option<(String, Instant)>,
+}
+
+impl<'p, 'a> Stages<'p, 'a> {
+    pub(crate) fn new(progress: &'p mut (dyn FnMut(Progress<'a>) + Send)) -> Self {
+        Self {
+            progress,
+            timings: BTreeMap::new(),
+            current: None,
+        }
+    }
+
+    pub(crate) fn begin(&mut self, name: &'a str, total: usize) {
+        self.end();
+        (self.progress)(Progress::Stage { name, total });
+        self.current = Some((name.to_string(), Instant::now()));
+    }
+
+    pub(crate) fn advance(&mut self, done: usize) {
+        (self.progress)(Progress::Advance { done });
+    }
+
+    /// Time `f` under `name` without reporting it as a stage (the streamed stages of the main
+    /// pass interleave under one progress bar).
+    pub(crate) fn timed<T>(&mut self, name: &str, f: impl FnOnce() -> T) -> T {
+        let start = Instant::now();
+        let out = f();
+        *self.timings.entry(name.to_string()).or_default() += start.elapsed().as_secs_f64();
+        out
+    }
+
+    pub(crate) fn end(&mut self) {
+        if let Some((name, start)) = self.current.take() {
+            *self.timings.entry(name).or_default() += start.elapsed().as_secs_f64();
+        }
+    }
+
+    pub(crate) fn finish(mut self) -> BTreeMap<String, f64> {
+        self.end();
+        self.timings
+    }
+}
+
+/// Run `f` on a pool of `threads` workers (the global pool when `None`).
+pub(crate) fn with_threads<T: Send>(
+    threads: Option<usize>,
+    f: impl FnOnce() -> T + Send,
+) -> Result<T> {
+    match threads {
+        None => Ok(f()),
+        Some(n) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .context("cannot start the worker threads")?;
+            Ok(pool.install(f))
+        }
+    }
+}
+
+/// Guide frame `k` with `targets`, then write `fluid/NNNN.ply` and `surface/NNNN.npy` on the
+/// `(cols, rows, dx)` pixel grid; returns the frame's record and its surface map.
+pub(crate) fn guide_and_write(
+    run: &mut GuidedRun,
+    targets: &TargetParticles,
+    dir: &Path,
+    k: usize,
+    (cols, rows, dx): (usize, usize, f32),
+) -> Result<(FrameRecord, Grid2)> {
+    let start = Instant::now();
+    let report = run.advance_frame(targets)?;
+    let simulate_seconds = start.elapsed().as_secs_f64();
+    write_fluid(&frame_path(dir, "fluid", k, "ply"), run.fluid())?;
+    let surface = run.surface_map(cols, rows, dx);
+    write_npy_f32(
+        &frame_path(dir, "surface", k, "npy"),
+        rows,
+        cols,
+        &surface.data,
+    )?;
+    let record = FrameRecord {
+        index: k,
+        fluid_particles: report.particles,
+        target_particles: targets.len(),
+        born: report.born,
+        died: report.died,
+        steps: report.steps,
+        simulate_seconds,
+    };
+    Ok((record, surface))
+}
+
+/// The `outputs` map of `run.json`: each kind's file pattern (`.npy` for grids, `.ply` for
+/// particles), plus the preview page when written.
+pub(crate) fn output_files(kinds: &[&str], previews: bool) -> BTreeMap<String, String> {
+    let mut outputs: BTreeMap<String, String> = kinds
+        .iter()
+        .map(|&k| {
+            let ext = if matches!(k, "heights" | "surface") {
+                "npy"
+            } else {
+                "ply"
+            };
+            (k.to_string(), format!("{k}/NNNN.{ext}"))
+        })
+        .collect();
+    if previews {
+        outputs.insert("preview".into(), "preview/index.html".into());
+    }
+    outputs
+}
+
+/// End the stages; write the preview plots and page (timed as their own stage) when asked.
+pub(crate) fn finish_with_previews(
+    mut stages: Stages<'_, '_>,
+    enabled: bool,
+    dir: &Path,
+    frames: usize,
+    records: &[FrameRecord],
+) -> Result<BTreeMap<String, f64>> {
+    if !enabled {
+        return Ok(stages.finish());
+    }
+    stages.begin("previews", 1);
+    stages.end();
+    let start = Instant::now();
+    let mut timings = stages.timings.clone();
+    preview::write_preview_summary(&dir.join("preview"), frames, records, &timings)?;
+    *timings.entry("previews".into()).or_default() += start.elapsed().as_secs_f64();
+    stages.advance(1);
+    Ok(timings)
+}
+
+pub(crate) fn domain_info(scene: &Scene, dx: f32, sim: &sph_core::Simulation) -> DomainInfo {
+    let domain = sim.domain();
+    DomainInfo {
+        width: scene.width,
+        height: scene.height,
+        depth: scene.depth,
+        dx,
+        origin: [0.0, 0.0, 0.0],
+        extent: [scene.width, scene.height, domain.max.z],
+        units: "m".into(),
+    }
+}
+
+pub(crate) fn run_params_json(p: &RunParams) -> serde_json::Value {
+    serde_json::json!({
+        "spacing": p.sph.spacing,
+        "support_radius": p.sph.support_radius,
+        "rest_density": p.sph.rest_density,
+        "speed_of_sound": p.sph.speed_of_sound,
+        "viscosity": p.sph.viscosity,
+        "cfl": p.sph.cfl,
+        "fps": p.fps,
+        "iterations_per_frame": p.iterations_per_frame,
+        "settle_dt": p.settle_dt,
+        "position_weight": p.guiding.position_weight,
+        "velocity_weight": p.guiding.velocity_weight,
+        "amend_threshold": p.guiding.amend_threshold,
+        "model": format!("{:?}", p.guiding.model),
+        "fx_layers": format!("{:?}", p.guiding.fx_layers),
+        "emitter_period": p.emitter_period,
+        "generator_width": p.generator_width,
+        "extinction_distance": p.extinction_distance,
+    })
+}

@@ -1,0 +1,203 @@
+//! Sequence-level preprocessing: the illumination is fitted once on the temporal mean of a
+//! video's frames, then every frame is divided by it and low-passed.
+//!
+//! Fixed lighting stays in the mean frame while the shading of moving waves averages out, so
+//! genuine large-scale wave shading is not mistaken for lighting (a per-frame fit took the
+//! 0.11–0.17 frame-scale variation of the demo's 2 cm waves for lighting and raised the SfS
+//! error from 0.23σ to 0.46–0.61σ).
+//!
+//! The fit needs one pass over the frames ([`MeanFrame`]); the correction is then applied frame
+//! by frame ([`SequencePreprocessor::apply`]), so a long video never has to be held in memory.
+
+use crate::frame::Frame;
+use crate::light::{LightEstimate, estimate_light_frames};
+use crate::preprocess::{
+    IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
+    polynomial_illumination, preprocess,
+};
+use crate::solver::SfsError;
+
+/// The pixel-wise running mean of equally sized frames (one pass, `f64` sums).
+#[derive(Debug, Clone, Default)]
+pub struct MeanFrame {
+    width: usize,
+    height: usize,
+    sum: Vec<f64>,
+    count: usize,
+}
+
+impl MeanFrame {
+    /// Add a frame. Frames of another size than the first are ignored and reported by the
+    /// `false` return (the caller refuses mixed sizes before this matters).
+    pub fn add(&mut self, frame: &Frame) -> bool {
+        if self.count == 0 {
+            self.width = frame.width;
+            self.height = frame.height;
+            self.sum = vec![0.0; frame.data.len()];
+        } else if (frame.width, frame.height) != (self.width, self.height)
+            || frame.data.len() != self.sum.len()
+        {
+            return false;
+        }
+        for (s, &v) in self.sum.iter_mut().zip(&frame.data) {
+            *s += f64::from(v);
+        }
+        self.count += 1;
+        true
+    }
+
+    /// Frames added so far.
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// The mean frame (`None` before the first frame).
+    pub fn mean(&self) -> Option<Frame> {
+        if self.count == 0 {
+            return None;
+        }
+        let n = self.count as f64;
+        Some(Frame {
+            width: self.width,
+            height: self.height,
+            data: self.sum.iter().map(|&s| (s / n) as f32).collect(),
+        })
+    }
+}
+
+/// The preprocessing of one video: the illumination fitted on its mean frame (when the
+/// correction is on and the mean frame's illumination varies by more than
+/// [`PreprocessParams::illumination_threshold`]) and the per-frame low-pass.
+#[derive(Debug, Clone)]
+pub struct SequencePreprocessor {
+    /// The fitted smooth illumination every frame is divided by (`None`: left alone).
+    pub illumination: Option<Frame>,
+    /// Relative range of the mean frame's smooth illumination
+    /// ([`illumination_variation`]).
+    pub variation: f32,
+    lowpass_only: PreprocessParams,
+}
+
+impl SequencePreprocessor {
+    /// Fit on the mean frame of a video. Only [`IlluminationCorrection::None`] and the
+    /// polynomial division are sequence-level corrections; any other mode is treated as
+    /// [`IlluminationCorrection::Polynomial`] here.
+    pub fn fit(mean: &Frame, params: &PreprocessParams) -> Self {
+        let variation = illumination_variation(mean);
+        let illumination = if params.illumination != IlluminationCorrection::None
+            && variation > params.illumination_threshold
+        {
+            polynomial_illumination(mean, params.polynomial_degree)
+        } else {
+            None
+        };
+        Self {
+            illumination,
+            variation,
+            lowpass_only: PreprocessParams {
+                illumination: IlluminationCorrection::None,
+                ..params.clone()
+            },
+        }
+    }
+
+    /// Fit on frames held in memory (their mean).
+    pub fn from_frames(frames: &[Frame], params: &PreprocessParams) -> Option<Self> {
+        let mut mean = MeanFrame::default();
+        for f in frames {
+            mean.add(f);
+        }
+        Some(Self::fit(&mean.mean()?, params))
+    }
+
+    /// Preprocess one frame of the sequence: divide by the fitted illumination, then low-pass.
+    pub fn apply(&self, frame: &Frame) -> Frame {
+        match &self.illumination {
+            Some(l) => preprocess(&divide_illumination(frame, l), &self.lowpass_only),
+            None => preprocess(frame, &self.lowpass_only),
+        }
+    }
+}
+
+/// The frames a light estimate of an `n`-frame video pools: up to 32 spread over the video
+/// (every `light_sample_step(n)`-th frame from the first).
+pub fn light_sample_step(n: usize) -> usize {
+    n.div_ceil(32).max(1)
+}
+
+/// The light direction and albedo of a video from its preprocessed frames: the pooled
+/// estimate of [`estimate_light_frames`] over the frames [`light_sample_step`] picks.
+pub fn estimate_light_sequence(frames: &[Frame]) -> Result<LightEstimate, SfsError> {
+    let sample: Vec<Frame> = frames
+        .iter()
+        .step_by(light_sample_step(frames.len()))
+        .cloned()
+        .collect();
+    estimate_light_frames(&sample)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_mean_of_two_frames_and_mixed_sizes() {
+        let mut m = MeanFrame::default();
+        assert!(m.mean().is_none());
+        assert!(m.add(&Frame::filled(3, 2, 1.0)));
+        assert!(m.add(&Frame::filled(3, 2, 3.0)));
+        assert!(!m.add(&Frame::filled(2, 3, 3.0)));
+        let mean = m.mean().unwrap();
+        assert_eq!(m.count(), 2);
+        assert!(mean.data.iter().all(|&v| v == 2.0));
+    }
+
+    #[test]
+    fn fixed_lighting_is_divided_out_and_even_frames_are_left_alone() {
+        let (w, h) = (48, 40);
+        let ramp = |x: usize| 0.6 + 0.8 * x as f32 / w as f32;
+        let lit: Vec<Frame> = (0..4)
+            .map(|k| {
+                let mut f = Frame::filled(w, h, 0.0);
+                for r in 0..h {
+                    for c in 0..w {
+                        let wave = 0.5 + 0.05 * ((c + 3 * k) as f32 * 0.7).sin();
+                        f.data[r * w + c] = wave * ramp(c);
+                    }
+                }
+                f
+            })
+            .collect();
+        let params = PreprocessParams::default();
+        let pre = SequencePreprocessor::from_frames(&lit, &params).unwrap();
+        assert!(pre.variation > params.illumination_threshold);
+        assert!(pre.illumination.is_some());
+        let out = pre.apply(&lit[0]);
+        // The ramp is gone: left and right thirds have the same mean.
+        let third = |range: std::ops::Range<usize>| {
+            let mut s = 0.0;
+            let mut n = 0;
+            for r in 0..h {
+                for c in range.clone() {
+                    s += out.data[r * w + c];
+                    n += 1;
+                }
+            }
+            s / n as f32
+        };
+        let (left, right) = (third(0..w / 3), third(2 * w / 3..w));
+        assert!((left - right).abs() < 0.05 * left, "{left} vs {right}");
+
+        let even = vec![Frame::filled(w, h, 0.5); 3];
+        let pre = SequencePreprocessor::from_frames(&even, &params).unwrap();
+        assert!(pre.illumination.is_none());
+    }
+
+    #[test]
+    fn light_samples_are_at_most_32() {
+        for n in [1, 5, 32, 33, 250, 3000] {
+            let step = light_sample_step(n);
+            assert!((0..n).step_by(step).count() <= 32, "{n}");
+        }
+    }
+}
