@@ -12,6 +12,9 @@
 //! - [`Domain`], [`Obstacle`]: floor at `z = 0`, optional side walls, parry3d obstacles, all
 //!   sampled with Akinci boundary particles.
 //! - [`Simulation`], [`WcsphParams`]: Tait EOS, eqs. 8–10, CFL step, symplectic Euler.
+//! - [`dfsph`]: the divergence-free SPH pressure solver (Bender & Koschier), chosen with
+//!   [`WcsphParams::pressure_solver`] = [`PressureSolver::Dfsph`]; same boundaries, same
+//!   external-acceleration interface, steps limited by the particle speed.
 //!
 //! Coordinates: x, y horizontal, z up, floor at `z = min.z` of the domain (0 in fluidrec).
 //!
@@ -33,6 +36,7 @@
 #![warn(missing_docs)]
 
 pub mod boundary;
+pub mod dfsph;
 mod error;
 pub mod kernels;
 pub mod math;
@@ -41,6 +45,7 @@ mod particles;
 pub mod wcsph;
 
 pub use boundary::{BoundaryParticles, Domain, Obstacle, SideWalls};
+pub use dfsph::{DfsphParams, PressureSolver};
 pub use error::SphError;
 pub use kernels::{CubicSpline, Kernels, Spiky, ViscosityLaplacian};
 pub use math::{Isometry3, Point3, Real, Vec3};

@@ -52,6 +52,30 @@ impl NeighbourList {
         self.indices.len()
     }
 
+    /// The list of the permuted query set: new query `k` is old query `order[k]`; with
+    /// `inverse` (`inverse[old] = new`), the neighbour indices are renumbered too (for a
+    /// list of a point set against itself).
+    ///
+    /// # Panics
+    /// Panics if `order` has other length than the list or holds an index out of range.
+    pub fn permuted(&self, order: &[u32], inverse: Option<&[u32]>) -> Self {
+        assert_eq!(order.len(), self.len(), "permutation length");
+        let mut out = Self {
+            offsets: Vec::with_capacity(self.offsets.len()),
+            indices: Vec::with_capacity(self.indices.len()),
+        };
+        out.offsets.push(0);
+        for &i in order {
+            let old = self.neighbours(i as usize);
+            match inverse {
+                Some(inv) => out.indices.extend(old.iter().map(|&j| inv[j as usize])),
+                None => out.indices.extend_from_slice(old),
+            }
+            out.offsets.push(out.indices.len() as u32);
+        }
+        out
+    }
+
     /// The same list with each query's neighbours sorted ascending (for comparisons in tests).
     pub fn sorted(&self) -> Self {
         let mut out = self.clone();
@@ -338,6 +362,24 @@ mod tests {
             let grid = NeighbourGrid::build(&points, radius, true).unwrap();
             let fast = grid.query(&queries, radius, true).sorted();
             prop_assert_eq!(fast, brute_force_neighbours(&queries, &points, radius));
+        }
+
+        #[test]
+        fn permuted_list_is_the_list_of_the_permuted_points(points in cloud(), radius in 0.05f32..2.0, seed in any::<u64>()) {
+            let list = brute_force_neighbours(&points, &points, radius);
+            let n = points.len();
+            // A deterministic shuffle from the seed.
+            let mut order: Vec<u32> = (0..n as u32).collect();
+            let mut s = seed | 1;
+            for k in (1..n).rev() {
+                s ^= s << 13; s ^= s >> 7; s ^= s << 17;
+                order.swap(k, (s % (k as u64 + 1)) as usize);
+            }
+            let mut inverse = vec![0u32; n];
+            for (k, &i) in order.iter().enumerate() { inverse[i as usize] = k as u32; }
+            let moved: Vec<Vec3> = order.iter().map(|&i| points[i as usize]).collect();
+            prop_assert_eq!(list.permuted(&order, Some(&inverse)).sorted(), brute_force_neighbours(&moved, &moved, radius));
+            prop_assert_eq!(list.permuted(&order, None), brute_force_neighbours(&moved, &points, radius));
         }
 
         #[test]

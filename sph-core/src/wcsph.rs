@@ -11,6 +11,7 @@
 //! particle (m/s²), so it does not depend on the particle mass.
 
 use crate::boundary::{BoundaryParticles, Domain, Obstacle, akinci_volumes};
+use crate::dfsph::{self, DfsphGeometry, DfsphWork, PressureSolver};
 use crate::error::{SphError, non_negative, positive};
 use crate::kernels::{Kernels, cubic_lattice_sum};
 use crate::math::{GRAVITY, Real, Vec3};
@@ -54,6 +55,12 @@ pub struct WcsphParams {
     /// physics; [`Simulation::settle`] raises it to bring a freshly filled volume to rest fast
     /// (viscosity alone damps the tank's slow acoustic "breathing" mode over seconds).
     pub velocity_damping: Real,
+    /// The pressure solver. Default [`PressureSolver::Wcsph`] (the paper's).
+    pub pressure_solver: PressureSolver,
+    /// Verlet skin (m): neighbour lists are built with radius `support_radius + skin` and kept
+    /// across steps until some particle has moved more than `skin / 2` since the build (or
+    /// particles were added or removed). 0 rebuilds them every step. Default 0.
+    pub neighbour_skin: Real,
 }
 
 impl Default for WcsphParams {
@@ -83,6 +90,8 @@ impl WcsphParams {
             parallel: true,
             reorder_interval: 10,
             velocity_damping: 0.0,
+            pressure_solver: PressureSolver::Wcsph,
+            neighbour_skin: 0.0,
         }
     }
 
@@ -104,6 +113,10 @@ impl WcsphParams {
         non_negative("boundary_viscosity", self.boundary_viscosity)?;
         positive("cfl", self.cfl)?;
         non_negative("velocity_damping", self.velocity_damping)?;
+        non_negative("neighbour_skin", self.neighbour_skin)?;
+        if let PressureSolver::Dfsph(d) = &self.pressure_solver {
+            d.validate()?;
+        }
         if !self.gravity.iter().all(|g| g.is_finite()) {
             return Err(SphError::InvalidParameter {
                 name: "gravity",
@@ -164,6 +177,14 @@ pub struct StepInfo {
     /// holds the particle that was at [`Simulation::last_reorder`]`()[k]`. Callers that keep
     /// per-particle arrays (external accelerations) permute them the same way.
     pub reordered: bool,
+    /// The neighbour lists were rebuilt for this step (always, without a Verlet skin).
+    pub neighbours_rebuilt: bool,
+    /// DFSPH only: the constant-density solve's iterations and final mean predicted
+    /// compression (relative); 0 under WCSPH.
+    pub density_solve: dfsph::SolveReport,
+    /// DFSPH only: the divergence-free solve's iterations and final mean compression rate
+    /// per step (relative); 0 under WCSPH.
+    pub divergence_solve: dfsph::SolveReport,
 }
 
 /// A WCSPH simulation: fluid particles, static boundaries, and the step's work buffers.
@@ -183,6 +204,14 @@ pub struct Simulation {
     accelerations: Vec<Vec3>,
     time: f64,
     steps: u64,
+    /// Verlet state: fluid ids and positions when the lists were built (empty = invalid).
+    list_ids: Vec<u32>,
+    list_positions: Vec<Vec3>,
+    /// Steps since the arrays were last reordered.
+    since_reorder: u32,
+    /// The step length of the last step (s), 0 before the first.
+    last_dt: Real,
+    dfsph: DfsphWork,
 }
 
 impl Simulation {
@@ -219,6 +248,11 @@ impl Simulation {
             accelerations: Vec::new(),
             time: 0.0,
             steps: 0,
+            list_ids: Vec::new(),
+            list_positions: Vec::new(),
+            since_reorder: 0,
+            last_dt: 0.0,
+            dfsph: DfsphWork::default(),
         })
     }
 
@@ -339,24 +373,134 @@ impl Simulation {
             });
         }
         let p = self.params;
-        let h = p.support_radius;
-        // Cells of half the support radius: a query scans 5×5×5 cells (≈ 125 candidates at
+        let neighbours_rebuilt = self.update_neighbours()?;
+        self.accelerations.resize(n, Vec3::zeros());
+        let (dt, density_solve, divergence_solve) = match p.pressure_solver {
+            PressureSolver::Wcsph => (
+                self.wcsph_kick(max_dt, external),
+                Default::default(),
+                Default::default(),
+            ),
+            PressureSolver::Dfsph(d) => self.dfsph_kick(&d, max_dt, external),
+        };
+
+        // Positions from the new velocities, and the safety clamps.
+        let domain = self.domain;
+        let obstacles = &self.obstacles;
+        let advect = |(x, v): (&mut Vec3, &mut Vec3)| -> usize {
+            *x += *v * dt;
+            let mut hit = domain.clamp(x, v);
+            for o in obstacles {
+                hit |= o.clamp(x, v);
+            }
+            usize::from(hit)
+        };
+        let fluid = &mut self.fluid;
+        let clamped: usize = if p.parallel {
+            fluid
+                .positions
+                .par_iter_mut()
+                .zip(fluid.velocities.par_iter_mut())
+                .map(advect)
+                .sum()
+        } else {
+            fluid
+                .positions
+                .iter_mut()
+                .zip(fluid.velocities.iter_mut())
+                .map(advect)
+                .sum()
+        };
+        let max_speed = fluid
+            .velocities
+            .iter()
+            .fold(0.0f32, |m, v| m.max(v.norm_squared()))
+            .sqrt();
+
+        self.steps += 1;
+        self.time += dt as f64;
+        self.last_dt = dt;
+        self.since_reorder += 1;
+        // Reorder only right after a grid build: the grid's order refers to the fluid arrays
+        // as they were then.
+        let reordered = p.reorder_interval > 0
+            && neighbours_rebuilt
+            && self.since_reorder >= p.reorder_interval;
+        if reordered {
+            // The grid was built from the positions at the start of the step: still a good
+            // locality order for the next one.
+            self.since_reorder = 0;
+            let order = self.grid.sorted_order().to_vec();
+            self.fluid.permute(&order);
+            self.accelerations = order
+                .iter()
+                .map(|&i| self.accelerations[i as usize])
+                .collect();
+            if p.neighbour_skin > 0.0 {
+                let inverse = inverse_permutation(&order);
+                self.fluid_neighbours = self.fluid_neighbours.permuted(&order, Some(&inverse));
+                self.boundary_neighbours = self.boundary_neighbours.permuted(&order, None);
+                self.list_positions = order
+                    .iter()
+                    .map(|&i| self.list_positions[i as usize])
+                    .collect();
+                self.list_ids.clone_from(&self.fluid.ids);
+            }
+        }
+        Ok(StepInfo {
+            dt,
+            max_speed,
+            clamped,
+            reordered,
+            neighbours_rebuilt,
+            density_solve,
+            divergence_solve,
+        })
+    }
+
+    /// Bring the neighbour lists up to date; returns whether they were rebuilt.
+    fn update_neighbours(&mut self) -> Result<bool, SphError> {
+        let p = self.params;
+        let skin = p.neighbour_skin;
+        if skin > 0.0 && self.list_ids == self.fluid.ids {
+            let moved = self
+                .fluid
+                .positions
+                .iter()
+                .zip(&self.list_positions)
+                .fold(0.0f32, |m, (x, x0)| m.max((x - x0).norm_squared()));
+            if moved <= 0.25 * skin * skin {
+                return Ok(false);
+            }
+        }
+        let r = p.support_radius + skin;
+        // Cells of half the search radius: a query scans 5×5×5 cells (≈ 125 candidates at
         // spacing h/2) instead of 3×3×3 larger ones (≈ 216); measured 7 % faster per step.
         self.grid
-            .rebuild(&self.fluid.positions, 0.5 * h, p.parallel)?;
+            .rebuild(&self.fluid.positions, 0.5 * r, p.parallel)?;
         self.grid.query_into(
             &self.fluid.positions,
-            h,
+            r,
             p.parallel,
             &mut self.fluid_neighbours,
         );
         self.boundary.grid().query_into(
             &self.fluid.positions,
-            h,
+            r,
             p.parallel,
             &mut self.boundary_neighbours,
         );
+        if skin > 0.0 {
+            self.list_ids.clone_from(&self.fluid.ids);
+            self.list_positions.clone_from(&self.fluid.positions);
+        }
+        Ok(true)
+    }
 
+    /// WCSPH: densities, Tait pressures, accelerations, the acoustic CFL step, and the new
+    /// velocities. Returns the step length.
+    fn wcsph_kick(&mut self, max_dt: Real, external: Option<&[Vec3]>) -> Real {
+        let p = self.params;
         compute_densities(
             &self.fluid.positions,
             &self.fluid_neighbours,
@@ -373,8 +517,6 @@ impl Simulation {
             .iter_mut()
             .zip(densities)
             .for_each(|(pr, &rho)| *pr = p.pressure(rho));
-
-        self.accelerations.resize(n, Vec3::zeros());
         compute_accelerations(
             &self.fluid,
             &self.fluid_neighbours,
@@ -386,79 +528,141 @@ impl Simulation {
             external,
             &mut self.accelerations,
         );
-
-        // Time step: CFL on the current velocities and the force criterion.
-        let (v_max, a_max) = self
-            .fluid
-            .velocities
-            .iter()
-            .zip(&self.accelerations)
-            .fold((0.0f32, 0.0f32), |(v, a), (vi, ai)| {
-                (v.max(vi.norm_squared()), a.max(ai.norm_squared()))
-            });
-        let (v_max, a_max) = (v_max.sqrt(), a_max.sqrt());
+        let (v_max, a_max) =
+            max_speed_and_acceleration(&self.fluid.velocities, &self.accelerations);
         let mut dt = max_dt.min(p.cfl * p.spacing / (p.speed_of_sound + v_max));
         if a_max > 0.0 {
             dt = dt.min(0.25 * (p.spacing / a_max).sqrt());
         }
-
-        // Symplectic Euler and the safety clamps.
-        let domain = self.domain;
-        let obstacles = &self.obstacles;
         let damping = 1.0 / (1.0 + p.velocity_damping * dt);
-        let integrate = |((x, v), a): ((&mut Vec3, &mut Vec3), &Vec3)| -> usize {
-            *v = (*v + a * dt) * damping;
-            *x += *v * dt;
-            let mut hit = domain.clamp(x, v);
-            for o in obstacles {
-                hit |= o.clamp(x, v);
-            }
-            usize::from(hit)
-        };
-        let fluid = &mut self.fluid;
-        let clamped: usize = if p.parallel {
-            fluid
-                .positions
+        let kick = |(v, a): (&mut Vec3, &Vec3)| *v = (*v + a * dt) * damping;
+        if p.parallel {
+            self.fluid
+                .velocities
                 .par_iter_mut()
-                .zip(fluid.velocities.par_iter_mut())
                 .zip(self.accelerations.par_iter())
-                .map(integrate)
-                .sum()
+                .for_each(kick);
+        } else {
+            self.fluid
+                .velocities
+                .iter_mut()
+                .zip(self.accelerations.iter())
+                .for_each(kick);
+        }
+        dt
+    }
+
+    /// DFSPH: fused density/factor/divergence pass, divergence-free solve, non-pressure
+    /// accelerations, the speed CFL step, constant-density solve. Leaves the new velocities in
+    /// the fluid and the step's mean acceleration in `accelerations`.
+    fn dfsph_kick(
+        &mut self,
+        d: &dfsph::DfsphParams,
+        max_dt: Real,
+        external: Option<&[Vec3]>,
+    ) -> (Real, dfsph::SolveReport, dfsph::SolveReport) {
+        let p = self.params;
+        let n = self.fluid.len();
+        let work = &mut self.dfsph;
+        work.resize(n);
+        let fluid = &mut self.fluid;
+        let g = DfsphGeometry {
+            positions: &fluid.positions,
+            fluid_neighbours: &self.fluid_neighbours,
+            boundary: &self.boundary,
+            boundary_neighbours: &self.boundary_neighbours,
+            kernels: &self.kernels,
+            volume: self.mass / p.rest_density,
+            parallel: p.parallel,
+        };
+        dfsph::density_factor_divergence(
+            &g,
+            self.mass,
+            p.rest_density,
+            &fluid.velocities,
+            &mut fluid.densities,
+            &mut work.factors,
+            &mut work.divergence,
+            &mut work.counts,
+        );
+        work.v_start.clone_from(&fluid.velocities);
+        // The update is independent of the step length (κ ∝ 1/Δt, Δv ∝ Δt κ); only the
+        // tolerance per step uses it.
+        let prev_dt = if self.last_dt > 0.0 {
+            self.last_dt.min(max_dt)
+        } else {
+            max_dt
+        };
+        let divergence = if d.divergence_solve {
+            dfsph::divergence_solve(&g, d, prev_dt, &mut fluid.velocities, work)
+        } else {
+            dfsph::SolveReport::default()
+        };
+        accelerations_impl(
+            fluid.positions.as_slice(),
+            &fluid.velocities,
+            &fluid.densities,
+            None,
+            &self.fluid_neighbours,
+            &self.boundary,
+            &self.boundary_neighbours,
+            &self.kernels,
+            self.mass,
+            &p,
+            external,
+            &mut self.accelerations,
+        );
+        let (v_max, a_max) = max_speed_and_acceleration(&fluid.velocities, &self.accelerations);
+        let mut dt = max_dt;
+        if v_max > 0.0 {
+            dt = dt.min(p.cfl * p.spacing / v_max);
+        }
+        if a_max > 0.0 {
+            dt = dt.min(0.25 * (p.spacing / a_max).sqrt());
+        }
+        let damping = 1.0 / (1.0 + p.velocity_damping * dt);
+        let kick = |(v, a): (&mut Vec3, &Vec3)| *v = (*v + a * dt) * damping;
+        if p.parallel {
+            fluid
+                .velocities
+                .par_iter_mut()
+                .zip(self.accelerations.par_iter())
+                .for_each(kick);
         } else {
             fluid
-                .positions
+                .velocities
                 .iter_mut()
-                .zip(fluid.velocities.iter_mut())
                 .zip(self.accelerations.iter())
-                .map(integrate)
-                .sum()
-        };
-        let max_speed = fluid
-            .velocities
-            .iter()
-            .fold(0.0f32, |m, v| m.max(v.norm_squared()))
-            .sqrt();
-
-        self.steps += 1;
-        self.time += dt as f64;
-        let reordered =
-            p.reorder_interval > 0 && self.steps.is_multiple_of(p.reorder_interval as u64);
-        if reordered {
-            // The grid was built from the positions at the start of the step: still a good
-            // locality order for the next one.
-            let order = self.grid.sorted_order().to_vec();
-            self.fluid.permute(&order);
-            self.accelerations = order
-                .iter()
-                .map(|&i| self.accelerations[i as usize])
-                .collect();
+                .for_each(kick);
         }
-        Ok(StepInfo {
+        let density = dfsph::density_solve(
+            &g,
+            d,
+            p.rest_density,
+            &fluid.densities,
             dt,
-            max_speed,
-            clamped,
-            reordered,
-        })
+            &mut fluid.velocities,
+            work,
+        );
+        let inv_rho0 = 1.0 / p.rest_density;
+        for ((pr, &k), &rho) in fluid
+            .pressures
+            .iter_mut()
+            .zip(&work.kappa_total)
+            .zip(&fluid.densities)
+        {
+            *pr = k * rho * rho * inv_rho0;
+        }
+        let inv_dt = 1.0 / dt;
+        for ((a, v), v0) in self
+            .accelerations
+            .iter_mut()
+            .zip(&fluid.velocities)
+            .zip(&work.v_start)
+        {
+            *a = (v - v0) * inv_dt;
+        }
+        (dt, density, divergence)
     }
 
     /// Bring the fluid to rest: step with velocity damping `damping` (1/s) until the kinetic
@@ -557,52 +761,92 @@ pub fn compute_accelerations(
     external: Option<&[Vec3]>,
     out: &mut [Vec3],
 ) {
-    let (x, v, rho, pr) = (
+    accelerations_impl(
         &fluid.positions,
         &fluid.velocities,
         &fluid.densities,
-        &fluid.pressures,
+        Some(&fluid.pressures),
+        fluid_neighbours,
+        boundary,
+        boundary_neighbours,
+        kernels,
+        mass,
+        params,
+        external,
+        out,
     );
+}
+
+/// [`compute_accelerations`] with the pressure term only when `pressures` are given (DFSPH
+/// computes the rest, the non-pressure accelerations, here).
+#[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
+pub(crate) fn accelerations_impl(
+    x: &[Vec3],
+    v: &[Vec3],
+    rho: &[Real],
+    pressures: Option<&[Real]>,
+    fluid_neighbours: &NeighbourList,
+    boundary: &BoundaryParticles,
+    boundary_neighbours: &NeighbourList,
+    kernels: &Kernels,
+    mass: Real,
+    params: &WcsphParams,
+    external: Option<&[Vec3]>,
+    out: &mut [Vec3],
+) {
     let rho0 = params.rest_density;
     let symmetric = params.pressure_form == PressureForm::Symmetric;
     let accel = |(i, a): (usize, &mut Vec3)| {
-        let (xi, vi, pi, rhoi) = (x[i], v[i], pr[i], rho[i]);
+        let (xi, vi, rhoi) = (x[i], v[i], rho[i]);
         let mut f_p = Vec3::zeros();
         let mut f_v = Vec3::zeros();
-        for &j in fluid_neighbours.neighbours(i) {
-            let j = j as usize;
-            if j == i {
-                continue;
-            }
-            let xij = xi - x[j];
-            let r = xij.norm();
-            // Both forms are accumulated as force densities (multiplied by ρ_i) and divided
-            // by ρ_i below.
-            if symmetric {
-                f_p -= kernels.cubic.gradient(&xij)
-                    * (mass * rhoi * (pi / (rhoi * rhoi) + pr[j] / (rho[j] * rho[j])));
-            } else {
-                f_p -= kernels.spiky.gradient(&xij) * (mass * (pi + pr[j]) / (2.0 * rho[j]));
-            }
-            f_v += (v[j] - vi) * (mass / rho[j] * kernels.viscosity.value(r));
-        }
         let mut f_b = Vec3::zeros();
         let mut f_bv = Vec3::zeros();
-        for &b in boundary_neighbours.neighbours(i) {
-            let b = b as usize;
-            let xib = xi - boundary.positions[b];
-            let vb = boundary.volumes[b];
-            // Akinci 2012: the boundary mirrors the fluid particle's own pressure.
-            // Akinci et al. 2012: one term `p_i/ρ_i²`, the derivative of the fluid particle's
-            // own energy through the boundary's share of its density. Mirroring the pressure
-            // into a second equal term (as if the boundary were fluid) is not energy
-            // consistent: measured, it kept a settled tank ~10× noisier.
-            if symmetric {
-                f_b -= kernels.cubic.gradient(&xib) * (rho0 * vb * pi / rhoi);
-            } else {
-                f_b -= kernels.spiky.gradient(&xib) * (rho0 * vb * pi / rhoi);
+        if let Some(pr) = pressures {
+            let pi = pr[i];
+            for &j in fluid_neighbours.neighbours(i) {
+                let j = j as usize;
+                if j == i {
+                    continue;
+                }
+                let xij = xi - x[j];
+                let r = xij.norm();
+                // Both forms are accumulated as force densities (multiplied by ρ_i) and divided
+                // by ρ_i below.
+                if symmetric {
+                    f_p -= kernels.cubic.gradient(&xij)
+                        * (mass * rhoi * (pi / (rhoi * rhoi) + pr[j] / (rho[j] * rho[j])));
+                } else {
+                    f_p -= kernels.spiky.gradient(&xij) * (mass * (pi + pr[j]) / (2.0 * rho[j]));
+                }
+                f_v += (v[j] - vi) * (mass / rho[j] * kernels.viscosity.value(r));
             }
-            f_bv -= vi * (vb * kernels.viscosity.value(xib.norm()));
+            for &b in boundary_neighbours.neighbours(i) {
+                let b = b as usize;
+                let xib = xi - boundary.positions[b];
+                let vb = boundary.volumes[b];
+                // Akinci et al. 2012: one term `p_i/ρ_i²`, the derivative of the fluid
+                // particle's own energy through the boundary's share of its density. Mirroring
+                // the pressure into a second equal term (as if the boundary were fluid) is not
+                // energy consistent: measured, it kept a settled tank ~10× noisier.
+                if symmetric {
+                    f_b -= kernels.cubic.gradient(&xib) * (rho0 * vb * pi / rhoi);
+                } else {
+                    f_b -= kernels.spiky.gradient(&xib) * (rho0 * vb * pi / rhoi);
+                }
+                f_bv -= vi * (vb * kernels.viscosity.value(xib.norm()));
+            }
+        } else {
+            for &j in fluid_neighbours.neighbours(i) {
+                let j = j as usize;
+                let r = (xi - x[j]).norm();
+                f_v += (v[j] - vi) * (mass / rho[j] * kernels.viscosity.value(r));
+            }
+            for &b in boundary_neighbours.neighbours(i) {
+                let b = b as usize;
+                let r = (xi - boundary.positions[b]).norm();
+                f_bv -= vi * (boundary.volumes[b] * kernels.viscosity.value(r));
+            }
         }
         let mut acc = (f_p + f_v * params.viscosity + f_b + f_bv * params.boundary_viscosity)
             / rhoi
@@ -617,4 +861,21 @@ pub fn compute_accelerations(
     } else {
         out.iter_mut().enumerate().for_each(accel);
     }
+}
+
+/// The largest speed and acceleration magnitude.
+fn max_speed_and_acceleration(v: &[Vec3], a: &[Vec3]) -> (Real, Real) {
+    let (v_max, a_max) = v.iter().zip(a).fold((0.0f32, 0.0f32), |(v, a), (vi, ai)| {
+        (v.max(vi.norm_squared()), a.max(ai.norm_squared()))
+    });
+    (v_max.sqrt(), a_max.sqrt())
+}
+
+/// `inverse[order[k]] = k`.
+fn inverse_permutation(order: &[u32]) -> Vec<u32> {
+    let mut inverse = vec![0u32; order.len()];
+    for (k, &i) in order.iter().enumerate() {
+        inverse[i as usize] = k as u32;
+    }
+    inverse
 }

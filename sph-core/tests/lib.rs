@@ -2,5 +2,6 @@
 //!
 //! Sizes depend on the build: small in debug (the default `cargo test`), larger in release.
 
+mod dfsph;
 mod momentum;
 mod scenarios;

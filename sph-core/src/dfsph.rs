@@ -1,0 +1,384 @@
+//! Divergence-free SPH (Bender & Koschier 2015, 2017): an implicit pressure solver that keeps
+//! both the density and its rate of change at rest values, so the step is limited by a CFL
+//! number on the particle speed instead of the speed of sound.
+//!
+//! Per step (the divergence-free solve of the paper's end of step runs at the start of the
+//! next one, after the neighbour search, so that particles added or removed between steps are
+//! treated like any other):
+//! 1. one fused pass: densities `ρ_i`, the DFSPH factors `α_i` and the density change rate
+//!    `Dρ_i/Dt` of the current velocities;
+//! 2. divergence-free solve: Jacobi iterations on `κ^v_i = (Dρ_i/Dt / ρ₀) α_i / Δt` until the
+//!    mean compression rate is below [`DfsphParams::max_divergence_error`] per step;
+//! 3. non-pressure accelerations (viscosity, boundary friction, gravity, the caller's external
+//!    acceleration), `Δt = min(max_dt, cfl · d / v_max, 0.25 √(d / a_max))`, predicted velocity;
+//! 4. constant-density solve: Jacobi iterations on `κ_i = (ρ*_i / ρ₀ − 1) α_i / Δt²` until the
+//!    mean predicted compression is below [`DfsphParams::max_density_error`];
+//! 5. positions from the corrected velocities (symplectic Euler).
+//!
+//! With `V = m / ρ₀` and boundary volumes `V_b`, one Jacobi update of either solve is the
+//! symmetric pair force `Δv_i = −Δt [Σ_j V (κ_i + κ_j) ∇W_ij + κ_i Σ_b V_b ∇W_ib]` (momentum
+//! conserving between fluid particles; the boundary term is Akinci 2012's, as in SPlisHSPlasH)
+//! and `α_i = 1 / (|Σ_j V ∇W_ij + Σ_b V_b ∇W_ib|² + Σ_j |V ∇W_ij|²)`. Every pass computes
+//! each particle's sum over its neighbour list in list order into its own output slot, so
+//! results are bitwise identical with and without rayon.
+
+use crate::boundary::BoundaryParticles;
+use crate::error::{SphError, positive};
+use crate::kernels::Kernels;
+use crate::math::{Real, Vec3};
+use crate::neighbours::NeighbourList;
+use rayon::prelude::*;
+
+/// Parameters of the DFSPH pressure solver ([`crate::PressureSolver::Dfsph`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DfsphParams {
+    /// Largest mean predicted compression `⟨max(ρ*/ρ₀ − 1, 0)⟩` the constant-density solve
+    /// accepts (relative). Default 0.001 (0.1 %).
+    pub max_density_error: Real,
+    /// Largest mean compression rate `⟨max(Dρ/Dt, 0)⟩ Δt / ρ₀` (relative, per step) the
+    /// divergence-free solve accepts. Default 0.001 (0.1 % per step, SPlisHSPlasH's default).
+    pub max_divergence_error: Real,
+    /// Fewest constant-density iterations per step. Default 2.
+    pub min_iterations: u32,
+    /// Most iterations of either solve per step. Default 100.
+    pub max_iterations: u32,
+    /// Run the divergence-free solve (Bender & Koschier's second solver). Default true.
+    pub divergence_solve: bool,
+    /// Particles with fewer neighbours (fluid + boundary, within the support radius) are left
+    /// out of the divergence-free solve: at the free surface the summed density change rate
+    /// is not a compression. Default 20 (SPlisHSPlasH's 3D value).
+    pub min_divergence_neighbours: u32,
+}
+
+impl Default for DfsphParams {
+    fn default() -> Self {
+        Self {
+            max_density_error: 0.001,
+            max_divergence_error: 0.001,
+            min_iterations: 2,
+            max_iterations: 100,
+            divergence_solve: true,
+            min_divergence_neighbours: 20,
+        }
+    }
+}
+
+impl DfsphParams {
+    /// Check every field; the error names the first invalid one.
+    pub fn validate(&self) -> Result<(), SphError> {
+        positive("max_density_error", self.max_density_error)?;
+        positive("max_divergence_error", self.max_divergence_error)?;
+        if self.max_iterations == 0 || self.min_iterations > self.max_iterations {
+            return Err(SphError::InvalidParameter {
+                name: "max_iterations",
+                value: self.max_iterations as Real,
+                reason: "must be at least 1 and at least min_iterations",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The fluid's and boundary's geometry for one step: everything the DFSPH passes read.
+#[derive(Debug, Clone, Copy)]
+pub struct DfsphGeometry<'a> {
+    /// Fluid positions.
+    pub positions: &'a [Vec3],
+    /// Fluid–fluid neighbours (each list may include the particle itself and particles
+    /// beyond the support radius: the kernels are zero there).
+    pub fluid_neighbours: &'a NeighbourList,
+    /// Boundary particles.
+    pub boundary: &'a BoundaryParticles,
+    /// Fluid–boundary neighbours.
+    pub boundary_neighbours: &'a NeighbourList,
+    /// The kernels (the cubic spline is used).
+    pub kernels: &'a Kernels,
+    /// Fluid particle volume `m / ρ₀` (m³).
+    pub volume: Real,
+    /// Use rayon (results are identical either way).
+    pub parallel: bool,
+}
+
+impl DfsphGeometry<'_> {
+    /// `Σ_j V (v_i − v_j)·∇W_ij + Σ_b V_b v_i·∇W_ib`: the relative density change rate
+    /// `(Dρ_i/Dt)/ρ₀` (1/s) of particle `i` under `velocities` (static boundary).
+    #[inline]
+    fn divergence(&self, i: usize, velocities: &[Vec3]) -> Real {
+        let (x, w) = (self.positions, &self.kernels.cubic);
+        let (xi, vi) = (x[i], velocities[i]);
+        let mut s = 0.0;
+        for &j in self.fluid_neighbours.neighbours(i) {
+            let j = j as usize;
+            s += (vi - velocities[j]).dot(&w.gradient(&(xi - x[j])));
+        }
+        let mut sb = 0.0;
+        for &b in self.boundary_neighbours.neighbours(i) {
+            let b = b as usize;
+            sb +=
+                self.boundary.volumes[b] * vi.dot(&w.gradient(&(xi - self.boundary.positions[b])));
+        }
+        self.volume * s + sb
+    }
+}
+
+/// One fused pass over every particle's neighbours: density `ρ_i` (kg/m³), the DFSPH factor
+/// `α_i` (m², 0 for a particle without neighbours), the relative density change rate of
+/// `velocities` (1/s), and the neighbour count within the support radius.
+#[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
+pub fn density_factor_divergence(
+    g: &DfsphGeometry<'_>,
+    mass: Real,
+    rest_density: Real,
+    velocities: &[Vec3],
+    densities: &mut [Real],
+    factors: &mut [Real],
+    divergence: &mut [Real],
+    neighbour_counts: &mut [u32],
+) {
+    let (x, w) = (g.positions, &g.kernels.cubic);
+    let h2 = w.support_radius() * w.support_radius();
+    let pass = |(i, (((rho, alpha), div), count)): (
+        usize,
+        (((&mut Real, &mut Real), &mut Real), &mut u32),
+    )| {
+        let (xi, vi) = (x[i], velocities[i]);
+        let (mut sum_w, mut grad, mut grad2, mut s_div, mut n) =
+            (0.0, Vec3::zeros(), 0.0, 0.0, 0u32);
+        for &j in g.fluid_neighbours.neighbours(i) {
+            let j = j as usize;
+            let xij = xi - x[j];
+            let r2 = xij.norm_squared();
+            if r2 >= h2 {
+                continue;
+            }
+            n += 1;
+            sum_w += w.value(r2.sqrt());
+            if j != i {
+                let gw = w.gradient(&xij);
+                grad += gw;
+                grad2 += gw.norm_squared();
+                s_div += (vi - velocities[j]).dot(&gw);
+            }
+        }
+        let (mut sum_wb, mut grad_b, mut s_div_b) = (0.0, Vec3::zeros(), 0.0);
+        for &b in g.boundary_neighbours.neighbours(i) {
+            let b = b as usize;
+            let xib = xi - g.boundary.positions[b];
+            let r2 = xib.norm_squared();
+            if r2 >= h2 {
+                continue;
+            }
+            n += 1;
+            let vb = g.boundary.volumes[b];
+            sum_wb += vb * w.value(r2.sqrt());
+            let gw = w.gradient(&xib) * vb;
+            grad_b += gw;
+            s_div_b += vi.dot(&gw);
+        }
+        *rho = mass * sum_w + rest_density * sum_wb;
+        let v = g.volume;
+        let denom = (grad * v + grad_b).norm_squared() + v * v * grad2;
+        *alpha = if denom > 1e-6 { 1.0 / denom } else { 0.0 };
+        *div = v * s_div + s_div_b;
+        *count = n;
+    };
+    if g.parallel {
+        densities
+            .par_iter_mut()
+            .zip(factors.par_iter_mut())
+            .zip(divergence.par_iter_mut())
+            .zip(neighbour_counts.par_iter_mut())
+            .enumerate()
+            .for_each(pass);
+    } else {
+        densities
+            .iter_mut()
+            .zip(factors.iter_mut())
+            .zip(divergence.iter_mut())
+            .zip(neighbour_counts.iter_mut())
+            .enumerate()
+            .for_each(pass);
+    }
+}
+
+/// Relative density change rates `(Dρ_i/Dt)/ρ₀` (1/s) of `velocities` for every particle.
+pub fn divergences(g: &DfsphGeometry<'_>, velocities: &[Vec3], out: &mut [Real]) {
+    let f = |(i, d): (usize, &mut Real)| *d = g.divergence(i, velocities);
+    if g.parallel {
+        out.par_iter_mut().enumerate().for_each(f);
+    } else {
+        out.iter_mut().enumerate().for_each(f);
+    }
+}
+
+/// The DFSPH pressure acceleration of the stiffness values `kappa` (m²/s²) for every
+/// particle: `a_i = −Σ_j V (κ_i + κ_j) ∇W_ij − κ_i Σ_b V_b ∇W_ib`, written into `out`.
+/// Between fluid particles these are pair forces (they sum to zero for equal masses).
+pub fn pressure_accelerations(g: &DfsphGeometry<'_>, kappa: &[Real], out: &mut [Vec3]) {
+    let (x, w) = (g.positions, &g.kernels.cubic);
+    let f = |(i, a): (usize, &mut Vec3)| {
+        let (xi, ki) = (x[i], kappa[i]);
+        let mut s = Vec3::zeros();
+        for &j in g.fluid_neighbours.neighbours(i) {
+            let j = j as usize;
+            s += w.gradient(&(xi - x[j])) * (ki + kappa[j]);
+        }
+        let mut sb = Vec3::zeros();
+        for &b in g.boundary_neighbours.neighbours(i) {
+            let b = b as usize;
+            sb += w.gradient(&(xi - g.boundary.positions[b])) * g.boundary.volumes[b];
+        }
+        *a = -(s * g.volume + sb * ki);
+    };
+    if g.parallel {
+        out.par_iter_mut().enumerate().for_each(f);
+    } else {
+        out.iter_mut().enumerate().for_each(f);
+    }
+}
+
+/// What one DFSPH solve did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SolveReport {
+    /// Jacobi iterations.
+    pub iterations: u32,
+    /// The mean error at the end (relative; see [`DfsphParams`]).
+    pub error: Real,
+}
+
+/// Scratch arrays of the DFSPH solves, reused across steps.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct DfsphWork {
+    pub factors: Vec<Real>,
+    pub divergence: Vec<Real>,
+    pub counts: Vec<u32>,
+    pub kappa: Vec<Real>,
+    pub kappa_total: Vec<Real>,
+    pub pressure_acc: Vec<Vec3>,
+    pub v_start: Vec<Vec3>,
+}
+
+impl DfsphWork {
+    pub fn resize(&mut self, n: usize) {
+        self.factors.resize(n, 0.0);
+        self.divergence.resize(n, 0.0);
+        self.counts.resize(n, 0);
+        self.kappa.resize(n, 0.0);
+        self.kappa_total.resize(n, 0.0);
+        self.pressure_acc.resize(n, Vec3::zeros());
+    }
+}
+
+/// Add `dt · a` to each velocity, in parallel or not.
+fn kick(velocities: &mut [Vec3], acc: &[Vec3], dt: Real, parallel: bool) {
+    let f = |(v, a): (&mut Vec3, &Vec3)| *v += a * dt;
+    if parallel {
+        velocities.par_iter_mut().zip(acc.par_iter()).for_each(f);
+    } else {
+        velocities.iter_mut().zip(acc.iter()).for_each(f);
+    }
+}
+
+/// The divergence-free solve: makes `velocities` free of compression at the current positions.
+/// Expects `work.divergence` to hold the divergence of `velocities` and `work.factors`,
+/// `work.counts` this step's values (from [`density_factor_divergence`]).
+pub(crate) fn divergence_solve(
+    g: &DfsphGeometry<'_>,
+    params: &DfsphParams,
+    dt: Real,
+    velocities: &mut [Vec3],
+    work: &mut DfsphWork,
+) -> SolveReport {
+    let n = velocities.len();
+    let eta = params.max_divergence_error / dt;
+    let min_n = params.min_divergence_neighbours;
+    let mut report = SolveReport::default();
+    loop {
+        // Compression rates only, and none at the free surface.
+        let mut sum = 0.0f64;
+        for ((k, &d), (&a, &c)) in work
+            .kappa
+            .iter_mut()
+            .zip(&work.divergence)
+            .zip(work.factors.iter().zip(&work.counts))
+        {
+            let b = if c < min_n { 0.0 } else { d.max(0.0) };
+            sum += b as f64;
+            *k = b * a / dt;
+        }
+        report.error = (sum / n as f64) as Real * dt;
+        if (report.error as f64) <= (eta * dt) as f64 || report.iterations >= params.max_iterations
+        {
+            break;
+        }
+        pressure_accelerations(g, &work.kappa, &mut work.pressure_acc);
+        kick(velocities, &work.pressure_acc, dt, g.parallel);
+        divergences(g, velocities, &mut work.divergence);
+        report.iterations += 1;
+    }
+    report
+}
+
+/// The constant-density solve: corrects the predicted `velocities` so that the densities
+/// predicted one step ahead are at most the rest density. `densities` are this step's (kg/m³).
+/// Leaves the accumulated stiffness in `work.kappa_total`.
+pub(crate) fn density_solve(
+    g: &DfsphGeometry<'_>,
+    params: &DfsphParams,
+    rest_density: Real,
+    densities: &[Real],
+    dt: Real,
+    velocities: &mut [Vec3],
+    work: &mut DfsphWork,
+) -> SolveReport {
+    let n = velocities.len();
+    let inv_rho0 = 1.0 / rest_density;
+    let inv_dt2 = 1.0 / (dt * dt);
+    work.kappa_total.iter_mut().for_each(|k| *k = 0.0);
+    divergences(g, velocities, &mut work.divergence);
+    let mut report = SolveReport::default();
+    loop {
+        let mut sum = 0.0f64;
+        for (((k, kt), &d), (&a, &rho)) in work
+            .kappa
+            .iter_mut()
+            .zip(work.kappa_total.iter_mut())
+            .zip(&work.divergence)
+            .zip(work.factors.iter().zip(densities))
+        {
+            let b = (rho * inv_rho0 + dt * d - 1.0).max(0.0);
+            sum += b as f64;
+            *k = b * a * inv_dt2;
+            *kt += *k;
+        }
+        report.error = (sum / n as f64) as Real;
+        let converged =
+            report.error <= params.max_density_error && report.iterations >= params.min_iterations;
+        if converged || report.iterations >= params.max_iterations {
+            // The last κ was not applied.
+            for (kt, k) in work.kappa_total.iter_mut().zip(&work.kappa) {
+                *kt -= k;
+            }
+            break;
+        }
+        pressure_accelerations(g, &work.kappa, &mut work.pressure_acc);
+        kick(velocities, &work.pressure_acc, dt, g.parallel);
+        divergences(g, velocities, &mut work.divergence);
+        report.iterations += 1;
+    }
+    report
+}
+
+/// Which pressure solver a [`crate::Simulation`] steps with.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
+pub enum PressureSolver {
+    /// Weakly compressible SPH: Tait pressure from the density, explicit, the step limited by
+    /// the speed of sound (`cfl · d / (c + v_max)`). The paper's solver and the default.
+    #[default]
+    Wcsph,
+    /// Divergence-free SPH (this module): implicit pressure, the step limited by the particle
+    /// speed (`cfl · d / v_max`) and the caller's `max_dt`. The Tait fields of
+    /// [`crate::WcsphParams`] (`speed_of_sound`, `gamma`, `pressure_form`) are not used.
+    Dfsph(DfsphParams),
+}

@@ -1,0 +1,339 @@
+//! The DFSPH pressure solver and the Verlet neighbour lists, tested as physics.
+
+use proptest::prelude::*;
+use sph_core::dfsph::{DfsphGeometry, pressure_accelerations};
+use sph_core::{
+    BoundaryParticles, DfsphParams, Domain, Kernels, NeighbourGrid, PressureSolver, Real,
+    SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
+};
+
+const RELEASE: bool = !cfg!(debug_assertions);
+
+fn dfsph(mut params: WcsphParams) -> WcsphParams {
+    params.pressure_solver = PressureSolver::Dfsph(DfsphParams::default());
+    params
+}
+
+/// A closed tank filled with a lattice block, `n × n × layers` particles.
+fn tank(params: WcsphParams, n: usize, layers: usize) -> Simulation {
+    let spacing = params.spacing;
+    let depth = layers as Real * spacing;
+    let extent = n as Real * spacing;
+    let domain = Domain::new(
+        Vec3::zeros(),
+        Vec3::new(extent, extent, 2.0 * depth),
+        SideWalls::CLOSED,
+    )
+    .unwrap();
+    let mut sim = Simulation::new(params, domain, vec![]).unwrap();
+    for p in lattice_block(Vec3::zeros(), [n, n, layers], spacing) {
+        sim.add_particle(p, Vec3::zeros()).unwrap();
+    }
+    sim
+}
+
+/// A dam break: a `block` in the corner of a closed tank twice its length.
+fn dam_break(params: WcsphParams, block: [usize; 3]) -> Simulation {
+    let d = params.spacing;
+    let height = block[2] as Real * d;
+    let domain = Domain::new(
+        Vec3::zeros(),
+        Vec3::new(
+            2.0 * block[0] as Real * d,
+            block[1] as Real * d,
+            1.5 * height,
+        ),
+        SideWalls::CLOSED,
+    )
+    .unwrap();
+    let mut sim = Simulation::new(params, domain, vec![]).unwrap();
+    for p in lattice_block(Vec3::zeros(), block, d) {
+        sim.add_particle(p, Vec3::zeros()).unwrap();
+    }
+    sim
+}
+
+#[test]
+fn dfsph_tank_settles_at_rest_density_with_large_steps() {
+    let (n, layers) = if RELEASE { (20, 20) } else { (10, 12) };
+    let spacing = 0.05;
+    let depth = layers as Real * spacing;
+    let params = dfsph(WcsphParams::for_spacing(spacing, depth));
+    let DfsphParams {
+        max_density_error,
+        max_divergence_error,
+        max_iterations,
+        ..
+    } = DfsphParams::default();
+    let mut sim = tank(params, n, layers);
+    let max_dt = 0.005;
+    sim.settle(2.0, max_dt, 5.0, 1e-9).unwrap();
+    let (mut clamped, mut late_speed, mut min_dt) = (0, 0.0 as Real, Real::INFINITY);
+    let (mut worst_density, mut worst_divergence) = (0.0 as Real, 0.0 as Real);
+    let t_free = sim.time() + 1.0;
+    while sim.time() < t_free {
+        let info = sim.step(max_dt, None).unwrap();
+        clamped += info.clamped;
+        late_speed = late_speed.max(info.max_speed);
+        min_dt = min_dt.min(info.dt);
+        // Both solves converged within the iteration budget.
+        assert!(info.density_solve.iterations < max_iterations, "{info:?}");
+        assert!(
+            info.divergence_solve.iterations < max_iterations,
+            "{info:?}"
+        );
+        worst_density = worst_density.max(info.density_solve.error);
+        worst_divergence = worst_divergence.max(info.divergence_solve.error);
+    }
+    let rho0 = sim.params().rest_density;
+    let f = &sim.fluid;
+    let errors: Vec<Real> = f.densities.iter().map(|&r| r / rho0 - 1.0).collect();
+    let mean_abs = errors.iter().map(|e| e.abs()).sum::<Real>() / f.len() as Real;
+    let max_compression = errors.iter().copied().fold(0.0, Real::max);
+    eprintln!(
+        "DFSPH tank {n}x{n}x{layers}: mean |ρ/ρ0−1| {mean_abs:.4}, max compression \
+         {max_compression:.4}, solver errors density {worst_density:.2e} divergence \
+         {worst_divergence:.2e}, dt ≥ {min_dt}, max speed {late_speed:.4}, clamped {clamped}"
+    );
+    assert!(mean_abs < 0.01, "mean density error {mean_abs}");
+    assert!(max_compression < 0.02, "max compression {max_compression}");
+    assert!(worst_density <= max_density_error, "{worst_density}");
+    assert!(
+        worst_divergence <= max_divergence_error,
+        "{worst_divergence}"
+    );
+    // At rest, the step is the caller's, not an acoustic one (WCSPH: 0.4 d / c ≈ 0.6 ms here).
+    assert_eq!(min_dt, max_dt);
+    let v_scale = (2.0 * 9.81 * depth).sqrt();
+    assert!(
+        late_speed < 0.05 * v_scale,
+        "still moving at {late_speed} m/s"
+    );
+    // A surface particle that reached a wall plane during the fill can rest there at ρ₀ (the
+    // ghost lattice replaces its missing fluid neighbours) and lean on the clamp; bounded to a
+    // rare event, and nothing below the floor.
+    let rate = clamped as f64 / (f.len() as f64 * 200.0);
+    assert!(
+        rate < 1e-3,
+        "clamped in {:.3} % of particle-steps",
+        100.0 * rate
+    );
+    assert!(f.positions.iter().all(|p| p.z >= 0.0));
+
+    // Hydrostatic pressure from the accumulated stiffness: dp/dz ≈ ρ₀ g.
+    let top = f.positions.iter().map(|p| p.z).fold(0.0, Real::max);
+    let band = |lo: Real, hi: Real| {
+        let v: Vec<Real> = (0..f.len())
+            .filter(|&i| f.positions[i].z >= lo && f.positions[i].z < hi)
+            .map(|i| f.pressures[i])
+            .collect();
+        v.iter().sum::<Real>() / v.len().max(1) as Real
+    };
+    let bands: Vec<Real> = (0..4)
+        .map(|k| band(k as Real * top / 4.0, (k + 1) as Real * top / 4.0))
+        .collect();
+    eprintln!("DFSPH pressure by band (bottom first): {bands:?}");
+    assert!(bands.windows(2).all(|w| w[0] > w[1]), "{bands:?}");
+    let gradient = (bands[1] - bands[3]) / (top / 2.0);
+    let expect = rho0 * 9.81;
+    assert!(
+        (gradient - expect).abs() < 0.3 * expect,
+        "dp/dz {gradient} vs ρ₀g {expect}"
+    );
+}
+
+#[test]
+fn dfsph_dam_break_stays_in_the_box_and_loses_energy() {
+    let spacing = 0.05;
+    let (block, t_end) = if RELEASE {
+        ([10, 10, 20], 1.5)
+    } else {
+        ([6, 6, 12], 0.8)
+    };
+    let height = block[2] as Real * spacing;
+    let params = dfsph(WcsphParams::for_spacing(spacing, height));
+    let mut sim = dam_break(params, block);
+    let domain = *sim.domain();
+    let n0 = sim.fluid.len();
+    let e0 = sim.kinetic_energy() + sim.potential_energy();
+    let (mut e_max, mut clamped, mut worst) = (e0, 0, 0.0 as Real);
+    while sim.time() < t_end {
+        let info = sim.step(0.005, None).unwrap();
+        clamped += info.clamped;
+        worst = worst.max(info.density_solve.error);
+        e_max = e_max.max(sim.kinetic_energy() + sim.potential_energy());
+        let (lo, hi) = (domain.min, domain.max);
+        for p in &sim.fluid.positions {
+            assert!(
+                p.x >= lo.x && p.x <= hi.x && p.y >= lo.y && p.y <= hi.y && p.z >= lo.z,
+                "escaped: {p:?}"
+            );
+        }
+    }
+    let e1 = sim.kinetic_energy() + sim.potential_energy();
+    let front = sim.fluid.positions.iter().map(|p| p.x).fold(0.0, Real::max);
+    eprintln!(
+        "DFSPH dam break: {} steps, E0 {e0:.3} J, max {e_max:.3} J, end {e1:.3} J, front \
+         {front:.2} m, clamps {clamped}, worst density error {worst:.2e}",
+        sim.steps()
+    );
+    assert_eq!(sim.fluid.len(), n0);
+    assert!(e_max <= e0 * 1.005, "energy grew: {e0} → {e_max}");
+    assert!(e1 < e0, "no dissipation: {e0} → {e1}");
+    assert!(front > 0.6 * domain.max.x, "front only at {front}");
+    // The clamp is a rare safety net, not the boundary.
+    let rate = clamped as f64 / (n0 as f64 * sim.steps() as f64);
+    assert!(
+        rate < 1e-3,
+        "clamped in {:.3} % of particle-steps",
+        100.0 * rate
+    );
+}
+
+/// Runs `steps` steps of a dam break with the given switches, external accelerations on.
+fn trajectory(params: WcsphParams, steps: usize) -> (Vec<Vec3>, Vec<Vec3>, Vec<u32>, usize) {
+    let mut sim = dam_break(params, [5, 4, 8]);
+    let mut rebuilds = 0;
+    let mut ext: Vec<Vec3> = (0..sim.fluid.len())
+        .map(|i| Vec3::new(0.5 * (i % 7) as Real, 0.0, 0.1))
+        .collect();
+    for _ in 0..steps {
+        let info = sim.step(0.004, Some(&ext)).unwrap();
+        rebuilds += usize::from(info.neighbours_rebuilt);
+        if info.reordered {
+            let order = sim.last_reorder();
+            ext = order.iter().map(|&i| ext[i as usize]).collect();
+        }
+    }
+    let f = sim.fluid;
+    (f.positions, f.velocities, f.ids, rebuilds)
+}
+
+#[test]
+fn serial_and_parallel_steps_are_bitwise_identical() {
+    let steps = if RELEASE { 60 } else { 25 };
+    for (solver, skin) in [
+        (PressureSolver::Dfsph(DfsphParams::default()), 0.0),
+        (PressureSolver::Dfsph(DfsphParams::default()), 0.01),
+        (PressureSolver::Wcsph, 0.01),
+    ] {
+        let mut params = WcsphParams::for_spacing(0.05, 0.4);
+        params.pressure_solver = solver;
+        params.neighbour_skin = skin;
+        params.reorder_interval = 3;
+        params.parallel = false;
+        let serial = trajectory(params, steps);
+        params.parallel = true;
+        let parallel = trajectory(params, steps);
+        let one_thread = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap()
+            .install(|| trajectory(params, steps));
+        assert_eq!(serial, parallel, "{solver:?}, skin {skin}");
+        assert_eq!(parallel, one_thread, "{solver:?}, skin {skin}");
+        if skin > 0.0 {
+            assert!(serial.3 < steps, "the skin never saved a rebuild");
+        }
+    }
+}
+
+#[test]
+fn verlet_lists_do_not_change_the_physics() {
+    // Same dam break with and without a skin: the kernels vanish beyond the support radius, so
+    // only the order of the neighbour sums differs (round-off), not the forces.
+    let steps = if RELEASE { 80 } else { 30 };
+    for solver in [
+        PressureSolver::Wcsph,
+        PressureSolver::Dfsph(DfsphParams::default()),
+    ] {
+        let mut params = WcsphParams::for_spacing(0.05, 0.4);
+        params.pressure_solver = solver;
+        params.reorder_interval = 0;
+        let plain = trajectory(params, steps);
+        params.neighbour_skin = 0.2 * params.support_radius;
+        let verlet = trajectory(params, steps);
+        assert_eq!(plain.2, verlet.2);
+        let worst = plain
+            .0
+            .iter()
+            .zip(&verlet.0)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, Real::max);
+        eprintln!(
+            "{solver:?}: {} of {steps} steps rebuilt the lists, largest position difference {worst:.2e} m",
+            verlet.3
+        );
+        assert!(verlet.3 < steps / 2, "rebuilt {} times", verlet.3);
+        // WCSPH: round-off only. DFSPH: the iterative solves stop at their tolerance, and a
+        // round-off difference can change an iteration count: differences of the order of the
+        // tolerance per step. A missing neighbour would let particles overlap (~ d).
+        let bound = match solver {
+            PressureSolver::Wcsph => 1e-4,
+            _ => 2e-2,
+        } * params.spacing;
+        assert!(worst < bound, "positions differ by {worst}");
+    }
+}
+
+fn random_cloud() -> impl Strategy<Value = (Vec<Vec3>, Vec<Real>)> {
+    (2usize..300).prop_flat_map(|n| {
+        (
+            prop::collection::vec(
+                (0.0f32..0.4, 0.0f32..0.4, 0.0f32..0.4).prop_map(|(x, y, z)| Vec3::new(x, y, z)),
+                n,
+            ),
+            prop::collection::vec(0.0f32..50.0, n),
+        )
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// The DFSPH pressure update is a pair force: on an isolated cluster (no boundary) the
+    /// momentum change of any stiffness field sums to zero.
+    #[test]
+    fn dfsph_pressure_conserves_momentum((positions, kappa) in random_cloud(), parallel in any::<bool>()) {
+        let params = WcsphParams::for_spacing(0.05, 1.0);
+        let h = params.support_radius;
+        let kernels = Kernels::new(h);
+        let grid = NeighbourGrid::build(&positions, h, parallel).unwrap();
+        let fluid_neighbours = grid.query(&positions, h, parallel);
+        let boundary = BoundaryParticles::default();
+        let boundary_neighbours = boundary.grid().query(&positions, h, parallel);
+        let g = DfsphGeometry {
+            positions: &positions,
+            fluid_neighbours: &fluid_neighbours,
+            boundary: &boundary,
+            boundary_neighbours: &boundary_neighbours,
+            kernels: &kernels,
+            volume: params.particle_mass() / params.rest_density,
+            parallel,
+        };
+        let mut acc = vec![Vec3::zeros(); positions.len()];
+        pressure_accelerations(&g, &kappa, &mut acc);
+        let total: Vec3 = acc.iter().sum();
+        let scale: Real = acc.iter().map(|a| a.norm()).sum::<Real>().max(1e-20);
+        prop_assert!(total.norm() <= 1e-4 * scale, "net {} vs {}", total.norm(), scale);
+    }
+}
+
+#[test]
+fn invalid_dfsph_parameters_are_typed_errors() {
+    let domain = Domain::new(Vec3::zeros(), Vec3::repeat(1.0), SideWalls::CLOSED).unwrap();
+    for edit in [
+        (|d: &mut DfsphParams| d.max_density_error = 0.0) as fn(&mut DfsphParams),
+        |d| d.max_divergence_error = Real::NAN,
+        |d| d.max_iterations = 0,
+        |d| d.min_iterations = d.max_iterations + 1,
+    ] {
+        let mut d = DfsphParams::default();
+        edit(&mut d);
+        let mut p = WcsphParams::default();
+        p.pressure_solver = PressureSolver::Dfsph(d);
+        assert!(Simulation::new(p, domain, vec![]).is_err(), "{d:?}");
+    }
+    let mut p = WcsphParams::default();
+    p.neighbour_skin = -0.01;
+    assert!(Simulation::new(p, domain, vec![]).is_err());
+}
