@@ -121,6 +121,9 @@ impl DfsphGeometry<'_> {
     }
 }
 
+/// One particle's output slots of [`density_factor_divergence`].
+type FusedSlots<'a> = (((&'a mut Real, &'a mut Real), &'a mut Real), &'a mut u32);
+
 /// One fused pass over every particle's neighbours: density `ρ_i` (kg/m³), the DFSPH factor
 /// `α_i` (m², 0 for a particle without neighbours), the relative density change rate of
 /// `velocities` (1/s), and the neighbour count within the support radius.
@@ -137,10 +140,7 @@ pub fn density_factor_divergence(
 ) {
     let (x, w) = (g.positions, &g.kernels.cubic);
     let h2 = w.support_radius() * w.support_radius();
-    let pass = |(i, (((rho, alpha), div), count)): (
-        usize,
-        (((&mut Real, &mut Real), &mut Real), &mut u32),
-    )| {
+    let pass = |(i, (((rho, alpha), div), count)): (usize, FusedSlots<'_>)| {
         let (xi, vi) = (x[i], velocities[i]);
         let (mut sum_w, mut grad, mut grad2, mut s_div, mut n) =
             (0.0, Vec3::zeros(), 0.0, 0.0, 0u32);

@@ -331,11 +331,15 @@ fn invalid_dfsph_parameters_are_typed_errors() {
     ] {
         let mut d = DfsphParams::default();
         edit(&mut d);
-        let mut p = WcsphParams::default();
-        p.pressure_solver = PressureSolver::Dfsph(d);
+        let p = WcsphParams {
+            pressure_solver: PressureSolver::Dfsph(d),
+            ..WcsphParams::default()
+        };
         assert!(Simulation::new(p, domain, vec![]).is_err(), "{d:?}");
     }
-    let mut p = WcsphParams::default();
-    p.neighbour_skin = -0.01;
+    let p = WcsphParams {
+        neighbour_skin: -0.01,
+        ..WcsphParams::default()
+    };
     assert!(Simulation::new(p, domain, vec![]).is_err());
 }
