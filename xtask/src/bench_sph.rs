@@ -1,7 +1,6 @@
-//! `cargo xtask bench sph`: sph-core's WCSPH and DFSPH against salva3d 0.11's DFSPH on one dam
-//! break.
+//! `cargo xtask bench sph`: sph-core's WCSPH against salva3d 0.11's DFSPH on one dam break.
 //!
-//! All solvers run the same scene in the same process, one after the other: a block of
+//! Both solvers run the same scene in the same process, one after the other: a block of
 //! `side × side × 2·side` particles on the simple cubic lattice of spacing 0.05 m (kernel support
 //! 0.1 m, ρ₀ = 1000 kg/m³) in the corner of a closed tank twice the block's length, as wide as the
 //! block and 1.5 × its height, gravity −z. Each run simulates `--seconds` of the collapse; the
@@ -9,25 +8,7 @@
 //!
 //! Each library is used as its own documentation and examples use it:
 //! - **sph-core**: [`WcsphParams::for_spacing`] for the block's depth (speed of sound from it),
-//!   `Simulation::step(max_dt, None)`, which takes one CFL-limited step; rayon on. WCSPH as
-//!   the pipeline runs it, and DFSPH ([`PressureSolver::Dfsph`] with its default tolerances:
-//!   mean compression 0.1 %, divergence 0.1 % per step), both with `--skin` (Verlet lists).
-//!
-//! **Density error**, the same ruler for every solver: every tenth timed step (and at the
-//! end) the summation density of each particle is computed from the positions with sph-core's
-//! cubic spline, the solver's own particle mass and sph-core's ghost-lattice boundary of the
-//! tank; reported are the mean compression `⟨max(ρ/ρ₀ − 1, 0)⟩` averaged over the samples and
-//! the largest `ρ/ρ₀ − 1` of any particle in any sample.
-//! - **SPlisHSPlasH 2.19** (`pip install pysplishsplash==2.19.0` into a venv the bench creates
-//!   in `target/bench/splishsplash-venv`; skipped with the reason printed when that fails):
-//!   its DFSPH and WCSPH (stiffness 50000, γ 7) with their CFL step control (CFL 0.4, max dt
-//!   `--max-dt`), default tolerances (0.01 % density, 0.1 % divergence), cubic spline, Akinci
-//!   2012 boundary sampled by SPlisHSPlasH on the tank's box, standard viscosity 0.01, run
-//!   headless through `xtask/src/splishsplash_bench.py` with `OMP_NUM_THREADS` = the rayon
-//!   threads. The wheel segfaults on import headless unless Debian's libGLdispatch
-//!   (package libglvnd0) is preloaded, so the bench sets `LD_PRELOAD` to it when it exists.
-//!   Its step times are measured inside Python around each step (the callback's own work,
-//!   the position samples for the density ruler, excluded).
+//!   `Simulation::step(max_dt, None)`, which takes one CFL-limited step; rayon on.
 //! - **salva3d**: `LiquidWorld` with its default `DFSPHSolver` (cubic spline kernels, default
 //!   tolerances), particle radius = spacing / 2 and smoothing factor 2 (so the kernel radius is
 //!   0.1), `ArtificialViscosity::new(1.0, 0.0)` as in salva's examples, the tank as one static
@@ -61,10 +42,7 @@ use salva3d::math::Vector as SalvaVec;
 use salva3d::object::interaction_groups::InteractionGroups;
 use salva3d::object::{Boundary, Fluid};
 use salva3d::solver::{ArtificialViscosity, DFSPHSolver};
-use sph_core::{
-    DfsphParams, Domain, NeighbourGrid, PressureSolver, Real, SideWalls, Simulation, Vec3,
-    WcsphParams, lattice_block,
-};
+use sph_core::{Domain, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block};
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
@@ -100,16 +78,6 @@ pub struct Args {
     /// its own: enough layers to fill the kernel support, i.e. 3 here).
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub salva_layers: usize,
-    /// Verlet skin of sph-core's neighbour lists, in units of the support radius (0 rebuilds
-    /// them every step).
-    #[arg(long, value_name = "F", default_value_t = 0.0)]
-    pub skin: Real,
-    /// Skip salva3d.
-    #[arg(long)]
-    pub no_salva: bool,
-    /// Skip SPlisHSPlasH (otherwise installed with pip into a venv under the output folder).
-    #[arg(long)]
-    pub no_splishsplash: bool,
     /// Re-run a measurement up to this many times while other processes took more than 5 % of
     /// the machine's CPU during it, beyond the cores the solvers leave idle (a shared
     /// machine); the least disturbed run is kept.
@@ -177,59 +145,6 @@ struct Timing {
     dt_max: f64,
     /// Largest particle speed seen after any step (m/s).
     peak_speed: f64,
-    /// Density error on the common ruler (see the module docs).
-    density: DensityError,
-}
-
-/// Density error over the sampled states of a run.
-#[derive(Debug, Clone, Copy, Default)]
-struct DensityError {
-    /// Mean over the samples of the mean compression `⟨max(ρ/ρ₀ − 1, 0)⟩`.
-    mean_compression: f64,
-    /// Largest `ρ/ρ₀ − 1` of any particle in any sample.
-    max: f64,
-}
-
-/// The common density ruler: sph-core's kernel and ghost-lattice boundary of the tank.
-struct Ruler {
-    sim: Simulation,
-}
-
-impl Ruler {
-    fn new(scene: &Scene) -> Result<Self> {
-        let params = WcsphParams::for_spacing(SPACING, scene.height());
-        Ok(Self {
-            sim: Simulation::new(params, scene.domain, vec![])?,
-        })
-    }
-
-    /// (mean compression, max ρ/ρ₀ − 1) of `positions` with particle mass `mass`.
-    fn measure(&self, positions: &[Vec3], mass: Real) -> Result<(f64, f64)> {
-        let p = self.sim.params();
-        let h = p.support_radius;
-        let grid = NeighbourGrid::build(positions, 0.5 * h, true)?;
-        let fluid = grid.query(positions, h, true);
-        let boundary = self.sim.boundary().grid().query(positions, h, true);
-        let mut rho = vec![0.0; positions.len()];
-        sph_core::wcsph::compute_densities(
-            positions,
-            &fluid,
-            self.sim.boundary(),
-            &boundary,
-            self.sim.kernels(),
-            mass,
-            p,
-            &mut rho,
-        );
-        let rho0 = p.rest_density as f64;
-        let (mut sum, mut max) = (0.0f64, f64::NEG_INFINITY);
-        for &r in &rho {
-            let e = r as f64 / rho0 - 1.0;
-            sum += e.max(0.0);
-            max = max.max(e);
-        }
-        Ok((sum / rho.len().max(1) as f64, max))
-    }
 }
 
 impl Timing {
@@ -245,22 +160,15 @@ impl Timing {
 }
 
 /// Step until `seconds` of simulated time have passed, timing every step that starts after
-/// `warmup`. `step` takes one step and returns its `dt` and the largest speed after it;
-/// `density` measures the density error of the current state (outside the timing), every
-/// tenth timed step and at the end.
+/// `warmup`. `step` takes one step and returns its `dt` and the largest speed after it.
 fn timed_run(
     seconds: f64,
     warmup: f64,
     mut step: impl FnMut() -> Result<(Real, Real)>,
-    mut density: impl FnMut() -> Result<(f64, f64)>,
 ) -> Result<Timing> {
     let (mut t, mut total_steps, mut peak) = (0.0f64, 0usize, 0.0f64);
     let (mut walls, mut dts) = (Vec::new(), Vec::new());
-    let mut samples = Vec::new();
     while t < seconds {
-        if t >= warmup && walls.len() % 10 == 0 {
-            samples.push(density()?);
-        }
         let start = Instant::now();
         let (dt, speed) = step()?;
         let wall = start.elapsed().as_secs_f64();
@@ -277,14 +185,6 @@ fn timed_run(
         peak = peak.max(speed as f64);
     }
     ensure!(!walls.is_empty(), "no step after the warm-up");
-    samples.push(density()?);
-    let density = DensityError {
-        mean_compression: samples.iter().map(|s| s.0).sum::<f64>() / samples.len() as f64,
-        max: samples
-            .iter()
-            .map(|s| s.1)
-            .fold(f64::NEG_INFINITY, f64::max),
-    };
     let wall = walls.iter().sum();
     let sim_time = dts.iter().sum();
     walls.sort_by(f64::total_cmp);
@@ -303,7 +203,6 @@ fn timed_run(
         dt_min: dts.iter().copied().fold(f64::INFINITY, f64::min),
         dt_max: dts.iter().copied().fold(0.0, f64::max),
         peak_speed: peak,
-        density,
     })
 }
 
@@ -311,8 +210,6 @@ fn timed_run(
 #[derive(Debug, Clone)]
 struct Outcome {
     solver: &'static str,
-    /// Particles of the scene's block (the row group of the speed-up table).
-    block: usize,
     particles: usize,
     boundary_particles: usize,
     timing: Timing,
@@ -367,25 +264,8 @@ impl Outcome {
     }
 }
 
-fn run_wcsph(scene: &Scene, args: &Args) -> Result<Outcome> {
-    run_sph_core(scene, args, PressureSolver::Wcsph, "sph-core WCSPH")
-}
-
-fn run_dfsph(scene: &Scene, args: &Args) -> Result<Outcome> {
-    let solver = PressureSolver::Dfsph(DfsphParams::default());
-    run_sph_core(scene, args, solver, "sph-core DFSPH")
-}
-
-fn run_sph_core(
-    scene: &Scene,
-    args: &Args,
-    solver: PressureSolver,
-    name: &'static str,
-) -> Result<Outcome> {
-    let mut params = WcsphParams::for_spacing(SPACING, scene.height());
-    params.pressure_solver = solver;
-    params.neighbour_skin = args.skin * params.support_radius;
-    let ruler = Ruler::new(scene)?;
+fn run_sph_core(scene: &Scene, args: &Args) -> Result<Outcome> {
+    let params = WcsphParams::for_spacing(SPACING, scene.height());
     ensure!(
         params.support_radius == SUPPORT && params.rest_density == REST_DENSITY,
         "WcsphParams::for_spacing no longer gives support {SUPPORT} and ρ₀ {REST_DENSITY}"
@@ -395,19 +275,11 @@ fn run_sph_core(
         sim.add_particle(p, Vec3::zeros())?;
     }
     let mut clamped = 0u64;
-    let mass = sim.particle_mass();
-    let sim = std::cell::RefCell::new(sim);
-    let timing = timed_run(
-        args.seconds,
-        args.warmup,
-        || {
-            let info = sim.borrow_mut().step(args.max_dt, None)?;
-            clamped += info.clamped as u64;
-            Ok((info.dt, info.max_speed))
-        },
-        || ruler.measure(&sim.borrow().fluid.positions, mass),
-    )?;
-    let sim = sim.into_inner();
+    let timing = timed_run(args.seconds, args.warmup, || {
+        let info = sim.step(args.max_dt, None)?;
+        clamped += info.clamped as u64;
+        Ok((info.dt, info.max_speed))
+    })?;
     let arrays = |v: &[Vec3]| v.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>();
     let end = EndState::new(
         scene,
@@ -415,13 +287,12 @@ fn run_sph_core(
         &arrays(&sim.fluid.velocities),
     );
     Ok(Outcome {
-        solver: name,
+        solver: "sph-core WCSPH",
         particles: sim.fluid.len(),
         boundary_particles: sim.boundary().len(),
         timing,
         end,
         others_cpu: None,
-        block: 0,
         clamped: Some(clamped),
     })
 }
@@ -467,38 +338,15 @@ fn run_salva(scene: &Scene, args: &Args) -> Result<Outcome> {
         Ok(v2.sqrt())
     };
     let mut speed = 0.0;
-    let ruler = Ruler::new(scene)?;
-    // salva's particle mass: volume (`0.8 · (2r)³`, after SPlisHSPlasH) × ρ₀.
-    let salva_mass = {
-        let fluid = world.fluids().get(handle).context("salva lost the fluid")?;
-        fluid.default_particle_volume() * fluid.density0
-    };
-    let world = std::cell::RefCell::new(world);
-    let timing = timed_run(
-        args.seconds,
-        args.warmup,
-        || {
-            let mut dt = args.max_dt;
-            if speed > 0.0 {
-                dt = dt.min(SALVA_CFL * 2.0 * radius / speed);
-            }
-            let mut world = world.borrow_mut();
-            world.step(dt, &gravity);
-            speed = max_speed(&world)?;
-            Ok((dt, speed))
-        },
-        || {
-            let world = world.borrow();
-            let fluid = world.fluids().get(handle).context("salva lost the fluid")?;
-            let positions: Vec<Vec3> = fluid
-                .positions
-                .iter()
-                .map(|p| Vec3::new(p.x, p.y, p.z))
-                .collect();
-            ruler.measure(&positions, salva_mass)
-        },
-    )?;
-    let world = world.into_inner();
+    let timing = timed_run(args.seconds, args.warmup, || {
+        let mut dt = args.max_dt;
+        if speed > 0.0 {
+            dt = dt.min(SALVA_CFL * 2.0 * radius / speed);
+        }
+        world.step(dt, &gravity);
+        speed = max_speed(&world)?;
+        Ok((dt, speed))
+    })?;
     let fluid = world.fluids().get(handle).context("salva lost the fluid")?;
     let arrays = |v: &[SalvaVec<Real>]| v.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>();
     let end = EndState::new(scene, &arrays(&fluid.positions), &arrays(&fluid.velocities));
@@ -509,7 +357,6 @@ fn run_salva(scene: &Scene, args: &Args) -> Result<Outcome> {
         timing,
         end,
         others_cpu: None,
-        block: 0,
         clamped: None,
     })
 }
@@ -531,29 +378,17 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
         .filter(|&t| t > 0)
         .unwrap_or(cores);
     let idle_share = cores.saturating_sub(threads) as f64 / cores as f64;
-    let splishsplash = if args.no_splishsplash {
-        Err("--no-splishsplash".to_string())
-    } else {
-        setup_splishsplash(out_dir)
-    };
-    if let Err(reason) = &splishsplash {
-        eprintln!("bench sph: SPlisHSPlasH skipped: {reason}");
-    }
     let load_before = load_average();
     let mut outcomes = Vec::new();
     for &n in &args.particles {
         let scene = Scene::new(n)?;
-        type Run = fn(&Scene, &Args) -> Result<Outcome>;
-        let mut runs: Vec<(&str, Run)> =
-            vec![("sph-core WCSPH", run_wcsph), ("sph-core DFSPH", run_dfsph)];
-        if !args.no_salva {
-            runs.push(("salva3d", run_salva));
-        }
-        if splishsplash.is_ok() {
-            runs.push(("SPlisHSPlasH DFSPH", run_splishsplash_dfsph));
-            runs.push(("SPlisHSPlasH WCSPH", run_splishsplash_wcsph));
-        }
-        for (name, run) in runs {
+        for (name, run) in [
+            (
+                "sph-core",
+                run_sph_core as fn(&Scene, &Args) -> Result<Outcome>,
+            ),
+            ("salva3d", run_salva),
+        ] {
             let count: usize = scene.block.iter().product();
             eprintln!(
                 "bench sph: {name}, {count} particles, {} s simulated …",
@@ -566,7 +401,6 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
                 let mut outcome =
                     run(&scene, args).with_context(|| format!("{name} at {count}"))?;
                 outcome.others_cpu = ticks.zip(CpuTicks::now()).map(|(a, b)| b.others_share(&a));
-                outcome.block = count;
                 let others = outcome.others_cpu.unwrap_or(0.0);
                 eprintln!(
                     "  {:.1} s wall, {} steps, {:.2} ms/step median, other processes {:.0} % CPU",
@@ -594,10 +428,7 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
     }
     let load_after = load_average();
 
-    let mut md = markdown(args, &outcomes, (threads, cores), &load_before, &load_after);
-    if let Err(reason) = &splishsplash {
-        let _ = writeln!(md, "\nSPlisHSPlasH skipped: {reason}.");
-    }
+    let md = markdown(args, &outcomes, (threads, cores), &load_before, &load_after);
     print!("{md}");
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let md_path = out_dir.join("sph.md");
@@ -671,28 +502,28 @@ fn markdown(
 ) -> String {
     let mut s = String::new();
     let command: Vec<String> = std::env::args().skip(1).collect();
-    let _ = writeln!(s, "# SPH: sph-core WCSPH and DFSPH vs salva3d 0.11 DFSPH\n");
+    let _ = writeln!(s, "# SPH: sph-core WCSPH vs salva3d 0.11 DFSPH\n");
     let _ = writeln!(s, "Command: `cargo xtask {}`\n", command.join(" "));
     let _ = writeln!(
         s,
         "Dam break: side × side × 2·side block, spacing {SPACING} m, support {SUPPORT} m, \
          ρ₀ = {REST_DENSITY} kg/m³, in a closed tank twice the block's length. {} s simulated per \
          run, steps after the first {} s timed; max dt {} s for both; salva: CFL {SALVA_CFL}, {} \
-         boundary layer(s); sph-core: Verlet skin {} h. {threads} rayon threads on {cores} cores; load average \
-         {load_before} before, {load_after} after.\n",
-        args.seconds, args.warmup, args.max_dt, args.salva_layers, args.skin
+         boundary layer(s). {threads} rayon threads on {cores} cores; load average {load_before} before, {load_after} \
+         after.\n",
+        args.seconds, args.warmup, args.max_dt, args.salva_layers
     );
     let _ = writeln!(
         s,
         "| solver | particles | ms/step (median) | dt mean (ms) | dt range (ms) | steps / sim s \
-         | wall s / sim s | particle-steps/s | mean compression | max ρ/ρ₀ − 1 | other processes' CPU |"
+         | wall s / sim s | particle-steps/s | other processes' CPU |"
     );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     for o in outcomes {
         let t = &o.timing;
         let _ = writeln!(
             s,
-            "| {} | {} | {:.2} | {:.3} | {:.3}–{:.3} | {:.0} | {:.1} | {:.2e} | {:.2} % | {:.1} % | {} |",
+            "| {} | {} | {:.2} | {:.3} | {:.3}–{:.3} | {:.0} | {:.1} | {:.2e} | {} |",
             o.solver,
             o.particles,
             1e3 * t.median,
@@ -702,8 +533,6 @@ fn markdown(
             t.steps_per_sim_second(),
             t.wall_per_sim_second(),
             o.particle_steps_per_second(),
-            100.0 * t.density.mean_compression,
-            100.0 * t.density.max,
             o.others_cpu
                 .map_or("?".to_string(), |c| format!("{:.0} %", 100.0 * c)),
         );
@@ -715,43 +544,22 @@ fn markdown(
          particles / median step. other processes' CPU: share of the machine's CPU time that \
          other processes used during the run (from /proc); a quiet machine shows ~0 %; a run was \
          disturbed when it exceeds the share of the cores left idle (1 − threads/cores) by more \
-         than a few %. Density error: the same ruler for every solver (sph-core's cubic spline \
-         summation with the solver's own particle mass and sph-core's ghost-lattice tank \
-         boundary), sampled every tenth timed step: the mean over samples of \
-         ⟨max(ρ/ρ₀ − 1, 0)⟩, and the largest ρ/ρ₀ − 1 of any particle.\n"
+         than a few %.\n"
     );
     let _ = writeln!(
         s,
-        "Speed-up of sph-core's solvers (the other solver's time / ours; > 1: ours is faster):\n"
+        "Speed-up of sph-core over salva3d (salva's time / ours; > 1: sph-core is faster):\n"
     );
-    let _ = writeln!(
-        s,
-        "| particles | solver | per step vs salva | per simulated second vs salva | per simulated second vs sph-core WCSPH | per simulated second vs SPlisHSPlasH DFSPH |"
-    );
-    let _ = writeln!(s, "|---:|---|---:|---:|---:|---:|");
-    let mut blocks: Vec<usize> = outcomes.iter().map(|o| o.block).collect();
-    blocks.dedup();
-    for n in blocks {
-        let of = |name: &str| outcomes.iter().find(|o| o.block == n && o.solver == name);
-        let (salva, wcsph) = (of("salva3d DFSPH"), of("sph-core WCSPH"));
-        let splish = of("SPlisHSPlasH DFSPH");
-        for o in outcomes
-            .iter()
-            .filter(|o| o.block == n && o.solver.starts_with("sph-core"))
-        {
-            let ratio = |other: Option<&Outcome>, f: fn(&Timing) -> f64| {
-                other.map_or("–".to_string(), |b| {
-                    format!("{:.2}", f(&b.timing) / f(&o.timing))
-                })
-            };
+    let _ = writeln!(s, "| particles | per step | per simulated second |");
+    let _ = writeln!(s, "|---:|---:|---:|");
+    for pair in outcomes.chunks(2) {
+        if let [ours, salva] = pair {
             let _ = writeln!(
                 s,
-                "| {n} | {} | {} | {} | {} | {} |",
-                o.solver,
-                ratio(salva, |t| t.median),
-                ratio(salva, Timing::wall_per_sim_second),
-                ratio(wcsph, Timing::wall_per_sim_second),
-                ratio(splish, Timing::wall_per_sim_second),
+                "| {} | {:.2} | {:.2} |",
+                ours.particles,
+                salva.timing.median / ours.timing.median,
+                salva.timing.wall_per_sim_second() / ours.timing.wall_per_sim_second(),
             );
         }
     }
@@ -791,13 +599,13 @@ fn csv(outcomes: &[Outcome]) -> String {
     let mut s = String::from(
         "solver,particles,boundary_particles,timed_steps,total_steps,timed_sim_s,timed_wall_s,\
          median_step_ms,dt_mean_ms,dt_min_ms,dt_max_ms,steps_per_sim_s,wall_s_per_sim_s,\
-         particle_steps_per_s,mean_compression,max_density_error,others_cpu_share,left_tank,clamped,peak_speed_m_s,p99_speed_m_s,com_z_m\n",
+         particle_steps_per_s,others_cpu_share,left_tank,clamped,peak_speed_m_s,p99_speed_m_s,com_z_m\n",
     );
     for o in outcomes {
         let t = &o.timing;
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{:.6},{:.6},{},{},{},{:.4},{:.4},{:.4}",
+            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{},{},{},{:.4},{:.4},{:.4}",
             o.solver,
             o.particles,
             o.boundary_particles,
@@ -812,8 +620,6 @@ fn csv(outcomes: &[Outcome]) -> String {
             t.steps_per_sim_second(),
             t.wall_per_sim_second(),
             o.particle_steps_per_second(),
-            t.density.mean_compression,
-            t.density.max,
             o.others_cpu.map_or(String::new(), |c| format!("{c:.3}")),
             o.end.left,
             o.clamped.map_or(String::new(), |c| c.to_string()),
@@ -823,230 +629,4 @@ fn csv(outcomes: &[Outcome]) -> String {
         );
     }
     s
-}
-
-/// The SPlisHSPlasH driver script, written next to its venv.
-const SPLISHSPLASH_SCRIPT: &str = include_str!("splishsplash_bench.py");
-/// The pysplishsplash version the bench installs.
-const SPLISHSPLASH_VERSION: &str = "2.19.0";
-
-/// Where the venv's Python lives.
-fn splishsplash_python(out_dir: &Path) -> std::path::PathBuf {
-    out_dir.join("splishsplash-venv").join("bin").join("python")
-}
-
-/// Debian's libGLdispatch, which the headless wheel needs preloaded.
-fn gl_dispatch() -> Option<std::path::PathBuf> {
-    [
-        "/usr/lib/x86_64-linux-gnu/libGLdispatch.so.0",
-        "/usr/lib64/libGLdispatch.so.0",
-        "/usr/lib/libGLdispatch.so.0",
-    ]
-    .iter()
-    .map(std::path::PathBuf::from)
-    .find(|p| p.exists())
-}
-
-fn python_command(python: &Path) -> std::process::Command {
-    let mut cmd = std::process::Command::new(python);
-    if let Some(lib) = gl_dispatch() {
-        cmd.env("LD_PRELOAD", lib);
-    }
-    cmd
-}
-
-/// Create the venv and install pysplishsplash unless it imports already; the error is the
-/// reason to skip.
-fn setup_splishsplash(out_dir: &Path) -> std::result::Result<(), String> {
-    let python = splishsplash_python(out_dir);
-    let imports = |python: &Path| {
-        python_command(python)
-            .args(["-c", "import pysplishsplash"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if python.exists() && imports(&python) {
-        return Ok(());
-    }
-    std::fs::create_dir_all(out_dir).map_err(|e| format!("creating {}: {e}", out_dir.display()))?;
-    let venv = out_dir.join("splishsplash-venv");
-    let tail = |o: &std::process::Output| {
-        let text = String::from_utf8_lossy(&o.stderr);
-        text.lines().rev().take(3).collect::<Vec<_>>().join(" / ")
-    };
-    eprintln!(
-        "bench sph: creating {} and installing pysplishsplash=={SPLISHSPLASH_VERSION} …",
-        venv.display()
-    );
-    let out = std::process::Command::new("python3")
-        .args(["-m", "venv"])
-        .arg(&venv)
-        .output()
-        .map_err(|e| format!("python3 -m venv: {e}"))?;
-    if !out.status.success() {
-        return Err(format!("python3 -m venv failed: {}", tail(&out)));
-    }
-    let out = std::process::Command::new(venv.join("bin").join("pip"))
-        .args([
-            "install",
-            "--quiet",
-            &format!("pysplishsplash=={SPLISHSPLASH_VERSION}"),
-        ])
-        .output()
-        .map_err(|e| format!("pip: {e}"))?;
-    if !out.status.success() {
-        return Err(format!(
-            "pip install pysplishsplash=={SPLISHSPLASH_VERSION} failed (no network?): {}",
-            tail(&out)
-        ));
-    }
-    if !imports(&python) {
-        return Err(format!(
-            "pysplishsplash does not import{}",
-            if gl_dispatch().is_none() {
-                " (libGLdispatch.so.0, Debian package libglvnd0, not found to preload)"
-            } else {
-                ""
-            }
-        ));
-    }
-    Ok(())
-}
-
-/// What the driver script writes.
-#[derive(serde::Deserialize)]
-struct SplishOutput {
-    particles: usize,
-    boundary_particles: usize,
-    mass: Real,
-    walls: Vec<f64>,
-    dts: Vec<f64>,
-    total_steps: usize,
-    peak_speed: f64,
-    samples: Vec<Vec<[Real; 3]>>,
-}
-
-fn run_splishsplash_dfsph(scene: &Scene, args: &Args) -> Result<Outcome> {
-    run_splishsplash(scene, args, 4, "SPlisHSPlasH DFSPH")
-}
-
-fn run_splishsplash_wcsph(scene: &Scene, args: &Args) -> Result<Outcome> {
-    run_splishsplash(scene, args, 0, "SPlisHSPlasH WCSPH")
-}
-
-/// One SPlisHSPlasH run (`method`: its `simulationMethod`, 0 WCSPH, 4 DFSPH).
-fn run_splishsplash(
-    scene: &Scene,
-    args: &Args,
-    method: u32,
-    name: &'static str,
-) -> Result<Outcome> {
-    let out_dir = crate::bench_dir();
-    let work = out_dir.join(format!("splishsplash-{method}-{}", scene.block[0]));
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    let script = work.join("splishsplash_bench.py");
-    std::fs::write(&script, SPLISHSPLASH_SCRIPT)?;
-    let (lo, hi) = (scene.domain.min, scene.domain.max);
-    // SPlisHSPlasH fills a box with particles one diameter apart, the first a diameter in
-    // from its start: this box gives the same lattice as `Scene::fluid`.
-    let start = lo - Vec3::repeat(0.5 * SPACING);
-    let end = start
-        + Vec3::new(
-            scene.block[0] as Real + 1.0,
-            scene.block[1] as Real + 1.0,
-            scene.block[2] as Real + 1.0,
-        ) * SPACING;
-    let config = serde_json::json!({
-        "tank_min": [lo.x, lo.y, lo.z],
-        "tank_max": [hi.x, hi.y, hi.z],
-        "block_min": [start.x, start.y, start.z],
-        "block_max": [end.x, end.y, end.z],
-        "radius": 0.5 * SPACING,
-        "method": method,
-        "cfl_method": 1,
-        "max_dt": args.max_dt,
-        "seconds": args.seconds,
-        "warmup": args.warmup,
-    });
-    let config_path = work.join("config.json");
-    std::fs::write(&config_path, serde_json::to_string(&config)?)?;
-    let result_path = work.join("result.json");
-    let _ = std::fs::remove_file(&result_path);
-    let threads = rayon::current_num_threads();
-    let out = python_command(&splishsplash_python(&out_dir))
-        .arg(&script)
-        .arg(&config_path)
-        .arg(&result_path)
-        .env("OMP_NUM_THREADS", threads.to_string())
-        .current_dir(&work)
-        .output()
-        .context("running the SPlisHSPlasH driver")?;
-    ensure!(
-        out.status.success(),
-        "SPlisHSPlasH driver failed ({}): {}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-            .lines()
-            .rev()
-            .take(5)
-            .collect::<Vec<_>>()
-            .join(" / ")
-    );
-    let text = std::fs::read_to_string(&result_path)
-        .with_context(|| format!("reading {}", result_path.display()))?;
-    let o: SplishOutput = serde_json::from_str(&text).context("parsing the driver's result")?;
-    ensure!(
-        !o.walls.is_empty() && !o.samples.is_empty(),
-        "no timed step"
-    );
-    let ruler = Ruler::new(scene)?;
-    let mut samples = Vec::new();
-    for positions in &o.samples {
-        let p: Vec<Vec3> = positions
-            .iter()
-            .map(|p| Vec3::new(p[0], p[1], p[2]))
-            .collect();
-        samples.push(ruler.measure(&p, o.mass)?);
-    }
-    let density = DensityError {
-        mean_compression: samples.iter().map(|s| s.0).sum::<f64>() / samples.len() as f64,
-        max: samples
-            .iter()
-            .map(|s| s.1)
-            .fold(f64::NEG_INFINITY, f64::max),
-    };
-    let mut sorted = o.walls.clone();
-    sorted.sort_by(f64::total_cmp);
-    let n = sorted.len();
-    let median = if n % 2 == 1 {
-        sorted[n / 2]
-    } else {
-        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
-    };
-    let timing = Timing {
-        steps: n,
-        total_steps: o.total_steps,
-        sim_time: o.dts.iter().sum(),
-        wall: o.walls.iter().sum(),
-        median,
-        dt_min: o.dts.iter().copied().fold(f64::INFINITY, f64::min),
-        dt_max: o.dts.iter().copied().fold(0.0, f64::max),
-        peak_speed: o.peak_speed,
-        density,
-    };
-    let last = o.samples.last().context("no sample")?;
-    let zeros = vec![[0.0; 3]; last.len()];
-    let mut end = EndState::new(scene, last, &zeros);
-    // The velocities are not exported; the p99 speed is unknown.
-    end.p99_speed = f64::NAN;
-    Ok(Outcome {
-        solver: name,
-        particles: o.particles,
-        boundary_particles: o.boundary_particles,
-        timing,
-        end,
-        others_cpu: None,
-        block: 0,
-        clamped: None,
-    })
 }
