@@ -2,13 +2,24 @@
 //!
 //! Folders are read in natural order of file name (`f2.png` before `f10.png`); PNG and JPEG
 //! files are decoded with the `image` crate. Video files are decoded by the system `ffmpeg`
-//! (`ffprobe` for the size, then raw 8-bit gray frames piped from
+//! (`ffprobe` for the size and the transfer curve, then raw 8-bit gray frames piped from
 //! `ffmpeg -v error -nostdin -i IN -f rawvideo -pix_fmt gray -`), so nothing is linked.
+//!
+//! Every frame is decoded to **linear radiance** with the input's transfer curve (sRGB for
+//! plain PNG/JPEG, what the PNG chunks or the video's `color_trc` say otherwise; see
+//! [`crate::transfer`]); colour images are decoded per channel, then reduced to the luminance
+//! `Y = 0.2126 R + 0.7152 G + 0.0722 B`. [`FrameReader::transfer`] tells which curve was used
+//! and why. [`save_png`] writes linear frames with a `gAMA` 1.0 chunk, so they load back
+//! unchanged.
 
 use std::cmp::Ordering;
 use std::io::{self, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
+
+use crate::transfer::{
+    Transfer, TransferChoice, TransferDecision, detect_jpeg, detect_png, transfer_from_color_trc,
+};
 
 /// File extensions (lower case) decoded as still images.
 pub const IMAGE_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
@@ -257,9 +268,31 @@ fn is_video(path: &Path) -> bool {
     extension_of(path).is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.as_str()))
 }
 
-/// Write a frame as an 8-bit grayscale PNG (values clamped to `[0, 1]`), e.g. to store a
-/// rendered synthetic sequence that [`load_frames`] reads back.
+/// Write a linear frame as an 8-bit grayscale PNG (values clamped to `[0, 1]`) tagged linear
+/// (`gAMA` 1.0), e.g. to store a rendered synthetic sequence that [`load_frames`] reads back
+/// unchanged.
 pub fn save_png(frame: &Frame, path: &Path) -> Result<(), FrameError> {
+    save_png_encoded(frame, path, Some(Transfer::Linear))
+}
+
+/// Encode a linear frame with `transfer` and write it as an 8-bit grayscale PNG tagged with
+/// that curve (sRGB: an `sRGB` chunk; linear and powers: `gAMA`; BT.709: `cICP`).
+pub fn save_png_with(frame: &Frame, path: &Path, transfer: Transfer) -> Result<(), FrameError> {
+    let encoded = Frame {
+        data: frame.data.iter().map(|&v| transfer.encode(v)).collect(),
+        ..frame.clone()
+    };
+    save_png_encoded(&encoded, path, Some(transfer))
+}
+
+/// Write already-encoded values (e.g. a [`crate::render_camera`] frame) as an 8-bit grayscale
+/// PNG as they are, with the colour chunk of `tag` or none (`None`, as many cameras write;
+/// such a file loads as sRGB).
+pub fn save_png_encoded(
+    frame: &Frame,
+    path: &Path,
+    tag: Option<Transfer>,
+) -> Result<(), FrameError> {
     let bad = |reason: String| FrameError::Unreadable {
         path: path.to_path_buf(),
         reason,
@@ -272,19 +305,64 @@ pub fn save_png(frame: &Frame, path: &Path) -> Result<(), FrameError> {
             frame.height
         )));
     }
+    let (w, h) = (
+        u32::try_from(frame.width).map_err(|e| bad(e.to_string()))?,
+        u32::try_from(frame.height).map_err(|e| bad(e.to_string()))?,
+    );
     let bytes: Vec<u8> = frame
         .data
         .iter()
         .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
         .collect();
-    let img = image::GrayImage::from_raw(frame.width as u32, frame.height as u32, bytes)
-        .ok_or_else(|| bad("frame too large for an image".to_string()))?;
-    img.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| bad(e.to_string()))
+    let file = std::fs::File::create(path).map_err(|e| bad(e.to_string()))?;
+    let mut enc = png::Encoder::new(io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    match tag {
+        Some(Transfer::Srgb) => enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual),
+        Some(Transfer::Linear) => enc.set_source_gamma(png::ScaledFloat::from_scaled(100_000)),
+        Some(Transfer::Gamma(g)) => enc.set_source_gamma(png::ScaledFloat::new(1.0 / g)),
+        Some(Transfer::Bt709) | None => {}
+    }
+    let mut writer = enc.write_header().map_err(|e| bad(e.to_string()))?;
+    if tag == Some(Transfer::Bt709) {
+        // cICP: BT.709 primaries, BT.709 transfer, RGB matrix, full range.
+        writer
+            .write_chunk(png::chunk::ChunkType(*b"cICP"), &[1, 1, 0, 1])
+            .map_err(|e| bad(e.to_string()))?;
+    }
+    writer
+        .write_image_data(&bytes)
+        .map_err(|e| bad(e.to_string()))?;
+    writer.finish().map_err(|e| bad(e.to_string()))
 }
 
-/// Decode one PNG/JPEG file to a luminance frame (Rec. 709 weights, as `image` computes them).
+/// The transfer curve of an image file for `choice` (detected from the file for `Auto`).
+pub fn image_transfer(path: &Path, choice: TransferChoice) -> Result<TransferDecision, FrameError> {
+    match choice {
+        TransferChoice::Fixed(t) => Ok(TransferDecision::given(t)),
+        TransferChoice::Auto => {
+            if extension_of(path).as_deref() == Some("png") {
+                detect_png(path).map_err(|reason| FrameError::Unreadable {
+                    path: path.to_path_buf(),
+                    reason,
+                })
+            } else {
+                Ok(detect_jpeg())
+            }
+        }
+    }
+}
+
+/// Decode one PNG/JPEG file to a linear luminance frame, detecting its transfer curve.
 pub fn load_image(path: &Path) -> Result<Frame, FrameError> {
+    let decision = image_transfer(path, TransferChoice::Auto)?;
+    load_image_with(path, decision.transfer)
+}
+
+/// Decode one PNG/JPEG file to a luminance frame, decoding the stored values with `transfer`
+/// (per channel for colour images, then `Y = 0.2126 R + 0.7152 G + 0.0722 B`).
+pub fn load_image_with(path: &Path, transfer: Transfer) -> Result<Frame, FrameError> {
     if !path.exists() {
         return Err(FrameError::NotFound(path.to_path_buf()));
     }
@@ -292,16 +370,27 @@ pub fn load_image(path: &Path) -> Result<Frame, FrameError> {
         path: path.to_path_buf(),
         reason: e.to_string(),
     })?;
-    let luma = img.to_luma32f();
-    let (w, h) = (luma.width() as usize, luma.height() as usize);
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let data = if img.color().has_color() {
+        img.to_rgb32f()
+            .into_raw()
+            .chunks_exact(3)
+            .map(|c| {
+                0.2126 * transfer.decode(c[0])
+                    + 0.7152 * transfer.decode(c[1])
+                    + 0.0722 * transfer.decode(c[2])
+            })
+            .collect()
+    } else {
+        let mut d = img.to_luma32f().into_raw();
+        d.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
+        transfer.decode_in_place(&mut d);
+        d
+    };
     let frame = Frame {
         width: w,
         height: h,
-        data: luma
-            .into_raw()
-            .into_iter()
-            .map(|v| v.clamp(0.0, 1.0))
-            .collect(),
+        data,
     };
     check_min_size(path, &frame)?;
     Ok(frame)
@@ -357,6 +446,7 @@ pub fn list_folder_images(dir: &Path) -> Result<Vec<PathBuf>, FrameError> {
 pub struct FrameReader {
     path: PathBuf,
     selection: FrameSelection,
+    transfer: TransferDecision,
     kind: ReaderKind,
     index: usize,
     size: Option<(usize, usize)>,
@@ -390,6 +480,7 @@ impl std::fmt::Debug for FrameReader {
         f.debug_struct("FrameReader")
             .field("path", &self.path)
             .field("selection", &self.selection)
+            .field("transfer", &self.transfer)
             .field("index", &self.index)
             .field("size", &self.size)
             .finish_non_exhaustive()
@@ -397,17 +488,37 @@ impl std::fmt::Debug for FrameReader {
 }
 
 impl FrameReader {
-    /// Open a folder of images, a single image or a video file.
+    /// Open a folder of images, a single image or a video file, detecting the transfer curve
+    /// ([`TransferChoice::Auto`]).
     pub fn open(path: &Path, selection: &FrameSelection) -> Result<Self, FrameError> {
+        Self::open_with(path, selection, TransferChoice::Auto)
+    }
+
+    /// [`FrameReader::open`] with a choice of transfer curve. A folder's curve is detected on
+    /// its first image (in natural order) and used for all of them.
+    pub fn open_with(
+        path: &Path,
+        selection: &FrameSelection,
+        transfer: TransferChoice,
+    ) -> Result<Self, FrameError> {
         if !path.exists() {
             return Err(FrameError::NotFound(path.to_path_buf()));
         }
-        let kind = if path.is_dir() {
-            ReaderKind::Files(list_folder_images(path)?)
-        } else if is_image(path) {
-            ReaderKind::Files(vec![path.to_path_buf()])
+        let (kind, decision) = if path.is_dir() || is_image(path) {
+            let files = if path.is_dir() {
+                list_folder_images(path)?
+            } else {
+                vec![path.to_path_buf()]
+            };
+            let decision = image_transfer(&files[0], transfer)?;
+            (ReaderKind::Files(files), decision)
         } else if is_video(path) {
-            ReaderKind::Video(VideoPipe::spawn(path)?)
+            let (pipe, trc) = VideoPipe::spawn(path)?;
+            let decision = match transfer {
+                TransferChoice::Fixed(t) => TransferDecision::given(t),
+                TransferChoice::Auto => transfer_from_color_trc(trc.as_deref()),
+            };
+            (ReaderKind::Video(pipe), decision)
         } else {
             return Err(FrameError::UnsupportedFile(path.to_path_buf()));
         };
@@ -418,11 +529,17 @@ impl FrameReader {
         Ok(Self {
             path: path.to_path_buf(),
             selection: selection.clone(),
+            transfer: decision,
             kind,
             index: 0,
             size,
             done: false,
         })
+    }
+
+    /// The transfer curve frames are decoded with, and why.
+    pub fn transfer(&self) -> &TransferDecision {
+        &self.transfer
     }
 
     /// Frame size `(width, height)` once known (videos: at once; folders: after the first frame).
@@ -467,7 +584,7 @@ impl FrameReader {
                     if !wanted {
                         continue;
                     }
-                    let frame = match load_image(&file) {
+                    let frame = match load_image_with(&file, self.transfer.transfer) {
                         Ok(f) => f,
                         Err(e) => return Some(Err(e)),
                     };
@@ -476,7 +593,7 @@ impl FrameReader {
                     }
                     return Some(Ok(frame));
                 }
-                ReaderKind::Video(pipe) => match pipe.read_frame(&self.path) {
+                ReaderKind::Video(pipe) => match pipe.read_frame(&self.path, self.transfer.transfer) {
                     Ok(None) => {
                         self.done = true;
                         return None;
@@ -530,10 +647,50 @@ fn run_program(program: &str, path: &Path) -> Result<Command, FrameError> {
 
 /// Size `(width, height)` of the first video stream, from `ffprobe`.
 pub fn probe_video_size(path: &Path) -> Result<(usize, usize), FrameError> {
-    probe_video_size_with("ffprobe", path)
+    probe_video_with("ffprobe", path).map(|p| (p.width, p.height))
 }
 
-fn probe_video_size_with(program: &str, path: &Path) -> Result<(usize, usize), FrameError> {
+/// What `ffprobe` says about the first video stream.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct VideoProbe {
+    /// Frame width in pixels.
+    pub width: usize,
+    /// Frame height in pixels.
+    pub height: usize,
+    /// The stream's `color_trc` (transfer characteristics), when `ffprobe` reports one.
+    pub color_trc: Option<String>,
+}
+
+/// Size and transfer characteristics of the first video stream, from `ffprobe`.
+pub fn probe_video(path: &Path) -> Result<VideoProbe, FrameError> {
+    probe_video_with("ffprobe", path)
+}
+
+/// Parse `ffprobe -show_entries stream=width,height,color_trc -of default=nw=1` output.
+fn parse_probe(text: &str) -> Option<VideoProbe> {
+    let (mut width, mut height, mut trc) = (None, None, None);
+    for line in text.lines() {
+        let Some((key, value)) = line.trim().split_once('=') else {
+            continue;
+        };
+        let value = value.trim();
+        match key.trim() {
+            "width" if width.is_none() => width = value.parse::<usize>().ok(),
+            "height" if height.is_none() => height = value.parse::<usize>().ok(),
+            "color_trc" if trc.is_none() => {
+                trc = Some(value.to_string()).filter(|v| !v.is_empty() && v != "unknown");
+            }
+            _ => {}
+        }
+    }
+    Some(VideoProbe {
+        width: width?,
+        height: height?,
+        color_trc: trc,
+    })
+}
+
+fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError> {
     let out = run_program(program, path)?
         .args([
             "-v",
@@ -541,9 +698,9 @@ fn probe_video_size_with(program: &str, path: &Path) -> Result<(usize, usize), F
             "-select_streams",
             "v:0",
             "-show_entries",
-            "stream=width,height",
+            "stream=width,height,color_trc",
             "-of",
-            "csv=p=0:s=x",
+            "default=nw=1",
         ])
         .arg(path)
         .stdin(Stdio::null())
@@ -552,16 +709,8 @@ fn probe_video_size_with(program: &str, path: &Path) -> Result<(usize, usize), F
             path: path.to_path_buf(),
             reason: format!("cannot run ffprobe: {e}"),
         })?;
-    let text = String::from_utf8_lossy(&out.stdout);
-    let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
-    let parsed = line.trim().split_once('x').and_then(|(w, h)| {
-        Some((
-            w.trim().parse::<usize>().ok()?,
-            h.trim().trim_end_matches('x').parse::<usize>().ok()?,
-        ))
-    });
-    match parsed {
-        Some(size) if out.status.success() => Ok(size),
+    match parse_probe(&String::from_utf8_lossy(&out.stdout)) {
+        Some(probe) if out.status.success() => Ok(probe),
         _ => {
             let err = String::from_utf8_lossy(&out.stderr).trim().to_string();
             Err(FrameError::Video {
@@ -577,8 +726,13 @@ fn probe_video_size_with(program: &str, path: &Path) -> Result<(usize, usize), F
 }
 
 impl VideoPipe {
-    fn spawn(path: &Path) -> Result<Self, FrameError> {
-        let (width, height) = probe_video_size(path)?;
+    /// Start ffmpeg; also returns the stream's `color_trc`.
+    fn spawn(path: &Path) -> Result<(Self, Option<String>), FrameError> {
+        let VideoProbe {
+            width,
+            height,
+            color_trc,
+        } = probe_video(path)?;
         if width < MIN_FRAME_SIZE || height < MIN_FRAME_SIZE {
             return Err(FrameError::TooSmall {
                 path: path.to_path_buf(),
@@ -602,17 +756,24 @@ impl VideoPipe {
             path: path.to_path_buf(),
             reason: "ffmpeg gave no output pipe".to_string(),
         })?;
-        Ok(Self {
-            child,
-            stdout,
-            width,
-            height,
-            buf: vec![0; width * height],
-        })
+        Ok((
+            Self {
+                child,
+                stdout,
+                width,
+                height,
+                buf: vec![0; width * height],
+            },
+            color_trc,
+        ))
     }
 
     /// Read the next frame; `Ok(None)` at a clean end of stream.
-    fn read_frame(&mut self, path: &Path) -> Result<Option<Frame>, FrameError> {
+    fn read_frame(
+        &mut self,
+        path: &Path,
+        transfer: Transfer,
+    ) -> Result<Option<Frame>, FrameError> {
         let n = self.buf.len();
         let mut filled = 0;
         while filled < n {
@@ -632,7 +793,11 @@ impl VideoPipe {
             return Ok(Some(Frame {
                 width: self.width,
                 height: self.height,
-                data: self.buf.iter().map(|&b| f32::from(b) / 255.0).collect(),
+                data: self
+                    .buf
+                    .iter()
+                    .map(|&b| transfer.decode(f32::from(b) / 255.0))
+                    .collect(),
             }));
         }
         // End of stream: a clean end only if ffmpeg exited successfully and no partial frame.
@@ -666,7 +831,17 @@ impl VideoPipe {
 /// size differs from the first, a frame smaller than [`MIN_FRAME_SIZE`], a video without
 /// `ffmpeg`, and a selection that keeps no frame.
 pub fn load_frames(path: &Path, selection: &FrameSelection) -> Result<Vec<Frame>, FrameError> {
-    let frames = FrameReader::open(path, selection)?.collect::<Result<Vec<_>, _>>()?;
+    load_frames_with(path, selection, TransferChoice::Auto).map(|(frames, _)| frames)
+}
+
+/// [`load_frames`] with a choice of transfer curve; also returns the curve used and why.
+pub fn load_frames_with(
+    path: &Path,
+    selection: &FrameSelection,
+    transfer: TransferChoice,
+) -> Result<(Vec<Frame>, TransferDecision), FrameError> {
+    let mut reader = FrameReader::open_with(path, selection, transfer)?;
+    let frames = reader.by_ref().collect::<Result<Vec<_>, _>>()?;
     if frames.is_empty() {
         return Err(FrameError::NothingSelected {
             path: path.to_path_buf(),
@@ -675,7 +850,7 @@ pub fn load_frames(path: &Path, selection: &FrameSelection) -> Result<Vec<Frame>
             step: selection.step,
         });
     }
-    Ok(frames)
+    Ok((frames, reader.transfer.clone()))
 }
 
 #[cfg(test)]
@@ -715,13 +890,23 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let video = dir.path().join("clip.mp4");
         std::fs::write(&video, b"not really a video").unwrap();
-        let e = probe_video_size_with("ffprobe-that-is-not-installed", &video).unwrap_err();
+        let e = probe_video_with("ffprobe-that-is-not-installed", &video).unwrap_err();
         let msg = e.to_string();
         assert!(matches!(e, FrameError::FfmpegMissing { .. }), "{msg}");
         assert!(
             msg.contains("clip.mp4") && msg.contains("apt-get install ffmpeg"),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn probe_output_is_parsed() {
+        let p = parse_probe("width=640\nheight=480\ncolor_trc=bt709\n").unwrap();
+        assert_eq!((p.width, p.height), (640, 480));
+        assert_eq!(p.color_trc.as_deref(), Some("bt709"));
+        let p = parse_probe("width=64\nheight=48\ncolor_trc=unknown\n").unwrap();
+        assert_eq!(p.color_trc, None);
+        assert!(parse_probe("height=48\n").is_none());
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Height fields, the light source and the Lambertian renderer.
 
 use crate::frame::Frame;
+use crate::solver::SfsError;
 
 /// A distant light source, given by its slant (angle from the vertical) and tilt (azimuth of
 /// its horizontal direction, measured from the image's +x axis (right) towards +y (up)).
@@ -29,6 +30,39 @@ impl Light {
             slant_deg,
             tilt_deg,
         }
+    }
+
+    /// The light of a sun at `azimuth_deg` in the image (0 = towards +x, the right; 90 = towards
+    /// +y, up the image) and `elevation_deg` above the horizon: tilt = azimuth, slant =
+    /// 90° − elevation.
+    ///
+    /// Errors when the azimuth is not finite or the elevation is outside `(1°, 90°]` (a sun at
+    /// the horizon lights nothing a top view can use).
+    pub fn from_sun(azimuth_deg: f32, elevation_deg: f32) -> Result<Self, SfsError> {
+        if !azimuth_deg.is_finite() {
+            return Err(SfsError::InvalidParams(format!(
+                "sun azimuth {azimuth_deg} is not a finite angle in degrees"
+            )));
+        }
+        if !(elevation_deg.is_finite() && elevation_deg > 1.0 && elevation_deg <= 90.0) {
+            return Err(SfsError::InvalidParams(format!(
+                "sun elevation {elevation_deg}° must be above 1° and at most 90° (overhead)"
+            )));
+        }
+        Ok(Self {
+            slant_deg: 90.0 - elevation_deg,
+            tilt_deg: (azimuth_deg + 180.0).rem_euclid(360.0) - 180.0,
+        })
+    }
+
+    /// The sun's azimuth in the image (degrees, 0 = right, 90 = up), in `(−180, 180]`.
+    pub fn azimuth_deg(&self) -> f32 {
+        self.tilt_deg
+    }
+
+    /// The sun's elevation above the horizon in degrees (90° − slant).
+    pub fn elevation_deg(&self) -> f32 {
+        90.0 - self.slant_deg
     }
 
     /// Unit vector towards the light `(lx, ly, lz)`, z up.
@@ -202,6 +236,20 @@ mod tests {
         let back = Light::from_direction(d);
         assert!((back.slant_deg - 30.0).abs() < 1e-4);
         assert!((back.tilt_deg - 120.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn sun_angles_map_to_slant_and_tilt() {
+        let l = Light::from_sun(90.0, 60.0).unwrap();
+        assert!((l.slant_deg - 30.0).abs() < 1e-5 && (l.tilt_deg - 90.0).abs() < 1e-5);
+        let d = l.direction();
+        assert!(d[0].abs() < 1e-6 && d[1] > 0.0, "{d:?}");
+        let l = Light::from_sun(270.0, 45.0).unwrap();
+        assert!((l.azimuth_deg() + 90.0).abs() < 1e-4 && (l.elevation_deg() - 45.0).abs() < 1e-5);
+        for (az, el) in [(0.0, 0.5), (0.0, 91.0), (f32::NAN, 30.0), (0.0, f32::INFINITY)] {
+            let e = Light::from_sun(az, el).unwrap_err().to_string();
+            assert!(e.contains("sun"), "{e}");
+        }
     }
 
     #[test]

@@ -11,7 +11,13 @@
 //! - [`SfsSolver`]: builds and factors the sparse normal matrix once per grid and light
 //!   ([`SfsSolver::new`]), then [`SfsSolver::solve`] recovers a [`HeightField`] per frame whose
 //!   mean is the still-water depth.
-//! - [`render_lambertian`]: the forward model, to render synthetic ground-truth frames.
+//! - [`estimate_shading`]: albedo ρ and ambient `a` of `I = a + ρ·(n·l)` under a known light
+//!   ([`SfsParams::ambient`] takes `a`).
+//! - [`render_lambertian`]: the forward model, to render synthetic ground-truth frames;
+//!   [`render_camera`] with a [`CameraModel`]: frames as a camera writes them (ambient,
+//!   Oren–Nayar, sheen, noise, sRGB, 8 bits).
+//!
+//! Frames are linear radiance: the loaders decode the input's transfer curve ([`transfer`]).
 //!
 //! Conventions: frames are row-major with row 0 at the top; heights are in domain units with
 //! the frame `width` wide (default 1.0), pixel `(col, row)` centred at `x = (col + 0.5)·dx`,
@@ -83,17 +89,25 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod camera;
 pub mod frame;
 pub mod height;
 pub mod light;
 pub mod preprocess;
 pub mod solver;
+pub mod transfer;
 
+pub use camera::{CameraModel, camera_radiance, render_camera};
 pub use frame::{
-    Frame, FrameError, FrameReader, FrameSelection, load_frames, load_image, save_png,
+    Frame, FrameError, FrameReader, FrameSelection, load_frames, load_frames_with, load_image,
+    save_png, save_png_encoded, save_png_with,
 };
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
-pub use light::{LightEstimate, estimate_light, estimate_light_frames};
+pub use light::{
+    AMBIGUITY_THRESHOLD, LightEstimate, ShadingEstimate, TiltSign, estimate_light,
+    estimate_light_frames, estimate_shading,
+};
+pub use transfer::{Transfer, TransferChoice, TransferDecision, TransferSource};
 pub use preprocess::{
     IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
     polynomial_illumination, preprocess,

@@ -32,7 +32,7 @@
 //! separable from shading, and a known light should be given instead.
 
 use crate::frame::Frame;
-use crate::height::{Light, lambertian};
+use crate::height::{HeightField, Light, lambertian};
 use crate::solver::{SfsError, SfsParams, SfsSolver};
 
 /// A light/albedo estimate with the statistics it was derived from.
@@ -40,6 +40,11 @@ use crate::solver::{SfsError, SfsParams, SfsSolver};
 pub struct LightEstimate {
     /// Estimated light (tilt resolved by the positive-skewness prior).
     pub light: Light,
+    /// The other candidate: the same slant, tilt + 180°. A top view cannot tell `(z, l)` from
+    /// `(−z, l mirrored)`; [`LightEstimate::sign`] says how decisive the prior was.
+    pub alternative: Light,
+    /// How the tilt sign was chosen, and how confidently.
+    pub sign: TiltSign,
     /// Estimated albedo ρ.
     pub albedo: f32,
     /// Estimated RMS surface slope `√(2v)` (magnitude of `∇z`).
@@ -49,6 +54,105 @@ pub struct LightEstimate {
     /// Ratio of the structure tensor's eigenvalues (3 for an isotropic surface); far from 3
     /// means the isotropy assumption behind the tilt is weak.
     pub anisotropy: f32,
+}
+
+/// The evidence behind the tilt sign of a [`LightEstimate`].
+///
+/// The linear SfS solution of one candidate is exactly the negative of the other's, so the
+/// sign is decided by one statistic: the height skewness `g` of the solution for the chosen
+/// candidate (positive: sharp crests and flat troughs, as on real water). Its sampling noise on
+/// a Gaussian (symmetric) field is `σ_g² ≈ (6/N²) Σ_ij ρ_ij³` (the variance of the sample
+/// skewness of correlated Gaussian values, `ρ_ij` the height autocorrelation between pixels
+/// `i` and `j`, estimated from the solution itself); over `k` frames it shrinks by the
+/// effective number of independent frames `k_eff = k (1 − r)/(1 + r)`, `r` the correlation
+/// of consecutive sampled solutions. The confidence is `g / σ_g`; below
+/// [`AMBIGUITY_THRESHOLD`] the sign is called ambiguous.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiltSign {
+    /// Mean height skewness of the chosen candidate's solutions (≥ 0 by construction).
+    pub skewness: f32,
+    /// Its sampling standard deviation under a symmetric (Gaussian) surface.
+    pub sigma: f32,
+    /// `skewness / sigma` (0 when it could not be measured).
+    pub confidence: f32,
+    /// Effective number of independent frames the skewness was averaged over.
+    pub independent_frames: f32,
+    /// Whether the confidence is below [`AMBIGUITY_THRESHOLD`]: the other candidate is about
+    /// as likely.
+    pub ambiguous: bool,
+}
+
+/// Confidence (skewness in units of its sampling noise) below which the tilt sign is
+/// ambiguous. A symmetric sea exceeds 2.5 by chance in ~1 % of draws.
+pub const AMBIGUITY_THRESHOLD: f32 = 2.5;
+
+/// Sample skewness of a height field and its sampling std under a Gaussian field with the
+/// same autocorrelation (evaluated on a copy reduced to at most 48 columns).
+fn skewness_with_noise(z: &HeightField) -> Option<(f64, f64)> {
+    let m = f64::from(z.mean());
+    let (mut s2, mut s3) = (0.0f64, 0.0f64);
+    for &v in &z.data {
+        let d = f64::from(v) - m;
+        s2 += d * d;
+        s3 += d * d * d;
+    }
+    let n = z.data.len() as f64;
+    if s2 <= 0.0 || n < 9.0 {
+        return None;
+    }
+    let g = (s3 / n) / (s2 / n).powf(1.5);
+    // Autocorrelation on a reduced grid: Σ_lags N_lag ρ(lag)³.
+    let small = downsample(
+        &Frame {
+            width: z.cols,
+            height: z.rows,
+            data: z.data.clone(),
+        },
+        48,
+    );
+    let (w, h) = (small.width, small.height);
+    let sm = f64::from(small.mean());
+    let x: Vec<f64> = small.data.iter().map(|&v| f64::from(v) - sm).collect();
+    let var = x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64;
+    if var <= 0.0 {
+        return None;
+    }
+    let mut sum = 0.0;
+    for dy in -(h as isize - 1)..h as isize {
+        for dx in -(w as isize - 1)..w as isize {
+            let (mut acc, mut count) = (0.0, 0usize);
+            for r in 0isize.max(-dy) as usize..(h as isize).min(h as isize - dy) as usize {
+                let r2 = (r as isize + dy) as usize;
+                for c in 0isize.max(-dx) as usize..(w as isize).min(w as isize - dx) as usize {
+                    let c2 = (c as isize + dx) as usize;
+                    acc += x[r * w + c] * x[r2 * w + c2];
+                    count += 1;
+                }
+            }
+            if count > 0 {
+                let rho = acc / (count as f64 * var);
+                sum += count as f64 * rho.powi(3);
+            }
+        }
+    }
+    let ns = x.len() as f64;
+    Some((g, (6.0 * sum.max(ns)).sqrt() / ns))
+}
+
+/// Correlation coefficient of two height fields of one grid.
+fn correlation(a: &HeightField, b: &HeightField) -> f64 {
+    let (ma, mb) = (f64::from(a.mean()), f64::from(b.mean()));
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (&x, &y) in a.data.iter().zip(&b.data) {
+        let (dx, dy) = (f64::from(x) - ma, f64::from(y) - mb);
+        sab += dx * dy;
+        saa += dx * dx;
+        sbb += dy * dy;
+    }
+    if saa <= 0.0 || sbb <= 0.0 {
+        return 0.0;
+    }
+    sab / (saa * sbb).sqrt()
 }
 
 /// Nodes and weights of a standard normal on a uniform grid (spectrally accurate for smooth
@@ -295,40 +399,201 @@ pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError
         ..SfsParams::default()
     };
     let step = frames.len().div_ceil(8).max(1);
-    let mut vote = 0.0f64;
     let mut solver: Option<SfsSolver> = None;
+    let mut skews = Vec::new();
+    let mut sigmas = Vec::new();
+    let mut correlations = Vec::new();
+    let mut previous: Option<HeightField> = None;
     for f in frames.iter().step_by(step) {
         let small = downsample(f, 128);
         if solver.as_ref().map(SfsSolver::size) != Some((small.width, small.height)) {
             solver = SfsSolver::new(small.width, small.height, &params).ok();
+            previous = None;
         }
         let Some(z) = solver.as_ref().and_then(|s| s.solve(&small).ok()) else {
             continue;
         };
-        let m = z.mean();
-        let (mut s2, mut s3) = (0.0f64, 0.0f64);
-        for &v in &z.data {
-            let d = f64::from(v - m);
-            s2 += d * d;
-            s3 += d * d * d;
+        let Some((g, sg)) = skewness_with_noise(&z) else {
+            continue;
+        };
+        skews.push(g);
+        sigmas.push(sg);
+        if let Some(p) = &previous {
+            correlations.push(correlation(p, &z));
         }
-        if s2 > 0.0 {
-            vote += s3 / s2.powf(1.5);
+        previous = Some(z);
+    }
+    let k = skews.len() as f64;
+    let sign = if skews.is_empty() {
+        TiltSign {
+            skewness: 0.0,
+            sigma: 0.0,
+            confidence: 0.0,
+            independent_frames: 0.0,
+            ambiguous: true,
         }
-    }
-    if vote < 0.0 {
-        tilt += 180.0;
-    }
+    } else {
+        let g = skews.iter().sum::<f64>() / k;
+        let r = if correlations.is_empty() {
+            0.0
+        } else {
+            correlations.iter().sum::<f64>() / correlations.len() as f64
+        };
+        let k_eff = (k * (1.0 - r.max(0.0)) / (1.0 + r.max(0.0))).clamp(1.0, k);
+        let sigma = sigmas.iter().sum::<f64>() / k / k_eff.sqrt();
+        if g < 0.0 {
+            tilt += 180.0;
+        }
+        let confidence = if sigma > 0.0 { g.abs() / sigma } else { 0.0 };
+        TiltSign {
+            skewness: g.abs() as f32,
+            sigma: sigma as f32,
+            confidence: confidence as f32,
+            independent_frames: k_eff as f32,
+            ambiguous: (confidence as f32) < AMBIGUITY_THRESHOLD,
+        }
+    };
     let v = v_for_cv(&nodes, slant, cv).max(1e-12);
     let (m1, _, _) = model_moments(&nodes, slant, v);
     let albedo = (mean / m1) as f32;
-    let tilt = (tilt + 180.0).rem_euclid(360.0) - 180.0;
+    let wrap = |t: f32| (t + 180.0).rem_euclid(360.0) - 180.0;
+    let slant_deg = slant.to_degrees() as f32;
     Ok(LightEstimate {
-        light: Light::new(slant.to_degrees() as f32, tilt),
+        light: Light::new(slant_deg, wrap(tilt)),
+        alternative: Light::new(slant_deg, wrap(tilt + 180.0)),
+        sign,
         albedo,
         slope_rms: (2.0 * v).sqrt() as f32,
         noise_sigma: sn as f32,
         anisotropy,
+    })
+}
+
+/// Albedo and ambient of the shading model `I = a + ρ · max(0, n·l)`, estimated from frames
+/// under a known light by [`estimate_shading`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShadingEstimate {
+    /// Diffuse albedo ρ (linear image units).
+    pub albedo: f32,
+    /// Ambient (sky) term `a ≥ 0` (linear image units).
+    pub ambient: f32,
+    /// RMS slope along the light's tilt implied by the image skewness.
+    pub slope_rms: f32,
+    /// Pooled image skewness `μ₃/μ₂^{3/2}` (noise removed from μ₂).
+    pub skewness: f32,
+    /// Pooled image kurtosis `μ₄/μ₂²` (noise removed).
+    pub kurtosis: f32,
+    /// Image noise σ (Immerkær) removed from the moments.
+    pub noise_sigma: f32,
+    /// Whether the fit gave a negative ambient and `a` was clamped to 0 (ρ then follows from
+    /// the mean alone), or the image showed no darkening signature to fit.
+    pub clamped: bool,
+}
+
+/// Model skewness of `max(0, n·l)` for Gaussian slopes of variance `v` at slant `slant`,
+/// with its image kurtosis.
+fn model_skew(nodes: &[(f64, f64)], slant: f64, v: f64) -> (f64, f64) {
+    let (_, cv, c3, km) = model_moments4(nodes, slant, v);
+    (c3 / cv, km)
+}
+
+/// Estimate the albedo ρ and ambient term `a` of `I = a + ρ · max(0, n·l)` from linear frames
+/// under a known light (pooled over the frames, which must share light, albedo and ambient).
+///
+/// # Estimator
+/// Mean and variance alone cannot separate ρ, `a` and the slope amplitude: to first order the
+/// image is `a + ρ (l_z − l_h s)`, `s` the slope along the light's tilt, so only `ρ·std(s)`
+/// and `a + ρ l_z` are observed. What separates them is the second-order darkening of tilted
+/// facets, `n·l ≈ l_z (1 − |∇z|²/2) − l_h s`: it makes the image negatively skewed, and the
+/// skewness `γ = μ₃/μ₂^{3/2}` does not depend on `a` or ρ (an affine change of `I`). For
+/// isotropic Gaussian slopes of variance `v` per axis, `γ ≈ −3 √v / tan σ` (σ the slant), and
+/// the moments are computed exactly by quadrature ([`estimate_light`]'s model). So:
+/// 1. pool the frames' mean `m`, variance `μ₂` (minus the Immerkær noise variance), `μ₃` and
+///    kurtosis κ;
+/// 2. solve `γ_model(v) · (κ − 1)/(κ_model(v) − 1) = γ` for `v` (the kurtosis rescaling makes
+///    the skewness of non-Gaussian slopes, e.g. few waves, comparable: it scales with the
+///    slope kurtosis);
+/// 3. `ρ = √μ₂ / std_model(v)`, `a = m − ρ E_model[n·l](v)`; when that is negative, `a = 0` and
+///    `ρ = m / E_model[n·l]` (the SfS's per-frame calibration).
+///
+/// The skewness is small (−0.1 to −0.5 for slopes of 0.03–0.2 at 30–45° slant), so the
+/// estimate needs contrast well above the noise and many independent waves: pool a video's
+/// frames. The relative error of ρ (and of the SfS amplitude, which scales as `1/ρ`) is about
+/// that of γ. Skewness from other sources — specular glints, strong Oren–Nayar roughness,
+/// foam — biases it; give the ambient (`SfsParams::ambient`) when it is known.
+///
+/// Errors: as [`estimate_light`] (frames too small, too dark, without contrast).
+pub fn estimate_shading(frames: &[Frame], light: &Light) -> Result<ShadingEstimate, SfsError> {
+    if frames.is_empty() {
+        return Err(SfsError::BadFrame(
+            "no frame given to estimate albedo and ambient from".to_string(),
+        ));
+    }
+    let slant = f64::from(light.slant_deg).to_radians();
+    if !(slant.is_finite() && (0.5f64.to_radians()..89f64.to_radians()).contains(&slant)) {
+        return Err(SfsError::InvalidParams(format!(
+            "light slant {}° must be in (0.5°, 89°) to estimate albedo and ambient",
+            light.slant_deg
+        )));
+    }
+    let stats = frames
+        .iter()
+        .map(frame_stats)
+        .collect::<Result<Vec<_>, _>>()?;
+    let k = stats.len() as f64;
+    let mean = stats.iter().map(|s| s.mean).sum::<f64>() / k;
+    let mu2 = stats.iter().map(|s| s.cv2 * s.mean * s.mean).sum::<f64>() / k;
+    let mu3 = stats
+        .iter()
+        .map(|s| s.c3 * s.cv2 * s.mean.powi(3))
+        .sum::<f64>()
+        / k;
+    let kurtosis = (stats.iter().map(|s| s.kurtosis).sum::<f64>() / k).clamp(1.5, 9.0);
+    let noise = stats.iter().map(|s| s.noise).sum::<f64>() / k;
+    let skew = mu3 / mu2.powf(1.5);
+    let nodes = normal_nodes();
+    // g(v) = rescaled model skewness − observed; the model skewness falls from 0 with v.
+    let g = |v: f64| {
+        let (sm, km) = model_skew(&nodes, slant, v);
+        sm * (kurtosis - 1.0) / (km - 1.0).max(0.1) - skew
+    };
+    let (mut lo, mut hi) = (1e-7f64, 0.5f64);
+    let fitted = g(lo) > 0.0 && g(hi) < 0.0;
+    if fitted {
+        for _ in 0..50 {
+            let mid = (lo * hi).sqrt();
+            if g(mid) > 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+    }
+    let fit = |v: f64| {
+        let (m1, cv, _) = model_moments(&nodes, slant, v);
+        let albedo = mu2.sqrt() / (cv * m1);
+        (albedo, mean - albedo * m1, m1)
+    };
+    let v = if fitted {
+        (lo * hi).sqrt()
+    } else {
+        // No darkening signature: fall back to no ambient; v from the contrast.
+        v_for_cv(&nodes, slant, mu2.sqrt() / mean).max(1e-12)
+    };
+    let (mut albedo, mut ambient, m1) = fit(v);
+    let clamped = !fitted || ambient < 0.0;
+    if clamped {
+        ambient = 0.0;
+        albedo = mean / m1;
+    }
+    Ok(ShadingEstimate {
+        albedo: albedo as f32,
+        ambient: ambient as f32,
+        slope_rms: v.sqrt() as f32,
+        skewness: skew as f32,
+        kurtosis: kurtosis as f32,
+        noise_sigma: noise as f32,
+        clamped,
     })
 }
 

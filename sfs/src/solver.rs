@@ -63,6 +63,10 @@ pub struct SfsParams {
     /// Surface albedo ρ (image value of a flat surface lit from overhead). `None` (default)
     /// calibrates it per frame so that the mean slope along the light's tilt is zero.
     pub albedo: Option<f32>,
+    /// Ambient (sky) radiance `a` of the shading model `I = a + ρ·(n·l)`, in linear image
+    /// units: subtracted from every pixel before the data term (and before the albedo
+    /// calibration). Estimate it with [`crate::estimate_shading`]. Default 0.
+    pub ambient: f32,
     /// Weight λ of the gradient (membrane) smoothness term, relative to a data row of unit
     /// weight. Default 0.002.
     pub smoothness: f32,
@@ -90,6 +94,7 @@ impl Default for SfsParams {
         Self {
             light: Light::default(),
             albedo: None,
+            ambient: 0.0,
             smoothness: 0.002,
             width: 1.0,
             depth: 0.1,
@@ -289,7 +294,8 @@ impl SfsSolver {
             lin,
             extra,
         } = ws;
-        // Cell intensities: mean of each 2×2 block.
+        // Cell intensities: mean of each 2×2 block, ambient removed.
+        let ambient = f64::from(self.params.ambient);
         let mut isum = 0.0;
         for r in 0..cr {
             for c in 0..cc {
@@ -298,7 +304,8 @@ impl SfsSolver {
                     * (f64::from(d[r * cols + c])
                         + f64::from(d[r * cols + c + 1])
                         + f64::from(d[(r + 1) * cols + c])
-                        + f64::from(d[(r + 1) * cols + c + 1]));
+                        + f64::from(d[(r + 1) * cols + c + 1]))
+                    - ambient;
                 if !v.is_finite() {
                     return Err(SfsError::BadFrame(format!(
                         "non-finite pixel near (col {c}, row {r})"
@@ -311,7 +318,8 @@ impl SfsSolver {
         let imean = isum / ncell as f64;
         if imean <= 1e-6 {
             return Err(SfsError::BadFrame(format!(
-                "mean brightness {imean:.2e} is too dark to calibrate"
+                "mean brightness {imean:.2e} above the ambient {ambient:.3} is too dark \
+                 to calibrate"
             )));
         }
         u.iter_mut().for_each(|v| *v = 0.0);
@@ -698,6 +706,9 @@ fn validate(p: &SfsParams) -> Result<(), SfsError> {
     }
     if !p.depth.is_finite() {
         return bad(format!("depth {} is not finite", p.depth));
+    }
+    if !(p.ambient.is_finite() && p.ambient >= 0.0) {
+        return bad(format!("ambient {} must be zero or positive", p.ambient));
     }
     if let Some(a) = p.albedo
         && !(a.is_finite() && a > 0.0)

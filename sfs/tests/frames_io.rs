@@ -5,7 +5,14 @@ use std::path::Path;
 use std::process::Command;
 
 use image::{GrayImage, Luma, Rgb, RgbImage};
-use sfs::{FrameError, FrameSelection, load_frames};
+use sfs::{FrameError, FrameSelection, Transfer, TransferChoice, load_frames, load_frames_with};
+
+/// Load with the stored values taken as linear (the codes themselves).
+fn load_codes(path: &Path, sel: &FrameSelection) -> Vec<sfs::Frame> {
+    load_frames_with(path, sel, TransferChoice::Fixed(Transfer::Linear))
+        .unwrap()
+        .0
+}
 
 fn write_gray(path: &Path, w: u32, h: u32, value: u8) {
     GrayImage::from_pixel(w, h, Luma([value]))
@@ -21,7 +28,7 @@ fn folder_is_read_in_natural_order_with_selection() {
         write_gray(&dir.path().join(format!("frame{i}.png")), 8, 6, i * 10);
     }
     std::fs::write(dir.path().join("notes.txt"), "ignored").unwrap();
-    let frames = load_frames(dir.path(), &FrameSelection::default()).unwrap();
+    let frames = load_codes(dir.path(), &FrameSelection::default());
     let values: Vec<u8> = frames
         .iter()
         .map(|f| (f.data[0] * 255.0).round() as u8)
@@ -37,8 +44,7 @@ fn folder_is_read_in_natural_order_with_selection() {
         end: Some(5),
         step: 2,
     };
-    let values: Vec<u8> = load_frames(dir.path(), &sel)
-        .unwrap()
+    let values: Vec<u8> = load_codes(dir.path(), &sel)
         .iter()
         .map(|f| (f.data[0] * 255.0).round() as u8)
         .collect();

@@ -201,3 +201,74 @@ pub fn random_sea(seed: u64, n: usize, slope_rms: f32) -> Surface {
         bumps: vec![],
     }
 }
+
+/// A directional random sea with dispersion: `n` waves, wavenumbers uniform in `k_range`
+/// (rad/unit), directions `mean_dir ± spread` (radians; a wave and its opposite both count),
+/// random phases, equal slope amplitudes with total RMS slope `slope_rms`, frequencies from the
+/// finite-depth relation `ω² = g k tanh(k H)`.
+#[derive(Debug, Clone)]
+pub struct DirectionalSea {
+    pub waves: Vec<(Wave, f32)>,
+    /// Stokes-like crest sharpening β: `z + β (z² − σ²)/σ` (skewness ≈ 6β).
+    pub stokes: f32,
+}
+
+impl DirectionalSea {
+    pub fn new(
+        seed: u64,
+        n: usize,
+        k_range: (f32, f32),
+        mean_dir: f32,
+        spread: f32,
+        slope_rms: f32,
+    ) -> Self {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let per_wave = slope_rms * (2.0 / n as f32).sqrt();
+        let waves = (0..n)
+            .map(|_| {
+                let k = rng.random_range(k_range.0..k_range.1);
+                let dir = mean_dir + rng.random_range(-spread..=spread);
+                let omega = (9.81 * k * (k * 0.1f32).tanh()).sqrt();
+                (
+                    Wave {
+                        amp: per_wave / k,
+                        kx: k * dir.cos(),
+                        ky: k * dir.sin(),
+                        phase: rng.random_range(0.0..std::f32::consts::TAU),
+                    },
+                    omega,
+                )
+            })
+            .collect();
+        Self { waves, stokes: 0.0 }
+    }
+
+    /// Heights at time `t` (s) on a `cols × rows` grid of width `width`, mean `depth`.
+    pub fn heights(&self, t: f32, cols: usize, rows: usize, width: f32, depth: f32) -> HeightField {
+        let dx = width / cols as f32;
+        let mut h = HeightField::from_fn(cols, rows, dx, |x, y| {
+            self.waves
+                .iter()
+                .map(|(w, om)| w.amp * (w.kx * x + w.ky * y + w.phase - om * t).sin())
+                .sum()
+        });
+        if self.stokes != 0.0 {
+            let m = h.mean();
+            let var = h.data.iter().map(|v| (v - m).powi(2)).sum::<f32>() / h.data.len() as f32;
+            let sd = var.sqrt();
+            h.data
+                .iter_mut()
+                .for_each(|v| *v += self.stokes * ((*v - m).powi(2) - var) / sd);
+        }
+        let m = h.mean();
+        h.data.iter_mut().for_each(|v| *v += depth - m);
+        h
+    }
+}
+
+/// Standard deviation of a height field.
+pub fn height_std(h: &HeightField) -> f32 {
+    let m = h.mean();
+    (h.data.iter().map(|v| (v - m).powi(2)).sum::<f32>() / h.data.len() as f32).sqrt()
+}
