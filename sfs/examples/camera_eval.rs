@@ -12,7 +12,11 @@ use sfs::{
 const COLS: usize = 128;
 const ROWS: usize = 96;
 
-fn frames_of(sea: &DirectionalSea, cam: &CameraModel, n: usize) -> (Vec<Frame>, Vec<sfs::HeightField>) {
+fn frames_of(
+    sea: &DirectionalSea,
+    cam: &CameraModel,
+    n: usize,
+) -> (Vec<Frame>, Vec<sfs::HeightField>) {
     let mut frames = Vec::new();
     let mut truth = Vec::new();
     for t in 0..n {
@@ -67,6 +71,31 @@ fn main() {
         100.0 * worst.1
     );
 
+    println!("== which camera term hides the darkening signature (sea 1, a = 0.06)");
+    for (label, roughness, specular, noise) in [
+        ("Lambert, no sheen, no noise", 0.0f32, 0.0f32, 0.0f32),
+        ("Oren-Nayar 0.1 only", 0.1, 0.0, 0.0),
+        ("sheen 0.02 only", 0.0, 0.02, 0.0),
+        ("noise only", 0.0, 0.0, 0.002),
+        ("default camera", 0.1, 0.02, 0.002),
+    ] {
+        let sea = DirectionalSea::new(1, 40, (16.0, 100.0), 0.35, 0.7, 0.15);
+        let cam = CameraModel {
+            light,
+            roughness,
+            specular,
+            read_noise: noise,
+            shot_noise: if noise > 0.0 { 2e-5 } else { 0.0 },
+            ..CameraModel::default()
+        };
+        let (frames, _) = frames_of(&sea, &cam, 16);
+        let e = estimate_shading(&frames, &light).unwrap();
+        println!(
+            "{label}: est a {:.3} rho {:.3} skew {:.3} kurt {:.2} clamped {}",
+            e.ambient, e.albedo, e.skewness, e.kurtosis, e.clamped
+        );
+    }
+
     println!("== SfS amplitude on camera-like frames (default CameraModel), light given");
     for seed in 1..7u64 {
         let sea = DirectionalSea::new(seed, 40, (16.0, 100.0), 0.35, 0.7, 0.15);
@@ -78,9 +107,13 @@ fn main() {
         let (frames, truth) = frames_of(&sea, &cam, 16);
         let e = estimate_shading(&frames, &light).unwrap();
         let mut ratios = [0.0f32; 3];
-        for (i, (ambient, label)) in [(e.ambient, "estimated"), (0.0, "zero"), (cam.ambient, "true")]
-            .into_iter()
-            .enumerate()
+        for (i, (ambient, label)) in [
+            (e.ambient, "estimated"),
+            (0.0, "zero"),
+            (cam.ambient, "true"),
+        ]
+        .into_iter()
+        .enumerate()
         {
             let params = SfsParams {
                 light,

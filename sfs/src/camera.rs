@@ -102,7 +102,11 @@ fn oren_nayar(n: [f32; 3], l: [f32; 3], sigma: f32) -> f32 {
     let (ti, tr) = (cos_i.min(1.0).acos(), cos_r.acos());
     let (alpha, beta) = (ti.max(tr), ti.min(tr));
     // Azimuths of light and view in the tangent plane.
-    let lt = [l[0] - n[0] * cos_i, l[1] - n[1] * cos_i, l[2] - n[2] * cos_i];
+    let lt = [
+        l[0] - n[0] * cos_i,
+        l[1] - n[1] * cos_i,
+        l[2] - n[2] * cos_i,
+    ];
     let vt = [-n[0] * cos_r, -n[1] * cos_r, 1.0 - n[2] * cos_r];
     let nl = (lt[0] * lt[0] + lt[1] * lt[1] + lt[2] * lt[2]).sqrt();
     let nv = (vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2]).sqrt();
@@ -214,10 +218,16 @@ mod tests {
         let lin = camera_radiance(&h, &cam);
         for (&s, &l) in stored.data.iter().zip(&lin.data) {
             let code = s * 255.0;
-            assert!((code - code.round()).abs() < 1e-3, "not an 8-bit code: {code}");
+            assert!(
+                (code - code.round()).abs() < 1e-3,
+                "not an 8-bit code: {code}"
+            );
             // Half a code step in the encoded domain, mapped through the decode slope.
             let step = Transfer::Srgb.decode(s + 0.5 / 255.0) - Transfer::Srgb.decode(s);
-            assert!((Transfer::Srgb.decode(s) - l).abs() <= step + 1e-6, "{s} {l}");
+            assert!(
+                (Transfer::Srgb.decode(s) - l).abs() <= step + 1e-6,
+                "{s} {l}"
+            );
         }
     }
 
@@ -234,7 +244,13 @@ mod tests {
         };
         let a = render_camera(&h, &cam);
         assert_eq!(a, render_camera(&h, &cam));
-        let b = render_camera(&h, &CameraModel { seed: 4, ..cam.clone() });
+        let b = render_camera(
+            &h,
+            &CameraModel {
+                seed: 4,
+                ..cam.clone()
+            },
+        );
         assert_ne!(a, b);
         let m = a.mean();
         let sd = (a.data.iter().map(|v| (v - m).powi(2)).sum::<f32>() / a.data.len() as f32).sqrt();

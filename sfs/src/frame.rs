@@ -593,21 +593,23 @@ impl FrameReader {
                     }
                     return Some(Ok(frame));
                 }
-                ReaderKind::Video(pipe) => match pipe.read_frame(&self.path, self.transfer.transfer) {
-                    Ok(None) => {
-                        self.done = true;
-                        return None;
-                    }
-                    Ok(Some(frame)) => {
-                        if wanted {
-                            return Some(Ok(frame));
+                ReaderKind::Video(pipe) => {
+                    match pipe.read_frame(&self.path, self.transfer.transfer) {
+                        Ok(None) => {
+                            self.done = true;
+                            return None;
+                        }
+                        Ok(Some(frame)) => {
+                            if wanted {
+                                return Some(Ok(frame));
+                            }
+                        }
+                        Err(e) => {
+                            self.done = true;
+                            return Some(Err(e));
                         }
                     }
-                    Err(e) => {
-                        self.done = true;
-                        return Some(Err(e));
-                    }
-                },
+                }
             }
         }
     }
@@ -769,11 +771,7 @@ impl VideoPipe {
     }
 
     /// Read the next frame; `Ok(None)` at a clean end of stream.
-    fn read_frame(
-        &mut self,
-        path: &Path,
-        transfer: Transfer,
-    ) -> Result<Option<Frame>, FrameError> {
+    fn read_frame(&mut self, path: &Path, transfer: Transfer) -> Result<Option<Frame>, FrameError> {
         let n = self.buf.len();
         let mut filled = 0;
         while filled < n {

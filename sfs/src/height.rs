@@ -246,7 +246,12 @@ mod tests {
         assert!(d[0].abs() < 1e-6 && d[1] > 0.0, "{d:?}");
         let l = Light::from_sun(270.0, 45.0).unwrap();
         assert!((l.azimuth_deg() + 90.0).abs() < 1e-4 && (l.elevation_deg() - 45.0).abs() < 1e-5);
-        for (az, el) in [(0.0, 0.5), (0.0, 91.0), (f32::NAN, 30.0), (0.0, f32::INFINITY)] {
+        for (az, el) in [
+            (0.0, 0.5),
+            (0.0, 91.0),
+            (f32::NAN, 30.0),
+            (0.0, f32::INFINITY),
+        ] {
             let e = Light::from_sun(az, el).unwrap_err().to_string();
             assert!(e.contains("sun"), "{e}");
         }

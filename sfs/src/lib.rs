@@ -107,9 +107,9 @@ pub use light::{
     AMBIGUITY_THRESHOLD, LightEstimate, ShadingEstimate, TiltSign, estimate_light,
     estimate_light_frames, estimate_shading,
 };
-pub use transfer::{Transfer, TransferChoice, TransferDecision, TransferSource};
 pub use preprocess::{
     IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
     polynomial_illumination, preprocess,
 };
 pub use solver::{SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace};
+pub use transfer::{Transfer, TransferChoice, TransferDecision, TransferSource};

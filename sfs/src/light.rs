@@ -519,8 +519,16 @@ fn model_skew(nodes: &[(f64, f64)], slant: f64, v: f64) -> (f64, f64) {
 /// The skewness is small (−0.1 to −0.5 for slopes of 0.03–0.2 at 30–45° slant), so the
 /// estimate needs contrast well above the noise and many independent waves: pool a video's
 /// frames. The relative error of ρ (and of the SfS amplitude, which scales as `1/ρ`) is about
-/// that of γ. Skewness from other sources — specular glints, strong Oren–Nayar roughness,
+/// that of γ. Skewness from other sources — a specular sheen, strong Oren–Nayar roughness,
 /// foam — biases it; give the ambient (`SfsParams::ambient`) when it is known.
+///
+/// Measured (`cargo run -p sfs --example camera_eval`, 128×96, 16 frames of a moving sea,
+/// slant 33°, sRGB 8-bit with noise): on Lambert + ambient frames (ρ 0.3–0.6, a 0.02–0.3, four
+/// seas) ρ within 7.1 % and `a` within 6.3 % of the mean image. A weak Blinn–Phong sheen
+/// (k_s = 0.02, exponent 60: the default [`crate::CameraModel`]) lifts the skewness from −0.49
+/// to −0.20, below what the Lambertian model needs for any `a ≥ 0`, and the estimate falls
+/// back to `a = 0` with `clamped` set; the SfS amplitude is then 0.93–0.95 of the truth
+/// (1.09–1.10 with the true `a` given).
 ///
 /// Errors: as [`estimate_light`] (frames too small, too dark, without contrast).
 pub fn estimate_shading(frames: &[Frame], light: &Light) -> Result<ShadingEstimate, SfsError> {

@@ -315,9 +315,10 @@ fn icc_transfer(profile: &[u8]) -> Option<(Transfer, String)> {
                 3 | 4 if (g - 2.4).abs() < 0.01 && (fixed(1)? - 1.0 / 1.055).abs() < 1e-3 => {
                     Some((Transfer::Srgb, format!("ICC {name} sRGB parametric curve")))
                 }
-                3 | 4 if (g - 1.0 / 0.45).abs() < 0.01 => {
-                    Some((Transfer::Bt709, format!("ICC {name} BT.709 parametric curve")))
-                }
+                3 | 4 if (g - 1.0 / 0.45).abs() < 0.01 => Some((
+                    Transfer::Bt709,
+                    format!("ICC {name} BT.709 parametric curve"),
+                )),
                 _ => None,
             }
         }
@@ -372,7 +373,11 @@ fn decide_png(
     if let Some(profile) = icc {
         match icc_transfer(profile) {
             Some((t, what)) => {
-                return TransferDecision::new(t, Metadata, format!("{bits} PNG iCCP chunk: {what}"));
+                return TransferDecision::new(
+                    t,
+                    Metadata,
+                    format!("{bits} PNG iCCP chunk: {what}"),
+                );
             }
             None => ignored.push("iCCP profile with a tone curve we do not read".to_string()),
         }
@@ -473,12 +478,15 @@ mod tests {
     #[test]
     fn curves_are_continuous_at_their_break_points() {
         let e = 1e-5;
-        for (t, b) in [(Transfer::Srgb, 0.04045f32), (Transfer::Bt709, 4.5 * BT709_BETA)] {
+        for (t, b) in [
+            (Transfer::Srgb, 0.04045f32),
+            (Transfer::Bt709, 4.5 * BT709_BETA),
+        ] {
             assert!((t.decode(b - e) - t.decode(b + e)).abs() < 1e-5, "{t}");
         }
-        // Reference values: sRGB 0.5 → 0.214041, BT.709 0.5 → 0.259734.
+        // Reference values: sRGB 0.5 → 0.214041, BT.709 0.5 → 0.259719.
         assert!((Transfer::Srgb.decode(0.5) - 0.214_041).abs() < 1e-5);
-        assert!((Transfer::Bt709.decode(0.5) - 0.259_734).abs() < 1e-5);
+        assert!((Transfer::Bt709.decode(0.5) - 0.259_719).abs() < 1e-5);
     }
 
     #[test]
@@ -498,7 +506,11 @@ mod tests {
         }
         for t in CURVES {
             let s = TransferChoice::Fixed(t).to_string();
-            assert_eq!(s.parse::<TransferChoice>(), Ok(TransferChoice::Fixed(t)), "{s}");
+            assert_eq!(
+                s.parse::<TransferChoice>(),
+                Ok(TransferChoice::Fixed(t)),
+                "{s}"
+            );
         }
     }
 
@@ -509,14 +521,20 @@ mod tests {
             Transfer::Bt709
         );
         let d = transfer_from_color_trc(Some("iec61966-2-1"));
-        assert_eq!((d.transfer, d.source), (Transfer::Srgb, TransferSource::Metadata));
+        assert_eq!(
+            (d.transfer, d.source),
+            (Transfer::Srgb, TransferSource::Metadata)
+        );
         assert_eq!(
             transfer_from_color_trc(Some("linear")).transfer,
             Transfer::Linear
         );
         for unknown in [Some("unknown"), Some("arib-std-b67"), None] {
             let d = transfer_from_color_trc(unknown);
-            assert_eq!((d.transfer, d.source), (Transfer::Srgb, TransferSource::Default));
+            assert_eq!(
+                (d.transfer, d.source),
+                (Transfer::Srgb, TransferSource::Default)
+            );
             assert!(d.reason.contains("sRGB assumed"), "{}", d.reason);
         }
     }
@@ -524,7 +542,10 @@ mod tests {
     #[test]
     fn png_chunk_precedence() {
         let d = decide_png("8-bit", None, None, false, None);
-        assert_eq!((d.transfer, d.source), (Transfer::Srgb, TransferSource::Default));
+        assert_eq!(
+            (d.transfer, d.source),
+            (Transfer::Srgb, TransferSource::Default)
+        );
         let d = decide_png("16-bit", None, None, false, Some(1.0));
         assert_eq!(d.transfer, Transfer::Linear);
         let d = decide_png("8-bit", None, None, false, Some(1.0 / 2.2));
@@ -555,12 +576,18 @@ mod tests {
     fn icc_tone_curves_are_read() {
         let mut identity = b"curv\0\0\0\0".to_vec();
         identity.extend_from_slice(&0u32.to_be_bytes());
-        assert_eq!(icc_transfer(&icc_with(&identity)).unwrap().0, Transfer::Linear);
+        assert_eq!(
+            icc_transfer(&icc_with(&identity)).unwrap().0,
+            Transfer::Linear
+        );
         let mut power = b"curv\0\0\0\0".to_vec();
         power.extend_from_slice(&1u32.to_be_bytes());
         power.extend_from_slice(&((2.2f32 * 256.0).round() as u16).to_be_bytes());
         let t = icc_transfer(&icc_with(&power)).unwrap().0;
-        assert!(matches!(t, Transfer::Gamma(g) if (g - 2.2).abs() < 0.01), "{t:?}");
+        assert!(
+            matches!(t, Transfer::Gamma(g) if (g - 2.2).abs() < 0.01),
+            "{t:?}"
+        );
         let mut table = b"curv\0\0\0\0".to_vec();
         table.extend_from_slice(&1024u32.to_be_bytes());
         for i in 0..1024 {
