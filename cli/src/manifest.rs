@@ -70,7 +70,7 @@ pub struct ParticleInfo {
 }
 
 /// One frame's record.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct FrameRecord {
     /// Frame index in the output (0-based, `NNNN` in the file names).
     pub index: usize,
@@ -86,6 +86,17 @@ pub struct FrameRecord {
     pub steps: usize,
     /// Wall-clock seconds of the guided simulation of this frame.
     pub simulate_seconds: f64,
+    /// Tracking fidelity (`guiding::Tracking`): correlation of the fluid surface with the
+    /// frame's surface target layer, both level-removed (None: no fluid surface or flat
+    /// targets).
+    #[serde(default)]
+    pub tracking_correlation: Option<f64>,
+    /// Standard deviation of the fluid surface over that of the surface targets.
+    #[serde(default)]
+    pub tracking_amplitude_ratio: Option<f64>,
+    /// RMS of the level-removed fluid surface minus targets over the targets' std.
+    #[serde(default)]
+    pub tracking_error: Option<f64>,
 }
 
 /// The whole manifest.

@@ -659,7 +659,11 @@ pub fn reconstruct_into(
 
     stages.begin("settle", 1);
     let mut run = GuidedRun::new(scene, params).context("cannot set up the fluid")?;
-    let settled = run.settle().context("settling failed")?;
+    let settled = match n {
+        0 => run.settle(),
+        _ => run.settle_into(&surface_frame(0)?),
+    }
+    .context("settling failed")?;
     stages.advance(1);
 
     let guide_name = if stop == Stop::Fluid {
@@ -687,6 +691,7 @@ pub fn reconstruct_into(
             died: 0,
             steps: 0,
             simulate_seconds: 0.0,
+            ..Default::default()
         };
         if stop == Stop::Fluid {
             let surface;
@@ -805,8 +810,20 @@ fn guide_and_write(
         died: report.died,
         steps: report.steps,
         simulate_seconds,
+        ..Default::default()
     };
+    let record = with_tracking(record, run.tracking(&surface, targets));
     Ok((record, surface))
+}
+
+/// `record` with the frame's tracking fidelity (`guiding::GuidedRun::tracking`) filled in.
+fn with_tracking(record: FrameRecord, tracking: Option<guiding::Tracking>) -> FrameRecord {
+    FrameRecord {
+        tracking_correlation: tracking.map(|t| t.correlation),
+        tracking_amplitude_ratio: tracking.map(|t| t.amplitude_ratio),
+        tracking_error: tracking.map(|t| t.error),
+        ..record
+    }
 }
 
 /// The `outputs` map of `run.json`: each kind's file pattern (`.npy` for grids, `.ply` for

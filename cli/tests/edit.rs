@@ -64,6 +64,7 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
             died: 0,
             steps: 0,
             simulate_seconds: 0.0,
+            ..Default::default()
         });
     }
     let manifest = RunManifest {

@@ -67,6 +67,7 @@ fn write_scene(
             died: 0,
             steps: 0,
             simulate_seconds: 0.0,
+            ..Default::default()
         });
     }
     let manifest = RunManifest {

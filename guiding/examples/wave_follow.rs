@@ -1,6 +1,8 @@
 //! Diagnostic: guide a fluid with an analytic travelling wave and print, every 5 frames, the
 //! surface RMSE against the target layer, its correlation and amplitude ratio.
-//! `cargo run --release -p guiding --example wave_follow` (env: WA, WV, ALL, NIE=ΔH, EP, GW, EX, SPEED).
+//! `cargo run --release -p guiding --example wave_follow` (env: WA, WV, ALL, NIE=ΔH, EP, GW, EX, SPEED, FLAT=1 for the flat settle,
+//! C = speed of sound, VISC = viscosity factor α of μ = ρ₀ α c d / 10, FAR = far_field_time,
+//! START = start_time).
 use guiding::*;
 use sph_core::Real;
 fn main() {
@@ -43,35 +45,74 @@ fn main() {
     if let Ok(v) = std::env::var("SGAIN") {
         rp.settle_level_gain = v.parse().unwrap();
     }
+    if let Ok(v) = std::env::var("C") {
+        rp.sph.speed_of_sound = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("VISC") {
+        let a: Real = v.parse().unwrap();
+        rp.sph.viscosity = rp.sph.rest_density * a * rp.sph.speed_of_sound * spacing / 10.0;
+        rp.sph.boundary_viscosity = rp.sph.viscosity;
+    }
+    if let Ok(v) = std::env::var("FAR") {
+        rp.far_field_time = v.parse().unwrap();
+    }
+    if let Ok(v) = std::env::var("START") {
+        rp.start_time = v.parse().unwrap();
+    }
     if std::env::var_os("ALL").is_some() {
         rp.guiding.fx_layers = FxLayers::All;
     }
     if let Ok(v) = std::env::var("NIE") {
         rp.guiding = GuidingParams::nie2019(v.parse().unwrap());
     }
-    let mut run = GuidedRun::new(scene, rp).unwrap();
-    let s = run.settle().unwrap();
-    println!("settle {:?}", s);
     let height = |t: Real| {
         Grid2::from_fn(cols, rows, dx, |x, _y| {
             scene.depth + amp * (k * (x - speed * t)).sin()
         })
     };
-    for f in 0..50 {
+    let frame_at = |f: usize| {
         let t = f as Real / 25.0;
         let dt = 0.04;
         let (p, c, n) = (height(t - dt), height(t), height(t + dt));
         let u = Grid2::constant(cols, rows, dx, speed);
         let v = Grid2::constant(cols, rows, dx, 0.0);
         let wv = vertical_velocity(&p, &c, &n, &u, &v, dt, dt).unwrap();
-        let frame = SurfaceFrame {
-            height: c.clone(),
+        SurfaceFrame {
+            height: c,
             u,
             v,
             w: wv,
-        };
+        }
+    };
+    let mut run = GuidedRun::new(scene, rp).unwrap();
+    let started = std::time::Instant::now();
+    let s = if std::env::var_os("FLAT").is_some() {
+        run.settle().unwrap()
+    } else {
+        run.settle_into(&frame_at(0)).unwrap()
+    };
+    println!(
+        "settle {:?} wall {:.1} s",
+        s,
+        started.elapsed().as_secs_f64()
+    );
+    let started = std::time::Instant::now();
+    let mut total_steps = 0;
+    for f in 0..50 {
+        let frame = frame_at(f);
+        let c = frame.height.clone();
         let targets = run.targets(&frame).unwrap();
         let rep = run.advance_frame(&targets).unwrap();
+        total_steps += rep.steps;
+        let tr = run
+            .tracking(&run.surface_map(cols, rows, dx), &targets)
+            .unwrap();
+        if f < 6 || f % 5 == 4 {
+            println!(
+            "frame {f} tracking corr {:.3} amp {:.3} err {:.3}",
+            tr.correlation, tr.amplitude_ratio, tr.error
+        );
+        }
         if f % 5 == 4 {
             let surf = run.surface_map(cols, rows, dx);
             let m = c.mean();
@@ -107,4 +148,9 @@ fn main() {
             );
         }
     }
+    println!(
+        "guided 50 frames: {total_steps} steps ({:.1}/frame), {:.1} s wall",
+        total_steps as f64 / 50.0,
+        started.elapsed().as_secs_f64()
+    );
 }

@@ -40,17 +40,22 @@ mod grid;
 mod run;
 mod surface;
 mod targets;
+mod tracking;
 
 pub use forces::{
     FxLayers, GuidingModel, GuidingParams, GuidingWorkspace, coverage_factors,
     guiding_accelerations,
 };
 pub use grid::Grid2;
-pub use run::{FrameReport, GuidedRun, RunParams, Scene, SettleReport, SurfaceFrame, guide};
+pub use run::{
+    FrameReport, GuidedRun, RunParams, Scene, SettleReport, SurfaceFrame, guide, hydrostatic_column,
+};
 pub use surface::fluid_surface_map;
 pub use targets::{
     TargetParticles, amend_velocities, multilayer, surface_targets, target_sites, vertical_velocity,
 };
+
+pub use tracking::{Tracking, tracking_fidelity};
 
 use sph_core::SphError;
 

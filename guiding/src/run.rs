@@ -2,6 +2,7 @@
 
 use crate::forces::{GuidingModel, GuidingParams, GuidingWorkspace, guiding_accelerations};
 use crate::surface::fluid_surface_map;
+use crate::tracking::{Tracking, tracking_fidelity};
 use crate::targets::{amend_velocities, multilayer, surface_targets, target_sites};
 use crate::{Grid2, GuidingError, TargetParticles};
 use emitters::{EmitterParams, Emitters};
@@ -68,6 +69,14 @@ pub struct RunParams {
     /// 20 particles per frame are born and killed, and the shape follows as well (correlation
     /// 0.995–0.998, amplitude ratio 0.82–0.86 in both).
     pub sponge_rate: Real,
+    /// Time constant (s) of the far-field flow `v_far` the absorbing layer relaxes to: an
+    /// exponential moving average of the frames' mean surface-target velocity, started at the
+    /// first guided frame's. 0 = the current frame's mean alone.
+    pub far_field_time: Real,
+    /// Simulated time (s) of the damped start of [`GuidedRun::settle_into`]: the fluid filled in
+    /// the first frame's shape is guided by the first frame's targets with `settle_damping`
+    /// for this long (whole frames, rounded up).
+    pub start_time: Real,
 }
 
 impl RunParams {
@@ -92,6 +101,8 @@ impl RunParams {
             level_gain: 0.0,
             settle_level_gain: 0.0,
             sponge_rate: 500.0,
+            far_field_time: 0.0,
+            start_time: 0.2,
         }
     }
 
@@ -119,6 +130,12 @@ impl RunParams {
             && self.settle_min_time >= 0.0)
         {
             return bad("settle_max_time", "must be >= settle_min_time >= 0");
+        }
+        if !(self.far_field_time.is_finite() && self.far_field_time >= 0.0) {
+            return bad("far_field_time", "must be finite and >= 0");
+        }
+        if !(self.start_time.is_finite() && self.start_time >= 0.0) {
+            return bad("start_time", "must be finite and >= 0");
         }
         Ok(())
     }
@@ -183,8 +200,9 @@ pub struct GuidedRun {
     workspace: GuidingWorkspace,
     external: Vec<Vec3>,
     /// The far-field flow the absorbing layer relaxes to: the mean horizontal velocity of the
-    /// current frame's surface targets (zero while settling).
-    far_velocity: Vec3,
+    /// current frame's surface targets (zero while settling), averaged over
+    /// `far_field_time`; `None` before the first guided frame.
+    far_velocity: Option<Vec3>,
 }
 
 impl GuidedRun {
@@ -256,7 +274,7 @@ impl GuidedRun {
             delta_h: None,
             workspace: GuidingWorkspace::default(),
             external: Vec::new(),
-            far_velocity: Vec3::zeros(),
+            far_velocity: None,
         })
     }
 
@@ -343,7 +361,7 @@ impl GuidedRun {
         let sph = &self.params.sph;
         let cfl_step = sph.cfl * sph.spacing / sph.speed_of_sound;
         let rate = self.params.sponge_rate.min(0.5 / cfl_step);
-        let far = self.far_velocity;
+        let far = self.far_velocity.unwrap_or_else(Vec3::zeros);
         for ((a, x), v) in self
             .external
             .iter_mut()
@@ -439,6 +457,76 @@ impl GuidedRun {
         })
     }
 
+    /// Start in the first frame's shape instead of a flat settle (multilayer model): `ΔH` is
+    /// set from the generators' still level (`ΔH = fill height − d/2`, so the top particle
+    /// centres of the flat fill lie on the target layer, eq. 3's `ΔH ≥ max z_i`), the central
+    /// region is refilled column by column up to the first frame's surface target layer at
+    /// rest and in hydrostatic equilibrium (see [`hydrostatic_column`]), and the fluid is
+    /// guided by `first`'s targets with velocity damping `settle_damping` for `start_time`.
+    /// The baseline keeps its flat [`GuidedRun::settle`] (its `ΔH` offsets are relative to
+    /// the settled surface).
+    pub fn settle_into(&mut self, first: &SurfaceFrame) -> Result<SettleReport, GuidingError> {
+        if !matches!(self.params.guiding.model, GuidingModel::Multilayer) {
+            return self.settle();
+        }
+        let p = self.params;
+        let d = p.sph.spacing;
+        let fill = self.emitters.as_ref().map_or(self.scene.depth, |e| e.params().fill_height);
+        self.delta_h = Some(fill - 0.5 * d);
+        let targets = self.targets(first)?;
+        self.fill_in_shape(&targets)?;
+        let start = self.sim.time();
+        self.sim.set_velocity_damping(p.settle_damping)?;
+        let frames = (p.start_time * p.fps - 1e-3).ceil().max(0.0) as usize;
+        let mut steps = 0;
+        for _ in 0..frames {
+            steps += self.advance_frame(&targets)?.steps;
+        }
+        self.sim.set_velocity_damping(0.0)?;
+        let (_, energy) = self.central_state();
+        Ok(SettleReport {
+            steps,
+            time: (self.sim.time() - start) as Real,
+            energy_per_particle: energy,
+            delta_h: fill - 0.5 * d,
+            particles: self.sim.fluid.len(),
+        })
+    }
+
+    /// Replace the central region's fluid by columns under the surface targets (layer 0):
+    /// each column's top particle centre on its target, the rest hydrostatically compressed
+    /// below it, at rest; no fluid inside obstacles.
+    fn fill_in_shape(&mut self, targets: &TargetParticles) -> Result<(), GuidingError> {
+        let Some(em) = &self.emitters else {
+            return Ok(());
+        };
+        let ep = *em.params();
+        self.sim.fluid.retain(|_, x, _| ep.distance_outside(x) > 0.0);
+        let sph = self.params.sph;
+        let g = -sph.gravity.z;
+        for (t, _) in targets
+            .positions
+            .iter()
+            .zip(&targets.layers)
+            .filter(|(_, l)| **l == 0)
+        {
+            for z in hydrostatic_column(t.z, &sph, g) {
+                let x = Vec3::new(t.x, t.y, z);
+                if !self.sim.obstacles().iter().any(|o| o.contains(&x)) {
+                    self.sim.add_particle(x, Vec3::zeros())?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Tracking fidelity of a surface map of this run (e.g. [`GuidedRun::surface_map`] after
+    /// [`GuidedRun::advance_frame`]) against the surface layer of the frame's `targets`, over
+    /// the targets at least two spacings inside the footprint (the validation's border).
+    pub fn tracking(&self, surface: &Grid2, targets: &TargetParticles) -> Option<Tracking> {
+        tracking_fidelity(surface, targets, 2.0 * self.params.sph.spacing)
+    }
+
     /// The target particles for one frame: eq. 11 amendment of the horizontal flow, the
     /// surface layer at `ΔH + (H − mean H)`, and for the multilayer model the copies below it
     /// (eqs. 4–5). For the baseline, one layer at `ΔH + delta_h`.
@@ -491,11 +579,18 @@ impl GuidedRun {
                 n += 1;
             }
         }
-        self.far_velocity = if n > 0 {
+        let mean = if n > 0 {
             sum / n as Real
         } else {
             Vec3::zeros()
         };
+        self.far_velocity = Some(match self.far_velocity {
+            Some(far) if p.far_field_time > 0.0 => {
+                let w = 1.0 - (-1.0 / (p.fps * p.far_field_time)).exp();
+                far + w * (mean - far)
+            }
+            _ => mean,
+        });
         for _ in 0..p.iterations_per_frame {
             guiding_accelerations(
                 &self.sim.fluid,
@@ -554,7 +649,38 @@ impl GuidedRun {
     }
 }
 
-/// Guide a whole sequence: settle, then one [`GuidedRun::advance_frame`] per surface frame.
+/// Heights of the particles of one fluid column at rest whose top particle centre is at
+/// `top` (m): from half a spacing above the floor up, spaced by `d ρ₀/ρ(z)` with the Tait
+/// density of the hydrostatic pressure `ρ(z) = ρ₀ (1 + ρ₀ g (top + d/2 − z)/B)^{1/γ}`, so the
+/// column starts at its equilibrium compression; the (up to) three top gaps share the
+/// remainder to `top` evenly, each within ±1/6 of a spacing of `d`. A column lower than one
+/// spacing holds a single particle at `d/2`.
+pub fn hydrostatic_column(top: Real, sph: &WcsphParams, gravity: Real) -> Vec<Real> {
+    let d = sph.spacing;
+    let (rho0, b) = (sph.rest_density, sph.stiffness());
+    let surface = top + 0.5 * d;
+    let compressed_gap = |z: Real| {
+        let ratio = (1.0 + rho0 * gravity * (surface - z).max(0.0) / b).powf(1.0 / sph.gamma);
+        d / ratio
+    };
+    let mut zs = vec![0.5 * d];
+    if top <= 0.5 * d {
+        return zs;
+    }
+    let gaps = ((top - 0.5 * d) / d).round().max(1.0) as usize;
+    let shared = gaps.min(3);
+    for _ in 0..gaps - shared {
+        let z = *zs.last().expect("non-empty");
+        zs.push(z + compressed_gap(z + 0.5 * d));
+    }
+    let base = *zs.last().expect("non-empty");
+    for k in 1..=shared {
+        zs.push(base + (top - base) * k as Real / shared as Real);
+    }
+    zs
+}
+
+/// Guide a whole sequence: settle into the first frame's shape ([`GuidedRun::settle_into`]), then one [`GuidedRun::advance_frame`] per surface frame.
 /// Returns the settling report and, per frame, its report and the fluid's surface map on the
 /// frames' pixel grid.
 pub fn guide(
@@ -563,7 +689,10 @@ pub fn guide(
     frames: &[SurfaceFrame],
 ) -> Result<(SettleReport, Vec<(FrameReport, Grid2)>), GuidingError> {
     let mut run = GuidedRun::new(scene, params)?;
-    let settle = run.settle()?;
+    let settle = match frames.first() {
+        Some(first) => run.settle_into(first)?,
+        None => run.settle()?,
+    };
     let mut out = Vec::with_capacity(frames.len());
     for f in frames {
         let targets = run.targets(f)?;
@@ -574,4 +703,88 @@ pub fn guide(
         ));
     }
     Ok((settle, out))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_hydrostatic_column_ends_on_its_top_and_is_compressed_at_depth() {
+        let sph = WcsphParams::for_spacing(0.02, 0.1);
+        let d = sph.spacing;
+        for top in [0.05, 0.071, 0.09, 0.1033, 0.129] {
+            let zs = hydrostatic_column(top, &sph, 9.81);
+            assert!((zs[0] - 0.5 * d).abs() < 1e-6);
+            assert!((zs.last().unwrap() - top).abs() < 1e-5, "{top}: {zs:?}");
+            let gaps: Vec<Real> = zs.windows(2).map(|w| w[1] - w[0]).collect();
+            assert!(
+                gaps.iter().all(|g| (g / d - 1.0).abs() <= 1.0 / 6.0 + 1e-4),
+                "{top}: gaps {gaps:?}"
+            );
+        }
+        // A deep column: the lattice gaps below the top three shrink towards the floor, by
+        // the Tait density of the hydrostatic pressure.
+        let zs = hydrostatic_column(0.5, &sph, 9.81);
+        let gaps: Vec<Real> = zs.windows(2).map(|w| w[1] - w[0]).collect();
+        let n = gaps.len() - 3;
+        assert!(gaps[..n].windows(2).all(|w| w[0] <= w[1] + 1e-7));
+        let expect = d / (1.0 + 1000.0 * 9.81 * 0.5 / sph.stiffness()).powf(1.0 / 7.0);
+        assert!((gaps[0] - expect).abs() < 0.002 * d, "{} vs {expect}", gaps[0]);
+        assert!(gaps[0] < d * 0.999);
+    }
+
+    #[test]
+    fn settling_into_the_first_frame_fills_the_columns_up_to_the_targets() {
+        let scene = Scene {
+            width: 0.2,
+            height: 0.16,
+            depth: 0.06,
+        };
+        let mut params = RunParams::for_scene(&scene, 0.02);
+        params.start_time = 0.0;
+        let mut run = GuidedRun::new(scene, params).unwrap();
+        let (cols, rows, dx) = (20, 16, 0.01);
+        let height = Grid2::from_fn(cols, rows, dx, |x, _| 0.06 + 0.01 * (20.0 * x).sin());
+        let zero = Grid2::constant(cols, rows, dx, 0.0);
+        let frame = SurfaceFrame {
+            height,
+            u: zero.clone(),
+            v: zero.clone(),
+            w: zero,
+        };
+        let report = run.settle_into(&frame).unwrap();
+        assert_eq!(report.steps, 0);
+        assert!((report.delta_h - 0.05).abs() < 1e-6, "{report:?}");
+        let targets = run.targets(&frame).unwrap();
+        let ep = *run.emitters().unwrap().params();
+        // Every surface target has the top particle of its column on it.
+        for t in targets
+            .positions
+            .iter()
+            .zip(&targets.layers)
+            .filter(|(_, l)| **l == 0)
+            .map(|(p, _)| p)
+        {
+            let top = run
+                .fluid()
+                .positions
+                .iter()
+                .filter(|p| (p.x - t.x).abs() < 1e-4 && (p.y - t.y).abs() < 1e-4)
+                .map(|p| p.z)
+                .fold(Real::NEG_INFINITY, Real::max);
+            assert!((top - t.z).abs() < 1e-5, "column at {t:?}: top {top}");
+        }
+        // The generator strips are untouched: fluid outside the central region is still there.
+        assert!(run.fluid().positions.iter().any(|p| ep.distance_outside(p) > 0.0));
+        // And a short guided start keeps the fluid near its targets.
+        let mut params = params;
+        params.start_time = 0.04;
+        let mut run = GuidedRun::new(scene, params).unwrap();
+        let report = run.settle_into(&frame).unwrap();
+        assert!(report.steps > 0 && report.time > 0.039, "{report:?}");
+        let surface = run.surface_map(cols, rows, dx);
+        let tracking = run.tracking(&surface, &targets).unwrap();
+        assert!(tracking.correlation > 0.8, "{tracking:?}");
+    }
 }

@@ -49,6 +49,15 @@ pub struct FrameMetrics {
     pub particles: usize,
     /// Wall-clock seconds of the frame's guided simulation.
     pub simulate_seconds: f64,
+    /// SPH steps of the frame's guided simulation.
+    pub steps: usize,
+    /// Tracking fidelity from `run.json` (`guiding::Tracking`; NaN when not recorded):
+    /// correlation of the fluid surface with the surface target layer, level removed.
+    pub tracking_correlation: f32,
+    /// Std of the fluid surface over the targets' std.
+    pub tracking_amplitude_ratio: f32,
+    /// RMS of fluid surface − targets (level removed) over the targets' std.
+    pub tracking_error: f32,
 }
 
 /// Root mean square of `a − b` (raw) and the standard deviation of `a − b` (shape), and the

@@ -39,6 +39,15 @@ pub const SFS_BOUND: f32 = 0.3;
 /// Bound of `--quick` on the analytic scene: mean fluid-surface shape error over the wave σ.
 pub const SURFACE_BOUND: f32 = 0.45;
 
+/// Bound of `--quick`: tracking correlation of the multilayer run after the warm-up.
+pub const TRACK_CORR_BOUND: f32 = 0.9;
+/// Bound of `--quick`: tracking amplitude ratio (min, max) after the warm-up.
+pub const TRACK_AMP_BOUND: (f32, f32) = (0.7, 1.3);
+/// Bound of `--quick`: tracking error over the targets' std after the warm-up.
+pub const TRACK_ERR_BOUND: f32 = 0.5;
+/// Bound of `--quick`: the warm-up frames' surface error over the later frames'.
+pub const WARMUP_BOUND: f32 = 1.3;
+
 /// The paper's Table 1: (frame number, depth error).
 const PAPER_TABLE1: [(usize, f32); 18] = [
     (1, 0.0052),
@@ -397,6 +406,11 @@ struct Summary {
     hp_energy: f32,
     particles: f32,
     simulate: f64,
+    steps: f32,
+    /// Means of the tracking fidelity over the frames that have it.
+    track_corr: f32,
+    track_amp: f32,
+    track_err: f32,
 }
 
 impl Summary {
@@ -418,8 +432,28 @@ impl Summary {
             hp_energy: mean_max(f.iter().map(|m| m.hp_energy)).0,
             particles: f.iter().map(|m| m.particles as f32).sum::<f32>() / n,
             simulate: f.iter().map(|m| m.simulate_seconds).sum(),
+            steps: f.iter().map(|m| m.steps as f32).sum::<f32>() / n,
+            track_corr: finite_mean(f.iter().map(|m| m.tracking_correlation)),
+            track_amp: finite_mean(f.iter().map(|m| m.tracking_amplitude_ratio)),
+            track_err: finite_mean(f.iter().map(|m| m.tracking_error)),
         }
     }
+}
+
+/// Mean of the finite values (NaN if none).
+fn finite_mean(v: impl Iterator<Item = f32>) -> f32 {
+    let (s, n) = v
+        .filter(|x| x.is_finite())
+        .fold((0.0f64, 0usize), |(s, n), x| (s + x as f64, n + 1));
+    if n == 0 { f32::NAN } else { (s / n as f64) as f32 }
+}
+
+/// The warm-up's level-removed surface error over the later frames':
+/// mean e/σ of frames 0..WARMUP over the mean of the frames after them.
+fn warmup_ratio(r: &Recon) -> f32 {
+    let rel = |f: &[FrameMetrics]| finite_mean(f.iter().map(|m| m.surf_shape / m.wave_std));
+    let k = WARMUP.min(r.frames.len());
+    rel(&r.frames[..k]) / rel(&r.frames[k..])
 }
 
 /// One checked bound.
@@ -473,6 +507,35 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
         limit: format!("≤ {SURFACE_BOUND}"),
         pass: all.surf_shape_rel <= SURFACE_BOUND,
         gating: false,
+    });
+    g.push(Gate {
+        what: format!(
+            "analytic, multilayer: tracking after the warm-up (correlation; amplitude ratio; error / std of targets)"
+        ),
+        measured: format!(
+            "{}; {}; {}",
+            f3(st.track_corr),
+            f3(st.track_amp),
+            f3(st.track_err)
+        ),
+        limit: format!(
+            "≥ {TRACK_CORR_BOUND}; {}–{}; ≤ {TRACK_ERR_BOUND}",
+            TRACK_AMP_BOUND.0, TRACK_AMP_BOUND.1
+        ),
+        pass: st.track_corr >= TRACK_CORR_BOUND
+            && (TRACK_AMP_BOUND.0..=TRACK_AMP_BOUND.1).contains(&st.track_amp)
+            && st.track_err <= TRACK_ERR_BOUND,
+        gating: true,
+    });
+    let wr = warmup_ratio(ours);
+    g.push(Gate {
+        what: format!(
+            "analytic, multilayer: warm-up, surface e/σ of frames 1–{WARMUP} over the later frames'"
+        ),
+        measured: f3(wr),
+        limit: format!("≤ {WARMUP_BOUND}"),
+        pass: wr <= WARMUP_BOUND,
+        gating: true,
     });
     for stem in ["nie0", "nie_low"] {
         if let Some(b) = find(runs, stem) {
@@ -670,6 +733,31 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
     }
     writeln!(
         report,
+        "\nTracking fidelity (fluid surface against the run's own surface target layer, both \
+         level-removed; independent of SfS errors; `run.json` frame records) and warm-up \
+         (mean level-removed surface e/σ of frames 1–{WARMUP} over that of the later frames):\n\n\
+         | run | correlation, all / after warm-up | amplitude ratio, all / after | tracking error / std of targets, all / after | warm-up ratio | settle (s wall) | SPH steps/frame |\n\
+         |---|---|---|---|---|---|---|"
+    )?;
+    for r in runs {
+        let (a, s) = (Summary::of(&r.frames), Summary::of(steady(r)));
+        writeln!(
+            report,
+            "| {} | {} / {} | {} / {} | {} / {} | {} | {:.1} | {:.1} |",
+            r.spec.label,
+            f3(a.track_corr),
+            f3(s.track_corr),
+            f3(a.track_amp),
+            f3(s.track_amp),
+            f3(a.track_err),
+            f3(s.track_err),
+            f3(warmup_ratio(r)),
+            r.manifest.timings.get("settle").copied().unwrap_or(f64::NAN),
+            a.steps
+        )?;
+    }
+    writeln!(
+        report,
         "\n*raw* is the paper's e = √(Σ(z_GT − z_RE)²/n) as printed; *level removed* subtracts \
          each frame's mean difference first (the settled level of the open box can differ from \
          the still depth, and the baseline's ΔH shifts its level by design). Holes: interior \
@@ -786,6 +874,35 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
         "e (m)",
         &raw,
     )?;
+    let tracking: Vec<Series> = runs
+        .iter()
+        .flat_map(|r| {
+            let series = |what: &str, v: fn(&FrameMetrics) -> f32| Series {
+                name: format!("{what}: {}", r.spec.label),
+                points: r
+                    .frames
+                    .iter()
+                    .filter(|m| v(m).is_finite())
+                    .map(|m| (m.frame as f32 + 1.0, v(m)))
+                    .collect(),
+            };
+            [
+                series("correlation", |m| m.tracking_correlation),
+                series("amplitude ratio", |m| m.tracking_amplitude_ratio),
+                series("error / std", |m| m.tracking_error),
+            ]
+        })
+        .collect();
+    plots::line_chart(
+        &out.join(name("tracking")),
+        &format!(
+            "{}: fluid surface against its surface targets per frame",
+            gt.name
+        ),
+        "frame",
+        "ratio",
+        &tracking,
+    )?;
     let particles: Vec<Series> = runs
         .iter()
         .map(|r| Series {
@@ -887,12 +1004,12 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
 
 fn write_frames_csv(path: &Path, frames: &[FrameMetrics]) -> Result<()> {
     let mut s = String::from(
-        "frame,wave_std,sfs_raw,sfs_shape,surf_raw,surf_shape,surf_offset,surf_nan,interior,holes,detail_gain,hp_energy,particles,simulate_s\n",
+        "frame,wave_std,sfs_raw,sfs_shape,surf_raw,surf_shape,surf_offset,surf_nan,interior,holes,detail_gain,hp_energy,particles,simulate_s,steps,tracking_correlation,tracking_amplitude_ratio,tracking_error\n",
     );
     for m in frames {
         writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             m.frame + 1,
             m.wave_std,
             m.sfs_raw,
@@ -906,7 +1023,11 @@ fn write_frames_csv(path: &Path, frames: &[FrameMetrics]) -> Result<()> {
             m.detail_gain,
             m.hp_energy,
             m.particles,
-            m.simulate_seconds
+            m.simulate_seconds,
+            m.steps,
+            m.tracking_correlation,
+            m.tracking_amplitude_ratio,
+            m.tracking_error
         )?;
     }
     std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))

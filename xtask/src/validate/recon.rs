@@ -148,9 +148,17 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
             hp_energy,
             particles: rec.map_or(0, |r| r.fluid_particles),
             simulate_seconds: rec.map_or(0.0, |r| r.simulate_seconds),
+            steps: rec.map_or(0, |r| r.steps),
+            tracking_correlation: tracked(rec.and_then(|r| r.tracking_correlation)),
+            tracking_amplitude_ratio: tracked(rec.and_then(|r| r.tracking_amplitude_ratio)),
+            tracking_error: tracked(rec.and_then(|r| r.tracking_error)),
         });
     }
     Ok(out)
+}
+
+fn tracked(v: Option<f64>) -> f32 {
+    v.map_or(f32::NAN, |v| v as f32)
 }
 
 /// The SfS heights and fluid surface of frame `k` of a finished run.
