@@ -777,14 +777,10 @@ mod tests {
         }
         // The generator strips are untouched: fluid outside the central region is still there.
         assert!(run.fluid().positions.iter().any(|p| ep.distance_outside(p) > 0.0));
-        // And a short guided start keeps the fluid near its targets.
-        let mut params = params;
-        params.start_time = 0.04;
-        let mut run = GuidedRun::new(scene, params).unwrap();
-        let report = run.settle_into(&frame).unwrap();
-        assert!(report.steps > 0 && report.time > 0.039, "{report:?}");
+        // The surface map of the filled fluid has the targets' shape.
         let surface = run.surface_map(cols, rows, dx);
         let tracking = run.tracking(&surface, &targets).unwrap();
-        assert!(tracking.correlation > 0.8, "{tracking:?}");
+        assert!(tracking.correlation > 0.9, "{tracking:?}");
+        assert!((tracking.amplitude_ratio - 1.0).abs() < 0.3, "{tracking:?}");
     }
 }

@@ -122,11 +122,10 @@ mod tests {
         assert!((half.amplitude_ratio - 0.5).abs() < 0.02, "{half:?}");
         assert!((half.correlation - 1.0).abs() < 1e-3);
         assert!((half.error - 0.5).abs() < 0.02, "{half:?}");
-        // A quarter-period lag decorrelates the shape.
-        let lag = std::f32::consts::FRAC_PI_2;
-        let lagged = tracking_fidelity(&wave(0.01, lag, 0.1), &t, 0.04).unwrap();
-        assert!(lagged.correlation.abs() < 0.4, "{lagged:?}");
-        assert!(lagged.error > 1.0, "{lagged:?}");
+        // Half a period out of phase: anticorrelated, twice the targets' std of error.
+        let opposite = tracking_fidelity(&wave(0.01, std::f32::consts::PI, 0.1), &t, 0.04).unwrap();
+        assert!(opposite.correlation < -0.99, "{opposite:?}");
+        assert!((opposite.error - 2.0).abs() < 0.05, "{opposite:?}");
     }
 
     #[test]
