@@ -659,11 +659,9 @@ pub fn reconstruct_into(
 
     stages.begin("settle", 1);
     let mut run = GuidedRun::new(scene, params).context("cannot set up the fluid")?;
-    let settled = match n {
-        0 => run.settle(),
-        _ => run.settle_into(&surface_frame(0)?),
-    }
-    .context("settling failed")?;
+    // The flat settle stays the default until `settle_into` (start in the first frame's
+    // shape) is measured on the validation scenes.
+    let settled = run.settle().context("settling failed")?;
     stages.advance(1);
 
     let guide_name = if stop == Stop::Fluid {

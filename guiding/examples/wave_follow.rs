@@ -109,9 +109,9 @@ fn main() {
             .unwrap();
         if f < 6 || f % 5 == 4 {
             println!(
-            "frame {f} tracking corr {:.3} amp {:.3} err {:.3}",
-            tr.correlation, tr.amplitude_ratio, tr.error
-        );
+                "frame {f} tracking corr {:.3} amp {:.3} err {:.3}",
+                tr.correlation, tr.amplitude_ratio, tr.error
+            );
         }
         if f % 5 == 4 {
             let surf = run.surface_map(cols, rows, dx);

@@ -2,8 +2,8 @@
 
 use crate::forces::{GuidingModel, GuidingParams, GuidingWorkspace, guiding_accelerations};
 use crate::surface::fluid_surface_map;
-use crate::tracking::{Tracking, tracking_fidelity};
 use crate::targets::{amend_velocities, multilayer, surface_targets, target_sites};
+use crate::tracking::{Tracking, tracking_fidelity};
 use crate::{Grid2, GuidingError, TargetParticles};
 use emitters::{EmitterParams, Emitters};
 use sph_core::{
@@ -471,7 +471,10 @@ impl GuidedRun {
         }
         let p = self.params;
         let d = p.sph.spacing;
-        let fill = self.emitters.as_ref().map_or(self.scene.depth, |e| e.params().fill_height);
+        let fill = self
+            .emitters
+            .as_ref()
+            .map_or(self.scene.depth, |e| e.params().fill_height);
         self.delta_h = Some(fill - 0.5 * d);
         let targets = self.targets(first)?;
         self.fill_in_shape(&targets)?;
@@ -501,7 +504,9 @@ impl GuidedRun {
             return Ok(());
         };
         let ep = *em.params();
-        self.sim.fluid.retain(|_, x, _| ep.distance_outside(x) > 0.0);
+        self.sim
+            .fluid
+            .retain(|_, x, _| ep.distance_outside(x) > 0.0);
         let sph = self.params.sph;
         let g = -sph.gravity.z;
         for (t, _) in targets
@@ -730,7 +735,11 @@ mod tests {
         let n = gaps.len() - 3;
         assert!(gaps[..n].windows(2).all(|w| w[0] <= w[1] + 1e-7));
         let expect = d / (1.0 + 1000.0 * 9.81 * 0.5 / sph.stiffness()).powf(1.0 / 7.0);
-        assert!((gaps[0] - expect).abs() < 0.002 * d, "{} vs {expect}", gaps[0]);
+        assert!(
+            (gaps[0] - expect).abs() < 0.002 * d,
+            "{} vs {expect}",
+            gaps[0]
+        );
         assert!(gaps[0] < d * 0.999);
     }
 
@@ -776,7 +785,12 @@ mod tests {
             assert!((top - t.z).abs() < 1e-5, "column at {t:?}: top {top}");
         }
         // The generator strips are untouched: fluid outside the central region is still there.
-        assert!(run.fluid().positions.iter().any(|p| ep.distance_outside(p) > 0.0));
+        assert!(
+            run.fluid()
+                .positions
+                .iter()
+                .any(|p| ep.distance_outside(p) > 0.0)
+        );
         // The surface map of the filled fluid has the targets' shape.
         let surface = run.surface_map(cols, rows, dx);
         let tracking = run.tracking(&surface, &targets).unwrap();

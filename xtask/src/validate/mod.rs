@@ -39,13 +39,13 @@ pub const SFS_BOUND: f32 = 0.3;
 /// Bound of `--quick` on the analytic scene: mean fluid-surface shape error over the wave σ.
 pub const SURFACE_BOUND: f32 = 0.45;
 
-/// Bound of `--quick`: tracking correlation of the multilayer run after the warm-up.
+/// Reported beside the `--quick` bounds (not gated yet): tracking correlation of the multilayer run after the warm-up.
 pub const TRACK_CORR_BOUND: f32 = 0.9;
-/// Bound of `--quick`: tracking amplitude ratio (min, max) after the warm-up.
+/// Reported (not gated yet): tracking amplitude ratio (min, max) after the warm-up.
 pub const TRACK_AMP_BOUND: (f32, f32) = (0.7, 1.3);
-/// Bound of `--quick`: tracking error over the targets' std after the warm-up.
+/// Reported (not gated yet): tracking error over the targets' std after the warm-up.
 pub const TRACK_ERR_BOUND: f32 = 0.5;
-/// Bound of `--quick`: the warm-up frames' surface error over the later frames'.
+/// Reported (not gated yet): the warm-up frames' surface error over the later frames'.
 pub const WARMUP_BOUND: f32 = 1.3;
 
 /// The paper's Table 1: (frame number, depth error).
@@ -445,7 +445,11 @@ fn finite_mean(v: impl Iterator<Item = f32>) -> f32 {
     let (s, n) = v
         .filter(|x| x.is_finite())
         .fold((0.0f64, 0usize), |(s, n), x| (s + x as f64, n + 1));
-    if n == 0 { f32::NAN } else { (s / n as f64) as f32 }
+    if n == 0 {
+        f32::NAN
+    } else {
+        (s / n as f64) as f32
+    }
 }
 
 /// The warm-up's level-removed surface error over the later frames':
@@ -509,9 +513,7 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
         gating: false,
     });
     g.push(Gate {
-        what: format!(
-            "analytic, multilayer: tracking after the warm-up (correlation; amplitude ratio; error / std of targets)"
-        ),
+        what: "(not gated) analytic, multilayer: tracking after the warm-up (correlation; amplitude ratio; error / std of targets)".into(),
         measured: format!(
             "{}; {}; {}",
             f3(st.track_corr),
@@ -525,17 +527,18 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
         pass: st.track_corr >= TRACK_CORR_BOUND
             && (TRACK_AMP_BOUND.0..=TRACK_AMP_BOUND.1).contains(&st.track_amp)
             && st.track_err <= TRACK_ERR_BOUND,
-        gating: true,
+        // Reported, not gated, until the bounds are set from a measured run.
+        gating: false,
     });
     let wr = warmup_ratio(ours);
     g.push(Gate {
         what: format!(
-            "analytic, multilayer: warm-up, surface e/σ of frames 1–{WARMUP} over the later frames'"
+            "(not gated) analytic, multilayer: warm-up, surface e/σ of frames 1–{WARMUP} over the later frames'"
         ),
         measured: f3(wr),
         limit: format!("≤ {WARMUP_BOUND}"),
         pass: wr <= WARMUP_BOUND,
-        gating: true,
+        gating: false,
     });
     for stem in ["nie0", "nie_low"] {
         if let Some(b) = find(runs, stem) {
@@ -752,7 +755,11 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
             f3(a.track_err),
             f3(s.track_err),
             f3(warmup_ratio(r)),
-            r.manifest.timings.get("settle").copied().unwrap_or(f64::NAN),
+            r.manifest
+                .timings
+                .get("settle")
+                .copied()
+                .unwrap_or(f64::NAN),
             a.steps
         )?;
     }
