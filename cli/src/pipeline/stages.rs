@@ -120,7 +120,9 @@ pub(crate) fn guide_and_write(
         died: report.died,
         steps: report.steps,
         simulate_seconds,
+        ..Default::default()
     };
+    let record = with_tracking(record, run.tracking(&surface, targets));
     Ok((record, surface))
 }
 
@@ -198,4 +200,14 @@ pub(crate) fn run_params_json(p: &RunParams) -> serde_json::Value {
         "generator_width": p.generator_width,
         "extinction_distance": p.extinction_distance,
     })
+}
+
+/// `record` with the frame's tracking fidelity (`guiding::GuidedRun::tracking`) filled in.
+fn with_tracking(record: FrameRecord, tracking: Option<guiding::Tracking>) -> FrameRecord {
+    FrameRecord {
+        tracking_correlation: tracking.map(|t| t.correlation),
+        tracking_amplitude_ratio: tracking.map(|t| t.amplitude_ratio),
+        tracking_error: tracking.map(|t| t.error),
+        ..record
+    }
 }
