@@ -970,6 +970,7 @@ impl Runner {
                 died: 0,
                 steps: 0,
                 simulate_seconds: 0.0,
+                ..Default::default()
             };
         }
         let report: Vec<serde_json::Value> = fusion

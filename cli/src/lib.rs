@@ -4,11 +4,13 @@
 //! - [`ply`]: binary little-endian PLY particle files (ParaView, Blender, Houdini load them).
 //! - [`output`]: results are written into a temporary folder beside the target and renamed
 //!   at the end, so a failed run never leaves a half-written folder that looks complete.
+//! - [`export`]: axis conventions of exported files, VTK files and ParaView collections.
 //! - [`manifest`]: `run.json`, read back by the later stages.
 //! - [`pipeline`]: the runs the subcommands perform.
 //! - [`serve`]: the interactive editor's local web server (`fluidrec edit serve`).
 
 pub mod edit;
+pub mod export;
 pub mod manifest;
 pub mod mesh;
 pub mod npy;

@@ -81,6 +81,10 @@ enum Command {
         /// Marching-cubes cell size in particle spacings.
         #[arg(long, default_value_t = 0.5)]
         cube_size: f32,
+        /// Up axis of every written file (default: each format in its tool's convention,
+        /// OBJ and BGEO y-up, PLY and VTK z-up).
+        #[arg(long, value_enum)]
+        up: Option<fluidrec::export::Up>,
         /// Replace existing mesh/ (and bgeo/) folders.
         #[arg(long)]
         force: bool,
@@ -422,13 +426,17 @@ fn run(cli: Cli) -> Result<()> {
             dir,
             bgeo,
             cube_size,
+            up,
             force,
         } => {
-            let params = fluidrec::mesh::MeshParams {
+            let mut params = fluidrec::mesh::MeshParams {
                 bgeo,
                 cube_size,
                 ..Default::default()
             };
+            if let Some(up) = up {
+                params = params.with_up(up);
+            }
             let summary =
                 fluidrec::mesh::mesh_folder(&dir, &params, force, &mut |p| bars.update(p))?;
             bars.finish();

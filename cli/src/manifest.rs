@@ -39,6 +39,18 @@ pub struct DomainInfo {
     pub extent: [f32; 3],
     /// Unit of length.
     pub units: String,
+    /// The axes of every PLY and NPY file of the folder ([`FOLDER_AXES`]; the exports of
+    /// `fluidrec mesh` record their own in `mesh/mesh.json`).
+    #[serde(default = "folder_axes")]
+    pub axes: String,
+}
+
+/// The axes of a result folder's own files: fluidrec's coordinates, which Blender (z-up) and
+/// ParaView show upright.
+pub const FOLDER_AXES: &str = "x right, y up the image, z up; floor at z = 0";
+
+fn folder_axes() -> String {
+    FOLDER_AXES.into()
 }
 
 /// The light used by shape from shading.
@@ -70,7 +82,7 @@ pub struct ParticleInfo {
 }
 
 /// One frame's record.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct FrameRecord {
     /// Frame index in the output (0-based, `NNNN` in the file names).
     pub index: usize,
@@ -86,6 +98,17 @@ pub struct FrameRecord {
     pub steps: usize,
     /// Wall-clock seconds of the guided simulation of this frame.
     pub simulate_seconds: f64,
+    /// Correlation of the fluid's surface with its surface targets (heights about their
+    /// means), when measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking_correlation: Option<f64>,
+    /// Amplitude ratio of the fluid's surface to its surface targets (std of the fluid
+    /// heights / std of the target heights), when measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking_amplitude_ratio: Option<f64>,
+    /// RMS difference of the fluid's surface from its surface targets (m), when measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking_error: Option<f64>,
 }
 
 /// The whole manifest.

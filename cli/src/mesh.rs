@@ -1,16 +1,27 @@
 //! `fluidrec mesh DIR`: surface meshes of the fluid per frame with splashsurf_lib (marching
-//! cubes over the SPH density), as OBJ and PLY, and optionally the particles as BGEO for
-//! Houdini.
+//! cubes over the SPH density), as OBJ, PLY and VTK (`.vtu`), the particles as VTK, a
+//! ParaView collection `fluid.pvd` over both, and optionally the particles as BGEO for
+//! Houdini. Each format is written in the axes of the tool it is made for ([`Up`]), and
+//! `mesh/mesh.json` records them.
 
+use crate::export::{FileAxes, PvdStep, Up, pvd_text, write_mesh_vtu, write_particles_vtu};
 use crate::manifest::{RunManifest, frame_path};
 use crate::output::OutputDir;
 use crate::pipeline::Progress;
 use crate::ply::read_ply;
 use anyhow::{Context, Result, ensure};
+use serde::Serialize;
 use splashsurf_lib::io::{bgeo_format, obj_format, ply_format};
-use splashsurf_lib::mesh::MeshWithData;
+use splashsurf_lib::mesh::{MeshWithData, TriMesh3d};
 use splashsurf_lib::{Parameters, reconstruct_surface};
+use std::collections::BTreeMap;
 use std::path::Path;
+
+/// The file name of the mesh folder's manifest.
+pub const MESH_MANIFEST: &str = "mesh.json";
+
+/// The ParaView collection written beside `run.json`.
+pub const PVD_FILE: &str = "fluid.pvd";
 
 /// Mesh parameters, relative to the fluid particle spacing `d` of the result.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,6 +34,24 @@ pub struct MeshParams {
     pub iso_threshold: f32,
     /// Also write the particles as BGEO.
     pub bgeo: bool,
+    /// Up axis of the OBJ meshes. Default y (OBJ's convention; Blender converts OBJ from it).
+    pub obj_up: Up,
+    /// Up axis of the PLY meshes. Default z (PLY has no convention; Blender imports as is).
+    pub ply_up: Up,
+    /// Up axis of the BGEO particles. Default y (Houdini is y-up).
+    pub bgeo_up: Up,
+}
+
+impl MeshParams {
+    /// Every format with the same up axis (`--up`).
+    pub fn with_up(self, up: Up) -> Self {
+        Self {
+            obj_up: up,
+            ply_up: up,
+            bgeo_up: up,
+            ..self
+        }
+    }
 }
 
 impl Default for MeshParams {
@@ -32,6 +61,9 @@ impl Default for MeshParams {
             support: 2.0,
             iso_threshold: 0.6,
             bgeo: false,
+            obj_up: Up::Y,
+            ply_up: Up::Z,
+            bgeo_up: Up::Y,
         }
     }
 }
@@ -45,8 +77,34 @@ pub struct MeshSummary {
     pub triangles: Vec<usize>,
 }
 
-/// Mesh every `fluid/NNNN.ply` of the result folder `dir` into `dir/mesh/NNNN.{obj,ply}`
-/// (and `dir/bgeo/NNNN.bgeo`), each folder written atomically.
+/// `mesh/mesh.json`: what `fluidrec mesh` wrote and in which axes.
+#[derive(Debug, Clone, Serialize)]
+struct MeshManifest<'a> {
+    version: &'static str,
+    /// File pattern → its axes.
+    files: BTreeMap<&'static str, FileAxes>,
+    /// The ParaView collection (relative to the result folder) and its frame rate.
+    collection: &'static str,
+    fps: f64,
+    cube_size: f32,
+    support: f32,
+    iso_threshold: f32,
+    triangles: &'a [usize],
+}
+
+/// The frame rate recorded in `run.json` (the guided run's, else the configuration's).
+fn manifest_fps(manifest: &RunManifest) -> Result<f64> {
+    let p = &manifest.parameters;
+    p.pointer("/run/fps")
+        .or_else(|| p.pointer("/config/fps"))
+        .and_then(serde_json::Value::as_f64)
+        .filter(|f| *f > 0.0)
+        .context("run.json records no frame rate (parameters.run.fps)")
+}
+
+/// Mesh every `fluid/NNNN.ply` of the result folder `dir` into `dir/mesh/NNNN.{obj,ply,vtu}`
+/// and `dir/mesh/particles_NNNN.vtu` (and `dir/bgeo/NNNN.bgeo`), each folder written
+/// atomically, then `dir/fluid.pvd` over the VTK files (frame k at k / fps).
 pub fn mesh_folder(
     dir: &Path,
     params: &MeshParams,
@@ -66,6 +124,7 @@ pub fn mesh_folder(
         dir.display()
     );
     let d = manifest.particles.spacing;
+    let fps = manifest_fps(&manifest)?;
     let mesh_dir = OutputDir::create(&dir.join("mesh"), force)?;
     let bgeo_dir = if params.bgeo {
         Some(OutputDir::create(&dir.join("bgeo"), force)?)
@@ -83,27 +142,84 @@ pub fn mesh_folder(
         let fluid = read_ply(&frame_path(dir, "fluid", k, "ply"))?;
         let surface = reconstruct_surface::<i64, f32>(&fluid.positions, &sp)
             .map_err(|e| anyhow::anyhow!("frame {k}: surface reconstruction failed: {e}"))?;
-        triangles.push(surface.mesh.triangles.len());
-        let mesh = MeshWithData::new(surface.mesh);
+        let mesh = surface.mesh;
+        triangles.push(mesh.triangles.len());
         let name = format!("{k:04}");
-        obj_format::mesh_to_obj(&mesh, mesh_dir.path().join(format!("{name}.obj")))
+        let m = mesh_dir.path();
+        write_mesh_vtu(
+            &m.join(format!("{name}.vtu")),
+            &mesh.vertices,
+            &mesh.triangles,
+        )?;
+        write_particles_vtu(
+            &m.join(format!("particles_{name}.vtu")),
+            &fluid.positions,
+            &fluid.velocities,
+            fluid.densities.as_deref(),
+            &fluid.ids,
+        )?;
+        let in_axes = |up: Up| {
+            MeshWithData::new(TriMesh3d {
+                vertices: mesh.vertices.iter().map(|p| up.apply(p)).collect(),
+                triangles: mesh.triangles.clone(),
+            })
+        };
+        obj_format::mesh_to_obj(&in_axes(params.obj_up), m.join(format!("{name}.obj")))
             .with_context(|| format!("cannot write mesh/{name}.obj"))?;
-        ply_format::mesh_to_ply(&mesh, mesh_dir.path().join(format!("{name}.ply")))
+        ply_format::mesh_to_ply(&in_axes(params.ply_up), m.join(format!("{name}.ply")))
             .with_context(|| format!("cannot write mesh/{name}.ply"))?;
         if let Some(b) = &bgeo_dir {
-            bgeo_format::particles_to_bgeo(
-                &fluid.positions,
-                b.path().join(format!("{name}.bgeo")),
-                true,
-            )
-            .with_context(|| format!("cannot write bgeo/{name}.bgeo"))?;
+            let positions: Vec<_> = fluid
+                .positions
+                .iter()
+                .map(|p| params.bgeo_up.apply(p))
+                .collect();
+            bgeo_format::particles_to_bgeo(&positions, b.path().join(format!("{name}.bgeo")), true)
+                .with_context(|| format!("cannot write bgeo/{name}.bgeo"))?;
         }
         progress(Progress::Advance { done: k + 1 });
     }
+    let mut files = BTreeMap::from([
+        ("mesh/NNNN.obj", params.obj_up.into()),
+        ("mesh/NNNN.ply", params.ply_up.into()),
+        ("mesh/NNNN.vtu", Up::Z.into()),
+        ("mesh/particles_NNNN.vtu", Up::Z.into()),
+    ]);
+    if params.bgeo {
+        files.insert("bgeo/NNNN.bgeo", params.bgeo_up.into());
+    }
+    let record = MeshManifest {
+        version: env!("CARGO_PKG_VERSION"),
+        files,
+        collection: PVD_FILE,
+        fps,
+        cube_size: params.cube_size,
+        support: params.support,
+        iso_threshold: params.iso_threshold,
+        triangles: &triangles,
+    };
+    std::fs::write(
+        mesh_dir.path().join(MESH_MANIFEST),
+        serde_json::to_string_pretty(&record)?,
+    )
+    .context("cannot write mesh/mesh.json")?;
     mesh_dir.commit()?;
     if let Some(b) = bgeo_dir {
         b.commit()?;
     }
+    let steps: Vec<PvdStep> = (0..n)
+        .map(|k| PvdStep {
+            time: k as f64 / fps,
+            files: vec![
+                format!("mesh/{k:04}.vtu"),
+                format!("mesh/particles_{k:04}.vtu"),
+            ],
+        })
+        .collect();
+    // Written beside run.json through a temporary name, so a reader never sees half a file.
+    let tmp = dir.join(format!(".{PVD_FILE}.partial"));
+    std::fs::write(&tmp, pvd_text(&steps)).context("cannot write fluid.pvd")?;
+    std::fs::rename(&tmp, dir.join(PVD_FILE)).context("cannot write fluid.pvd")?;
     Ok(MeshSummary {
         frames: n,
         triangles,

@@ -16,7 +16,7 @@ use crate::manifest::{
 use crate::npy::write_npy_f32;
 use crate::output::OutputDir;
 use crate::ply::{PlyParticles, read_ply, write_ply};
-use crate::preview::{self, HeightRange, PreviewFrame};
+use crate::preview::{self, PreviewFrame, PreviewStyle};
 use anyhow::{Context, Result, bail, ensure};
 use guiding::{
     Grid2, GuidedRun, GuidingParams, RunParams, Scene, SurfaceFrame, TargetParticles, target_sites,
@@ -580,7 +580,7 @@ pub fn reconstruct_into(
         .iter()
         .flat_map(|h| h.data.iter().step_by(7).copied())
         .collect();
-    let range = HeightRange::of(&sampled);
+    let style = PreviewStyle::new(scene, &sampled, &[light.direction()]);
     std::fs::create_dir_all(dir.join("heights"))?;
     heights.par_iter().enumerate().try_for_each(|(k, h)| {
         write_npy_f32(&frame_path(dir, "heights", k, "npy"), rows, cols, &h.data)
@@ -687,6 +687,7 @@ pub fn reconstruct_into(
             died: 0,
             steps: 0,
             simulate_seconds: 0.0,
+            ..Default::default()
         };
         if stop == Stop::Fluid {
             let surface;
@@ -695,22 +696,16 @@ pub fn reconstruct_into(
                 previews.push(PreviewFrame::capture(
                     &frames[k],
                     &heights[k].data,
-                    Some(&surface.data),
-                    run.fluid(),
-                    &scene,
-                    range,
-                    d,
-                ));
+                    &surface.data,
+                    &style,
+                )?);
             }
         } else if config.previews {
             previews.push(PreviewFrame::capture_targets(
                 &frames[k],
                 &heights[k].data,
-                &targets,
-                &scene,
-                range,
-                d,
-            ));
+                &style,
+            )?);
         }
         records.push(record);
         stages.advance(k + 1);
@@ -805,6 +800,7 @@ fn guide_and_write(
         died: report.died,
         steps: report.steps,
         simulate_seconds,
+        ..Default::default()
     };
     Ok((record, surface))
 }
@@ -860,6 +856,7 @@ fn domain_info(scene: &Scene, dx: f32, sim: &sph_core::Simulation) -> DomainInfo
         origin: [0.0, 0.0, 0.0],
         extent: [scene.width, scene.height, domain.max.z],
         units: "m".into(),
+        axes: crate::manifest::FOLDER_AXES.into(),
     }
 }
 
@@ -1004,7 +1001,8 @@ fn simulate_into(
     for kind in ["fluid", "surface", "targets"] {
         std::fs::create_dir_all(dir.join(kind))?;
     }
-    let mut range: Option<HeightRange> = None;
+    let mut style: Option<PreviewStyle> = None;
+    let lights: Vec<[f32; 3]> = source.light.iter().map(|l| l.direction).collect();
     let mut records = Vec::with_capacity(n);
     let mut previews = Vec::new();
     for k in 0..n {
@@ -1028,17 +1026,14 @@ fn simulate_into(
                 .filter(|(r, c, _)| (*r, *c) == (rows, cols))
                 .map(|(_, _, h)| h)
                 .unwrap_or_else(|| surface.data.clone());
-            let range = *range.get_or_insert_with(|| HeightRange::of(&heights));
+            let style = style.get_or_insert_with(|| PreviewStyle::new(scene, &heights, &lights));
             let blank = Frame::filled(cols, rows, 0.0);
             previews.push(PreviewFrame::capture(
                 &blank,
                 &heights,
-                Some(&surface.data),
-                run.fluid(),
-                &scene,
-                range,
-                recon.resolved_spacing(),
-            ));
+                &surface.data,
+                style,
+            )?);
         }
         records.push(record);
         stages.advance(k + 1);
@@ -1181,6 +1176,9 @@ pub fn demo(
             progress,
         )?;
         let accuracy = demo_accuracy(dir.path(), &truth)?;
+        if config.previews {
+            preview::write_ground_truth(dir.path(), &truth)?;
+        }
         std::fs::write(
             dir.path().join("accuracy.json"),
             serde_json::to_string_pretty(&accuracy)?,

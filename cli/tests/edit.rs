@@ -64,6 +64,7 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
             died: 0,
             steps: 0,
             simulate_seconds: 0.0,
+            ..Default::default()
         });
     }
     let manifest = RunManifest {
@@ -83,6 +84,7 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
             origin: [0.0; 3],
             extent: [width, height, 2.0 * DEPTH],
             units: "m".into(),
+            axes: fluidrec::manifest::FOLDER_AXES.into(),
         },
         light: None,
         particles: ParticleInfo {

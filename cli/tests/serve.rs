@@ -67,6 +67,7 @@ fn write_scene(
             died: 0,
             steps: 0,
             simulate_seconds: 0.0,
+            ..Default::default()
         });
     }
     let manifest = RunManifest {
@@ -86,6 +87,7 @@ fn write_scene(
             origin: [0.0; 3],
             extent: [width, height, 2.0 * DEPTH],
             units: "m".into(),
+            axes: fluidrec::manifest::FOLDER_AXES.into(),
         },
         light: None,
         particles: ParticleInfo {
