@@ -5,6 +5,7 @@
 //! (CI sets it) it fails instead.
 
 use fluidrec::manifest::RunManifest;
+use fluidrec::npy::read_npy_f32;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -142,15 +143,27 @@ fn exports_land_upright_in_blender() {
             f.display()
         );
     }
-    // Upright: z spans the water (floor to surface, within the waves and a spacing for the
-    // iso-surface around the particles), x and y span the frame and at most the generator and
-    // extinction bands around it (the fluid box is open at its sides).
+    // Upright: z spans the water from the floor to the highest crest of the fluid's surface
+    // map (within two spacings: the iso-surface wraps the particles), x and y span the frame
+    // and at most the generator and extinction bands around it (the box is open at its sides).
+    let (_, _, surface) = read_npy_f32(&out.join("surface/0001.npy")).unwrap();
+    let crest = f64::from(
+        surface
+            .iter()
+            .copied()
+            .filter(|z| z.is_finite())
+            .fold(f32::MIN, f32::max),
+    );
+    assert!(
+        crest > depth,
+        "surface map max {crest} below the depth {depth}"
+    );
     let band = 10.0 * d;
     for b in &boxes {
         let what = format!("{} via {}: {b:?}", b.file, b.importer);
         assert!(
-            (b.extent(2) - depth).abs() < 1.5 * d,
-            "z extent {:.3} is not the depth {depth}: {what}",
+            b.extent(2) > depth - d && (b.extent(2) - crest).abs() < 2.0 * d,
+            "z extent {:.3} is not floor to crest ({crest:.3}, depth {depth}): {what}",
             b.extent(2)
         );
         assert!(b.lo[2] > -d && b.lo[2] < d, "floor not at z = 0: {what}");
