@@ -6,7 +6,10 @@
 //!   at the end, so a failed run never leaves a half-written folder that looks complete.
 //! - [`export`]: axis conventions of exported files, VTK files and ParaView collections.
 //! - [`manifest`]: `run.json`, read back by the later stages.
-//! - [`pipeline`]: the runs the subcommands perform.
+//! - [`pipeline`]: the runs the subcommands perform ([`pipeline::ReconstructConfig`] resolved
+//!   once into the library parameters).
+//! - [`edit`]: the edit operations and their runner (the binary turns `fluidrec edit …` into
+//!   them).
 //! - [`serve`]: the interactive editor's local web server (`fluidrec edit serve`).
 
 pub mod edit;

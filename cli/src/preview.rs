@@ -698,26 +698,43 @@ fn per_frame(records: &[FrameRecord], f: impl Fn(&FrameRecord) -> Option<f64>) -
     records.iter().map(f).collect()
 }
 
-/// Write `dir/` (created): `maps/NNNN.png`, `view/NNNN.png`, the plots (`particles.png`,
-/// `births.png`, `time.png`, and `tracking.png` / `tracking_error.png` when the records have
-/// tracking figures) and `index.html`. `fps` gives the time axis of the page.
+/// Write one frame's `maps/NNNN.png` and `view/NNNN.png` into `dir/` (created), as the run
+/// goes, so the previews of a long video are never held in memory.
+pub fn write_preview_frame(dir: &Path, k: usize, frame: &PreviewFrame) -> Result<()> {
+    for (sub, bytes) in [("maps", &frame.maps), ("view", &frame.view)] {
+        std::fs::create_dir_all(dir.join(sub))
+            .with_context(|| format!("cannot create {}", dir.join(sub).display()))?;
+        let p = dir.join(sub).join(format!("{k:04}.png"));
+        std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Write `dir/` (created): `maps/NNNN.png`, `view/NNNN.png`, then the plots and
+/// `index.html` ([`write_preview_summary`]).
 pub fn write_previews(
     dir: &Path,
     frames: &[PreviewFrame],
     records: &[FrameRecord],
     stage_seconds: &std::collections::BTreeMap<String, f64>,
 ) -> Result<()> {
-    for sub in ["maps", "view"] {
-        std::fs::create_dir_all(dir.join(sub))
-            .with_context(|| format!("cannot create {}", dir.join(sub).display()))?;
-    }
-    frames.par_iter().enumerate().try_for_each(|(k, f)| {
-        for (sub, bytes) in [("maps", &f.maps), ("view", &f.view)] {
-            let p = dir.join(sub).join(format!("{k:04}.png"));
-            std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
-        }
-        Ok::<_, anyhow::Error>(())
-    })?;
+    frames
+        .par_iter()
+        .enumerate()
+        .try_for_each(|(k, f)| write_preview_frame(dir, k, f))?;
+    write_preview_summary(dir, frames.len(), records, stage_seconds)
+}
+
+/// Write the plots (`particles.png`, `births.png`, `time.png`, and `tracking.png` /
+/// `tracking_error.png` when the records have tracking figures) and `index.html` of `dir/`
+/// for `frames` frames whose PNGs [`write_preview_frame`] wrote.
+pub fn write_preview_summary(
+    dir: &Path,
+    frames: usize,
+    records: &[FrameRecord],
+    stage_seconds: &std::collections::BTreeMap<String, f64>,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let count = |v: usize| Some(v as f64);
     line_plot(
         &dir.join("particles.png"),
@@ -825,7 +842,7 @@ document.getElementById('play').addEventListener('click', e => {{
 </script>
 </body></html>
 "#,
-        last = frames.len().saturating_sub(1),
+        last = frames.saturating_sub(1),
     );
     std::fs::write(dir.join("index.html"), html).context("cannot write preview/index.html")
 }
