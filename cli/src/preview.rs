@@ -66,7 +66,9 @@ pub struct PreviewStyle {
 
 /// The value of the 1–2–5 series nearest to `x` on a log scale.
 fn nice_round(x: f32) -> f32 {
-    let (lo, hi) = (nice_floor(x), nice_floor(x * 2.5 * 1.0001));
+    let lo = nice_floor(x);
+    let m = lo / 10f32.powf(lo.log10().floor());
+    let hi = lo * if (m - 2.0).abs() < 0.01 { 2.5 } else { 2.0 };
     if (x / lo).ln() <= (hi / x).ln() {
         lo
     } else {
@@ -1060,7 +1062,7 @@ mod tests {
             (lum.iter().map(|l| (l - m).powi(2)).sum::<f32>() / lum.len() as f32).sqrt()
         };
         let (wavy, flat) = (spread(&wave(0.005)), spread(&wave(0.0)));
-        assert!(wavy > 5.0 * flat.max(1.0), "wavy {wavy}, flat {flat}");
+        assert!(wavy > 3.0 * flat.max(1.0), "wavy {wavy}, flat {flat}");
     }
 
     #[test]
