@@ -39,6 +39,18 @@ pub struct DomainInfo {
     pub extent: [f32; 3],
     /// Unit of length.
     pub units: String,
+    /// The axes of every PLY and NPY file of the folder ([`FOLDER_AXES`]; the exports of
+    /// `fluidrec mesh` record their own in `mesh/mesh.json`).
+    #[serde(default = "folder_axes")]
+    pub axes: String,
+}
+
+/// The axes of a result folder's own files: fluidrec's coordinates, which Blender (z-up) and
+/// ParaView show upright.
+pub const FOLDER_AXES: &str = "x right, y up the image, z up; floor at z = 0";
+
+fn folder_axes() -> String {
+    FOLDER_AXES.into()
 }
 
 /// The light used by shape from shading.
@@ -100,13 +112,13 @@ pub struct FrameRecord {
     /// Tracking fidelity (`guiding::Tracking`): correlation of the fluid surface with the
     /// frame's surface target layer, both level-removed (None: no fluid surface or flat
     /// targets).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracking_correlation: Option<f64>,
     /// Standard deviation of the fluid surface over that of the surface targets.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracking_amplitude_ratio: Option<f64>,
     /// RMS of the level-removed fluid surface minus targets over the targets' std.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracking_error: Option<f64>,
 }
 

@@ -87,6 +87,7 @@ fn write_scene(
             origin: [0.0; 3],
             extent: [width, height, 2.0 * DEPTH],
             units: "m".into(),
+            axes: fluidrec::manifest::FOLDER_AXES.into(),
         },
         light: None,
         particles: ParticleInfo {

@@ -7,6 +7,7 @@ use super::stages::{Progress, with_threads};
 use crate::manifest::{RunManifest, frame_path};
 use crate::npy::write_npy_f32;
 use crate::output::OutputDir;
+use crate::preview;
 use anyhow::{Result, ensure};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -109,6 +110,9 @@ pub fn demo(
             progress,
         )?;
         let accuracy = demo_accuracy(dir.path(), &truth)?;
+        if config.previews {
+            preview::write_ground_truth(dir.path(), &truth)?;
+        }
         std::fs::write(
             dir.path().join("accuracy.json"),
             serde_json::to_string_pretty(&accuracy)?,

@@ -17,7 +17,7 @@ use crate::manifest::{FrameRecord, InputInfo, LightInfo, ParticleInfo, RunManife
 use crate::npy::write_npy_f32;
 use crate::output::OutputDir;
 use crate::ply::write_targets;
-use crate::preview::{self, HeightRange, PreviewFrame};
+use crate::preview::{self, PreviewFrame, PreviewStyle};
 use anyhow::{Context, Result, bail, ensure};
 use guiding::{Grid2, GuidedRun, SurfaceFrame, target_sites};
 use optflow::{HornSchunckParams, Image};
@@ -240,35 +240,29 @@ pub fn reconstruct_into(
         std::fs::create_dir_all(dir.join(kind))?;
     }
     let (d, dx) = (params.sph.spacing, scene.width / cols as f32);
-    let mut range = None;
+    let mut style = None;
     let mut records = Vec::with_capacity(n);
     while let Some((k, input, surface_frame)) = frames.next_frame(&mut stages)? {
         // The preview colours span the heights of the first window.
-        let range = *range.get_or_insert_with(|| frames.height_range());
+        let style = style.get_or_insert_with(|| {
+            PreviewStyle::new(scene, &frames.height_sample(), &[light.direction()])
+        });
         let targets = run.targets(&surface_frame)?;
         write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
         let heights = &surface_frame.height.data;
         let (record, preview) = if stop == Stop::Fluid {
             let (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;
-            let preview = config.previews.then(|| {
-                PreviewFrame::capture(
-                    &input,
-                    heights,
-                    Some(&surface.data),
-                    run.fluid(),
-                    &scene,
-                    range,
-                    d,
-                )
-            });
+            let preview = config
+                .previews
+                .then(|| PreviewFrame::capture(&input, heights, &surface.data, style));
             (record, preview)
         } else {
-            let preview = config.previews.then(|| {
-                PreviewFrame::capture_targets(&input, heights, &targets, &scene, range, d)
-            });
+            let preview = config
+                .previews
+                .then(|| PreviewFrame::capture_targets(&input, heights, style));
             (FrameRecord::targets_only(k, targets.len()), preview)
         };
-        if let Some(p) = preview {
+        if let Some(p) = preview.transpose()? {
             preview::write_preview_frame(&dir.join("preview"), k, &p)?;
         }
         records.push(record);
@@ -488,14 +482,14 @@ impl FrameStream<'_> {
         Ok(())
     }
 
-    /// The colour range of the previews: the heights of the frames in the window.
-    fn height_range(&self) -> HeightRange {
+    /// A sample of the heights of the frames in the window (the previews' colour scale).
+    fn height_sample(&self) -> Vec<f32> {
         let sampled: Vec<f32> = self
             .window
             .iter()
             .flat_map(|w| w.height.data.iter().step_by(7).copied())
             .collect();
-        HeightRange::of(&sampled)
+        sampled
     }
 
     /// The next frame's index, input and guiding input, or `None` at the end.

@@ -9,7 +9,7 @@ use super::stages::{
 use crate::manifest::{InputInfo, ParticleInfo, RunManifest, frame_path};
 use crate::output::OutputDir;
 use crate::ply::{read_targets, write_targets};
-use crate::preview::{self, HeightRange, PreviewFrame};
+use crate::preview::{self, PreviewFrame, PreviewStyle};
 use anyhow::{Context, Result, ensure};
 use guiding::{GuidedRun, TargetParticles};
 use sfs::Frame;
@@ -96,7 +96,8 @@ fn simulate_into(
     for kind in ["fluid", "surface", "targets"] {
         std::fs::create_dir_all(dir.join(kind))?;
     }
-    let mut range: Option<HeightRange> = None;
+    let mut style: Option<PreviewStyle> = None;
+    let lights: Vec<[f32; 3]> = source.light.iter().map(|l| l.direction).collect();
     let mut records = Vec::with_capacity(n);
     for k in 0..n {
         let mut targets = read_targets(&frame_path(targets_dir, "targets", k, "ply"))?;
@@ -119,17 +120,9 @@ fn simulate_into(
                 .filter(|(r, c, _)| (*r, *c) == (rows, cols))
                 .map(|(_, _, h)| h)
                 .unwrap_or_else(|| surface.data.clone());
-            let range = *range.get_or_insert_with(|| HeightRange::of(&heights));
+            let style = style.get_or_insert_with(|| PreviewStyle::new(scene, &heights, &lights));
             let blank = Frame::filled(cols, rows, 0.0);
-            let preview = PreviewFrame::capture(
-                &blank,
-                &heights,
-                Some(&surface.data),
-                run.fluid(),
-                &scene,
-                range,
-                params.sph.spacing,
-            );
+            let preview = PreviewFrame::capture(&blank, &heights, &surface.data, style)?;
             preview::write_preview_frame(&dir.join("preview"), k, &preview)?;
         }
         records.push(record);

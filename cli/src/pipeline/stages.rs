@@ -177,6 +177,7 @@ pub(crate) fn domain_info(scene: &Scene, dx: f32, sim: &sph_core::Simulation) ->
         origin: [0.0, 0.0, 0.0],
         extent: [scene.width, scene.height, domain.max.z],
         units: "m".into(),
+        axes: crate::manifest::FOLDER_AXES.into(),
     }
 }
 
