@@ -2,15 +2,15 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use fluidrec::edit::EditCommand;
 use fluidrec::pipeline::{
     Method, Progress, ReconstructConfig, SimulateConfig, demo, reconstruct, simulate, targets_only,
 };
-use fluidrec::serve::ServeConfig;
 use fluidrec::synthetic::SyntheticVideo;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+mod edit_command;
 
 #[derive(Parser)]
 #[command(
@@ -71,7 +71,7 @@ enum Command {
     /// Select, extract and fuse features of target particles (paper §6).
     Edit {
         #[command(subcommand)]
-        cmd: fluidrec::edit::EditCommand,
+        cmd: edit_command::EditCommand,
     },
     /// Surface meshes of a result's fluid (OBJ and PLY per frame, splashsurf_lib).
     Mesh {
@@ -83,6 +83,10 @@ enum Command {
         /// Marching-cubes cell size in particle spacings.
         #[arg(long, default_value_t = 0.5)]
         cube_size: f32,
+        /// Up axis of every written file (default: each format in its tool's convention,
+        /// OBJ and BGEO y-up, PLY and VTK z-up).
+        #[arg(long, value_enum)]
+        up: Option<fluidrec::export::Up>,
         /// Replace existing mesh/ (and bgeo/) folders.
         #[arg(long)]
         force: bool,
@@ -419,33 +423,22 @@ fn run(cli: Cli) -> Result<()> {
                 );
             }
         }
-        Command::Edit {
-            cmd:
-                EditCommand::Serve {
-                    scenes,
-                    port,
-                    host,
-                    out,
-                },
-        } => fluidrec::serve::run(ServeConfig {
-            scenes,
-            out,
-            host,
-            port,
-            ..ServeConfig::new(vec![], PathBuf::new())
-        })?,
-        Command::Edit { cmd } => fluidrec::edit::run_edit(&cmd, quiet)?,
+        Command::Edit { cmd } => edit_command::run_edit(&cmd, quiet)?,
         Command::Mesh {
             dir,
             bgeo,
             cube_size,
+            up,
             force,
         } => {
-            let params = fluidrec::mesh::MeshParams {
+            let mut params = fluidrec::mesh::MeshParams {
                 bgeo,
                 cube_size,
                 ..Default::default()
             };
+            if let Some(up) = up {
+                params = params.with_up(up);
+            }
             let summary =
                 fluidrec::mesh::mesh_folder(&dir, &params, force, &mut |p| bars.update(p))?;
             bars.finish();

@@ -39,6 +39,18 @@ pub struct DomainInfo {
     pub extent: [f32; 3],
     /// Unit of length.
     pub units: String,
+    /// The axes of every PLY and NPY file of the folder ([`FOLDER_AXES`]; the exports of
+    /// `fluidrec mesh` record their own in `mesh/mesh.json`).
+    #[serde(default = "folder_axes")]
+    pub axes: String,
+}
+
+/// The axes of a result folder's own files: fluidrec's coordinates, which Blender (z-up) and
+/// ParaView show upright.
+pub const FOLDER_AXES: &str = "x right, y up the image, z up; floor at z = 0";
+
+fn folder_axes() -> String {
+    FOLDER_AXES.into()
 }
 
 /// The light used by shape from shading.
@@ -59,8 +71,12 @@ pub struct LightInfo {
 /// The particle grid the guidance ran on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParticleInfo {
-    /// Fluid particle spacing `d` (smoothing radius `h = 2d`).
+    /// Fluid particle spacing `d`.
     pub spacing: f32,
+    /// The SPH kernels' support radius `h` (the paper's smooth radius; the layer step of
+    /// eq. 4). Absent in results written before it was recorded, which used `h = 2d`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub support_radius: Option<f32>,
     /// Target sites `(ni, nj)`: the surface layer has one target per site, id `j·ni + i`.
     pub sites: [usize; 2],
     /// `ΔH` of eq. 3: where the surface layer of a flat frame sits.
@@ -69,8 +85,15 @@ pub struct ParticleInfo {
     pub method: String,
 }
 
+impl ParticleInfo {
+    /// The support radius `h` of the run (`2d` for results that predate its record).
+    pub fn support_radius(&self) -> f32 {
+        self.support_radius.unwrap_or(2.0 * self.spacing)
+    }
+}
+
 /// One frame's record.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct FrameRecord {
     /// Frame index in the output (0-based, `NNNN` in the file names).
     pub index: usize,
@@ -86,6 +109,33 @@ pub struct FrameRecord {
     pub steps: usize,
     /// Wall-clock seconds of the guided simulation of this frame.
     pub simulate_seconds: f64,
+    /// Tracking fidelity (`guiding::Tracking`): correlation of the fluid surface with the
+    /// frame's surface target layer, both level-removed (None: no fluid surface or flat
+    /// targets).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking_correlation: Option<f64>,
+    /// Standard deviation of the fluid surface over that of the surface targets.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking_amplitude_ratio: Option<f64>,
+    /// RMS of the level-removed fluid surface minus targets over the targets' std.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking_error: Option<f64>,
+}
+
+impl FrameRecord {
+    /// The record of a frame that was only turned into target particles (no fluid).
+    pub fn targets_only(index: usize, target_particles: usize) -> Self {
+        Self {
+            index,
+            fluid_particles: 0,
+            target_particles,
+            born: 0,
+            died: 0,
+            steps: 0,
+            simulate_seconds: 0.0,
+            ..Default::default()
+        }
+    }
 }
 
 /// The whole manifest.

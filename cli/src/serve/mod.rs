@@ -49,7 +49,7 @@ use api::Click;
 
 use crate::edit::EditOp;
 use crate::manifest::{RunManifest, frame_path};
-use crate::pipeline::read_targets;
+use crate::ply::read_targets;
 use anyhow::{Context, Result, bail, ensure};
 use editing::{EditError, IdBuffer, TargetParticles};
 use serde_json::Value;
@@ -75,7 +75,7 @@ const FRAME_CACHE: usize = 16;
 /// Id buffers kept in memory.
 const BUFFER_CACHE: usize = 4;
 /// The default port of `fluidrec edit serve`.
-pub use crate::edit::DEFAULT_PORT;
+pub const DEFAULT_PORT: u16 = 8765;
 /// How long a client may take to send one request (head and body), and the longest a write of
 /// an answer may block: [`ServeConfig::timeout`]'s default.
 pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(10);
