@@ -633,7 +633,7 @@ mod tests {
 
     #[test]
     fn a_swap_interrupted_at_any_step_is_finished_by_the_next_run() {
-        for step in 0..STEPS.len() {
+        for (step, name) in STEPS.iter().enumerate() {
             let root = tempfile::tempdir().unwrap();
             let target = root.path().join("out");
             let out = OutputDir::create(&target, false, &[]).unwrap();
@@ -651,15 +651,13 @@ mod tests {
             assert_eq!(
                 std::fs::read_to_string(target.join("a.txt")).unwrap(),
                 expect,
-                "after {}",
-                STEPS[step]
+                "after {name}"
             );
             drop(next);
             assert_eq!(
                 names(root.path()),
                 [file_name(&foreign), "out".into()],
-                "after {}",
-                STEPS[step]
+                "after {name}"
             );
             assert!(!target.join(PARTIAL_MARKER).exists());
         }

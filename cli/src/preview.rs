@@ -606,7 +606,8 @@ impl PreviewFrame {
         let maps = panels_image(
             &panels,
             1000.0 * style.span,
-            &format!("height − mean (mm; mean {:.1})", 1000.0 * style.mean),
+            // The mean itself is printed on the 3D view; a longer label is cut at the bar.
+            "height − mean (mm)",
             &style.arrows,
         )?;
         let view = surface_view(cols, rows, surface.unwrap_or(heights), style)?;
