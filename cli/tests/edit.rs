@@ -6,7 +6,7 @@ use fluidrec::manifest::{
     DomainInfo, FrameRecord, InputInfo, ParticleInfo, RunManifest, frame_path,
 };
 use fluidrec::pipeline::{SimulateConfig, simulate};
-use fluidrec::ply::{PlyParticles, read_ply, write_ply};
+use fluidrec::ply::read_ply;
 use guiding::{Grid2, TargetParticles, multilayer, surface_targets};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -106,17 +106,7 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
 }
 
 fn write_targets(path: &Path, t: &TargetParticles) {
-    write_ply(
-        path,
-        &PlyParticles {
-            positions: &t.positions,
-            velocities: &t.velocities,
-            densities: None,
-            ids: &t.ids,
-            layers: Some(&t.layers),
-        },
-    )
-    .unwrap();
+    fluidrec::ply::write_targets(path, t).unwrap();
 }
 
 fn read_targets(path: &Path) -> TargetParticles {

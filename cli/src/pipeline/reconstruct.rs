@@ -99,15 +99,7 @@ pub fn reconstruct(
     force: bool,
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
-    run_source(
-        &input.display().to_string(),
-        FrameSource::Input(input),
-        config,
-        out,
-        force,
-        Stop::Fluid,
-        progress,
-    )
+    run_input(input, config, out, force, Stop::Fluid, progress)
 }
 
 /// [`reconstruct`] on frames already in memory (e.g. rendered ones); `name` describes them in
@@ -133,13 +125,26 @@ pub fn targets_only(
     force: bool,
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
+    run_input(input, config, out, force, Stop::Targets, progress)
+}
+
+/// [`run_source`] on the frames of `input`, named by its path in `run.json`.
+fn run_input(
+    input: &Path,
+    config: &ReconstructConfig,
+    out: &Path,
+    force: bool,
+    stop: Stop,
+    progress: &mut (dyn FnMut(Progress<'_>) + Send),
+) -> Result<RunManifest> {
+    let name = input.display().to_string();
     run_source(
-        &input.display().to_string(),
+        &name,
         FrameSource::Input(input),
         config,
         out,
         force,
-        Stop::Targets,
+        stop,
         progress,
     )
 }
