@@ -173,6 +173,10 @@ struct CommonArgs {
     /// σ in pixels of the Gaussian low-pass (0 = off) [default: 1.5].
     #[arg(long, allow_negative_numbers = true)]
     lowpass: Option<f32>,
+    /// Transfer curve of the frames: auto (from the file; untagged 8-bit is sRGB), srgb,
+    /// bt709, linear or gamma=G [default: auto].
+    #[arg(long, value_name = "CURVE")]
+    transfer: Option<String>,
     /// Worker threads (all cores by default; results do not depend on it).
     #[arg(long)]
     threads: Option<usize>,
@@ -223,6 +227,9 @@ impl CommonArgs {
         }
         if let Some(s) = self.lowpass {
             c.lowpass_sigma_px = s;
+        }
+        if let Some(t) = &self.transfer {
+            c.transfer = t.clone();
         }
         if self.threads.is_some() {
             c.threads = self.threads;

@@ -107,6 +107,12 @@ fn reconstruct_writes_the_whole_contract_and_is_thread_independent() {
     assert_eq!(m.frames.len(), 5);
     assert!(m.timings.contains_key("shape from shading") && m.timings.contains_key("guide"));
     assert!(!m.light.as_ref().unwrap().estimated);
+    // The frames were written by `sfs::save_png`, which tags them linear (gAMA 1).
+    assert_eq!(
+        m.parameters["transfer"]["curve"], "linear",
+        "{}",
+        m.parameters
+    );
     let d = m.particles.spacing;
     assert_eq!(d, 0.02);
     for k in 0..5 {
@@ -276,6 +282,7 @@ fn bad_inputs_are_refused_with_a_message_and_leave_nothing() {
         (vec![s(&frames), "--light", "0.3,0.2,-0.9"], "points down"),
         (vec![s(&frames), "--spacing", "0.0005"], "particles"),
         (vec![s(&frames), "--fps", "0"], "fps"),
+        (vec![s(&frames), "--transfer", "gamma=9"], "transfer"),
         (vec![s(&frames), "--frames", "4..2"], "empty"),
         (vec![s(&frames), "--frames", "50.."], "no frames"),
     ];

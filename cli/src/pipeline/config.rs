@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, ensure};
 use guiding::{RunParams, Scene, target_sites};
 use serde::{Deserialize, Serialize};
-use sfs::{IlluminationCorrection, Light, PreprocessParams, SfsParams};
+use sfs::{IlluminationCorrection, Light, PreprocessParams, SfsParams, TransferChoice};
 use std::path::Path;
 
 /// The guiding model: the library's [`guiding::GuidingModel`] (`multilayer`, or the
@@ -51,6 +51,10 @@ pub struct ReconstructConfig {
     pub settle_max_time: f32,
     /// Guiding iterations per video frame. Default 20 (paper §7.4).
     pub iterations_per_frame: usize,
+    /// The frames' transfer curve: `auto` (from the file: PNG chunks, the video's `color_trc`;
+    /// untagged 8-bit frames are sRGB), `srgb`, `bt709`, `linear` or `gamma=G`. Frames are
+    /// decoded to linear radiance with it before preprocessing. Default `auto`.
+    pub transfer: String,
     /// The TOML file these parameters were read from ([`Self::from_toml_file`]), an input the
     /// output folder may never overlap. Not a parameter: neither read from TOML nor stored.
     #[serde(skip)]
@@ -77,6 +81,7 @@ impl Default for ReconstructConfig {
             max_particles: 5_000_000,
             settle_max_time: 3.0,
             iterations_per_frame: 20,
+            transfer: "auto".into(),
             config_file: None,
         }
     }
@@ -112,8 +117,16 @@ impl ReconstructConfig {
             .unwrap_or_else(|| default_spacing(self.width, self.depth))
     }
 
+    /// The transfer curve choice of [`Self::transfer`].
+    pub fn transfer_choice(&self) -> Result<TransferChoice> {
+        self.transfer
+            .parse()
+            .with_context(|| format!("--transfer {}", self.transfer))
+    }
+
     /// Check every parameter before any work.
     pub fn validate(&self) -> Result<()> {
+        self.transfer_choice()?;
         let positive = |name: &str, v: f32| {
             ensure!(v.is_finite() && v > 0.0, "{name} must be > 0 (got {v})");
             Ok(())

@@ -24,7 +24,7 @@ use optflow::{HornSchunckParams, Image};
 use rayon::prelude::*;
 use sfs::{
     Frame, FrameReader, FrameSelection, HeightField, Light, MeanFrame, SequencePreprocessor,
-    SfsSolver,
+    SfsSolver, TransferDecision,
 };
 use std::collections::VecDeque;
 use std::path::Path;
@@ -32,6 +32,9 @@ use std::path::Path;
 /// Frames the main pass holds at once (preprocessed, heights, flow): the parallel stages run
 /// over a window, and memory does not grow with the number of frames.
 pub const WINDOW: usize = 16;
+
+/// One pass over a run's frames.
+type FramePass<'s> = Box<dyn Iterator<Item = Result<Frame>> + 's>;
 
 /// Where the frames of a run come from. Each pass over the video reads them again.
 #[derive(Debug, Clone, Copy)]
@@ -48,6 +51,15 @@ impl FrameSource<'_> {
         &'s self,
         config: &ReconstructConfig,
     ) -> Result<Box<dyn Iterator<Item = Result<Frame>> + 's>> {
+        Ok(self.frames_and_transfer(config)?.0)
+    }
+
+    /// One pass over the frames, and the transfer curve they are decoded with (`None` for
+    /// frames in memory, which are linear already).
+    fn frames_and_transfer<'s>(
+        &'s self,
+        config: &ReconstructConfig,
+    ) -> Result<(FramePass<'s>, Option<TransferDecision>)> {
         match *self {
             FrameSource::Input(path) => {
                 let selection = FrameSelection {
@@ -55,13 +67,16 @@ impl FrameSource<'_> {
                     end: config.end,
                     step: config.stride,
                 };
-                let reader = FrameReader::open(path, &selection)
+                let reader = FrameReader::open_with(path, &selection, config.transfer_choice()?)
                     .with_context(|| format!("cannot open input {}", path.display()))?;
-                Ok(Box::new(reader.map(move |f| {
-                    f.with_context(|| format!("cannot read {}", path.display()))
-                })))
+                let decision = reader.transfer().clone();
+                let pass: FramePass<'s> =
+                    Box::new(reader.map(move |f| {
+                        f.with_context(|| format!("cannot read {}", path.display()))
+                    }));
+                Ok((pass, Some(decision)))
             }
-            FrameSource::Memory(frames) => Ok(Box::new(frames.iter().cloned().map(Ok))),
+            FrameSource::Memory(frames) => Ok((Box::new(frames.iter().cloned().map(Ok)), None)),
         }
     }
 }
@@ -199,7 +214,7 @@ pub fn reconstruct_into(
     config.validate()?;
     let mut stages = Stages::new(progress);
     stages.begin("read", 0);
-    let (mean, n) = mean_frame(source, config, &mut stages)?;
+    let (mean, n, transfer) = mean_frame(source, config, &mut stages)?;
     let (cols, rows) = (mean.width, mean.height);
     let (scene, params) = config.resolve(cols, rows)?;
     let preprocessor = SequencePreprocessor::fit(&mean, &config.preprocess_params());
@@ -319,6 +334,12 @@ pub fn reconstruct_into(
         parameters: serde_json::json!({
             "config": config,
             "resolved_spacing": d,
+            // How the frames were decoded to linear radiance, and why (null: frames given in
+            // memory, linear already).
+            "transfer": transfer.map(|t| serde_json::json!({
+                "curve": t.transfer.to_string(),
+                "reason": t.reason,
+            })),
             "illumination": {
                 "variation_of_mean_frame": preprocessor.variation,
                 "corrected": preprocessor.illumination.is_some(),
@@ -344,9 +365,10 @@ fn mean_frame(
     source: FrameSource<'_>,
     config: &ReconstructConfig,
     stages: &mut Stages<'_, '_>,
-) -> Result<(Frame, usize)> {
+) -> Result<(Frame, usize, Option<TransferDecision>)> {
     let mut mean = MeanFrame::default();
-    for (k, frame) in source.frames(config)?.enumerate() {
+    let (pass, transfer) = source.frames_and_transfer(config)?;
+    for (k, frame) in pass.enumerate() {
         let frame = frame?;
         if !mean.add(&frame) {
             let first = mean.mean().context("no first frame")?;
@@ -362,7 +384,7 @@ fn mean_frame(
     }
     let n = mean.count();
     let mean = mean.mean().context("no frames for the selected range")?;
-    Ok((mean, n))
+    Ok((mean, n, transfer))
 }
 
 /// The light pooled over up to 32 preprocessed frames spread over the video (a second pass).
