@@ -95,8 +95,9 @@ impl Default for FuseParams {
     }
 }
 
-/// What the fusion did in one scene frame.
-#[derive(Debug, Clone, PartialEq)]
+/// What the fusion did in one scene frame. Serialises as the fusion report of a manifest
+/// (every field but the per-particle `zeta`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct FrameFusion {
     /// The scene frame.
     pub scene_frame: usize,
@@ -115,6 +116,7 @@ pub struct FrameFusion {
     /// The scene's local mean height the feature's relative heights were added to.
     pub base: Real,
     /// `(id, ζ)` of every particle of the fused area.
+    #[serde(skip)]
     pub zeta: Vec<(u32, Real)>,
 }
 

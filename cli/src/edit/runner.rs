@@ -405,22 +405,7 @@ impl Runner {
                 ..Default::default()
             };
         }
-        let report: Vec<serde_json::Value> = fusion
-            .report
-            .iter()
-            .map(|r| {
-                serde_json::json!({
-                    "scene_frame": r.scene_frame,
-                    "feature_frame": r.feature_frame,
-                    "fused": r.fused,
-                    "weighted": r.weighted,
-                    "max_zeta": r.max_zeta,
-                    "varpi": r.varpi,
-                    "tau": r.tau,
-                    "base": r.base,
-                })
-            })
-            .collect();
+        let report = serde_json::to_value(&fusion.report)?;
         let entry = serde_json::json!({
             "command": "edit fuse",
             "scene": scene.name,
