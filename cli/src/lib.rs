@@ -6,6 +6,7 @@
 //!   at the end, so a failed run never leaves a half-written folder that looks complete.
 //! - [`export`]: axis conventions of exported files, VTK files and ParaView collections.
 //! - [`manifest`]: `run.json`, read back by the later stages.
+//! - [`limits`]: size caps, value ranges and the memory estimate every command checks first.
 //! - [`pipeline`]: the runs the subcommands perform ([`pipeline::ReconstructConfig`] resolved
 //!   once into the library parameters).
 //! - [`edit`]: the edit operations and their runner (the binary turns `fluidrec edit …` into
@@ -14,6 +15,7 @@
 
 pub mod edit;
 pub mod export;
+pub mod limits;
 pub mod manifest;
 pub mod mesh;
 pub mod npy;

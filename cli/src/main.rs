@@ -24,6 +24,10 @@ struct Cli {
     /// No progress bars and no summary.
     #[arg(long, global = true)]
     quiet: bool,
+    /// Run even when the memory estimate printed before the heavy part exceeds the memory
+    /// this machine has available (the run may then be killed by the system).
+    #[arg(long, global = true)]
+    allow_large: bool,
 }
 
 #[derive(Subcommand)]
@@ -80,8 +84,8 @@ enum Command {
         /// Also write the particles as BGEO (Houdini).
         #[arg(long)]
         bgeo: bool,
-        /// Marching-cubes cell size in particle spacings.
-        #[arg(long, default_value_t = 0.5)]
+        /// Marching-cubes cell size in particle spacings (0.1 to 4).
+        #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
         cube_size: f32,
         /// Up axis of every written file (default: each format in its tool's convention,
         /// OBJ and BGEO y-up, PLY and VTK z-up).
@@ -186,7 +190,7 @@ struct CommonArgs {
 }
 
 impl CommonArgs {
-    fn config(&self) -> Result<ReconstructConfig> {
+    fn config(&self, allow_large: bool) -> Result<ReconstructConfig> {
         let mut c = match &self.config {
             Some(path) => ReconstructConfig::from_toml_file(path)?,
             None => ReconstructConfig::default(),
@@ -237,6 +241,7 @@ impl CommonArgs {
         if self.no_previews {
             c.previews = false;
         }
+        c.allow_large |= allow_large;
         c.validate()?;
         Ok(c)
     }
@@ -324,6 +329,10 @@ impl Bars {
                     b.set_position(done as u64);
                 }
             }
+            Progress::Note(text) => match &self.bar {
+                Some(b) => b.suspend(|| eprintln!("{text}")),
+                None => eprintln!("{text}"),
+            },
         }
     }
 
@@ -373,7 +382,7 @@ fn run(cli: Cli) -> Result<()> {
     let mut bars = Bars::new(quiet);
     match cli.command {
         Command::Reconstruct { input, common } => {
-            let config = common.config()?;
+            let config = common.config(cli.allow_large)?;
             let m = reconstruct(&input, &config, &common.out, common.force, &mut |p| {
                 bars.update(p)
             })?;
@@ -381,7 +390,7 @@ fn run(cli: Cli) -> Result<()> {
             summary(quiet, &common.out, &m);
         }
         Command::Targets { input, common } => {
-            let config = common.config()?;
+            let config = common.config(cli.allow_large)?;
             let m = targets_only(&input, &config, &common.out, common.force, &mut |p| {
                 bars.update(p)
             })?;
@@ -408,6 +417,7 @@ fn run(cli: Cli) -> Result<()> {
                 threads,
                 light: (!estimate_light).then(|| video.light.direction()),
                 albedo: (!estimate_light).then_some(video.albedo),
+                allow_large: cli.allow_large,
                 ..ReconstructConfig::default()
             };
             let (m, acc) = demo(&video, &config, &out, force, &mut |p| bars.update(p))?;
@@ -481,6 +491,7 @@ fn run(cli: Cli) -> Result<()> {
                 depth,
                 threads,
                 previews: !no_previews,
+                allow_large: cli.allow_large,
                 input_files: input_files.transpose()?.unwrap_or_default(),
             };
             let m = simulate(&targets, &config, &out, force, &mut |p| bars.update(p))?;

@@ -1,10 +1,16 @@
 //! `run.json`: what a reconstruction did, with every resolved parameter. Later stages
 //! (`simulate`, `edit`, `mesh`) read it back to know the grid, the spacing and `ΔH`.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, ensure};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
+
+/// Largest frame (pixels) a manifest may declare: 2^28, a 16k × 16k frame.
+const MAX_PIXELS: u64 = 1 << 28;
+
+/// Finest spacing a manifest may declare, as a fraction of the domain's size.
+const MAX_SPACINGS_ACROSS: f32 = 100_000.0;
 
 /// The file name inside a result folder.
 pub const MANIFEST_FILE: &str = "run.json";
@@ -171,17 +177,82 @@ impl RunManifest {
             .with_context(|| format!("cannot write {}", path.display()))
     }
 
-    /// Read `dir/run.json`.
+    /// Read `dir/run.json` (at most [`crate::limits::MAX_MANIFEST_FILE`] bytes) and check
+    /// the values later stages compute with ([`Self::validate`]).
     pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join(MANIFEST_FILE);
-        let text = std::fs::read_to_string(&path).with_context(|| {
-            format!(
-                "cannot read {} (is {} a fluidrec result folder?)",
-                path.display(),
-                dir.display()
-            )
-        })?;
-        serde_json::from_str(&text).with_context(|| format!("{} is not valid", path.display()))
+        let text = crate::limits::read_text_capped(&path, crate::limits::MAX_MANIFEST_FILE)
+            .with_context(|| {
+                format!(
+                    "cannot read {} (is {} a fluidrec result folder?)",
+                    path.display(),
+                    dir.display()
+                )
+            })?;
+        let manifest: Self = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not valid", path.display()))?;
+        manifest
+            .validate()
+            .with_context(|| format!("{} is not valid", path.display()))?;
+        Ok(manifest)
+    }
+
+    /// Check the numbers that `simulate`, `edit` and `mesh` compute with: sizes that fit in
+    /// memory, lengths that are finite, positive and physical, a spacing that fits the domain.
+    /// A hand-edited or damaged `run.json` is refused here, naming the field, instead of
+    /// reaching a solver.
+    pub fn validate(&self) -> Result<()> {
+        use crate::limits::MAX_LENGTH;
+        let (cols, rows) = (self.input.cols, self.input.rows);
+        ensure!(
+            cols >= 1 && rows >= 1 && (cols as u64) * (rows as u64) <= MAX_PIXELS,
+            "input size {cols}×{rows} is outside 1..={MAX_PIXELS} pixels"
+        );
+        let d = &self.domain;
+        for (name, v) in [
+            ("domain.width", d.width),
+            ("domain.height", d.height),
+            ("domain.depth", d.depth),
+            ("domain.dx", d.dx),
+        ] {
+            ensure!(
+                v.is_finite() && v > 0.0 && v <= MAX_LENGTH,
+                "{name} = {v} must be > 0 and at most {MAX_LENGTH} m"
+            );
+        }
+        let p = &self.particles;
+        let d_max = d.width.max(d.depth);
+        ensure!(
+            p.spacing.is_finite() && p.spacing > 0.0 && p.spacing <= d_max,
+            "particles.spacing = {} must be > 0 and at most the domain's size ({d_max} m)",
+            p.spacing
+        );
+        ensure!(
+            p.spacing >= d_max / MAX_SPACINGS_ACROSS,
+            "particles.spacing = {} is finer than 1/{MAX_SPACINGS_ACROSS} of the domain",
+            p.spacing
+        );
+        let h = p.support_radius();
+        ensure!(
+            h.is_finite() && h >= p.spacing && h <= 10.0 * p.spacing,
+            "particles.support_radius = {h} must lie between 1 and 10 spacings"
+        );
+        ensure!(
+            p.delta_h.is_finite() && p.delta_h.abs() <= d.depth + d_max,
+            "particles.delta_h = {} is not a level inside a domain of depth {} m",
+            p.delta_h,
+            d.depth
+        );
+        let across = |len: f32| (len / p.spacing) as f64 + 3.0;
+        ensure!(
+            (p.sites[0] as f64) <= across(d.width) && (p.sites[1] as f64) <= across(d.height),
+            "particles.sites {:?} do not fit a {}×{} m frame at spacing {}",
+            p.sites,
+            d.width,
+            d.height,
+            p.spacing
+        );
+        Ok(())
     }
 }
 

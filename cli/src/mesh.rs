@@ -11,6 +11,7 @@ use crate::pipeline::Progress;
 use crate::ply::read_ply;
 use anyhow::{Context, Result, ensure};
 use serde::Serialize;
+use sph_core::Vec3;
 use splashsurf_lib::io::{bgeo_format, obj_format, ply_format};
 use splashsurf_lib::mesh::{MeshWithData, TriMesh3d};
 use splashsurf_lib::{Parameters, reconstruct_surface};
@@ -93,13 +94,40 @@ struct MeshManifest<'a> {
 }
 
 /// The frame rate recorded in `run.json` (the guided run's, else the configuration's).
+/// Refuse particles far outside the result's domain: the mesher's grid spans every particle,
+/// so one at 1e38 m asks for more cells than it can index.
+fn check_inside_domain(positions: &[Vec3], manifest: &RunManifest, path: &Path) -> Result<()> {
+    let d = &manifest.domain;
+    let margin = d.width.max(d.height).max(d.depth);
+    let lo = [d.origin[0] - margin, d.origin[1] - margin, -margin];
+    let hi = [
+        d.origin[0] + d.extent[0] + margin,
+        d.origin[1] + d.extent[1] + margin,
+        d.extent[2].max(d.depth) + margin,
+    ];
+    if let Some((i, p)) = positions
+        .iter()
+        .enumerate()
+        .find(|(_, p)| (0..3).any(|a| !(lo[a]..=hi[a]).contains(&p[a])))
+    {
+        anyhow::bail!(
+            "{}: particle {i} at ({}, {}, {}) is far outside the domain of run.json",
+            path.display(),
+            p.x,
+            p.y,
+            p.z
+        );
+    }
+    Ok(())
+}
+
 fn manifest_fps(manifest: &RunManifest) -> Result<f64> {
     let p = &manifest.parameters;
     p.pointer("/run/fps")
         .or_else(|| p.pointer("/config/fps"))
         .and_then(serde_json::Value::as_f64)
-        .filter(|f| *f > 0.0)
-        .context("run.json records no frame rate (parameters.run.fps)")
+        .filter(|f| crate::limits::FPS_RANGE.contains(&(*f as f32)))
+        .context("run.json records no frame rate in 0.1..=1000 (parameters.run.fps)")
 }
 
 /// Mesh every `fluid/NNNN.ply` of the result folder `dir` into `dir/mesh/NNNN.{obj,ply,vtu}`
@@ -112,8 +140,17 @@ pub fn mesh_folder(
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<MeshSummary> {
     ensure!(
-        params.cube_size > 0.0 && params.support > 0.0 && params.iso_threshold > 0.0,
-        "mesh parameters must be > 0"
+        params.cube_size.is_finite() && (0.1..=4.0).contains(&params.cube_size),
+        "--cube-size {} is outside 0.1..=4 particle spacings",
+        params.cube_size
+    );
+    ensure!(
+        params.support.is_finite()
+            && (1.0..=10.0).contains(&params.support)
+            && params.iso_threshold.is_finite()
+            && params.iso_threshold > 0.0,
+        "mesh parameters: the kernel support must lie in 1..=10 spacings and the iso threshold \
+         be > 0"
     );
     let manifest = RunManifest::read(dir)?;
     let n = manifest.frames.len();
@@ -144,7 +181,9 @@ pub fn mesh_folder(
     });
     let mut triangles = Vec::with_capacity(n);
     for k in 0..n {
-        let fluid = read_ply(&frame_path(dir, "fluid", k, "ply"))?;
+        let path = frame_path(dir, "fluid", k, "ply");
+        let fluid = read_ply(&path)?;
+        check_inside_domain(&fluid.positions, &manifest, &path)?;
         let surface = reconstruct_surface::<i64, f32>(&fluid.positions, &sp)
             .map_err(|e| anyhow::anyhow!("frame {k}: surface reconstruction failed: {e}"))?;
         let mesh = surface.mesh;

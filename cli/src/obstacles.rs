@@ -47,8 +47,7 @@ struct ObstacleSpec {
 
 /// Read the obstacles listed in a TOML file.
 pub fn load_obstacles(path: &Path) -> Result<Vec<Obstacle>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_FILE)?;
     let file: ObstacleFile =
         toml::from_str(&text).with_context(|| format!("invalid {}", path.display()))?;
     ensure!(
@@ -67,8 +66,7 @@ pub fn load_obstacles(path: &Path) -> Result<Vec<Obstacle>> {
 /// The files an obstacle list reads: the TOML file and the OBJ meshes it names (inputs that an
 /// output folder must never overlap).
 pub fn obstacle_files(path: &Path) -> Result<Vec<PathBuf>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_FILE)?;
     let file: ObstacleFile =
         toml::from_str(&text).with_context(|| format!("invalid {}", path.display()))?;
     let base = path.parent().unwrap_or(Path::new("."));
@@ -82,6 +80,11 @@ pub fn obstacle_files(path: &Path) -> Result<Vec<PathBuf>> {
 }
 
 fn build(spec: &ObstacleSpec, base: &Path) -> Result<Obstacle> {
+    let finite = |v: &[f32]| v.iter().all(|c| c.is_finite());
+    ensure!(
+        finite(&spec.centre) && spec.rotation_deg.is_finite(),
+        "centre and rotation_deg must be finite"
+    );
     let pose = Isometry3::new(
         Vec3::from(spec.centre),
         Vec3::z() * spec.rotation_deg.to_radians(),
@@ -103,9 +106,20 @@ fn build(spec: &ObstacleSpec, base: &Path) -> Result<Obstacle> {
     })
 }
 
+/// Largest OBJ file read (256 MiB, some million triangles).
+const MAX_OBJ_FILE: u64 = 256 << 20;
+
 /// All triangles of an OBJ file (faces triangulated), scaled.
 pub fn load_obj(path: &Path, scale: f32) -> Result<(Vec<Point3>, Vec<[u32; 3]>)> {
     ensure!(scale.is_finite() && scale > 0.0, "scale must be > 0");
+    let meta =
+        std::fs::metadata(path).with_context(|| format!("cannot load {}", path.display()))?;
+    ensure!(
+        meta.is_file() && meta.len() <= MAX_OBJ_FILE,
+        "{} is not an OBJ file of at most {} MiB",
+        path.display(),
+        MAX_OBJ_FILE >> 20
+    );
     let (models, _) = tobj::load_obj(
         path,
         &tobj::LoadOptions {

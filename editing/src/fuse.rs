@@ -327,8 +327,13 @@ fn check_placement(p: &Placement) -> Result<(), EditError> {
     if !(1e-3..=1e3).contains(&p.scale) {
         return bad("scale", format!("must be in 0.001..1000 (got {})", p.scale));
     }
-    if !p.height_scale.is_finite() {
-        return bad("height_scale", format!("{} is not finite", p.height_scale));
+    // A feature's waves a hundred times taller (or inverted) is already far beyond water
+    // that a fluid can carry; `1e30` used to reach the neighbour grid as a height.
+    if !(p.height_scale.is_finite() && p.height_scale.abs() <= 100.0) {
+        return bad(
+            "height_scale",
+            format!("must be in -100..=100 (got {})", p.height_scale),
+        );
     }
     Ok(())
 }

@@ -178,6 +178,7 @@ impl Obstacle {
         for a in 0..3 {
             positive("half_extents", half_extents[a])?;
         }
+        finite_pose(&pose)?;
         let c = Cuboid::new(half_extents);
         let surface = c.to_trimesh();
         Ok(Self::from_parts(SharedShape::new(c), pose, surface))
@@ -186,6 +187,7 @@ impl Obstacle {
     /// A ball of the given radius, centred at the pose's origin.
     pub fn ball(radius: Real, pose: Isometry3) -> Result<Self, SphError> {
         positive("radius", radius)?;
+        finite_pose(&pose)?;
         let b = Ball::new(radius);
         let surface = b.to_trimesh(48, 24);
         Ok(Self::from_parts(SharedShape::new(b), pose, surface))
@@ -203,6 +205,7 @@ impl Obstacle {
         {
             return Err(SphError::InvalidMesh(format!("vertex {i} is not finite")));
         }
+        finite_pose(&pose)?;
         if let Some(t) = indices
             .iter()
             .position(|t| t.iter().any(|&i| i as usize >= vertices.len()))
@@ -280,6 +283,30 @@ impl Obstacle {
         true
     }
 
+    /// How many points [`Obstacle::sample_surface`] generates at `spacing` before it drops
+    /// the duplicates: the size of its working memory, computed without allocating. Callers
+    /// use it to refuse an obstacle whose surface needs more boundary particles than the
+    /// machine holds (a ball of radius 1000 m at a 2 cm spacing needs about 10¹⁰).
+    /// Saturates at `u64::MAX`; a non-positive or non-finite spacing gives `u64::MAX`.
+    pub fn surface_sample_count(&self, spacing: Real) -> u64 {
+        if !(spacing.is_finite() && spacing > 0.0) {
+            return u64::MAX;
+        }
+        let (verts, tris) = &self.surface;
+        let mut total = 0.0f64;
+        for t in tris {
+            let [a, b, c] = t.map(|i| self.pose * verts[i as usize]);
+            let longest = (b - a).norm().max((c - b).norm()).max((a - c).norm());
+            let n = (f64::from(longest) / f64::from(spacing)).ceil().max(1.0);
+            total += (n + 1.0) * (n + 2.0) / 2.0;
+        }
+        if total.is_finite() && total < u64::MAX as f64 {
+            total as u64
+        } else {
+            u64::MAX
+        }
+    }
+
     /// Boundary particle positions on the surface, about `spacing` apart.
     pub fn sample_surface(&self, spacing: Real) -> Vec<Vec3> {
         let (verts, tris) = &self.surface;
@@ -296,6 +323,22 @@ impl Obstacle {
             }
         }
         dedup_close(out, spacing * 0.6)
+    }
+}
+
+/// A pose with a NaN or infinite translation or rotation would place every boundary particle
+/// at NaN.
+fn finite_pose(pose: &Isometry3) -> Result<(), SphError> {
+    let t = pose.translation.vector;
+    let q = pose.rotation.coords;
+    if t.iter().chain(q.iter()).all(|c| c.is_finite()) {
+        Ok(())
+    } else {
+        Err(SphError::InvalidParameter {
+            name: "pose",
+            value: t.norm(),
+            reason: "translation and rotation must be finite",
+        })
     }
 }
 
@@ -405,6 +448,33 @@ mod tests {
 
     fn unit_cube_mesh() -> (Vec<Point3>, Vec<[u32; 3]>) {
         Cuboid::new(Vec3::repeat(0.5)).to_trimesh()
+    }
+
+    #[test]
+    fn surface_sample_count_bounds_the_samples_and_flags_huge_obstacles() {
+        let pose = Isometry3::translation(0.5, 0.5, 0.1);
+        let ball = Obstacle::ball(0.1, pose).unwrap();
+        let cube = Obstacle::cuboid(Vec3::new(0.1, 0.2, 0.05), pose).unwrap();
+        for o in [&ball, &cube] {
+            let raw = o.surface_sample_count(0.02);
+            let kept = o.sample_surface(0.02).len() as u64;
+            assert!(kept > 0 && kept <= raw, "{kept} samples, estimate {raw}");
+            // Halving the spacing roughly quadruples the count of a surface.
+            let fine = o.surface_sample_count(0.01) as f64 / raw as f64;
+            assert!((2.5..5.0).contains(&fine), "ratio {fine}");
+        }
+        let huge = Obstacle::ball(1000.0, pose).unwrap();
+        assert!(huge.surface_sample_count(0.02) > 1_000_000_000);
+        assert_eq!(ball.surface_sample_count(0.0), u64::MAX);
+    }
+
+    #[test]
+    fn non_finite_poses_are_refused() {
+        let bad = Isometry3::translation(Real::NAN, 0.0, 0.0);
+        assert!(Obstacle::ball(0.1, bad).is_err());
+        assert!(Obstacle::cuboid(Vec3::repeat(0.1), bad).is_err());
+        let (v, i) = unit_cube_mesh();
+        assert!(Obstacle::trimesh(v, i, bad).is_err());
     }
 
     #[test]

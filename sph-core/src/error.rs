@@ -37,6 +37,19 @@ pub enum SphError {
     /// A triangle mesh obstacle could not be built.
     #[error("invalid obstacle mesh: {0}")]
     InvalidMesh(String),
+    /// A point set spans more cells of the requested size than a neighbour grid can index
+    /// ([`crate::neighbours::MAX_CELLS_PER_AXIS`] along one axis), or its extent is not
+    /// representable: the coordinates are far outside any physical domain.
+    #[error(
+        "particles span {extent:.3e} m, more than a neighbour grid of {cell_size} m cells can index \
+         (coordinates far outside the domain)"
+    )]
+    DomainTooLarge {
+        /// Widest extent of the point set (m).
+        extent: f64,
+        /// The requested cell size (m).
+        cell_size: Real,
+    },
     /// The 32-bit particle id space is exhausted.
     #[error("particle ids exhausted (more than u32::MAX particles created)")]
     IdsExhausted,

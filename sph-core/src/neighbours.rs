@@ -16,6 +16,13 @@ use rayon::prelude::*;
 /// balance two cores.
 const QUERY_CHUNK: usize = 512;
 
+/// Largest number of cells of the requested size along one axis of a grid. Sparse point sets
+/// get enlarged cells (exact, slower queries), but an extent beyond this many cells is not a
+/// simulation any more (a coordinate of 1e38 m, or a cell size of 1e-30): it is refused with
+/// [`SphError::DomainTooLarge`] instead of degrading into one huge cell that every query
+/// scans whole.
+pub const MAX_CELLS_PER_AXIS: f64 = 2_147_483_648.0;
+
 /// Neighbours of every query point as one flat list: the neighbours of query `i` are
 /// `indices[offsets[i]..offsets[i + 1]]` (indices into the grid's point set).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -141,17 +148,32 @@ impl NeighbourGrid {
             lo = Vec3::zeros();
             hi = Vec3::zeros();
         }
+        // Cell counts are computed in f64: an extent of 1e38 over a 0.04 cell is not
+        // representable in f32 and would wrap the usize dims.
+        let extent = [
+            f64::from(hi.x) - f64::from(lo.x),
+            f64::from(hi.y) - f64::from(lo.y),
+            f64::from(hi.z) - f64::from(lo.z),
+        ];
+        let widest = extent.iter().copied().fold(0.0f64, f64::max);
+        let along_axis = widest / f64::from(cell_size);
+        if !(hi - lo).iter().all(|e| e.is_finite()) || along_axis > MAX_CELLS_PER_AXIS {
+            return Err(SphError::DomainTooLarge {
+                extent: widest,
+                cell_size,
+            });
+        }
         let max_cells = (8 * points.len()).max(1 << 16) as f64;
-        let mut cs = cell_size;
+        let mut cs = f64::from(cell_size);
         let dims = loop {
-            let d = (hi - lo) / cs;
-            let dims = [d.x as usize + 1, d.y as usize + 1, d.z as usize + 1];
+            let dims = extent.map(|e| (e / cs) as usize + 1);
             let n = dims[0] as f64 * dims[1] as f64 * dims[2] as f64;
             if n <= max_cells {
                 break dims;
             }
-            cs *= ((n / max_cells).cbrt() as Real).max(1.01);
+            cs *= (n / max_cells).cbrt().max(1.01);
         };
+        let cs = cs as Real;
         self.origin = lo;
         self.cell_size = cs;
         self.inv_cell_size = 1.0 / cs;
@@ -417,6 +439,37 @@ mod tests {
             }
         );
         assert!(NeighbourGrid::build(&points[..1], 0.0, false).is_err());
+    }
+
+    #[test]
+    fn domains_beyond_the_cell_range_are_refused() {
+        // ±1e38 over 0.04 m cells: 5e39 cells along x (the f32 quotient is infinite).
+        let points = vec![Vec3::new(-1e38, 0.0, 0.0), Vec3::new(1e38, 0.0, 0.0)];
+        let err = NeighbourGrid::build(&points, 0.04, true).unwrap_err();
+        assert!(matches!(err, SphError::DomainTooLarge { .. }), "{err}");
+        // The extent itself overflows f32.
+        let points = vec![Vec3::new(0.0, -3e38, 0.0), Vec3::new(0.0, 3e38, 0.0)];
+        assert!(matches!(
+            NeighbourGrid::build(&points, 1.0, false),
+            Err(SphError::DomainTooLarge { .. })
+        ));
+        // A sane extent over an absurdly small cell.
+        let points = vec![Vec3::zeros(), Vec3::new(0.0, 0.0, 1.0)];
+        assert!(matches!(
+            NeighbourGrid::build(&points, 1e-30, false),
+            Err(SphError::DomainTooLarge { .. })
+        ));
+        // Just inside the range still works and stays exact.
+        let points = vec![
+            Vec3::zeros(),
+            Vec3::new(0.01, 0.0, 0.0),
+            Vec3::new(1e6, 0.0, 0.0),
+        ];
+        let grid = NeighbourGrid::build(&points, 0.001, false).unwrap();
+        assert_eq!(
+            grid.query(&points, 0.02, false).sorted(),
+            brute_force_neighbours(&points, &points, 0.02)
+        );
     }
 
     #[test]

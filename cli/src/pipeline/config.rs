@@ -1,6 +1,10 @@
 //! The parameters of a reconstruction ([`ReconstructConfig`], a `--config` TOML file) and their
 //! resolution into the library parameter structs.
 
+use crate::limits::{
+    ALBEDO_RANGE, FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_LOWPASS_PX, MAX_SETTLE_TIME,
+    MAX_TEXT_FILE, MemoryEstimate, check_length, check_range, check_threads, read_text_capped,
+};
 use anyhow::{Context, Result, ensure};
 use guiding::{RunParams, Scene, target_sites};
 use serde::{Deserialize, Serialize};
@@ -55,6 +59,9 @@ pub struct ReconstructConfig {
     /// untagged 8-bit frames are sRGB), `srgb`, `bt709`, `linear` or `gamma=G`. Frames are
     /// decoded to linear radiance with it before preprocessing. Default `auto`.
     pub transfer: String,
+    /// Run even when the memory estimate exceeds what the machine has available.
+    /// Default false.
+    pub allow_large: bool,
     /// The TOML file these parameters were read from ([`Self::from_toml_file`]), an input the
     /// output folder may never overlap. Not a parameter: neither read from TOML nor stored.
     #[serde(skip)]
@@ -82,6 +89,7 @@ impl Default for ReconstructConfig {
             settle_max_time: 3.0,
             iterations_per_frame: 20,
             transfer: "auto".into(),
+            allow_large: false,
             config_file: None,
         }
     }
@@ -94,14 +102,10 @@ pub fn default_spacing(width: f32, depth: f32) -> f32 {
     (width / 48.0).min(depth / 5.0)
 }
 
-/// Bytes per fluid particle of a run (state, neighbour lists, guiding workspace), measured
-/// from the resident size of runs at two sizes; used for the memory estimate.
-const BYTES_PER_PARTICLE: usize = 1200;
-
 impl ReconstructConfig {
     /// Load a TOML file of parameters (unknown keys are errors).
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
+        let text = read_text_capped(path, MAX_TEXT_FILE)
             .with_context(|| format!("cannot read config {}", path.display()))?;
         let config: Self =
             toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))?;
@@ -131,17 +135,25 @@ impl ReconstructConfig {
             ensure!(v.is_finite() && v > 0.0, "{name} must be > 0 (got {v})");
             Ok(())
         };
-        positive("--fps", self.fps)?;
-        positive("--width", self.width)?;
-        positive("--depth", self.depth)?;
+        check_range("--fps", self.fps, FPS_RANGE)?;
+        check_length("--width", self.width)?;
+        check_length("--depth", self.depth)?;
         positive("--spacing", self.resolved_spacing())?;
         if let Some(l) = self.light {
             ensure!(
                 l.iter().all(|c| c.is_finite()),
                 "--light must be three finite numbers"
             );
+            let norm = l.iter().map(|c| f64::from(*c).powi(2)).sum::<f64>().sqrt();
             ensure!(
-                l[2] > 0.0,
+                norm.is_finite() && norm > 1e-6,
+                "--light {},{},{} has no direction",
+                l[0],
+                l[1],
+                l[2]
+            );
+            ensure!(
+                f64::from(l[2]) / norm > 1e-3,
                 "--light {},{},{} points down or along the surface: its z component must be > 0 \
                  (the light shines from above)",
                 l[0],
@@ -150,27 +162,29 @@ impl ReconstructConfig {
             );
         }
         if let Some(a) = self.albedo {
-            positive("--albedo", a)?;
+            check_range("--albedo", a, ALBEDO_RANGE)?;
         }
         ensure!(
-            self.lowpass_sigma_px.is_finite() && self.lowpass_sigma_px >= 0.0,
-            "the low-pass sigma must be >= 0"
+            self.lowpass_sigma_px.is_finite()
+                && (0.0..=MAX_LOWPASS_PX).contains(&self.lowpass_sigma_px),
+            "--lowpass {} px is outside 0..={MAX_LOWPASS_PX} px",
+            self.lowpass_sigma_px
         );
         ensure!(self.stride >= 1, "--stride must be at least 1");
+        check_range(
+            "settle_max_time",
+            self.settle_max_time,
+            0.0..=MAX_SETTLE_TIME,
+        )?;
         ensure!(
-            self.settle_max_time.is_finite() && self.settle_max_time >= 0.0,
-            "settle_max_time must be >= 0"
-        );
-        ensure!(
-            self.iterations_per_frame >= 1,
-            "iterations_per_frame must be at least 1"
+            (1..=MAX_ITERATIONS_PER_FRAME).contains(&self.iterations_per_frame),
+            "iterations_per_frame = {} is outside 1..={MAX_ITERATIONS_PER_FRAME}",
+            self.iterations_per_frame
         );
         if let Some(end) = self.end {
             ensure!(end > self.start, "--frames {}..{end} is empty", self.start);
         }
-        if let Some(t) = self.threads {
-            ensure!(t >= 1, "--threads must be at least 1");
-        }
+        check_threads(self.threads)?;
         if let Method::Nie2019 { delta_h } = self.method {
             ensure!(
                 delta_h.is_finite() && delta_h.abs() < self.depth,
@@ -207,7 +221,7 @@ impl ReconstructConfig {
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
         params.guiding.model = self.method;
         // The memory check first: a spacing far too fine is above all too many particles.
-        self.check_size(&scene, &params)?;
+        self.check_size(&scene, &params, cols * rows)?;
         ensure!(
             d >= dx,
             "--spacing {d} is finer than a pixel ({dx}): the height field cannot guide it"
@@ -220,27 +234,31 @@ impl ReconstructConfig {
         Ok((scene, params))
     }
 
-    /// Refuse runs whose particle count will not fit (the estimate of
-    /// [`RunParams::estimate_fluid_particles`]); returns the estimate.
-    pub fn check_size(&self, scene: &Scene, params: &RunParams) -> Result<usize> {
-        let estimate = params.estimate_fluid_particles(scene);
-        let bytes = estimate.saturating_mul(BYTES_PER_PARTICLE);
+    /// Refuse runs that will not fit: more fluid particles than `max_particles` (the estimate
+    /// of [`RunParams::estimate_fluid_particles`]), or more memory for the particles and one
+    /// frame's shape from shading (`cols × rows` pixels; 0 when the command runs none) than
+    /// the machine has, unless `allow_large`. Returns the estimate.
+    pub fn check_size(
+        &self,
+        scene: &Scene,
+        params: &RunParams,
+        sfs_pixels: usize,
+    ) -> Result<MemoryEstimate> {
+        let particles = params.estimate_fluid_particles(scene);
+        let estimate = MemoryEstimate {
+            fluid_particles: particles as u64,
+            boundary_samples: 0,
+            sfs_pixels: sfs_pixels as u64,
+            held_frame_bytes: 0,
+        };
         ensure!(
-            estimate <= self.max_particles,
-            "this run would need about {estimate} fluid particles (about {:.1} GiB of memory); the \
-             limit is {} — use a larger --spacing",
-            bytes as f64 / (1u64 << 30) as f64,
+            self.allow_large || particles <= self.max_particles,
+            "this run would need about {particles} fluid particles ({}); the limit is {} \
+             (max_particles) — use a larger --spacing, or pass --allow-large",
+            estimate.describe(),
             self.max_particles
         );
-        if let Some(available) = available_memory() {
-            ensure!(
-                bytes < available,
-                "this run would need about {:.1} GiB of memory for {estimate} particles, but only \
-                 {:.1} GiB are available — use a larger --spacing",
-                bytes as f64 / (1u64 << 30) as f64,
-                available as f64 / (1u64 << 30) as f64
-            );
-        }
+        estimate.check(self.allow_large)?;
         Ok(estimate)
     }
 
@@ -267,12 +285,4 @@ impl ReconstructConfig {
             ..PreprocessParams::default()
         }
     }
-}
-
-/// `MemAvailable` of `/proc/meminfo` (Linux), in bytes.
-pub(crate) fn available_memory() -> Option<usize> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
 }

@@ -51,6 +51,9 @@ pub struct DemoAccuracy {
     pub warmup_frames: usize,
 }
 
+/// Longest built-in video (frames).
+const MAX_DEMO_FRAMES: usize = 10_000;
+
 /// `fluidrec demo`: render the built-in synthetic wave video, reconstruct it, and compare
 /// with the truth. Writes `input/NNNN.png` (the rendered frames), `truth/NNNN.npy` (the true
 /// heights) and `accuracy.json` beside the usual results.
@@ -68,7 +71,24 @@ pub fn demo(
         ..config.clone()
     };
     config.validate()?;
-    ensure!(video.frames > 0, "the demo needs at least one frame");
+    ensure!(
+        (1..=MAX_DEMO_FRAMES).contains(&video.frames),
+        "--frames {} is outside 1..={MAX_DEMO_FRAMES}",
+        video.frames
+    );
+    ensure!(
+        (16..=8192).contains(&video.cols) && (16..=8192).contains(&video.rows),
+        "--size {}x{} is outside 16..=8192 pixels per side",
+        video.cols,
+        video.rows
+    );
+    // The rendered video (true heights and frames, f32 each) is held for the whole run.
+    let (scene, params) = config.resolve(video.cols, video.rows)?;
+    let mut estimate = config.check_size(&scene, &params, video.cols * video.rows)?;
+    estimate.held_frame_bytes = (video.frames as u64)
+        .saturating_mul((video.cols * video.rows) as u64)
+        .saturating_mul(8);
+    estimate.check(config.allow_large)?;
     let dir = OutputDir::create(out, force, &[])?;
     let result = with_threads(config.threads, || -> Result<_> {
         progress(Progress::Stage {

@@ -217,6 +217,7 @@ pub fn reconstruct_into(
     let (mean, n, transfer) = mean_frame(source, config, &mut stages)?;
     let (cols, rows) = (mean.width, mean.height);
     let (scene, params) = config.resolve(cols, rows)?;
+    stages.note(&config.check_size(&scene, &params, cols * rows)?.describe());
     let preprocessor = SequencePreprocessor::fit(&mean, &config.preprocess_params());
     drop(mean);
 
@@ -476,6 +477,10 @@ impl FrameStream<'_> {
                 s.height
             })
             .collect();
+        for (k, h) in heights.iter().enumerate() {
+            crate::limits::check_heights(&h.data, self.config.depth, self.config.width)
+                .with_context(|| format!("frame {}", self.next_index + k))?;
+        }
         write_grids(self.dir, "heights", self.next_index, (cols, rows), &heights)?;
         let mut images: Vec<Image> = pre
             .into_iter()

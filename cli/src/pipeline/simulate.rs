@@ -27,6 +27,8 @@ pub struct SimulateConfig {
     pub threads: Option<usize>,
     /// Write `preview/`.
     pub previews: bool,
+    /// Run even when the memory estimate exceeds what the machine has available.
+    pub allow_large: bool,
     /// Files the obstacles were read from (see [`crate::obstacles::obstacle_files`]), inputs
     /// the output folder may never overlap.
     pub input_files: Vec<std::path::PathBuf>,
@@ -66,7 +68,9 @@ pub fn simulate(
     if let Some(depth) = config.depth {
         recon.depth = depth;
     }
+    recon.allow_large |= config.allow_large;
     recon.validate()?;
+    crate::limits::check_threads(config.threads)?;
     let inputs: Vec<&Path> = std::iter::once(targets_dir)
         .chain(config.input_files.iter().map(|p| p.as_path()))
         .collect();
@@ -90,11 +94,27 @@ fn simulate_into(
     let n = source.frames.len();
     let dx = source.domain.dx;
     let (scene, params) = recon.resolve(cols, rows)?;
+    // The obstacles' boundary samples with the fluid, before any is sampled (a ball of radius
+    // 1000 m at a 2 cm spacing needs about 10¹⁰).
+    let estimate = crate::limits::MemoryEstimate {
+        fluid_particles: params.estimate_fluid_particles(&scene) as u64,
+        boundary_samples: config.obstacles.iter().fold(0u64, |a, o| {
+            a.saturating_add(o.surface_sample_count(params.sph.spacing))
+        }),
+        sfs_pixels: 0,
+        held_frame_bytes: 0,
+    };
+    estimate.check(recon.allow_large)?;
     let mut stages = Stages::new(progress);
+    stages.note(&estimate.describe());
     stages.begin("settle", 1);
     let mut run = GuidedRun::with_obstacles(scene, params, config.obstacles.clone())
         .context("cannot set up the fluid")?;
     let settled = run.settle().context("settling failed")?;
+    ensure!(
+        !run.fluid().is_empty(),
+        "no fluid is left after settling: the obstacles fill the domain"
+    );
     stages.advance(1);
     let shift = settled.delta_h - source.particles.delta_h;
 
@@ -106,7 +126,9 @@ fn simulate_into(
     let lights: Vec<[f32; 3]> = source.light.iter().map(|l| l.direction).collect();
     let mut records = Vec::with_capacity(n);
     for k in 0..n {
-        let mut targets = read_targets(&frame_path(targets_dir, "targets", k, "ply"))?;
+        let path = frame_path(targets_dir, "targets", k, "ply");
+        let mut targets = read_targets(&path)?;
+        crate::limits::check_targets(&targets, &scene, &path.display().to_string())?;
         for p in &mut targets.positions {
             p.z += shift;
         }
@@ -116,6 +138,11 @@ fn simulate_into(
             retain_targets(&mut targets, |p| {
                 !config.obstacles.iter().any(|o| o.contains(p))
             });
+            ensure!(
+                !targets.positions.is_empty(),
+                "the obstacles cover every target particle of frame {k}: there is no water to \
+                 guide"
+            );
         }
         write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
         let (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;

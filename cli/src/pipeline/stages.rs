@@ -12,7 +12,7 @@ use std::path::Path;
 use std::time::Instant;
 
 /// What a run reports while it works.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Progress<'a> {
     /// A stage begins, with its number of units (frames).
     Stage {
@@ -26,6 +26,9 @@ pub enum Progress<'a> {
         /// Units done so far.
         done: usize,
     },
+    /// Something the user should read before the heavy part (the memory estimate) or about
+    /// the result (a warning); shown on stderr.
+    Note(String),
 }
 
 /// A stage timer that also reports progress.
@@ -48,6 +51,11 @@ impl<'p, 'a> Stages<'p, 'a> {
         self.end();
         (self.progress)(Progress::Stage { name, total });
         self.current = Some((name.to_string(), Instant::now()));
+    }
+
+    /// Report a note (see [`Progress::Note`]).
+    pub(crate) fn note(&mut self, text: &str) {
+        (self.progress)(Progress::Note(text.to_owned()));
     }
 
     pub(crate) fn advance(&mut self, done: usize) {
