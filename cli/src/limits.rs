@@ -178,7 +178,10 @@ impl MemoryEstimate {
     pub fn describe(&self) -> String {
         let mut parts = Vec::new();
         if self.sfs_pixels > 0 {
-            parts.push(format!("{} px frames", count(self.sfs_pixels)));
+            parts.push(format!(
+                "shape from shading of {} px frames",
+                count(self.sfs_pixels)
+            ));
         }
         if self.fluid_particles > 0 {
             parts.push(format!("{} fluid particles", count(self.fluid_particles)));

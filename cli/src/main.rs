@@ -21,7 +21,7 @@ mod edit_command;
 struct Cli {
     #[command(subcommand)]
     command: Command,
-    /// No progress bars and no summary.
+    /// No progress bars and no summary (memory estimates and warnings are still shown).
     #[arg(long, global = true)]
     quiet: bool,
     /// Run even when the memory estimate printed before the heavy part exceeds the memory
@@ -153,6 +153,13 @@ struct CommonArgs {
     /// Direction towards the light, LX,LY,LZ (z up); estimated when absent.
     #[arg(long, value_parser = parse_light, allow_hyphen_values = true)]
     light: Option<[f32; 3]>,
+    /// Sun azimuth in the image, degrees (0 = light from the right, 90 = from the top of the
+    /// image); with --sun-elevation, instead of --light.
+    #[arg(long, allow_negative_numbers = true, value_name = "DEG")]
+    sun_azimuth: Option<f32>,
+    /// Sun elevation above the horizon, degrees (1–90); with --sun-azimuth.
+    #[arg(long, value_name = "DEG")]
+    sun_elevation: Option<f32>,
     /// Surface albedo; calibrated per frame when absent.
     #[arg(long, allow_negative_numbers = true)]
     albedo: Option<f32>,
@@ -204,6 +211,19 @@ impl CommonArgs {
         }
         if self.albedo.is_some() {
             c.albedo = self.albedo;
+        }
+        if self.sun_azimuth.is_some() || self.sun_elevation.is_some() || self.light.is_some() {
+            // A light given on the command line replaces the config file's, in either form.
+            if self.light.is_none() {
+                c.light = None;
+            } else {
+                c.sun_azimuth = None;
+                c.sun_elevation = None;
+            }
+            if self.sun_azimuth.is_some() || self.sun_elevation.is_some() {
+                c.sun_azimuth = self.sun_azimuth;
+                c.sun_elevation = self.sun_elevation;
+            }
         }
         if self.spacing.is_some() {
             c.spacing = self.spacing;
@@ -294,6 +314,15 @@ impl Bars {
     }
 
     fn update(&mut self, p: Progress<'_>) {
+        if let Progress::Note(text) = &p {
+            // Estimates and warnings are shown even with --quiet: they are what a script's
+            // log needs when a run is refused or its light is a guess.
+            match &self.bar {
+                Some(b) => b.suspend(|| eprintln!("{text}")),
+                None => eprintln!("{text}"),
+            }
+            return;
+        }
         if self.quiet {
             return;
         }
@@ -329,10 +358,7 @@ impl Bars {
                     b.set_position(done as u64);
                 }
             }
-            Progress::Note(text) => match &self.bar {
-                Some(b) => b.suspend(|| eprintln!("{text}")),
-                None => eprintln!("{text}"),
-            },
+            Progress::Note(_) => {}
         }
     }
 

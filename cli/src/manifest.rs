@@ -72,6 +72,17 @@ pub struct LightInfo {
     pub albedo: f32,
     /// True when estimated from the frames, false when given.
     pub estimated: bool,
+    /// True when the estimate could not tell the light from its mirror image (tilt + 180°,
+    /// which gives the same frames with the surface inverted): see [`Self::alternative`].
+    #[serde(default)]
+    pub ambiguous: bool,
+    /// The other candidate of an estimated light (same slant, tilt + 180°).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alternative: Option<[f32; 3]>,
+    /// Confidence of the estimate's tilt sign (the height skewness over its sampling noise;
+    /// below 2.5 it is ambiguous).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sign_confidence: Option<f32>,
 }
 
 /// The particle grid the guidance ran on.

@@ -720,22 +720,25 @@ pub fn write_previews(
     frames: &[PreviewFrame],
     records: &[FrameRecord],
     stage_seconds: &std::collections::BTreeMap<String, f64>,
+    notes: &[String],
 ) -> Result<()> {
     frames
         .par_iter()
         .enumerate()
         .try_for_each(|(k, f)| write_preview_frame(dir, k, f))?;
-    write_preview_summary(dir, frames.len(), records, stage_seconds)
+    write_preview_summary(dir, frames.len(), records, stage_seconds, notes)
 }
 
 /// Write the plots (`particles.png`, `births.png`, `time.png`, and `tracking.png` /
 /// `tracking_error.png` when the records have tracking figures) and `index.html` of `dir/`
-/// for `frames` frames whose PNGs [`write_preview_frame`] wrote.
+/// for `frames` frames whose PNGs [`write_preview_frame`] wrote. `notes` (warnings about the
+/// run, e.g. an ambiguous light) are shown at the top of the page.
 pub fn write_preview_summary(
     dir: &Path,
     frames: usize,
     records: &[FrameRecord],
     stage_seconds: &std::collections::BTreeMap<String, f64>,
+    notes: &[String],
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let count = |v: usize| Some(v as f64);
@@ -811,10 +814,11 @@ img {{ max-width: 100%; }}
 .row {{ display: flex; gap: 0.8em; flex-wrap: wrap; align-items: flex-start; }}
 table {{ border-collapse: collapse; }} td {{ padding: 2px 10px; border-bottom: 1px solid #ddd; }}
 p {{ margin: 0.4em 0; }}
+.warn {{ background: #fff3cd; border: 1px solid #e0b400; padding: 0.5em; }}
 </style></head>
 <body>
 <h1>fluidrec preview</h1>
-<p>Top: the input frame (arrow: where the light comes from), the shape-from-shading height and
+{notes}<p>Top: the input frame (arrow: where the light comes from), the shape-from-shading height and
 the reconstructed fluid surface on one colour scale. Below: the fluid surface in 3D, heights
 about the mean exaggerated by the factor printed on it, lit from the run's light.</p>
 <p><button id="play">play</button>
@@ -846,8 +850,20 @@ document.getElementById('play').addEventListener('click', e => {{
 </body></html>
 "#,
         last = frames.saturating_sub(1),
+        notes = notes
+            .iter()
+            .map(|n| format!("<p class=\"warn\">{}</p>\n", html_escape(n)))
+            .collect::<String>(),
     );
     std::fs::write(dir.join("index.html"), html).context("cannot write preview/index.html")
+}
+
+/// `text` with the characters HTML gives a meaning escaped.
+fn html_escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 /// Per-frame error figures against the truth, in metres.
@@ -1136,7 +1152,8 @@ mod tests {
             });
         }
         let p = dir.path().join("preview");
-        write_previews(&p, &previews, &records, &Default::default()).unwrap();
+        let notes = ["warning: <ambiguous> & co".to_string()];
+        write_previews(&p, &previews, &records, &Default::default(), &notes).unwrap();
         let errors = write_ground_truth(dir.path(), &truth).unwrap();
         for f in [
             "maps/0001.png",
@@ -1150,10 +1167,11 @@ mod tests {
             assert!(p.join(f).exists(), "{f}");
         }
         assert!(!p.join("tracking_error.png").exists());
+        let index = std::fs::read_to_string(p.join("index.html")).unwrap();
+        assert!(index.contains("tracking.png"));
         assert!(
-            std::fs::read_to_string(p.join("index.html"))
-                .unwrap()
-                .contains("tracking.png")
+            index.contains("<p class=\"warn\">warning: &lt;ambiguous&gt; &amp; co</p>"),
+            "the note is shown, escaped"
         );
         // The SfS heights are 2 mm high everywhere; the surface is exact where there is fluid.
         assert!((errors[1].sfs - 0.002).abs() < 1e-5, "{:?}", errors[1]);

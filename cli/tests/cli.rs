@@ -554,3 +554,123 @@ fn force_never_replaces_inputs_files_or_foreign_folders() {
     assert!(!ok && text.contains("is the input"), "{text}");
     assert_complete_targets(&t, 2, "targets after refused simulate");
 }
+
+#[test]
+fn the_sun_flags_give_the_light_and_an_ambiguous_estimate_is_reported() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, _) = setup(tmp.path());
+    let v = video();
+    // The same scene without a light: `targets` only, a short settle.
+    let config = tmp.path().join("nolight.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "width = {}\ndepth = {}\nspacing = 0.02\nsettle_max_time = 0.1\n",
+            v.width, v.depth
+        ),
+    )
+    .unwrap();
+    let light = |dir: &Path| RunManifest::read(dir).unwrap().light.unwrap();
+    let sun = tmp.path().join("sun");
+    let (az, el) = (v.light.tilt_deg, 90.0 - v.light.slant_deg);
+    let (ok, text) = fluidrec(&[
+        "targets",
+        s(&frames),
+        "--out",
+        s(&sun),
+        "--config",
+        s(&config),
+        "--sun-azimuth",
+        &az.to_string(),
+        "--sun-elevation",
+        &el.to_string(),
+        "--no-previews",
+    ]);
+    assert!(ok, "{text}");
+    let given = light(&sun);
+    assert!(!given.estimated && !given.ambiguous);
+    for (a, b) in given.direction.iter().zip(v.light.direction()) {
+        assert!(
+            (a - b).abs() < 1e-4,
+            "{:?} vs {:?}",
+            given.direction,
+            v.light.direction()
+        );
+    }
+    for (extra, needle) in [
+        (vec!["--sun-azimuth", "30"], "go together"),
+        (
+            vec![
+                "--sun-azimuth",
+                "30",
+                "--sun-elevation",
+                "40",
+                "--light",
+                "0,0,1",
+            ],
+            "either",
+        ),
+        (
+            vec!["--sun-azimuth", "30", "--sun-elevation", "0.5"],
+            "elevation",
+        ),
+    ] {
+        let out = tmp.path().join("bad");
+        let mut args = vec![
+            "targets",
+            s(&frames),
+            "--out",
+            s(&out),
+            "--config",
+            s(&config),
+        ];
+        args.extend(extra);
+        let (ok, text) = fluidrec(&args);
+        assert!(!ok && text.contains(needle), "{args:?}: {text}");
+        assert_nothing_written(&out);
+    }
+    // The built-in waves are a sum of sines, symmetric in height: the tilt sign cannot be
+    // told, and the run says so on stderr, in run.json and on the preview page.
+    let est = tmp.path().join("estimated");
+    let (ok, text) = fluidrec(&[
+        "targets",
+        s(&frames),
+        "--out",
+        s(&est),
+        "--config",
+        s(&config),
+    ]);
+    assert!(ok, "{text}");
+    let l = light(&est);
+    assert!(l.estimated);
+    let alternative = l
+        .alternative
+        .expect("an estimate records the other candidate");
+    assert!((alternative[0] + l.direction[0]).abs() < 1e-4);
+    assert!(l.ambiguous, "{l:?}");
+    assert!(l.sign_confidence.unwrap() < sfs::AMBIGUITY_THRESHOLD);
+    assert!(
+        text.contains("warning: the light's direction is ambiguous"),
+        "{text}"
+    );
+    assert!(text.contains("--sun-azimuth"), "{text}");
+    let index = std::fs::read_to_string(est.join("preview/index.html")).unwrap();
+    assert!(index.contains("class=\"warn\""));
+    // A given light is never called ambiguous.
+    assert!(
+        !fluidrec(&[
+            "targets",
+            s(&frames),
+            "--out",
+            s(&tmp.path().join("again")),
+            "--config",
+            s(&config),
+            "--light",
+            "0.5,0,0.86",
+            "--no-previews"
+        ])
+        .1
+        .contains("ambiguous")
+    );
+    assert!(text.contains("memory estimate: about"), "{text}");
+}

@@ -29,6 +29,12 @@ pub struct ReconstructConfig {
     /// Direction towards the light `(lx, ly, lz)`, z up (need not be unit). Estimated from
     /// the frames when absent.
     pub light: Option<[f32; 3]>,
+    /// The sun's azimuth in the image (degrees; 0 = from the right, 90 = from the top of the
+    /// image), with [`Self::sun_elevation`]: the light given the friendly way, instead of
+    /// [`Self::light`].
+    pub sun_azimuth: Option<f32>,
+    /// The sun's elevation above the horizon (degrees, 1–90), with [`Self::sun_azimuth`].
+    pub sun_elevation: Option<f32>,
     /// Surface albedo. Calibrated per frame when absent.
     pub albedo: Option<f32>,
     /// First frame (0-based).
@@ -75,6 +81,8 @@ impl Default for ReconstructConfig {
             width: 1.0,
             depth: 0.1,
             light: None,
+            sun_azimuth: None,
+            sun_elevation: None,
             albedo: None,
             start: 0,
             end: None,
@@ -121,6 +129,26 @@ impl ReconstructConfig {
             .unwrap_or_else(|| default_spacing(self.width, self.depth))
     }
 
+    /// The light the user gave: [`Self::light`], or the sun's azimuth and elevation; `None`
+    /// when it is to be estimated from the frames.
+    pub fn given_light(&self) -> Result<Option<Light>> {
+        match (self.light, self.sun_azimuth, self.sun_elevation) {
+            (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                anyhow::bail!(
+                    "give the light either as --light or as --sun-azimuth/--sun-elevation"
+                )
+            }
+            (Some(l), None, None) => Ok(Some(Light::from_direction(l))),
+            (None, Some(az), Some(el)) => Ok(Some(
+                Light::from_sun(az, el).context("--sun-azimuth/--sun-elevation")?,
+            )),
+            (None, Some(_), None) | (None, None, Some(_)) => {
+                anyhow::bail!("--sun-azimuth and --sun-elevation go together")
+            }
+            (None, None, None) => Ok(None),
+        }
+    }
+
     /// The transfer curve choice of [`Self::transfer`].
     pub fn transfer_choice(&self) -> Result<TransferChoice> {
         self.transfer
@@ -131,6 +159,7 @@ impl ReconstructConfig {
     /// Check every parameter before any work.
     pub fn validate(&self) -> Result<()> {
         self.transfer_choice()?;
+        self.given_light()?;
         let positive = |name: &str, v: f32| {
             ensure!(v.is_finite() && v > 0.0, "{name} must be > 0 (got {v})");
             Ok(())

@@ -222,9 +222,20 @@ pub fn reconstruct_into(
     drop(mean);
 
     stages.begin("light", 1);
-    let (light, estimated) = match config.light {
-        Some(l) => (Light::from_direction(l), false),
-        None => (estimate_light(source, config, &preprocessor, n)?, true),
+    let (light, estimate) = match config.given_light()? {
+        Some(l) => (l, None),
+        None => {
+            let e = estimate_light(source, config, &preprocessor, n)?;
+            if e.sign.ambiguous {
+                stages.note(&ambiguity_warning(&e));
+            }
+            (e.light, Some(e))
+        }
+    };
+    // Both candidates are drawn on the preview when the estimate could not tell them apart.
+    let arrows: Vec<[f32; 3]> = match &estimate {
+        Some(e) if e.sign.ambiguous => vec![light.direction(), e.alternative.direction()],
+        _ => vec![light.direction()],
     };
     let solver =
         SfsSolver::new(cols, rows, &config.sfs_params(light)).context("shape from shading")?;
@@ -272,9 +283,8 @@ pub fn reconstruct_into(
     let mut records = Vec::with_capacity(n);
     while let Some((k, input, surface_frame)) = frames.next_frame(&mut stages)? {
         // The preview colours span the heights of the first window.
-        let style = style.get_or_insert_with(|| {
-            PreviewStyle::new(scene, &frames.height_sample(), &[light.direction()])
-        });
+        let style =
+            style.get_or_insert_with(|| PreviewStyle::new(scene, &frames.height_sample(), &arrows));
         let targets = run.targets(&surface_frame)?;
         write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
         let heights = &surface_frame.height.data;
@@ -301,7 +311,13 @@ pub fn reconstruct_into(
         "the input gave {} frames on the main pass but {n} on the first",
         records.len()
     );
-    let timings = finish_with_previews(stages, config.previews, dir, n, &records)?;
+    let notes: Vec<String> = estimate
+        .as_ref()
+        .filter(|e| e.sign.ambiguous)
+        .map(ambiguity_warning)
+        .into_iter()
+        .collect();
+    let timings = finish_with_previews(stages, config.previews, dir, n, &records, &notes)?;
 
     let (ni, nj) = target_sites(scene.width, scene.height, d);
     let manifest = RunManifest {
@@ -323,7 +339,10 @@ pub fn reconstruct_into(
             slant_deg: light.slant_deg,
             tilt_deg: light.tilt_deg,
             albedo: config.albedo.unwrap_or(frames.albedo_sum / n as f32),
-            estimated,
+            estimated: estimate.is_some(),
+            ambiguous: estimate.as_ref().is_some_and(|e| e.sign.ambiguous),
+            alternative: estimate.as_ref().map(|e| e.alternative.direction()),
+            sign_confidence: estimate.as_ref().map(|e| e.sign.confidence),
         }),
         particles: ParticleInfo {
             spacing: d,
@@ -394,7 +413,7 @@ fn estimate_light(
     config: &ReconstructConfig,
     preprocessor: &SequencePreprocessor,
     n: usize,
-) -> Result<Light> {
+) -> Result<sfs::LightEstimate> {
     let step = sfs::light_sample_step(n);
     let mut sample = Vec::new();
     for (k, frame) in source.frames(config)?.enumerate() {
@@ -403,9 +422,32 @@ fn estimate_light(
             sample.push(preprocessor.apply(&frame));
         }
     }
-    Ok(sfs::estimate_light_frames(&sample)
-        .context("cannot estimate the light from the frames (pass --light)")?
-        .light)
+    sfs::estimate_light_frames(&sample)
+        .context("cannot estimate the light from the frames (pass --sun-azimuth/--sun-elevation)")
+}
+
+/// The sun of `light` as the flags that give it.
+pub fn sun_flags(light: &Light) -> String {
+    format!(
+        "--sun-azimuth {:.0} --sun-elevation {:.0}",
+        light.tilt_deg.rem_euclid(360.0),
+        90.0 - light.slant_deg
+    )
+}
+
+/// What the user reads when the light's tilt sign is a guess: which light was used and the
+/// flags that pick the other.
+pub fn ambiguity_warning(e: &sfs::LightEstimate) -> String {
+    format!(
+        "warning: the light's direction is ambiguous: a top view looks the same lit from the \
+         other side with the surface inverted, and the frames do not say which (tilt-sign \
+         confidence {:.1} < {}). Using {}; if the preview's surface looks inverted (sharp \
+         troughs, flat crests), run again with {}",
+        e.sign.confidence,
+        sfs::AMBIGUITY_THRESHOLD,
+        sun_flags(&e.light),
+        sun_flags(&e.alternative)
+    )
 }
 
 /// A frame of the main pass: the input frame, its SfS heights and the velocity of its flow

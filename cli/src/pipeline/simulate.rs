@@ -161,7 +161,7 @@ fn simulate_into(
         records.push(record);
         stages.advance(k + 1);
     }
-    let timings = finish_with_previews(stages, recon.previews, dir, n, &records)?;
+    let timings = finish_with_previews(stages, recon.previews, dir, n, &records, &[])?;
     let outputs = output_files(&["targets", "fluid", "surface"], recon.previews);
     let manifest = RunManifest {
         version: env!("CARGO_PKG_VERSION").into(),

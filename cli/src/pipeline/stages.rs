@@ -161,6 +161,7 @@ pub(crate) fn finish_with_previews(
     dir: &Path,
     frames: usize,
     records: &[FrameRecord],
+    notes: &[String],
 ) -> Result<BTreeMap<String, f64>> {
     if !enabled {
         return Ok(stages.finish());
@@ -169,7 +170,7 @@ pub(crate) fn finish_with_previews(
     stages.end();
     let start = Instant::now();
     let mut timings = stages.timings.clone();
-    preview::write_preview_summary(&dir.join("preview"), frames, records, &timings)?;
+    preview::write_preview_summary(&dir.join("preview"), frames, records, &timings, notes)?;
     *timings.entry("previews".into()).or_default() += start.elapsed().as_secs_f64();
     stages.advance(1);
     Ok(timings)
