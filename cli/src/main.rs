@@ -163,6 +163,10 @@ struct CommonArgs {
     /// Surface albedo; calibrated per frame when absent.
     #[arg(long, allow_negative_numbers = true)]
     albedo: Option<f32>,
+    /// Ambient (sky) light in linear image units (0–0.9), subtracted before shape from
+    /// shading [default: 0].
+    #[arg(long, allow_negative_numbers = true)]
+    ambient: Option<f32>,
     /// Frame range START..END (0-based, END exclusive; either side may be empty).
     #[arg(long, value_parser = parse_range)]
     frames: Option<(usize, Option<usize>)>,
@@ -211,6 +215,9 @@ impl CommonArgs {
         }
         if self.albedo.is_some() {
             c.albedo = self.albedo;
+        }
+        if let Some(a) = self.ambient {
+            c.ambient = a;
         }
         if self.sun_azimuth.is_some() || self.sun_elevation.is_some() || self.light.is_some() {
             // A light given on the command line replaces the config file's, in either form.

@@ -269,7 +269,9 @@ fn read_ply_inner(path: &Path) -> Result<PlyData> {
     }
     let body_len = (header.stride as u64)
         .checked_mul(header.vertices)
-        .context("the declared vertex count overflows")?;
+        .context(
+            "the declared vertex count overflows any file size: the file is truncated or damaged",
+        )?;
     let actual = file_len.saturating_sub(header.len as u64);
     anyhow::ensure!(
         actual == body_len,
@@ -433,7 +435,7 @@ mod tests {
         .unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 5]).unwrap();
-        let err = read_ply(&path).unwrap_err().to_string();
+        let err = format!("{:#}", read_ply(&path).unwrap_err());
         assert!(err.contains("truncated"), "{err}");
     }
 

@@ -384,6 +384,11 @@ fn absurd_parameters_are_refused_with_their_name() {
         ("--light", "1e38,1e38,-1e38", "light"),
         ("--frames", "5..2", "empty"),
         ("--stride", "0", "stride"),
+        ("--ambient", "-1", "ambient"),
+        ("--ambient", "2", "ambient"),
+        ("--ambient", "NaN", "ambient"),
+        ("--sun-elevation", "95", "sun-azimuth"),
+        ("--sun-azimuth", "inf", "sun-azimuth"),
     ] {
         let mut args = base.to_vec();
         args.extend([flag, value]);

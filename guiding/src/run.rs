@@ -493,21 +493,44 @@ impl GuidedRun {
         if !matches!(self.params.guiding.model, GuidingModel::Multilayer) {
             return self.settle();
         }
-        let p = self.params;
-        let d = p.sph.spacing;
+        self.delta_h = Some(self.still_level());
+        let targets = self.targets(first)?;
+        self.settle_into_targets(&targets)
+    }
+
+    /// `ΔH` of a run started with [`GuidedRun::settle_into`]: half a spacing below the
+    /// generators' fill height (the still depth for a run without emitters), so the top
+    /// particle centres of the flat fill lie on the surface target layer of a flat frame.
+    pub fn still_level(&self) -> Real {
         let fill = self
             .emitters
             .as_ref()
             .map_or(self.scene.depth, |e| e.params().fill_height);
-        self.delta_h = Some(fill - 0.5 * d);
-        let targets = self.targets(first)?;
-        self.fill_in_shape(&targets)?;
+        fill - 0.5 * self.params.sph.spacing
+    }
+
+    /// [`GuidedRun::settle_into`] from the first frame's target particles themselves (e.g.
+    /// read back from a file, whose surface layer sits at [`GuidedRun::still_level`] plus the
+    /// frame's height anomaly): `ΔH` is set to the still level, the central region is filled
+    /// up to `targets`' surface layer and guided by them for `start_time`. The baseline
+    /// settles flat ([`GuidedRun::settle`]).
+    pub fn settle_into_targets(
+        &mut self,
+        targets: &TargetParticles,
+    ) -> Result<SettleReport, GuidingError> {
+        if !matches!(self.params.guiding.model, GuidingModel::Multilayer) {
+            return self.settle();
+        }
+        let p = self.params;
+        let delta_h = self.still_level();
+        self.delta_h = Some(delta_h);
+        self.fill_in_shape(targets)?;
         let start = self.sim.time();
         self.sim.set_velocity_damping(p.settle_damping)?;
         let frames = (p.start_time * p.fps - 1e-3).ceil().max(0.0) as usize;
         let mut steps = 0;
         for _ in 0..frames {
-            steps += self.advance_frame(&targets)?.steps;
+            steps += self.advance_frame(targets)?.steps;
         }
         self.sim.set_velocity_damping(0.0)?;
         let (_, energy) = self.central_state();
@@ -515,7 +538,7 @@ impl GuidedRun {
             steps,
             time: (self.sim.time() - start) as Real,
             energy_per_particle: energy,
-            delta_h: fill - 0.5 * d,
+            delta_h,
             particles: self.sim.fluid.len(),
         })
     }

@@ -459,9 +459,11 @@ mod tests {
             let raw = o.surface_sample_count(0.02);
             let kept = o.sample_surface(0.02).len() as u64;
             assert!(kept > 0 && kept <= raw, "{kept} samples, estimate {raw}");
-            // Halving the spacing roughly quadruples the count of a surface.
+            // Halving the spacing quadruples the count of large triangles (the box) and at
+            // least doubles it for triangles shorter than a spacing (the tessellated ball,
+            // whose every triangle gets its corners and one more point per edge).
             let fine = o.surface_sample_count(0.01) as f64 / raw as f64;
-            assert!((2.5..5.0).contains(&fine), "ratio {fine}");
+            assert!((1.9..5.0).contains(&fine), "ratio {fine}");
         }
         let huge = Obstacle::ball(1000.0, pose).unwrap();
         assert!(huge.surface_sample_count(0.02) > 1_000_000_000);

@@ -37,6 +37,11 @@ pub struct ReconstructConfig {
     pub sun_elevation: Option<f32>,
     /// Surface albedo. Calibrated per frame when absent.
     pub albedo: Option<f32>,
+    /// Ambient (sky) radiance `a` of the shading model `I = a + ρ·(n·l)`, in linear image
+    /// units (0–1), subtracted before shape from shading. Default 0: on camera-like frames
+    /// (ambient 0.06, Oren–Nayar, sheen) 0 gave SfS amplitude ratios of 0.93–0.95 and the
+    /// true ambient 1.09–1.10 (ARCHITECTURE.md, camera-real frames).
+    pub ambient: f32,
     /// First frame (0-based).
     pub start: usize,
     /// One past the last frame; all when absent.
@@ -84,6 +89,7 @@ impl Default for ReconstructConfig {
             sun_azimuth: None,
             sun_elevation: None,
             albedo: None,
+            ambient: 0.0,
             start: 0,
             end: None,
             stride: 1,
@@ -193,6 +199,7 @@ impl ReconstructConfig {
         if let Some(a) = self.albedo {
             check_range("--albedo", a, ALBEDO_RANGE)?;
         }
+        check_range("--ambient", self.ambient, 0.0..=0.9)?;
         ensure!(
             self.lowpass_sigma_px.is_finite()
                 && (0.0..=MAX_LOWPASS_PX).contains(&self.lowpass_sigma_px),
@@ -296,6 +303,7 @@ impl ReconstructConfig {
         SfsParams {
             light,
             albedo: self.albedo,
+            ambient: self.ambient,
             width: self.width,
             depth: self.depth,
             ..SfsParams::default()

@@ -46,8 +46,8 @@ pub struct DemoAccuracy {
     pub surface_offset: f64,
     /// Pixels without fluid, summed over the frames after the warm-up.
     pub surface_holes: usize,
-    /// Frames left out of the surface measures: the settled, flat fluid is pulled into the
-    /// shape of the first frame during the first few frames (5 when there are more than 10).
+    /// Frames left out of the surface measures (5 when there are more than 10): the fluid
+    /// starts in the first frame's shape but is still guided into its flow then.
     pub warmup_frames: usize,
 }
 

@@ -257,10 +257,22 @@ pub fn reconstruct_into(
         albedo_sum: 0.0,
     };
     frames.fill(&mut stages)?;
+    let mut next = frames.next_frame(&mut stages)?;
 
+    // The fluid starts in the first frame's shape, at rest and hydrostatic, guided by its
+    // targets for `start_time` (issue 16): no flat settle, no pull into shape. `targets`
+    // needs only ΔH, which that start sets before any step, so it takes none.
     stages.begin("settle", 1);
+    let mut params = params;
+    if stop == Stop::Targets {
+        params.start_time = 0.0;
+    }
     let mut run = GuidedRun::new(scene, params).context("cannot set up the fluid")?;
-    let settled = run.settle().context("settling failed")?;
+    let settled = match &next {
+        Some((_, _, first)) => run.settle_into(first),
+        None => run.settle(),
+    }
+    .context("settling failed")?;
     stages.advance(1);
 
     stages.begin(
@@ -281,7 +293,7 @@ pub fn reconstruct_into(
     let (d, dx) = (params.sph.spacing, scene.width / cols as f32);
     let mut style = None;
     let mut records = Vec::with_capacity(n);
-    while let Some((k, input, surface_frame)) = frames.next_frame(&mut stages)? {
+    while let Some((k, input, surface_frame)) = next.take() {
         // The preview colours span the heights of the first window.
         let style =
             style.get_or_insert_with(|| PreviewStyle::new(scene, &frames.height_sample(), &arrows));
@@ -305,6 +317,7 @@ pub fn reconstruct_into(
         }
         records.push(record);
         stages.advance(k + 1);
+        next = frames.next_frame(&mut stages)?;
     }
     ensure!(
         records.len() == n,

@@ -110,7 +110,21 @@ fn simulate_into(
     stages.begin("settle", 1);
     let mut run = GuidedRun::with_obstacles(scene, params, config.obstacles.clone())
         .context("cannot set up the fluid")?;
-    let settled = run.settle().context("settling failed")?;
+    // The fluid starts in the first frame's shape (see `reconstruct`); its ΔH is the new
+    // still level, and every frame's targets move by its difference to the recorded one.
+    let first_path = frame_path(targets_dir, "targets", 0, "ply");
+    let mut first = read_targets(&first_path)?;
+    crate::limits::check_targets(&first, &scene, &first_path.display().to_string())?;
+    let level_shift = run.still_level() - source.particles.delta_h;
+    for p in &mut first.positions {
+        p.z += level_shift;
+    }
+    if !config.obstacles.is_empty() {
+        retain_targets(&mut first, |p| {
+            !config.obstacles.iter().any(|o| o.contains(p))
+        });
+    }
+    let settled = run.settle_into_targets(&first).context("settling failed")?;
     ensure!(
         !run.fluid().is_empty(),
         "no fluid is left after settling: the obstacles fill the domain"

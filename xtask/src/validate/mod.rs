@@ -39,13 +39,13 @@ pub const SFS_BOUND: f32 = 0.3;
 /// Bound of `--quick` on the analytic scene: mean fluid-surface shape error over the wave σ.
 pub const SURFACE_BOUND: f32 = 0.45;
 
-/// Reported beside the `--quick` bounds (not gated yet): tracking correlation of the multilayer run after the warm-up.
-pub const TRACK_CORR_BOUND: f32 = 0.9;
-/// Reported (not gated yet): tracking amplitude ratio (min, max) after the warm-up.
-pub const TRACK_AMP_BOUND: (f32, f32) = (0.7, 1.3);
-/// Reported (not gated yet): tracking error over the targets' std after the warm-up.
-pub const TRACK_ERR_BOUND: f32 = 0.5;
-/// Reported (not gated yet): the warm-up frames' surface error over the later frames'.
+/// Bound of `--quick` (issue 16): tracking correlation of the multilayer run over all frames.
+pub const TRACK_CORR_BOUND: f32 = 0.95;
+/// Bound of `--quick`: tracking amplitude ratio (min, max) over all frames.
+pub const TRACK_AMP_BOUND: (f32, f32) = (0.85, 1.15);
+/// Bound of `--quick`: tracking error over the targets' std over all frames.
+pub const TRACK_ERR_BOUND: f32 = 0.35;
+/// Bound of `--quick`: the warm-up frames' surface error over the later frames'.
 pub const WARMUP_BOUND: f32 = 1.3;
 
 /// The paper's Table 1: (frame number, depth error).
@@ -141,7 +141,9 @@ const SPACING: f32 = 0.02;
 const NIE_LOW: f32 = -0.015;
 
 /// Frames at the start of a guided run left out of the steady-state figures (0.2 s at
-/// 25 fps): the settled, flat fluid is still being pulled into the first frame's shape.
+/// 25 fps): the fluid starts in the first frame's shape (the multilayer model) or settled flat
+/// (the baseline, pulled into shape over these frames); kept out so that the steady-state
+/// figures compare like with like, and reported on their own as the warm-up ratio.
 pub const WARMUP: usize = 5;
 
 fn spec(label: &str, stem: &str, method: Method, light_known: bool, illumination: bool) -> RunSpec {
@@ -503,43 +505,86 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
         gating: true,
     });
     g.push(Gate {
-        what: "(not gated) the same over all frames, warm-up included".into(),
+        what: "analytic, multilayer: the same over all frames, warm-up included".into(),
         measured: format!(
             "{:.3} (raw, level kept: {:.3})",
             all.surf_shape_rel, all.surf_raw_rel
         ),
         limit: format!("≤ {SURFACE_BOUND}"),
         pass: all.surf_shape_rel <= SURFACE_BOUND,
-        gating: false,
+        gating: true,
     });
+    let tracking = |s: &Summary| {
+        (
+            format!(
+                "{}; {}; {}",
+                f3(s.track_corr),
+                f3(s.track_amp),
+                f3(s.track_err)
+            ),
+            s.track_corr >= TRACK_CORR_BOUND
+                && (TRACK_AMP_BOUND.0..=TRACK_AMP_BOUND.1).contains(&s.track_amp)
+                && s.track_err <= TRACK_ERR_BOUND,
+        )
+    };
+    let limit = format!(
+        "≥ {TRACK_CORR_BOUND}; {}–{}; ≤ {TRACK_ERR_BOUND}",
+        TRACK_AMP_BOUND.0, TRACK_AMP_BOUND.1
+    );
+    let (measured, pass) = tracking(&all);
     g.push(Gate {
-        what: "(not gated) analytic, multilayer: tracking after the warm-up (correlation; amplitude ratio; error / std of targets)".into(),
-        measured: format!(
-            "{}; {}; {}",
-            f3(st.track_corr),
-            f3(st.track_amp),
-            f3(st.track_err)
-        ),
-        limit: format!(
-            "≥ {TRACK_CORR_BOUND}; {}–{}; ≤ {TRACK_ERR_BOUND}",
-            TRACK_AMP_BOUND.0, TRACK_AMP_BOUND.1
-        ),
-        pass: st.track_corr >= TRACK_CORR_BOUND
-            && (TRACK_AMP_BOUND.0..=TRACK_AMP_BOUND.1).contains(&st.track_amp)
-            && st.track_err <= TRACK_ERR_BOUND,
-        // Reported, not gated, until the bounds are set from a measured run.
+        what: "analytic, multilayer: tracking over all frames (correlation; amplitude ratio; error / std of targets)".into(),
+        measured,
+        limit: limit.clone(),
+        pass,
+        gating: true,
+    });
+    let (measured, pass) = tracking(&st);
+    g.push(Gate {
+        what: format!("(not gated) the same after the warm-up (frames > {WARMUP})"),
+        measured,
+        limit,
+        pass,
         gating: false,
     });
     let wr = warmup_ratio(ours);
     g.push(Gate {
         what: format!(
-            "(not gated) analytic, multilayer: warm-up, surface e/σ of frames 1–{WARMUP} over the later frames'"
+            "analytic, multilayer: warm-up, surface e/σ of frames 1–{WARMUP} over the later frames'"
         ),
         measured: f3(wr),
         limit: format!("≤ {WARMUP_BOUND}"),
         pass: wr <= WARMUP_BOUND,
-        gating: false,
+        gating: true,
     });
+    // The paper's claim on the small scene: the multilayer model at its defaults is no worse
+    // (shape, level removed, from the first frame on) than the baseline at either ΔH, the
+    // tuned one included; after the warm-up it is reported beside, not gated.
+    for stem in ["nie0", "nie_low"] {
+        if let Some(b) = find(runs, stem) {
+            let (ba, bs) = (Summary::of(&b.frames), Summary::of(steady(b)));
+            g.push(Gate {
+                what: format!(
+                    "analytic: surface e / σ over all frames, multilayer vs {}",
+                    b.spec.label
+                ),
+                measured: format!("{:.3} vs {:.3}", all.surf_shape_rel, ba.surf_shape_rel),
+                limit: "no worse".into(),
+                pass: all.surf_shape_rel <= ba.surf_shape_rel,
+                gating: true,
+            });
+            g.push(Gate {
+                what: format!(
+                    "(not gated) the same after the warm-up, multilayer vs {}",
+                    b.spec.label
+                ),
+                measured: format!("{:.3} vs {:.3}", st.surf_shape_rel, bs.surf_shape_rel),
+                limit: "no worse".into(),
+                pass: st.surf_shape_rel <= bs.surf_shape_rel,
+                gating: false,
+            });
+        }
+    }
     for stem in ["nie0", "nie_low"] {
         if let Some(b) = find(runs, stem) {
             // The bound is against the baseline's default ΔH = 0; ΔH = −0.015 is reported.
@@ -714,8 +759,9 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
     std::fs::write(out.join(format!("{}_summary.csv", gt.name)), csv)?;
     writeln!(
         report,
-        "\nAfter the warm-up (frames {}–{}; the settled flat fluid is pulled into shape during the \
-         first {WARMUP} frames):\n\n| run | surface e raw / σ | surface e, level removed (m) | / σ | \
+        "\nAfter the warm-up (frames {}–{}; the multilayer fluid starts in the first frame's \
+         shape, the baseline's settles flat and is pulled into shape during the first {WARMUP} \
+         frames):\n\n| run | surface e raw / σ | surface e, level removed (m) | / σ | \
          holes/frame | detail gain | HP energy ratio |\n|---|---|---|---|---|---|---|",
         WARMUP + 1,
         gt.heights.len()
