@@ -129,6 +129,14 @@ enum MethodArg {
     Nie2019,
 }
 
+#[derive(Copy, Clone, PartialEq, Eq, ValueEnum)]
+enum SolverArg {
+    /// Weakly compressible SPH (the paper's; steps limited by the speed of sound).
+    Wcsph,
+    /// Divergence-free SPH (implicit pressure; steps limited by the flow speed).
+    Dfsph,
+}
+
 /// Options shared by `reconstruct` and `targets`; each can also be set in `--config`.
 #[derive(Args)]
 struct CommonArgs {
@@ -179,6 +187,9 @@ struct CommonArgs {
     /// Guiding model [default: multilayer].
     #[arg(long, value_enum)]
     method: Option<MethodArg>,
+    /// Pressure solver of the guided fluid: wcsph (the paper's) or dfsph [default: wcsph].
+    #[arg(long, value_enum)]
+    solver: Option<SolverArg>,
     /// Offset of the baseline's single layer from ΔH, in metres (with --method nie2019).
     #[arg(long, allow_hyphen_values = true)]
     baseline_offset: Option<f32>,
@@ -252,6 +263,11 @@ impl CommonArgs {
             *delta_h = off;
         } else if self.baseline_offset.is_some() {
             anyhow::bail!("--baseline-offset needs --method nie2019");
+        }
+        match self.solver {
+            Some(SolverArg::Wcsph) => c.solver = fluidrec::pipeline::Solver::Wcsph,
+            Some(SolverArg::Dfsph) => c.solver = fluidrec::pipeline::Solver::Dfsph,
+            None => {}
         }
         if self.no_illumination {
             c.illumination = false;

@@ -7,7 +7,8 @@ use crate::tracking::{Tracking, tracking_fidelity};
 use crate::{Grid2, GuidingError, TargetParticles};
 use emitters::{EmitterParams, Emitters};
 use sph_core::{
-    Domain, FluidParticles, Obstacle, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
+    Domain, FluidParticles, Obstacle, PressureSolver, Real, SideWalls, Simulation, Vec3,
+    WcsphParams, lattice_block,
 };
 
 /// The reconstructed scene: the frame's footprint and the still-water depth.
@@ -159,6 +160,28 @@ impl RunParams {
             estimate as usize
         } else {
             usize::MAX
+        }
+    }
+
+    /// About how many SPH steps one video frame takes, for the work estimate shown before a
+    /// run: `iterations_per_frame` guiding iterations, each split into CFL-limited steps of at
+    /// most `cfl · d / c` for WCSPH (the still-water speed of sound; moving water takes a few
+    /// more), one step for DFSPH (limited by the flow speed, not the sound). 80 for the
+    /// defaults at d = 0.02 m, depth 0.1 m. Saturates instead of overflowing.
+    pub fn estimate_steps_per_frame(&self) -> u64 {
+        let iteration = f64::from(self.iteration_dt());
+        let per_iteration = match self.sph.pressure_solver {
+            PressureSolver::Dfsph(_) => 1.0,
+            _ => {
+                let cfl_dt = f64::from(self.sph.cfl * self.sph.spacing / self.sph.speed_of_sound);
+                (iteration / cfl_dt).ceil().max(1.0)
+            }
+        };
+        let steps = per_iteration * self.iterations_per_frame as f64;
+        if steps.is_finite() && steps < u64::MAX as f64 {
+            steps as u64
+        } else {
+            u64::MAX
         }
     }
 
@@ -753,6 +776,22 @@ pub fn guide(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_step_estimate_follows_the_solver_and_saturates() {
+        let scene = Scene {
+            width: 1.0,
+            height: 0.8,
+            depth: 0.1,
+        };
+        let mut params = RunParams::for_scene(&scene, 0.02);
+        assert_eq!(params.estimate_steps_per_frame(), 80);
+        params.sph.pressure_solver = PressureSolver::Dfsph(sph_core::DfsphParams::default());
+        assert_eq!(params.estimate_steps_per_frame(), 20);
+        params.sph.pressure_solver = PressureSolver::Wcsph;
+        params.fps = 1e-30;
+        assert_eq!(params.estimate_steps_per_frame(), u64::MAX);
+    }
+
     use super::*;
 
     #[test]

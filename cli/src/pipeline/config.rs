@@ -15,6 +15,18 @@ use std::path::Path;
 /// `nie2019` baseline with its layer offset from `ΔH`).
 pub use guiding::GuidingModel as Method;
 
+/// The pressure solver of the guided run (see [`sph_core::PressureSolver`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Solver {
+    /// Weakly compressible SPH, the paper's (eqs. 8–10); steps limited by the speed of sound.
+    #[default]
+    Wcsph,
+    /// Divergence-free SPH (implicit pressure, Bender & Koschier); steps limited by the flow
+    /// speed, so one guiding iteration (0.002 s) takes about one step.
+    Dfsph,
+}
+
 /// Every parameter of a reconstruction. The defaults are the paper's; a `--config` TOML file
 /// sets any of them by name, and command-line flags win over the file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -52,6 +64,8 @@ pub struct ReconstructConfig {
     pub spacing: Option<f32>,
     /// Guiding model. Default multilayer.
     pub method: Method,
+    /// Pressure solver of the guided SPH run: `wcsph` (the paper's) or `dfsph`. Default wcsph.
+    pub solver: Solver,
     /// Correct uneven illumination (applied only to frames that need it). Default true.
     pub illumination: bool,
     /// σ (px) of the Gaussian low-pass against foam and specks; 0 disables. Default 1.5.
@@ -95,6 +109,7 @@ impl Default for ReconstructConfig {
             stride: 1,
             spacing: None,
             method: Method::Multilayer,
+            solver: Solver::Wcsph,
             illumination: true,
             lowpass_sigma_px: 1.5,
             threads: None,
@@ -256,6 +271,10 @@ impl ReconstructConfig {
         params.settle_max_time = self.settle_max_time;
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
         params.guiding.model = self.method;
+        if self.solver == Solver::Dfsph {
+            params.sph.pressure_solver =
+                sph_core::PressureSolver::Dfsph(sph_core::DfsphParams::default());
+        }
         // The memory check first: a spacing far too fine is above all too many particles.
         self.check_size(&scene, &params, cols * rows)?;
         ensure!(

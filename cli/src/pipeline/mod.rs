@@ -19,7 +19,7 @@ mod reconstruct;
 mod simulate;
 mod stages;
 
-pub use config::{Method, ReconstructConfig, default_spacing};
+pub use config::{Method, ReconstructConfig, Solver, default_spacing};
 pub use demo::{DemoAccuracy, demo, rmse_finite};
 pub use reconstruct::{
     FrameSource, Stop, WINDOW, read_frames, reconstruct, reconstruct_frames, reconstruct_into,

@@ -218,6 +218,9 @@ pub fn reconstruct_into(
     let (cols, rows) = (mean.width, mean.height);
     let (scene, params) = config.resolve(cols, rows)?;
     stages.note(&config.check_size(&scene, &params, cols * rows)?.describe());
+    if stop == Stop::Fluid {
+        stages.note(&work_estimate(&scene, &params, n));
+    }
     let preprocessor = SequencePreprocessor::fit(&mean, &config.preprocess_params());
     drop(mean);
 
@@ -437,6 +440,21 @@ fn estimate_light(
     }
     sfs::estimate_light_frames(&sample)
         .context("cannot estimate the light from the frames (pass --sun-azimuth/--sun-elevation)")
+}
+
+/// The line that says how much SPH work a guided run of `frames` frames is.
+pub(crate) fn work_estimate(
+    scene: &guiding::Scene,
+    params: &guiding::RunParams,
+    frames: usize,
+) -> String {
+    let steps = params.estimate_steps_per_frame();
+    format!(
+        "work estimate: {frames} frames × about {steps} SPH steps of about {} fluid particles \
+         ({:.2e} particle-steps)",
+        params.estimate_fluid_particles(scene),
+        steps as f64 * frames as f64 * params.estimate_fluid_particles(scene) as f64
+    )
 }
 
 /// The sun of `light` as the flags that give it.

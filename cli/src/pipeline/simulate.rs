@@ -107,6 +107,7 @@ fn simulate_into(
     estimate.check(recon.allow_large)?;
     let mut stages = Stages::new(progress);
     stages.note(&estimate.describe());
+    stages.note(&super::reconstruct::work_estimate(&scene, &params, n));
     stages.begin("settle", 1);
     let mut run = GuidedRun::with_obstacles(scene, params, config.obstacles.clone())
         .context("cannot set up the fluid")?;

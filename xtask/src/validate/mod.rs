@@ -28,7 +28,7 @@ use fluidrec::pipeline::Method;
 use guiding::GuidingParams;
 use metrics::{FrameMetrics, mean_max};
 use plots::{Panel, Series};
-use recon::{Recon, RunSpec};
+use recon::{Recon, RunOptions, RunSpec};
 use scenes::{Degradation, GroundTruth};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -88,12 +88,30 @@ pub struct Args {
     /// Skip the ball drop.
     #[arg(long)]
     pub no_ball_drop: bool,
+    /// Pressure solver of the guided runs: wcsph (default, the paper's) or dfsph.
+    #[arg(long, default_value = "wcsph", value_parser = parse_solver)]
+    pub solver: fluidrec::pipeline::Solver,
     /// Run only these sections (comma separated: analytic, sweep, degraded, sloshing, balldrop).
     #[arg(long, value_delimiter = ',', value_name = "SECTION")]
     pub only: Vec<String>,
 }
 
+fn parse_solver(s: &str) -> Result<fluidrec::pipeline::Solver, String> {
+    match s {
+        "wcsph" => Ok(fluidrec::pipeline::Solver::Wcsph),
+        "dfsph" => Ok(fluidrec::pipeline::Solver::Dfsph),
+        _ => Err(format!("unknown solver {s:?} (wcsph or dfsph)")),
+    }
+}
+
 impl Args {
+    fn run_options(&self) -> RunOptions {
+        RunOptions {
+            threads: self.threads,
+            solver: self.solver,
+        }
+    }
+
     fn wants(&self, section: &str) -> bool {
         self.only.is_empty() || self.only.iter().any(|s| s == section)
     }
@@ -235,7 +253,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             &analytic,
             &specs(!args.quick, true, false),
             &runs_dir,
-            args.threads,
+            args.run_options(),
             &mut log,
         )?;
         scene_section(&mut report, &analytic, &runs, &out)?;
@@ -268,7 +286,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             &degraded,
             &specs(true, false, true),
             &runs_dir,
-            args.threads,
+            args.run_options(),
             &mut log,
         )?;
         scene_section(&mut report, &degraded, &runs, &out)?;
@@ -294,7 +312,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             &slosh,
             &specs(false, true, false),
             &runs_dir,
-            args.threads,
+            args.run_options(),
             &mut log,
         )?;
         scene_section(&mut report, &slosh, &runs, &out)?;
@@ -356,7 +374,7 @@ fn run_scene(
     gt: &GroundTruth,
     specs: &[RunSpec],
     runs_dir: &Path,
-    threads: Option<usize>,
+    opts: RunOptions,
     log: &mut dyn FnMut(&str),
 ) -> Result<Vec<Recon>> {
     log(&format!(
@@ -372,7 +390,7 @@ fn run_scene(
     sfs::frame::save_png(&gt.frames[0], &first)?;
     let mut out = Vec::new();
     for spec in specs {
-        let r = recon::reconstruct(gt, spec, runs_dir, threads, log)?;
+        let r = recon::reconstruct(gt, spec, runs_dir, opts, log)?;
         let s = Summary::of(&r.frames);
         log(&format!(
             "{} / {}: SfS e/σ {:.3}, surface shape e/σ {:.3} (raw {:.3}), holes {:.1}/frame, \

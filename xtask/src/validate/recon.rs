@@ -42,13 +42,22 @@ pub struct Recon {
     pub frames: Vec<FrameMetrics>,
 }
 
+/// Options of every run of a validation.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions {
+    /// Worker threads (all cores when absent).
+    pub threads: Option<usize>,
+    /// Pressure solver of the guided runs.
+    pub solver: fluidrec::pipeline::Solver,
+}
+
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
 /// into `out_root/<scene>_<stem>/`, then compare every frame with the truth.
 pub fn reconstruct(
     gt: &GroundTruth,
     spec: &RunSpec,
     out_root: &Path,
-    threads: Option<usize>,
+    opts: RunOptions,
     log: &mut dyn FnMut(&str),
 ) -> Result<Recon> {
     let dir = out_root.join(format!("{}_{}", gt.name, spec.stem));
@@ -62,7 +71,8 @@ pub fn reconstruct(
         method: spec.method,
         illumination: spec.illumination,
         previews: false,
-        threads,
+        threads: opts.threads,
+        solver: opts.solver,
         ..ReconstructConfig::default()
     };
     log(&format!(
