@@ -91,7 +91,8 @@ pub struct Args {
     /// Pressure solver of the guided runs: wcsph (default, the paper's) or dfsph.
     #[arg(long, default_value = "wcsph", value_parser = parse_solver)]
     pub solver: fluidrec::pipeline::Solver,
-    /// Run only these sections (comma separated: analytic, sweep, degraded, sloshing, balldrop).
+    /// Run only these sections (comma separated: analytic, camera, sweep, degraded, sloshing,
+    /// balldrop).
     #[arg(long, value_delimiter = ',', value_name = "SECTION")]
     pub only: Vec<String>,
 }
@@ -264,6 +265,22 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         {
             sweep_section(&mut report, &analytic, &base.dir, &out, &mut log)?;
         }
+    }
+
+    // 1b. The same heights as a camera records them (issue 15): sRGB 8-bit, ambient, a
+    // non-Lambertian diffuse term, a sheen and noise, read back from PNG files. `--quick`
+    // runs the multilayer model with the light given; the full mode adds every default.
+    if args.wants("camera") {
+        let camera = scenes::camera_like(&analytic, "camera");
+        let runs = run_scene(
+            &camera,
+            &specs(!args.quick, false, false),
+            &runs_dir,
+            args.run_options(),
+            &mut log,
+        )?;
+        scene_section(&mut report, &camera, &runs, &out)?;
+        gates.extend(camera_gates(&runs));
     }
 
     if !args.quick && args.wants("degraded") {
@@ -641,6 +658,28 @@ fn analytic_gates(runs: &[Recon]) -> Vec<Gate> {
             limit: format!("≤ {SFS_BOUND}; ≤ {SURFACE_BOUND}"),
             pass: s.sfs_rel <= SFS_BOUND && st.surf_shape_rel <= SURFACE_BOUND,
             gating: false,
+        });
+    }
+    g
+}
+
+/// Bound of `--quick` on the camera-like analytic scene (light given): mean SfS error over
+/// the wave σ (issue 15 asks ≤ 0.30 σ on its camera-like sea).
+pub const CAMERA_SFS_BOUND: f32 = 0.3;
+
+fn camera_gates(runs: &[Recon]) -> Vec<Gate> {
+    let mut g = Vec::new();
+    if let Some(ours) = find(runs, "multilayer") {
+        let all = Summary::of(&ours.frames);
+        g.push(Gate {
+            what: "camera-like analytic (sRGB 8-bit PNG, ambient, Oren–Nayar, sheen, noise), \
+                   multilayer, light given, albedo calibrated: SfS e / σ; surface e / σ over \
+                   all frames"
+                .into(),
+            measured: format!("{:.3}; {:.3}", all.sfs_rel, all.surf_shape_rel),
+            limit: format!("≤ {CAMERA_SFS_BOUND}; ≤ {SURFACE_BOUND}"),
+            pass: all.sfs_rel <= CAMERA_SFS_BOUND && all.surf_shape_rel <= SURFACE_BOUND,
+            gating: true,
         });
     }
     g

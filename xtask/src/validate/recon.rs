@@ -5,7 +5,7 @@ use super::metrics::{self, FrameMetrics};
 use super::scenes::GroundTruth;
 use anyhow::{Context, Result, ensure};
 use fluidrec::manifest::{RunManifest, frame_path};
-use fluidrec::pipeline::{Method, ReconstructConfig, reconstruct_frames};
+use fluidrec::pipeline::{Method, Progress, ReconstructConfig, reconstruct_frames};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -66,7 +66,9 @@ pub fn reconstruct(
         width: gt.width,
         depth: gt.depth,
         light: spec.light_known.then(|| gt.light.direction()),
-        albedo: spec.light_known.then_some(gt.albedo),
+        // A camera's frames have no Lambertian albedo to give (ambient, Oren–Nayar, sheen):
+        // the pipeline calibrates it, as it does for a user who knows only the sun.
+        albedo: (spec.light_known && !gt.encoded).then_some(gt.albedo),
         spacing: spec.spacing,
         method: spec.method,
         illumination: spec.illumination,
@@ -83,19 +85,42 @@ pub fn reconstruct(
     ));
     let started = Instant::now();
     let mut last = Instant::now();
-    let manifest = reconstruct_frames(
-        &format!("{} ({})", gt.name, spec.label),
-        gt.frames.clone(),
-        &config,
-        &dir,
-        true,
-        &mut |p| {
-            if last.elapsed().as_secs_f64() > 20.0 {
-                last = Instant::now();
-                eprintln!("    … {p:?}");
+    let mut progress = |p: Progress<'_>| {
+        if last.elapsed().as_secs_f64() > 20.0 {
+            last = Instant::now();
+            eprintln!("    … {p:?}");
+        }
+    };
+    let manifest = if gt.encoded {
+        // Camera codes go through files, as a user's frames do: untagged 8-bit PNGs, which
+        // the pipeline decodes as sRGB (`--transfer auto`).
+        let folder = out_root.join(format!("{}_frames", gt.name));
+        if !folder.exists() {
+            let partial = out_root.join(format!(".{}_frames.partial", gt.name));
+            std::fs::create_dir_all(&partial)?;
+            for (k, f) in gt.frames.iter().enumerate() {
+                let codes: Vec<u8> = f
+                    .data
+                    .iter()
+                    .map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8)
+                    .collect();
+                image::GrayImage::from_raw(f.width as u32, f.height as u32, codes)
+                    .context("frame size")?
+                    .save(partial.join(format!("{k:04}.png")))?;
             }
-        },
-    )
+            std::fs::rename(&partial, &folder)?;
+        }
+        fluidrec::pipeline::reconstruct(&folder, &config, &dir, true, &mut progress)
+    } else {
+        reconstruct_frames(
+            &format!("{} ({})", gt.name, spec.label),
+            gt.frames.clone(),
+            &config,
+            &dir,
+            true,
+            &mut progress,
+        )
+    }
     .with_context(|| format!("reconstruct {} / {}", gt.name, spec.label))?;
     let wall = started.elapsed().as_secs_f64();
     let frames = evaluate(gt, &dir, &manifest)?;

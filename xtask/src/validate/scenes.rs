@@ -36,6 +36,9 @@ pub struct GroundTruth {
     pub heights: Vec<HeightField>,
     /// The rendered (and possibly degraded) frames.
     pub frames: Vec<Frame>,
+    /// True when `frames` hold a camera's 8-bit sRGB codes (`k/255`, see [`camera_like`]):
+    /// the reconstruction then reads them as PNG files through the pipeline's decoder.
+    pub encoded: bool,
 }
 
 impl GroundTruth {
@@ -198,6 +201,44 @@ impl Analytic {
     }
 }
 
+/// `gt`'s heights re-rendered the way a camera stores them (`sfs::render_camera` with its
+/// defaults: ambient 0.06, Oren–Nayar σ 0.1, a 0.02 Blinn–Phong sheen, read and shot noise,
+/// sRGB 8-bit) under `gt`'s light, a different noise seed per frame; `albedo` records the
+/// camera's diffuse radiance (0.45), which the runs are not told (no Lambertian albedo
+/// describes these frames; the pipeline calibrates it).
+pub fn camera_like(gt: &GroundTruth, name: &str) -> GroundTruth {
+    let camera = sfs::CameraModel {
+        light: gt.light,
+        ..sfs::CameraModel::default()
+    };
+    let frames = gt
+        .heights
+        .iter()
+        .enumerate()
+        .map(|(k, h)| {
+            sfs::render_camera(
+                h,
+                &sfs::CameraModel {
+                    seed: k as u64,
+                    ..camera.clone()
+                },
+            )
+        })
+        .collect();
+    GroundTruth {
+        name: name.into(),
+        description: format!(
+            "{}; re-rendered camera-like (ambient {}, Oren–Nayar σ {}, sheen {}, noise, sRGB \
+             8-bit PNG read back through the pipeline's decoder)",
+            gt.description, camera.ambient, camera.roughness, camera.specular
+        ),
+        albedo: camera.albedo,
+        frames,
+        encoded: true,
+        ..gt.clone()
+    }
+}
+
 /// The analytic scene: a frame `width` wide (m) over water `depth` deep, `cols × rows`
 /// pixels, `frames` frames at `fps`, light slant 45° from the right (tilt 0°), albedo 0.8.
 ///
@@ -267,6 +308,7 @@ pub fn analytic(
         out.push(frame);
     }
     GroundTruth {
+        encoded: false,
         name: name.into(),
         description: format!(
             "analytic: 2 travelling sines (12 mm, λ 0.32 m, 0.16 m/s; 6 mm, λ 0.21 m at 60°) + \
@@ -429,6 +471,7 @@ pub fn sloshing_tank(
         }
     }
     Ok(GroundTruth {
+        encoded: false,
         name: name.into(),
         description: format!(
             "WCSPH sloshing tank (sph-core, spacing {d} m, {} particles), shaken at its first \
