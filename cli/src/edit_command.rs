@@ -248,8 +248,7 @@ impl RegionArgs {
 pub fn run_edit(cmd: &EditCommand, quiet: bool) -> Result<()> {
     let (op, force) = match cmd {
         EditCommand::Batch { file, force } => {
-            let text = std::fs::read_to_string(file)
-                .with_context(|| format!("cannot read {}", file.display()))?;
+            let text = fluidrec::limits::read_text_capped(file, fluidrec::limits::MAX_TEXT_FILE)?;
             let batch =
                 parse_batch(&text).with_context(|| format!("{} is not valid", file.display()))?;
             run_ops(&batch.ops, *force, quiet)?;

@@ -42,6 +42,15 @@ pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
         "{}: only C-order arrays are supported",
         path.display()
     );
+    // Checked before the array is allocated: a header may declare any shape.
+    let values = shape[0].checked_mul(shape[1]);
+    ensure!(
+        values.is_some_and(|n| n.saturating_mul(4) <= bytes.len() as u64),
+        "{}: the header declares {}×{} values, more than the file holds",
+        path.display(),
+        shape[0],
+        shape[1]
+    );
     let data: Vec<f32> = npy
         .into_vec()
         .with_context(|| format!("{}: not a float32 array", path.display()))?;
@@ -76,5 +85,24 @@ mod tests {
             header.contains("'descr': '<f4'") && header.contains("'shape': (4, 3"),
             "{header}"
         );
+    }
+
+    #[test]
+    fn a_header_declaring_more_values_than_the_file_holds_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("huge.npy");
+        let mut header =
+            "{'descr': '<f4', 'fortran_order': False, 'shape': (1000000, 1000000), }".to_string();
+        while !(10 + header.len() + 1).is_multiple_of(64) {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(&[0u8; 16]);
+        std::fs::write(&path, &bytes).unwrap();
+        let err = format!("{:#}", read_npy_f32(&path).unwrap_err());
+        assert!(err.contains("more than the file holds"), "{err}");
     }
 }

@@ -1005,3 +1005,52 @@ fn demo_sizes_are_bounded_before_anything_is_rendered() {
         refused(p, &["out"], &all, needle);
     }
 }
+
+#[test]
+fn edit_files_are_read_with_a_cap_and_checked() {
+    let w = world();
+    let p = w.path();
+    std::fs::write(p.join("garbage.toml"), [0xffu8, 0xfe, 0x00, 0x41]).unwrap();
+    std::fs::write(p.join("big.toml"), "# pad\n".repeat(300_000)).unwrap();
+    for (file, needle) in [
+        ("/dev/zero", "larger than"),
+        ("big.toml", "larger than"),
+        ("garbage.toml", "UTF-8"),
+        ("missing.toml", "cannot read"),
+    ] {
+        refused(p, &[], &["edit", "batch", file], needle);
+    }
+    let o = hostile(
+        p,
+        &["feat"],
+        &[
+            "edit",
+            "extract",
+            "--scene",
+            "targets",
+            "--click",
+            "0.15,0.12,0.06",
+            "--out",
+            "feat",
+        ],
+    );
+    assert_eq!(o.code, Some(0), "{}", o.stderr);
+    std::fs::write(p.join("feat/feature.json"), "{").unwrap();
+    refused(
+        p,
+        &["fused"],
+        &[
+            "edit",
+            "fuse",
+            "--scene",
+            "targets",
+            "--feature",
+            "feat",
+            "--click",
+            "0.15,0.12,0.06",
+            "--out",
+            "fused",
+        ],
+        "not valid",
+    );
+}

@@ -257,8 +257,10 @@ mod tests {
             // Every column goes as deep as it can: the next copy would cross the clearance.
             for (k, p) in s.positions.iter().enumerate() {
                 let lowest = ml.positions.iter().zip(&ml.ids).filter(|(_, id)| *id % s.len() as u32 == s.ids[k]).map(|(q, _)| q.z).fold(Real::INFINITY, Real::min);
+                // `lowest - h` and the copy the loop stopped at are rounded separately (f32 at
+                // z ≈ 0.3 m: ~3e-8 m), so the comparison allows a micrometre.
                 if p.z >= h / 4.0 {
-                    prop_assert!(lowest - h < h / 4.0);
+                    prop_assert!(lowest - h < h / 4.0 + 1e-6, "lowest {lowest}, h {h}");
                 }
             }
             // Ids are unique.

@@ -24,9 +24,12 @@ pub struct Args {
     /// Particle spacing (m); the pipeline's default when absent.
     #[arg(long)]
     spacing: Option<f32>,
+    /// Pressure solver of the guided run: wcsph (default) or dfsph.
+    #[arg(long, default_value = "wcsph", value_parser = crate::validate::parse_solver)]
+    solver: fluidrec::pipeline::Solver,
 }
 
-/// Run the benchmark; writes `<dir>/pipeline.md`.
+/// Run the benchmark; writes `<dir>/pipeline-<solver>.md`.
 pub fn run(args: &Args, dir: &Path) -> Result<()> {
     let (cols, rows) = args
         .size
@@ -56,9 +59,10 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
         width: video.width,
         depth: video.depth,
         spacing: args.spacing,
+        solver: args.solver,
         ..ReconstructConfig::default()
     };
-    let out = dir.join("pipeline-run");
+    let out = dir.join(format!("pipeline-run-{:?}", args.solver).to_lowercase());
     let start = Instant::now();
     let mut last_stage = String::new();
     let manifest = reconstruct(&frames_dir, &config, &out, true, &mut |p| {
@@ -78,11 +82,12 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
     )?;
     writeln!(
         md,
-        "spacing {} m, {} target sites, {} fluid particles at the end; {} threads\n",
+        "spacing {} m, {} target sites, {} fluid particles at the end; {} threads; solver {:?}\n",
         manifest.particles.spacing,
         manifest.particles.sites[0] * manifest.particles.sites[1],
         manifest.frames.last().map_or(0, |f| f.fluid_particles),
-        rayon::current_num_threads()
+        rayon::current_num_threads(),
+        args.solver
     )?;
     writeln!(md, "| stage | seconds |\n|---|---|")?;
     for (stage, s) in &manifest.timings {
@@ -96,7 +101,10 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
         md,
         "\nThe paper: 220 s per DynTex video (C++ and CUDA). Floor here: 300 s."
     )?;
-    std::fs::write(dir.join("pipeline.md"), &md)?;
+    std::fs::write(
+        dir.join(format!("pipeline-{:?}.md", args.solver).to_lowercase()),
+        &md,
+    )?;
     print!("{md}");
     Ok(())
 }

@@ -7,7 +7,7 @@
 //!   ground truth, the paper's Table 1 and Figs. 9–11 as a report ([`validate`]); writes
 //!   `target/validation/report.md` with CSV files and PNG plots. `--quick` is CI's gate.
 //! - `cargo xtask bench pipeline [--size 352x288] [--frames 250]`: the whole `reconstruct`
-//!   on a rendered video, seconds per stage ([`bench_pipeline`]); writes `target/bench/pipeline.md`.
+//!   on a rendered video, seconds per stage ([`bench_pipeline`]); writes `target/bench/pipeline-<solver>.md`.
 
 mod bench_pipeline;
 mod bench_sph;

@@ -491,16 +491,14 @@ fn read_selection(path: &Path) -> Result<SelectionManifest> {
     } else {
         path.to_path_buf()
     };
-    let text = std::fs::read_to_string(&file)
-        .with_context(|| format!("cannot read {}", file.display()))?;
+    let text = crate::limits::read_text_capped(&file, crate::limits::MAX_MANIFEST_FILE)?;
     serde_json::from_str(&text).with_context(|| format!("{} is not valid", file.display()))
 }
 
 /// Read a feature folder written by `edit extract`.
 pub fn load_feature(dir: &Path) -> Result<(Feature, FeatureManifest)> {
     let file = dir.join(FEATURE_FILE);
-    let text = std::fs::read_to_string(&file)
-        .with_context(|| format!("cannot read {}", file.display()))?;
+    let text = crate::limits::read_text_capped(&file, crate::limits::MAX_MANIFEST_FILE)?;
     let manifest: FeatureManifest =
         serde_json::from_str(&text).with_context(|| format!("{} is not valid", file.display()))?;
     let mut frames = Vec::with_capacity(manifest.frames.len());

@@ -21,6 +21,7 @@ mod metrics;
 mod plots;
 mod recon;
 mod scenes;
+mod sea;
 mod sweep;
 
 use anyhow::{Context, Result, bail};
@@ -91,13 +92,14 @@ pub struct Args {
     /// Pressure solver of the guided runs: wcsph (default, the paper's) or dfsph.
     #[arg(long, default_value = "wcsph", value_parser = parse_solver)]
     pub solver: fluidrec::pipeline::Solver,
-    /// Run only these sections (comma separated: analytic, camera, sweep, degraded, sloshing,
-    /// balldrop).
+    /// Run only these sections (comma separated: analytic, camera, sweep, degraded, sea,
+    /// sloshing, balldrop).
     #[arg(long, value_delimiter = ',', value_name = "SECTION")]
     pub only: Vec<String>,
 }
 
-fn parse_solver(s: &str) -> Result<fluidrec::pipeline::Solver, String> {
+/// `wcsph` or `dfsph`, for `--solver`.
+pub fn parse_solver(s: &str) -> Result<fluidrec::pipeline::Solver, String> {
     match s {
         "wcsph" => Ok(fluidrec::pipeline::Solver::Wcsph),
         "dfsph" => Ok(fluidrec::pipeline::Solver::Dfsph),
@@ -125,6 +127,7 @@ struct Sizes {
     rows: usize,
     frames: usize,
     sph_frames: usize,
+    sea_frames: usize,
     ball_frames: usize,
 }
 
@@ -136,6 +139,7 @@ impl Sizes {
                 rows: 72,
                 frames: 16,
                 sph_frames: 0,
+                sea_frames: 0,
                 ball_frames: 25,
             }
         } else {
@@ -144,6 +148,7 @@ impl Sizes {
                 rows: 144,
                 frames: 60,
                 sph_frames: 50,
+                sea_frames: 30,
                 ball_frames: 125,
             }
         }
@@ -309,6 +314,17 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         scene_section(&mut report, &degraded, &runs, &out)?;
     }
 
+    if !args.quick && args.wants("sea") {
+        sea_section(
+            &mut report,
+            &sizes,
+            &runs_dir,
+            &out,
+            args.run_options(),
+            &mut log,
+        )?;
+    }
+
     if !args.quick && !args.no_sph_scene && args.wants("sloshing") {
         let slosh = scenes::sloshing_tank(
             "sloshing",
@@ -383,6 +399,65 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
                 .collect::<Vec<_>>()
                 .join("; ")
         );
+    }
+    Ok(())
+}
+
+/// The random sea (issue 15), rendered linearly and camera-like: their scene sections, then
+/// how much of each run's SfS error lies on the components near perpendicular to the light's
+/// azimuth (which one light barely observes).
+fn sea_section(
+    report: &mut String,
+    sizes: &Sizes,
+    runs_dir: &Path,
+    out: &Path,
+    opts: RunOptions,
+    log: &mut dyn FnMut(&str),
+) -> Result<()> {
+    let (linear, sea) = sea::random_sea(
+        "sea",
+        &sea::SeaOptions::validation(sizes.cols, sizes.rows, sizes.sea_frames),
+    );
+    let camera = scenes::camera_like(&linear, "sea_camera");
+    for gt in [&linear, &camera] {
+        let runs = run_scene(gt, &specs(true, false, false), runs_dir, opts, log)?;
+        scene_section(report, gt, &runs, out)?;
+        writeln!(
+            report,
+            "SfS error of `{}` split over the sea's Fourier components (orthogonal projection; \
+             mean over frames, over the frame's wave σ):\n\n| run | SfS e/σ | on components \
+             within ±30° of perpendicular to the light's azimuth | on the other components | \
+             without the perpendicular part | truth's share within ±30° |\n|---|---|---|---|---|---|",
+            gt.name
+        )?;
+        for r in &runs {
+            let s = sea::error_split(gt, &sea, &r.dir, 30.0)?;
+            let without = (s.total * s.total - s.perpendicular * s.perpendicular)
+                .max(0.0)
+                .sqrt();
+            log(&format!(
+                "{} / {}: SfS e/σ {:.3}, of which {:.3} on the near-perpendicular components \
+                 ({:.0} % of the error variance), {:.3} on the others",
+                gt.name,
+                r.spec.label,
+                s.total,
+                s.perpendicular,
+                100.0 * (s.perpendicular / s.total).powi(2),
+                s.other
+            ));
+            writeln!(
+                report,
+                "| {} | {:.3} | {:.3} ({:.0} % of the error variance) | {:.3} | {:.3} | {:.3} |",
+                r.spec.label,
+                s.total,
+                s.perpendicular,
+                100.0 * (s.perpendicular / s.total).powi(2),
+                s.other,
+                without,
+                s.truth_perpendicular
+            )?;
+        }
+        writeln!(report)?;
     }
     Ok(())
 }
