@@ -171,6 +171,10 @@ struct CommonArgs {
     /// Surface albedo; calibrated per frame when absent.
     #[arg(long, allow_negative_numbers = true)]
     albedo: Option<f32>,
+    /// Remove each frame's best-fit plane from its heights (for frames much wider than their
+    /// waves that show a ramp along the light's direction).
+    #[arg(long)]
+    level_heights: bool,
     /// Ambient (sky) light in linear image units (0–0.9), subtracted before shape from
     /// shading [default: 0].
     #[arg(long, allow_negative_numbers = true)]
@@ -229,6 +233,9 @@ impl CommonArgs {
         }
         if let Some(a) = self.ambient {
             c.ambient = a;
+        }
+        if self.level_heights {
+            c.level_heights = true;
         }
         if self.sun_azimuth.is_some() || self.sun_elevation.is_some() || self.light.is_some() {
             // A light given on the command line replaces the config file's, in either form.

@@ -87,6 +87,15 @@ pub struct SfsParams {
     /// Gauss–Newton steps on the full Lambertian model after the linear solve (each costs one
     /// triangular solve with the stored factor). Default 1.
     pub refinement_iterations: usize,
+    /// Remove the least-squares plane `a x + b y` from every solution (the mean stays
+    /// `depth`). A small bias of the mean intensity (a given albedo that does not fit the
+    /// frames, an ambient term, the nonlinearity of `n·l` on a rough surface) integrates into a
+    /// frame-wide ramp along the light's tilt; but a frame spanning a few wavelengths has a
+    /// true plane part too. Measured (`cargo xtask validate`): on the random sea, whose
+    /// components have whole cycles across the frame, light and albedo given, SfS error
+    /// 1.230 → 0.468σ; on the analytic scene (two wavelengths and a mound per frame)
+    /// 0.211 → 0.351σ, and on its camera-like render 0.266 → 0.391σ. Default false.
+    pub level: bool,
 }
 
 impl Default for SfsParams {
@@ -101,6 +110,31 @@ impl Default for SfsParams {
             damping: 0.0,
             refinement_iterations: 1,
             newton_iterations: 0,
+            level: false,
+        }
+    }
+}
+
+/// Subtract the least-squares plane `a (c − c̄) + b (r − r̄)` from a row-major `cols × rows`
+/// grid (its mean is kept). The pixel coordinates are centred, so the two slopes decouple.
+fn remove_plane(u: &mut [f64], cols: usize, rows: usize) {
+    let (cm, rm) = ((cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0);
+    let (mut sxz, mut syz, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0);
+    for r in 0..rows {
+        for c in 0..cols {
+            let (x, y) = (c as f64 - cm, r as f64 - rm);
+            let z = u[r * cols + c];
+            sxz += x * z;
+            syz += y * z;
+            sxx += x * x;
+            syy += y * y;
+        }
+    }
+    let a = if sxx > 0.0 { sxz / sxx } else { 0.0 };
+    let b = if syy > 0.0 { syz / syy } else { 0.0 };
+    for r in 0..rows {
+        for c in 0..cols {
+            u[r * cols + c] -= a * (c as f64 - cm) + b * (r as f64 - rm);
         }
     }
 }
@@ -388,6 +422,9 @@ impl SfsSolver {
             residual_rms = r;
         }
         let dx = f64::from(self.params.width) / cols as f64;
+        if self.params.level {
+            remove_plane(u, cols, rows);
+        }
         let mean_u = u.iter().sum::<f64>() / u.len() as f64;
         let depth = f64::from(self.params.depth);
         let data: Vec<f32> = u
@@ -720,6 +757,33 @@ fn validate(p: &SfsParams) -> Result<(), SfsError> {
 
 #[cfg(test)]
 mod tests {
+    use super::remove_plane;
+
+    #[test]
+    fn the_best_fit_plane_is_removed_and_the_mean_kept() {
+        let (cols, rows) = (30, 20);
+        let wave = |c: usize, r: usize| (0.7 * c as f64).sin() * (0.9 * r as f64).cos();
+        let mut u: Vec<f64> = (0..rows * cols)
+            .map(|k| {
+                let (c, r) = (k % cols, k / cols);
+                5.0 + 0.3 * c as f64 - 0.2 * r as f64 + wave(c, r)
+            })
+            .collect();
+        let mean_before = u.iter().sum::<f64>() / u.len() as f64;
+        remove_plane(&mut u, cols, rows);
+        let mean_after = u.iter().sum::<f64>() / u.len() as f64;
+        assert!((mean_after - mean_before).abs() < 1e-9);
+        // What is left is the wave about the mean, up to the wave's own (small) plane part.
+        let worst = (0..rows * cols)
+            .map(|k| (u[k] - mean_after - wave(k % cols, k / cols)).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.1, "worst {worst}");
+        let mut plane: Vec<f64> = (0..rows * cols).map(|k| (k % cols) as f64).collect();
+        remove_plane(&mut plane, cols, rows);
+        let m = plane.iter().sum::<f64>() / plane.len() as f64;
+        assert!(plane.iter().all(|v| (v - m).abs() < 1e-9));
+    }
+
     use super::*;
     use crate::height::render_lambertian;
 

@@ -49,6 +49,10 @@ pub struct ReconstructConfig {
     pub sun_elevation: Option<f32>,
     /// Surface albedo. Calibrated per frame when absent.
     pub albedo: Option<f32>,
+    /// Remove each frame's best-fit plane from its shape-from-shading heights (see
+    /// `sfs::SfsParams::level`): for a frame much wider than its waves, when a ramp along the
+    /// light's tilt appears. Default false.
+    pub level_heights: bool,
     /// Ambient (sky) radiance `a` of the shading model `I = a + ρ·(n·l)`, in linear image
     /// units (0–1), subtracted before shape from shading. Default 0: on camera-like frames
     /// (ambient 0.06, Oren–Nayar, sheen) 0 gave SfS amplitude ratios of 0.93–0.95 and the
@@ -104,6 +108,7 @@ impl Default for ReconstructConfig {
             sun_elevation: None,
             albedo: None,
             ambient: 0.0,
+            level_heights: false,
             start: 0,
             end: None,
             stride: 1,
@@ -323,6 +328,7 @@ impl ReconstructConfig {
             light,
             albedo: self.albedo,
             ambient: self.ambient,
+            level: self.level_heights,
             width: self.width,
             depth: self.depth,
             ..SfsParams::default()
