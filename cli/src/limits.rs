@@ -7,6 +7,7 @@
 
 use anyhow::{Context, Result, bail, ensure};
 use guiding::{Scene, TargetParticles};
+use sph_core::Vec3;
 use std::io::Read;
 use std::ops::RangeInclusive;
 use std::path::Path;
@@ -245,33 +246,42 @@ pub fn check_heights(heights: &[f32], depth: f32, width: f32) -> Result<()> {
     Ok(())
 }
 
-/// Refuse target particles far outside the scene: the guidance would pull the fluid there
-/// (coordinates of ±1e38 overflowed the neighbour grid). `what` names the file.
-pub fn check_targets(targets: &TargetParticles, scene: &Scene, what: &str) -> Result<()> {
-    let margin = scene.width.max(scene.height).max(scene.depth);
-    let lo = [-margin, -margin, -margin];
-    let hi = [
-        scene.width + margin,
-        scene.height + margin,
-        scene.depth + margin,
-    ];
-    if let Some((i, p)) = targets
-        .positions
+/// Refuse the first of `positions` outside the box `lo..=hi` (a NaN is outside too); `what`
+/// names the file. The box is the domain widened by a margin: a particle there is a damaged
+/// or foreign file, and the neighbour grid or the mesher would span it.
+pub fn check_inside(positions: &[Vec3], lo: [f32; 3], hi: [f32; 3], what: &str) -> Result<()> {
+    if let Some((i, p)) = positions
         .iter()
         .enumerate()
         .find(|(_, p)| (0..3).any(|a| !(lo[a]..=hi[a]).contains(&p[a])))
     {
         bail!(
-            "{what}: target particle {i} at ({}, {}, {}) is far outside the {}×{} m scene of depth \
-             {} m",
+            "{what}: particle {i} at ({}, {}, {}) is far outside the domain ({:?} to {:?} m)",
             p.x,
             p.y,
             p.z,
-            scene.width,
-            scene.height,
-            scene.depth
+            lo,
+            hi
         );
     }
+    Ok(())
+}
+
+/// Refuse target particles far outside the scene (farther than its largest size): the
+/// guidance would pull the fluid there (coordinates of ±1e38 overflowed the neighbour grid),
+/// and targets faster than 100 m/s. `what` names the file.
+pub fn check_targets(targets: &TargetParticles, scene: &Scene, what: &str) -> Result<()> {
+    let margin = scene.width.max(scene.height).max(scene.depth);
+    check_inside(
+        &targets.positions,
+        [-margin; 3],
+        [
+            scene.width + margin,
+            scene.height + margin,
+            scene.depth + margin,
+        ],
+        what,
+    )?;
     let vmax = 100.0;
     if let Some(i) = targets
         .velocities

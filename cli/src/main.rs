@@ -129,14 +129,6 @@ enum MethodArg {
     Nie2019,
 }
 
-#[derive(Copy, Clone, PartialEq, Eq, ValueEnum)]
-enum SolverArg {
-    /// Weakly compressible SPH (the paper's; steps limited by the speed of sound).
-    Wcsph,
-    /// Divergence-free SPH (implicit pressure; steps limited by the flow speed).
-    Dfsph,
-}
-
 /// Options shared by `reconstruct` and `targets`; each can also be set in `--config`.
 #[derive(Args)]
 struct CommonArgs {
@@ -193,7 +185,7 @@ struct CommonArgs {
     method: Option<MethodArg>,
     /// Pressure solver of the guided fluid: wcsph (the paper's) or dfsph [default: wcsph].
     #[arg(long, value_enum)]
-    solver: Option<SolverArg>,
+    solver: Option<fluidrec::pipeline::Solver>,
     /// Offset of the baseline's single layer from ΔH, in metres (with --method nie2019).
     #[arg(long, allow_hyphen_values = true)]
     baseline_offset: Option<f32>,
@@ -271,10 +263,8 @@ impl CommonArgs {
         } else if self.baseline_offset.is_some() {
             anyhow::bail!("--baseline-offset needs --method nie2019");
         }
-        match self.solver {
-            Some(SolverArg::Wcsph) => c.solver = fluidrec::pipeline::Solver::Wcsph,
-            Some(SolverArg::Dfsph) => c.solver = fluidrec::pipeline::Solver::Dfsph,
-            None => {}
+        if let Some(solver) = self.solver {
+            c.solver = solver;
         }
         if self.no_illumination {
             c.illumination = false;

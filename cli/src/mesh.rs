@@ -94,31 +94,21 @@ struct MeshManifest<'a> {
 }
 
 /// The frame rate recorded in `run.json` (the guided run's, else the configuration's).
-/// Refuse particles far outside the result's domain: the mesher's grid spans every particle,
-/// so one at 1e38 m asks for more cells than it can index.
+/// Refuse particles far outside the result's domain (farther than its largest size): the
+/// mesher's grid spans every particle, so one at 1e38 m asks for more cells than it can index.
 fn check_inside_domain(positions: &[Vec3], manifest: &RunManifest, path: &Path) -> Result<()> {
     let d = &manifest.domain;
     let margin = d.width.max(d.height).max(d.depth);
-    let lo = [d.origin[0] - margin, d.origin[1] - margin, -margin];
-    let hi = [
-        d.origin[0] + d.extent[0] + margin,
-        d.origin[1] + d.extent[1] + margin,
-        d.extent[2].max(d.depth) + margin,
-    ];
-    if let Some((i, p)) = positions
-        .iter()
-        .enumerate()
-        .find(|(_, p)| (0..3).any(|a| !(lo[a]..=hi[a]).contains(&p[a])))
-    {
-        anyhow::bail!(
-            "{}: particle {i} at ({}, {}, {}) is far outside the domain of run.json",
-            path.display(),
-            p.x,
-            p.y,
-            p.z
-        );
-    }
-    Ok(())
+    crate::limits::check_inside(
+        positions,
+        [d.origin[0] - margin, d.origin[1] - margin, -margin],
+        [
+            d.origin[0] + d.extent[0] + margin,
+            d.origin[1] + d.extent[1] + margin,
+            d.extent[2].max(d.depth) + margin,
+        ],
+        &path.display().to_string(),
+    )
 }
 
 fn manifest_fps(manifest: &RunManifest) -> Result<f64> {

@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long)]
     spacing: Option<f32>,
     /// Pressure solver of the guided run: wcsph (default) or dfsph.
-    #[arg(long, default_value = "wcsph", value_parser = crate::validate::parse_solver)]
+    #[arg(long, value_enum, default_value = "wcsph")]
     solver: fluidrec::pipeline::Solver,
 }
 

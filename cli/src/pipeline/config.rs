@@ -16,7 +16,7 @@ use std::path::Path;
 pub use guiding::GuidingModel as Method;
 
 /// The pressure solver of the guided run (see [`sph_core::PressureSolver`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Solver {
     /// Weakly compressible SPH, the paper's (eqs. 8–10); steps limited by the speed of sound.

@@ -111,20 +111,30 @@ fn simulate_into(
     stages.begin("settle", 1);
     let mut run = GuidedRun::with_obstacles(scene, params, config.obstacles.clone())
         .context("cannot set up the fluid")?;
+    // Frame k's targets, checked, moved by `shift` and without those inside an obstacle
+    // (they cannot be reached; dropping them keeps the fluid from being pulled into the solid).
+    let frame_targets = |k: usize, shift: f32| -> Result<TargetParticles> {
+        let path = frame_path(targets_dir, "targets", k, "ply");
+        let mut targets = read_targets(&path)?;
+        crate::limits::check_targets(&targets, &scene, &path.display().to_string())?;
+        for p in &mut targets.positions {
+            p.z += shift;
+        }
+        if !config.obstacles.is_empty() {
+            retain_targets(&mut targets, |p| {
+                !config.obstacles.iter().any(|o| o.contains(p))
+            });
+            ensure!(
+                !targets.positions.is_empty(),
+                "the obstacles cover every target particle of frame {k}: there is no water to \
+                 guide"
+            );
+        }
+        Ok(targets)
+    };
     // The fluid starts in the first frame's shape (see `reconstruct`); its ΔH is the new
     // still level, and every frame's targets move by its difference to the recorded one.
-    let first_path = frame_path(targets_dir, "targets", 0, "ply");
-    let mut first = read_targets(&first_path)?;
-    crate::limits::check_targets(&first, &scene, &first_path.display().to_string())?;
-    let level_shift = run.still_level() - source.particles.delta_h;
-    for p in &mut first.positions {
-        p.z += level_shift;
-    }
-    if !config.obstacles.is_empty() {
-        retain_targets(&mut first, |p| {
-            !config.obstacles.iter().any(|o| o.contains(p))
-        });
-    }
+    let first = frame_targets(0, run.still_level() - source.particles.delta_h)?;
     let settled = run.settle_into_targets(&first).context("settling failed")?;
     ensure!(
         !run.fluid().is_empty(),
@@ -141,24 +151,7 @@ fn simulate_into(
     let lights: Vec<[f32; 3]> = source.light.iter().map(|l| l.direction).collect();
     let mut records = Vec::with_capacity(n);
     for k in 0..n {
-        let path = frame_path(targets_dir, "targets", k, "ply");
-        let mut targets = read_targets(&path)?;
-        crate::limits::check_targets(&targets, &scene, &path.display().to_string())?;
-        for p in &mut targets.positions {
-            p.z += shift;
-        }
-        // Targets inside an obstacle cannot be reached; dropping them keeps the fluid from
-        // being pulled into the solid.
-        if !config.obstacles.is_empty() {
-            retain_targets(&mut targets, |p| {
-                !config.obstacles.iter().any(|o| o.contains(p))
-            });
-            ensure!(
-                !targets.positions.is_empty(),
-                "the obstacles cover every target particle of frame {k}: there is no water to \
-                 guide"
-            );
-        }
+        let targets = frame_targets(k, shift)?;
         write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
         let (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;
         if recon.previews {

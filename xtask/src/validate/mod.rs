@@ -90,21 +90,12 @@ pub struct Args {
     #[arg(long)]
     pub no_ball_drop: bool,
     /// Pressure solver of the guided runs: wcsph (default, the paper's) or dfsph.
-    #[arg(long, default_value = "wcsph", value_parser = parse_solver)]
+    #[arg(long, value_enum, default_value = "wcsph")]
     pub solver: fluidrec::pipeline::Solver,
     /// Run only these sections (comma separated: analytic, camera, sweep, degraded, sea,
     /// sloshing, balldrop).
     #[arg(long, value_delimiter = ',', value_name = "SECTION")]
     pub only: Vec<String>,
-}
-
-/// `wcsph` or `dfsph`, for `--solver`.
-pub fn parse_solver(s: &str) -> Result<fluidrec::pipeline::Solver, String> {
-    match s {
-        "wcsph" => Ok(fluidrec::pipeline::Solver::Wcsph),
-        "dfsph" => Ok(fluidrec::pipeline::Solver::Dfsph),
-        _ => Err(format!("unknown solver {s:?} (wcsph or dfsph)")),
-    }
 }
 
 impl Args {
