@@ -782,21 +782,7 @@ fn mesh_and_edit_parameters_are_bounded() {
             "cube",
         );
     }
-    let o = hostile(
-        p,
-        &["feat"],
-        &[
-            "edit",
-            "extract",
-            "--scene",
-            "targets",
-            "--click",
-            "0.15,0.12,0.06",
-            "--out",
-            "feat",
-        ],
-    );
-    assert_eq!(o.code, Some(0), "{}", o.stderr);
+    extract_feature(p);
     for (flag, value) in [
         ("--height-scale", "1e30"),
         ("--scale", "1e30"),
@@ -850,6 +836,25 @@ fn mesh_and_edit_parameters_are_bounded() {
             ],
         );
     }
+}
+
+/// `edit extract` of the fixture's feature into `feat/`, which must succeed.
+fn extract_feature(p: &Path) {
+    let o = hostile(
+        p,
+        &["feat"],
+        &[
+            "edit",
+            "extract",
+            "--scene",
+            "targets",
+            "--click",
+            "0.15,0.12,0.06",
+            "--out",
+            "feat",
+        ],
+    );
+    assert_eq!(o.code, Some(0), "{}", o.stderr);
 }
 
 /// A random little-endian PLY: a header with some of the properties (random types, random
@@ -1020,21 +1025,7 @@ fn edit_files_are_read_with_a_cap_and_checked() {
     ] {
         refused(p, &[], &["edit", "batch", file], needle);
     }
-    let o = hostile(
-        p,
-        &["feat"],
-        &[
-            "edit",
-            "extract",
-            "--scene",
-            "targets",
-            "--click",
-            "0.15,0.12,0.06",
-            "--out",
-            "feat",
-        ],
-    );
-    assert_eq!(o.code, Some(0), "{}", o.stderr);
+    extract_feature(p);
     std::fs::write(p.join("feat/feature.json"), "{").unwrap();
     refused(
         p,
