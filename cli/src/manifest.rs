@@ -213,7 +213,6 @@ impl RunManifest {
     /// A hand-edited or damaged `run.json` is refused here, naming the field, instead of
     /// reaching a solver.
     pub fn validate(&self) -> Result<()> {
-        use crate::limits::MAX_LENGTH;
         let (cols, rows) = (self.input.cols, self.input.rows);
         ensure!(
             cols >= 1 && rows >= 1 && (cols as u64) * (rows as u64) <= MAX_PIXELS,
@@ -226,10 +225,7 @@ impl RunManifest {
             ("domain.depth", d.depth),
             ("domain.dx", d.dx),
         ] {
-            ensure!(
-                v.is_finite() && v > 0.0 && v <= MAX_LENGTH,
-                "{name} = {v} must be > 0 and at most {MAX_LENGTH} m"
-            );
+            crate::limits::check_length(name, v)?;
         }
         let p = &self.particles;
         let d_max = d.width.max(d.depth);

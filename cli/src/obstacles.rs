@@ -80,11 +80,6 @@ pub fn obstacle_files(path: &Path) -> Result<Vec<PathBuf>> {
 }
 
 fn build(spec: &ObstacleSpec, base: &Path) -> Result<Obstacle> {
-    let finite = |v: &[f32]| v.iter().all(|c| c.is_finite());
-    ensure!(
-        finite(&spec.centre) && spec.rotation_deg.is_finite(),
-        "centre and rotation_deg must be finite"
-    );
     let pose = Isometry3::new(
         Vec3::from(spec.centre),
         Vec3::z() * spec.rotation_deg.to_radians(),

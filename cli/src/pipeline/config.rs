@@ -294,32 +294,36 @@ impl ReconstructConfig {
         Ok((scene, params))
     }
 
-    /// Refuse runs that will not fit: more fluid particles than `max_particles` (the estimate
-    /// of [`RunParams::estimate_fluid_particles`]), or more memory for the particles and one
-    /// frame's shape from shading (`cols × rows` pixels; 0 when the command runs none) than
-    /// the machine has, unless `allow_large`. Returns the estimate.
-    pub fn check_size(
+    /// The memory a run of `scene` with `params` holds: its fluid particles (the estimate of
+    /// [`RunParams::estimate_fluid_particles`]) and one frame's shape from shading
+    /// (`sfs_pixels`; 0 when the command runs none).
+    pub fn memory_estimate(
         &self,
         scene: &Scene,
         params: &RunParams,
         sfs_pixels: usize,
-    ) -> Result<MemoryEstimate> {
-        let particles = params.estimate_fluid_particles(scene);
-        let estimate = MemoryEstimate {
-            fluid_particles: particles as u64,
+    ) -> MemoryEstimate {
+        MemoryEstimate {
+            fluid_particles: params.estimate_fluid_particles(scene) as u64,
             boundary_samples: 0,
             sfs_pixels: sfs_pixels as u64,
             held_frame_bytes: 0,
-        };
+        }
+    }
+
+    /// Refuse runs that will not fit ([`Self::memory_estimate`]): more fluid particles than
+    /// `max_particles`, or more memory than the machine has, unless `allow_large`.
+    pub fn check_size(&self, scene: &Scene, params: &RunParams, sfs_pixels: usize) -> Result<()> {
+        let estimate = self.memory_estimate(scene, params, sfs_pixels);
+        let particles = estimate.fluid_particles;
         ensure!(
-            self.allow_large || particles <= self.max_particles,
+            self.allow_large || particles <= self.max_particles as u64,
             "this run would need about {particles} fluid particles ({}); the limit is {} \
              (max_particles) — use a larger --spacing, or pass --allow-large",
             estimate.describe(),
             self.max_particles
         );
-        estimate.check(self.allow_large)?;
-        Ok(estimate)
+        estimate.check(self.allow_large)
     }
 
     /// The shape-from-shading parameters with the run's light.

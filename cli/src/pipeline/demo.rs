@@ -84,7 +84,7 @@ pub fn demo(
     );
     // The rendered video (true heights and frames, f32 each) is held for the whole run.
     let (scene, params) = config.resolve(video.cols, video.rows)?;
-    let mut estimate = config.check_size(&scene, &params, video.cols * video.rows)?;
+    let mut estimate = config.memory_estimate(&scene, &params, video.cols * video.rows);
     estimate.held_frame_bytes = (video.frames as u64)
         .saturating_mul((video.cols * video.rows) as u64)
         .saturating_mul(8);

@@ -217,7 +217,12 @@ pub fn reconstruct_into(
     let (mean, n, transfer) = mean_frame(source, config, &mut stages)?;
     let (cols, rows) = (mean.width, mean.height);
     let (scene, params) = config.resolve(cols, rows)?;
-    stages.note(&config.check_size(&scene, &params, cols * rows)?.describe());
+    // `resolve` checked it; the user sees it before the heavy part.
+    stages.note(
+        &config
+            .memory_estimate(&scene, &params, cols * rows)
+            .describe(),
+    );
     if stop == Stop::Fluid {
         stages.note(&work_estimate(&scene, &params, n));
     }
@@ -229,12 +234,19 @@ pub fn reconstruct_into(
         Some(l) => (l, None),
         None => {
             let e = estimate_light(source, config, &preprocessor, n)?;
-            if e.sign.ambiguous {
-                stages.note(&ambiguity_warning(&e));
-            }
             (e.light, Some(e))
         }
     };
+    // Shown now and at the top of the preview page.
+    let notes: Vec<String> = estimate
+        .as_ref()
+        .filter(|e| e.sign.ambiguous)
+        .map(ambiguity_warning)
+        .into_iter()
+        .collect();
+    for note in &notes {
+        stages.note(note);
+    }
     // Both candidates are drawn on the preview when the estimate could not tell them apart.
     let arrows: Vec<[f32; 3]> = match &estimate {
         Some(e) if e.sign.ambiguous => vec![light.direction(), e.alternative.direction()],
@@ -327,12 +339,6 @@ pub fn reconstruct_into(
         "the input gave {} frames on the main pass but {n} on the first",
         records.len()
     );
-    let notes: Vec<String> = estimate
-        .as_ref()
-        .filter(|e| e.sign.ambiguous)
-        .map(ambiguity_warning)
-        .into_iter()
-        .collect();
     let timings = finish_with_previews(stages, config.previews, dir, n, &records, &notes)?;
 
     let (ni, nj) = target_sites(scene.width, scene.height, d);
@@ -449,11 +455,11 @@ pub(crate) fn work_estimate(
     frames: usize,
 ) -> String {
     let steps = params.estimate_steps_per_frame();
+    let particles = params.estimate_fluid_particles(scene);
     format!(
-        "work estimate: {frames} frames × about {steps} SPH steps of about {} fluid particles \
-         ({:.2e} particle-steps)",
-        params.estimate_fluid_particles(scene),
-        steps as f64 * frames as f64 * params.estimate_fluid_particles(scene) as f64
+        "work estimate: {frames} frames × about {steps} SPH steps of about {particles} fluid \
+         particles ({:.2e} particle-steps)",
+        steps as f64 * frames as f64 * particles as f64
     )
 }
 
