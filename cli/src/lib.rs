@@ -25,4 +25,3 @@ pub mod pipeline;
 pub mod ply;
 pub mod preview;
 pub mod serve;
-pub mod synthetic;

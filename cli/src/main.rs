@@ -5,8 +5,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use fluidrec::pipeline::{
     Method, Progress, ReconstructConfig, SimulateConfig, demo, reconstruct, simulate, targets_only,
 };
-use fluidrec::synthetic::SyntheticVideo;
 use indicatif::{ProgressBar, ProgressStyle};
+use sfs::synthetic::SyntheticVideo;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 

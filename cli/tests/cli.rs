@@ -5,7 +5,7 @@
 use fluidrec::manifest::RunManifest;
 use fluidrec::npy::read_npy_f32;
 use fluidrec::ply::read_ply;
-use fluidrec::synthetic::SyntheticVideo;
+use sfs::synthetic::SyntheticVideo;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

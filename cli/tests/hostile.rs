@@ -155,7 +155,7 @@ fn fixture() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap().keep();
-        let video = fluidrec::synthetic::SyntheticVideo {
+        let video = sfs::synthetic::SyntheticVideo {
             cols: 40,
             rows: 32,
             frames: 3,

@@ -148,16 +148,26 @@ pub fn extract(
             }
         }
         if f == 0 {
-            let n = out.len() as f64;
-            let (sx, sy) = out.positions.iter().fold((0.0f64, 0.0f64), |(a, b), p| {
-                (a + p.x as f64, b + p.y as f64)
-            });
-            feature.anchor = [(sx / n) as Real, (sy / n) as Real];
+            feature.anchor = selection_anchor(frame, selection).expect("S is not empty");
         }
         feature.frames.push(out);
         feature.base.push(base);
     }
     Ok(feature)
+}
+
+/// The centroid (x, y) of the selected surface-layer particles of `frame`: the anchor
+/// [`extract`] gives a feature from its first frame, and the point [`crate::fuse`] places.
+/// `None` when no surface particle of `frame` is selected.
+pub fn selection_anchor(frame: &TargetParticles, selection: &Selection) -> Option<[Real; 2]> {
+    let (mut sx, mut sy, mut n) = (0.0f64, 0.0f64, 0usize);
+    for k in surface_indices(frame) {
+        if selection.contains(frame.ids[k]) {
+            let p = frame.positions[k];
+            (sx, sy, n) = (sx + p.x as f64, sy + p.y as f64, n + 1);
+        }
+    }
+    (n > 0).then(|| [(sx / n as f64) as Real, (sy / n as f64) as Real])
 }
 
 #[cfg(test)]

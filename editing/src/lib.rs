@@ -62,7 +62,7 @@ mod select;
 mod strategies;
 mod weight;
 
-pub use extract::{ExtractParams, Feature, extract};
+pub use extract::{ExtractParams, Feature, extract, selection_anchor};
 pub use fuse::{FrameFusion, FrameRange, FuseParams, Fusion, Placement, Timing, fuse};
 pub use select::{
     IdBuffer, NO_ID, Region, SelectParams, Selection, View, select, select_click, select_height,

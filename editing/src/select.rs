@@ -130,7 +130,44 @@ pub struct IdBuffer {
     depth: Vec<Real>,
 }
 
+/// `bounds` (`[x0, y0, x1, y1]`) grown by `by` on every side.
+fn grow(bounds: [Real; 4], by: Real) -> [Real; 4] {
+    [
+        bounds[0] - by,
+        bounds[1] - by,
+        bounds[2] + by,
+        bounds[3] + by,
+    ]
+}
+
 impl IdBuffer {
+    /// The id buffer [`select`] reads a click from: the whole surface layer of `frame`
+    /// (spacing `spacing`), every splat inside the view, pixel and splat radius from `params`.
+    /// An editor that answers many clicks on one frame renders it once and calls
+    /// [`select_click`] on it.
+    ///
+    /// # Errors
+    /// [`EditError::InvalidInput`] when the frame has no surface-layer particle, and the
+    /// errors of [`View::covering`] and [`IdBuffer::render`].
+    pub fn of_surface(
+        frame: &TargetParticles,
+        spacing: Real,
+        params: &SelectParams,
+    ) -> Result<Self, EditError> {
+        check_spacing(spacing)?;
+        let bounds = surface_bounds(frame).ok_or_else(|| {
+            EditError::InvalidInput("the frame has no surface-layer particle".into())
+        })?;
+        let splat = params.splat_radius * spacing;
+        let grown = grow(bounds, splat);
+        let view = View::covering(
+            [grown[0], grown[1]],
+            [grown[2], grown[3]],
+            params.pixel * spacing,
+        )?;
+        Self::render(frame, view, splat)
+    }
+
     /// Rasterise the surface layer (λ = 0; the lower layers sit right beneath it and would be
     /// hidden anyway) of `frame` into `view`, every particle a disc of `radius`.
     ///
@@ -476,13 +513,7 @@ pub fn select(
                     ),
                 });
             }
-            let splat = params.splat_radius * spacing;
-            let grown = [
-                bounds[0] - splat,
-                bounds[1] - splat,
-                bounds[2] + splat,
-                bounds[3] + splat,
-            ];
+            let grown = grow(bounds, params.splat_radius * spacing);
             let dx = (grown[0] - x).max(x - grown[2]).max(0.0);
             let dy = (grown[1] - y).max(y - grown[3]).max(0.0);
             if dx * dx + dy * dy > radius * radius {
@@ -491,12 +522,7 @@ pub fn select(
                     bounds,
                 });
             }
-            let view = View::covering(
-                [grown[0], grown[1]],
-                [grown[2], grown[3]],
-                params.pixel * spacing,
-            )?;
-            let buffer = IdBuffer::render(frame, view, splat)?;
+            let buffer = IdBuffer::of_surface(frame, spacing, params)?;
             let ids = select_click(&buffer, x, y, radius);
             if ids.is_empty() {
                 return Err(EditError::EmptySelection(format!(

@@ -58,6 +58,8 @@ impl GuidingModel {
 /// Which target layers the position force `F_X` sums over. The paper writes eq. 6 over the
 /// surface layer `𝒢` and eq. 7 over all layers `𝒢̂`; both readings are available.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 #[non_exhaustive]
 pub enum FxLayers {
     /// Eq. 6 as printed: the surface layer only.
@@ -68,6 +70,7 @@ pub enum FxLayers {
 
 /// Parameters of the guiding forces. `Default` is the paper's.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct GuidingParams {
     /// The model. Default [`GuidingModel::Multilayer`].
     pub model: GuidingModel,

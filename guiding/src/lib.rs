@@ -36,6 +36,50 @@
 //! assert!(report.steps >= 2);
 //! # Ok::<(), guiding::GuidingError>(())
 //! ```
+//!
+//! # From frames to a guided fluid
+//! The whole method with the stage crates alone (`sfs` and `optflow` beside this one); a
+//! tiny synthetic video stands in for a camera's frames.
+//! ```
+//! use guiding::{Grid2, GuidedRun, RunParams, Scene, surface_frames};
+//! use sfs::{PreprocessParams, SequencePreprocessor, SfsParams, SfsSolver};
+//! use sfs::synthetic::SyntheticVideo;
+//! type AnyError = Box<dyn std::error::Error>;
+//!
+//! let video = SyntheticVideo { cols: 24, rows: 16, frames: 3, width: 0.24, depth: 0.06,
+//!                              amplitude: 0.004, ..SyntheticVideo::default() };
+//! let (cols, rows, dx) = (video.cols, video.rows, video.width / video.cols as f32);
+//! let frames: Vec<_> = (0..video.frames).map(|k| video.frame(k)).collect();
+//! // 1. Uneven light fitted on the sequence, then the per-frame low-pass (paper §3).
+//! let pre = SequencePreprocessor::from_frames(&frames, &PreprocessParams::default()).unwrap();
+//! let frames: Vec<_> = frames.iter().map(|f| pre.apply(f)).collect();
+//! // 2. Shape from shading: one factorisation, every frame a right-hand side.
+//! let light = video.light;
+//! let solver = SfsSolver::new(cols, rows, &SfsParams { light, width: video.width,
+//!                                                      depth: video.depth, ..SfsParams::default() })?;
+//! let heights = frames.iter().map(|f| Ok(Grid2::new(cols, rows, dx, solver.solve(f)?.data)?))
+//!     .collect::<Result<Vec<_>, AnyError>>()?;
+//! // 3. Horn–Schunck flow of each pair of frames, in m/s.
+//! let images = frames.iter().map(|f| optflow::Image::new(cols, rows, f.data.clone()))
+//!     .collect::<Result<Vec<_>, _>>()?;
+//! let flows = optflow::flow_sequence(&images, &optflow::HornSchunckParams::for_size(cols, rows))?;
+//! let velocities = flows.iter().map(|f| {
+//!     let v = f.to_domain_velocity(video.width, video.fps)?;
+//!     Ok((Grid2::new(cols, rows, dx, v.vx)?, Grid2::new(cols, rows, dx, v.vy)?))
+//! }).collect::<Result<Vec<_>, AnyError>>()?;
+//! // 4. Targets with 3D velocities, the multilayer model pulling a WCSPH fluid through them.
+//! let inputs = surface_frames(&heights, &velocities, 1.0 / video.fps)?;
+//! let scene = Scene { width: video.width, height: rows as f32 * dx, depth: video.depth };
+//! let mut params = RunParams::for_scene(&scene, 0.02);
+//! params.iterations_per_frame = 2;
+//! let mut run = GuidedRun::new(scene, params)?;
+//! run.settle_into(&inputs[0])?;
+//! for input in &inputs {
+//!     let report = run.advance_frame(&run.targets(input)?)?;
+//!     assert!(report.steps >= 2 && run.fluid().len() > 100);
+//! }
+//! # Ok::<(), AnyError>(())
+//! ```
 #![warn(missing_docs)]
 
 pub mod forces;

@@ -24,6 +24,7 @@ pub struct Scene {
 
 /// Parameters of a guided run. `RunParams::for_scene` gives the paper's schedule.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct RunParams {
     /// The SPH solver.
     pub sph: WcsphParams,

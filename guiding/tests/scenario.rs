@@ -69,7 +69,10 @@ fn run(params: GuidingParams, seconds: Real) -> Outcome {
     let mut rp = RunParams::for_scene(&scene, spacing);
     rp.guiding = params;
     let mut run = GuidedRun::new(scene, rp).unwrap();
-    let settled = run.settle().unwrap();
+    // As the pipeline starts: in the first frame's shape (the baseline settles flat).
+    let settled = run
+        .settle_into(&wave.frame(cols, rows, dx, 0.0, rp.fps))
+        .unwrap();
     let frames = (seconds * rp.fps).round() as usize;
     let border = (2.0 * spacing / dx) as usize;
     let (mut sq, mut var, mut offset_sum, mut holes, mut samples, mut frames_measured) =
@@ -128,7 +131,8 @@ fn run(params: GuidingParams, seconds: Real) -> Outcome {
 
 #[test]
 fn multilayer_follows_a_travelling_wave_with_fewer_holes_than_the_baseline() {
-    let seconds = 2.0;
+    // The shaped start leaves no warm-up to wait out: the last five of 30 frames are measured.
+    let seconds = 1.2;
     let spacing = 0.02;
     let ours = run(GuidingParams::default(), seconds);
     let nie = run(GuidingParams::nie2019(0.0), seconds);
@@ -173,8 +177,20 @@ fn ball_drop(params: GuidingParams, seconds: Real) -> BallDrop {
     let current = 0.3;
     let mut rp = RunParams::for_scene(&scene, d);
     rp.guiding = params;
+    let wave = Wave {
+        depth: scene.depth,
+        amplitude: 0.25 * d,
+        k: std::f32::consts::TAU / 0.2,
+        speed: current,
+    };
+    let dx = 0.01;
+    let (cols, rows) = (
+        (scene.width / dx).round() as usize,
+        (scene.height / dx).round() as usize,
+    );
     let mut run = GuidedRun::new(scene, rp).unwrap();
-    let level = run.settle().unwrap().delta_h - 0.5 * d;
+    let first = wave.frame(cols, rows, dx, 0.0, 25.0);
+    let level = run.settle_into(&first).unwrap().delta_h - 0.5 * d;
     let centre = sph_core::Vec3::new(0.5 * scene.width, 0.5 * scene.height, level + 2.5 * d);
     let mut start = std::collections::HashMap::new();
     for i in -1i32..=1 {
@@ -189,17 +205,6 @@ fn ball_drop(params: GuidingParams, seconds: Real) -> BallDrop {
             }
         }
     }
-    let wave = Wave {
-        depth: scene.depth,
-        amplitude: 0.25 * d,
-        k: std::f32::consts::TAU / 0.2,
-        speed: current,
-    };
-    let dx = 0.01;
-    let (cols, rows) = (
-        (scene.width / dx).round() as usize,
-        (scene.height / dx).round() as usize,
-    );
     let frames = (seconds * 25.0).round() as usize;
     for f in 0..frames {
         let frame = wave.frame(cols, rows, dx, f as Real / 25.0, 25.0);

@@ -95,9 +95,11 @@ pub mod camera;
 pub mod frame;
 pub mod height;
 pub mod light;
+pub mod metrics;
 pub mod preprocess;
 pub mod sequence;
 pub mod solver;
+pub mod synthetic;
 pub mod transfer;
 
 pub use camera::{CameraModel, camera_radiance, render_camera};

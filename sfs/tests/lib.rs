@@ -2,8 +2,10 @@
 
 mod accuracy;
 mod camera;
+mod few_waves;
 mod frames_io;
 mod light_estimation;
+mod oracle;
 mod preprocessing;
 mod properties;
 mod scenes;

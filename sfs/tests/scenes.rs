@@ -272,3 +272,120 @@ pub fn height_std(h: &HeightField) -> f32 {
     let m = h.mean();
     (h.data.iter().map(|v| (v - m).powi(2)).sum::<f32>() / h.data.len() as f32).sqrt()
 }
+
+/// A random few-wave scene (issue 15, item 5): the surface, the light, and which wave runs
+/// near perpendicular to the light's azimuth.
+#[derive(Debug, Clone)]
+pub struct FewWaveScene {
+    pub surface: Surface,
+    pub light: Light,
+    /// Index of the wave within 30° of perpendicular to the light's azimuth (always 0).
+    pub perpendicular: usize,
+}
+
+/// Seeded random few-wave scene: 2–4 waves with wavenumbers 12–45 rad/unit (wavelengths
+/// 0.14–0.52 of the frame width) and RMS slopes 0.03–0.1 each, random phases; wave 0 runs
+/// within 30° of perpendicular to the light's azimuth, the others in random directions; light
+/// slant 30–45°, random tilt.
+pub fn few_wave_scene(seed: u64) -> FewWaveScene {
+    use rand::{Rng, SeedableRng};
+    use std::f32::consts::{FRAC_PI_2, PI, TAU};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let light = Light::new(
+        rng.random_range(30.0..45.0),
+        rng.random_range(-180.0..180.0),
+    );
+    let tilt = light.tilt_deg.to_radians();
+    let n = rng.random_range(2..=4usize);
+    let waves = (0..n)
+        .map(|i| {
+            let k = rng.random_range(12.0..45.0f32);
+            let dir = if i == 0 {
+                let flip = if rng.random_bool(0.5) { PI } else { 0.0 };
+                tilt + FRAC_PI_2 + flip + rng.random_range(-30f32..30.0).to_radians()
+            } else {
+                rng.random_range(0.0..TAU)
+            };
+            let slope = rng.random_range(0.03..0.1f32);
+            Wave {
+                // A sine of amplitude a has RMS slope a·k/√2.
+                amp: slope * std::f32::consts::SQRT_2 / k,
+                kx: k * dir.cos(),
+                ky: k * dir.sin(),
+                phase: rng.random_range(0.0..TAU),
+            }
+        })
+        .collect();
+    FewWaveScene {
+        surface: Surface {
+            waves,
+            bumps: vec![],
+        },
+        light,
+        perpendicular: 0,
+    }
+}
+
+/// Least-squares projection of `field − mean` onto each wave's `sin`/`cos` pair jointly
+/// (pixel centres as in [`Surface::height_field`]); returns the RMS of each wave's fitted part
+/// and the RMS of what no wave explains.
+pub fn wave_projection(field: &HeightField, surface: &Surface, width: f32) -> (Vec<f32>, f32) {
+    let nw = surface.waves.len();
+    let nb = 2 * nw;
+    let dx = width / field.cols as f32;
+    let mean = field.mean() as f64;
+    let basis = |x: f32, y: f32, out: &mut [f64]| {
+        for (j, w) in surface.waves.iter().enumerate() {
+            let a = w.kx * x + w.ky * y;
+            out[2 * j] = f64::from(a.sin());
+            out[2 * j + 1] = f64::from(a.cos());
+        }
+    };
+    let mut ata = vec![0.0f64; nb * nb];
+    let mut atb = vec![0.0f64; nb];
+    let mut phi = vec![0.0f64; nb];
+    for r in 0..field.rows {
+        for c in 0..field.cols {
+            let (x, y) = sfs::pixel_centre(c, r, field.rows, dx);
+            basis(x, y, &mut phi);
+            let v = f64::from(field.data[r * field.cols + c]) - mean;
+            for i in 0..nb {
+                atb[i] += phi[i] * v;
+                for j in 0..nb {
+                    ata[i * nb + j] += phi[i] * phi[j];
+                }
+            }
+        }
+    }
+    let coef = solve_small(ata, atb, nb);
+    let mut part = vec![0.0f64; nw];
+    let mut rest = 0.0f64;
+    let n = field.data.len() as f64;
+    for r in 0..field.rows {
+        for c in 0..field.cols {
+            let (x, y) = sfs::pixel_centre(c, r, field.rows, dx);
+            basis(x, y, &mut phi);
+            let mut fit = 0.0;
+            for j in 0..nw {
+                let v = coef[2 * j] * phi[2 * j] + coef[2 * j + 1] * phi[2 * j + 1];
+                part[j] += v * v;
+                fit += v;
+            }
+            let v = f64::from(field.data[r * field.cols + c]) - mean;
+            rest += (v - fit).powi(2);
+        }
+    }
+    (
+        part.iter().map(|p| (p / n).sqrt() as f32).collect(),
+        (rest / n).sqrt() as f32,
+    )
+}
+
+/// The small dense normal equations of the projection, by faer's LU with partial pivoting.
+fn solve_small(a: Vec<f64>, b: Vec<f64>, n: usize) -> Vec<f64> {
+    use faer::linalg::solvers::Solve;
+    let m = faer::Mat::<f64>::from_fn(n, n, |i, j| a[i * n + j]);
+    let rhs = faer::Mat::<f64>::from_fn(n, 1, |i, _| b[i]);
+    let x = m.partial_piv_lu().solve(&rhs);
+    (0..n).map(|i| x[(i, 0)]).collect()
+}

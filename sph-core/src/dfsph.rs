@@ -31,6 +31,7 @@ use rayon::prelude::*;
 
 /// Parameters of the DFSPH pressure solver ([`crate::PressureSolver::Dfsph`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct DfsphParams {
     /// Largest mean predicted compression `⟨max(ρ*/ρ₀ − 1, 0)⟩` the constant-density solve
     /// accepts (relative). Default 0.001 (0.1 %).
@@ -371,6 +372,8 @@ pub(crate) fn density_solve(
 
 /// Which pressure solver a [`crate::Simulation`] steps with.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 #[non_exhaustive]
 pub enum PressureSolver {
     /// Weakly compressible SPH: Tait pressure from the density, explicit, the step limited by

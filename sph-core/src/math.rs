@@ -14,3 +14,9 @@ pub type Isometry3 = nalgebra::Isometry3<Real>;
 
 /// Standard gravity in m/s², pointing down the z axis in fluidrec's convention (z up).
 pub const GRAVITY: Real = 9.81;
+
+/// Serialise a [`Vec3`] as `[x, y, z]` (the `serde` feature), without nalgebra's own serde.
+#[cfg(feature = "serde")]
+pub(crate) fn serialize_vec3<S: serde::Serializer>(v: &Vec3, s: S) -> Result<S::Ok, S::Error> {
+    serde::Serialize::serialize(&[v.x, v.y, v.z], s)
+}

@@ -24,6 +24,7 @@ use rayon::prelude::*;
 /// Parameters of the WCSPH solver. `Default` is a 5 cm water simulation for tanks up to 1 m
 /// deep; [`WcsphParams::for_spacing`] derives consistent values for another resolution.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct WcsphParams {
     /// Particle spacing `d` (m). Default 0.05.
     pub spacing: Real,
@@ -46,6 +47,10 @@ pub struct WcsphParams {
     /// Default equal to `viscosity`.
     pub boundary_viscosity: Real,
     /// Gravity (m/s²). Default `(0, 0, −9.81)`.
+    #[cfg_attr(
+        feature = "serde",
+        serde(serialize_with = "crate::math::serialize_vec3")
+    )]
     pub gravity: Vec3,
     /// CFL number: `Δt ≤ cfl · d / (c + v_max)`. Default 0.4.
     pub cfl: Real,
@@ -151,6 +156,8 @@ impl WcsphParams {
 
 /// How the pressure force is discretised.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 #[non_exhaustive]
 pub enum PressureForm {
     /// Becker & Teschner's symmetric form `a_i = −Σ_j m (p_i/ρ_i² + p_j/ρ_j²) ∇W_ij` with the

@@ -1,13 +1,13 @@
 //! `cargo xtask bench pipeline`: time `fluidrec reconstruct` on a rendered video of the
 //! paper's DynTex size (352×288, 250 frames) and report seconds per stage.
 //!
-//! The frames are the built-in synthetic waves (`fluidrec::synthetic`), written as PNGs into a
+//! The frames are the built-in synthetic waves (`sfs::synthetic`), written as PNGs into a
 //! folder first (not timed); the timed run reads them back like any user input, with every
 //! default (light estimated, default spacing, previews on).
 
 use anyhow::{Context, Result};
 use fluidrec::pipeline::{Progress, ReconstructConfig, reconstruct};
-use fluidrec::synthetic::SyntheticVideo;
+use sfs::synthetic::SyntheticVideo;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;

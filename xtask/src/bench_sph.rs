@@ -37,10 +37,15 @@
 //!   CPU share other processes took meanwhile; `--retries N` repeats disturbed runs.
 
 use anyhow::{Context, Result, ensure};
+#[cfg(feature = "salva")]
 use salva3d::LiquidWorld;
+#[cfg(feature = "salva")]
 use salva3d::math::Vector as SalvaVec;
+#[cfg(feature = "salva")]
 use salva3d::object::interaction_groups::InteractionGroups;
+#[cfg(feature = "salva")]
 use salva3d::object::{Boundary, Fluid};
+#[cfg(feature = "salva")]
 use salva3d::solver::{ArtificialViscosity, DFSPHSolver};
 use sph_core::{Domain, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block};
 use std::fmt::Write as _;
@@ -297,6 +302,17 @@ fn run_sph_core(scene: &Scene, args: &Args) -> Result<Outcome> {
     })
 }
 
+/// Without the `salva` feature (the `cargo xtask` alias turns it on; CI's test build leaves
+/// the second nalgebra out) the peer cannot run.
+#[cfg(not(feature = "salva"))]
+fn run_salva(_: &Scene, _: &Args) -> Result<Outcome> {
+    anyhow::bail!(
+        "this xtask was built without its `salva` feature: run `cargo xtask bench sph` (the \
+         alias turns it on) or `cargo run -p xtask --release --features salva -- bench sph`"
+    )
+}
+
+#[cfg(feature = "salva")]
 fn run_salva(scene: &Scene, args: &Args) -> Result<Outcome> {
     let radius = 0.5 * SPACING;
     let solver: DFSPHSolver = DFSPHSolver::new();

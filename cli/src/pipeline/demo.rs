@@ -2,7 +2,8 @@
 //! truth.
 
 use super::config::ReconstructConfig;
-use super::reconstruct::{FrameSource, Stop, reconstruct_into};
+use super::frames::FrameSource;
+use super::reconstruct::{Stop, reconstruct_into};
 use super::stages::{Progress, with_threads};
 use crate::manifest::{RunManifest, frame_path};
 use crate::npy::write_npy_f32;
@@ -58,7 +59,7 @@ const MAX_DEMO_FRAMES: usize = 10_000;
 /// with the truth. Writes `input/NNNN.png` (the rendered frames), `truth/NNNN.npy` (the true
 /// heights) and `accuracy.json` beside the usual results.
 pub fn demo(
-    video: &crate::synthetic::SyntheticVideo,
+    video: &sfs::synthetic::SyntheticVideo,
     config: &ReconstructConfig,
     out: &Path,
     force: bool,

@@ -15,15 +15,16 @@
 
 mod config;
 mod demo;
+mod frames;
 mod reconstruct;
 mod simulate;
 mod stages;
 
 pub use config::{Method, ReconstructConfig, Solver, default_spacing};
 pub use demo::{DemoAccuracy, demo, rmse_finite};
+pub use frames::{FrameSource, WINDOW};
 pub use reconstruct::{
-    FrameSource, Stop, WINDOW, read_frames, reconstruct, reconstruct_frames, reconstruct_into,
-    targets_only,
+    Stop, read_frames, reconstruct, reconstruct_frames, reconstruct_into, targets_only,
 };
 pub use simulate::{SimulateConfig, simulate};
 pub use stages::Progress;

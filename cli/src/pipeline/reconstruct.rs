@@ -4,82 +4,26 @@
 //!
 //! The frames stream: a first pass fits the illumination on their mean (and, when the light
 //! is not given, a second one pools the light estimate over up to 32 of them); the main pass
-//! then takes [`WINDOW`] frames at a time through preprocessing, shape from shading and
+//! then takes [`super::WINDOW`] frames at a time through preprocessing, shape from shading and
 //! optical flow and guides the fluid through them, so memory does not grow with the video's
 //! length.
 
 use super::config::ReconstructConfig;
+use super::frames::{FrameSource, FrameStream};
 use super::stages::{
     Progress, Stages, domain_info, finish_with_previews, guide_and_write, output_files,
     run_params_json, with_threads,
 };
 use crate::manifest::{FrameRecord, InputInfo, LightInfo, ParticleInfo, RunManifest, frame_path};
-use crate::npy::write_npy_f32;
 use crate::output::OutputDir;
 use crate::ply::write_targets;
 use crate::preview::{self, PreviewFrame, PreviewStyle};
 use anyhow::{Context, Result, bail, ensure};
-use guiding::{Grid2, GuidedRun, SurfaceFrame, target_sites};
-use optflow::{HornSchunckParams, Image};
-use rayon::prelude::*;
-use sfs::{
-    Frame, FrameReader, FrameSelection, HeightField, Light, MeanFrame, SequencePreprocessor,
-    SfsSolver, TransferDecision,
-};
+use guiding::{GuidedRun, SurfaceFrame, target_sites};
+use optflow::HornSchunckParams;
+use sfs::{Frame, Light, MeanFrame, SequencePreprocessor, SfsSolver, TransferDecision};
 use std::collections::VecDeque;
 use std::path::Path;
-
-/// Frames the main pass holds at once (preprocessed, heights, flow): the parallel stages run
-/// over a window, and memory does not grow with the number of frames.
-pub const WINDOW: usize = 16;
-
-/// One pass over a run's frames.
-type FramePass<'s> = Box<dyn Iterator<Item = Result<Frame>> + 's>;
-
-/// Where the frames of a run come from. Each pass over the video reads them again.
-#[derive(Debug, Clone, Copy)]
-pub enum FrameSource<'a> {
-    /// A video file, a folder of images or one image, with the configured range and stride.
-    Input(&'a Path),
-    /// Frames already in memory (e.g. rendered ones), described by a name in `run.json`.
-    Memory(&'a [Frame]),
-}
-
-impl FrameSource<'_> {
-    /// One pass over the frames.
-    fn frames<'s>(
-        &'s self,
-        config: &ReconstructConfig,
-    ) -> Result<Box<dyn Iterator<Item = Result<Frame>> + 's>> {
-        Ok(self.frames_and_transfer(config)?.0)
-    }
-
-    /// One pass over the frames, and the transfer curve they are decoded with (`None` for
-    /// frames in memory, which are linear already).
-    fn frames_and_transfer<'s>(
-        &'s self,
-        config: &ReconstructConfig,
-    ) -> Result<(FramePass<'s>, Option<TransferDecision>)> {
-        match *self {
-            FrameSource::Input(path) => {
-                let selection = FrameSelection {
-                    start: config.start,
-                    end: config.end,
-                    step: config.stride,
-                };
-                let reader = FrameReader::open_with(path, &selection, config.transfer_choice()?)
-                    .with_context(|| format!("cannot open input {}", path.display()))?;
-                let decision = reader.transfer().clone();
-                let pass: FramePass<'s> =
-                    Box::new(reader.map(move |f| {
-                        f.with_context(|| format!("cannot read {}", path.display()))
-                    }));
-                Ok((pass, Some(decision)))
-            }
-            FrameSource::Memory(frames) => Ok((Box::new(frames.iter().cloned().map(Ok)), None)),
-        }
-    }
-}
 
 /// Read the frames of `input` (video, folder or image) with the configured range and stride.
 pub fn read_frames(
@@ -230,28 +174,12 @@ pub fn reconstruct_into(
     drop(mean);
 
     stages.begin("light", 1);
-    let (light, estimate) = match config.given_light()? {
-        Some(l) => (l, None),
-        None => {
-            let e = estimate_light(source, config, &preprocessor, n)?;
-            (e.light, Some(e))
-        }
-    };
-    // Shown now and at the top of the preview page.
-    let notes: Vec<String> = estimate
-        .as_ref()
-        .filter(|e| e.sign.ambiguous)
-        .map(ambiguity_warning)
-        .into_iter()
-        .collect();
-    for note in &notes {
+    let light = choose_light(source, config, &preprocessor, n)?;
+    for note in &light.notes {
         stages.note(note);
     }
-    // Both candidates are drawn on the preview when the estimate could not tell them apart.
-    let arrows: Vec<[f32; 3]> = match &estimate {
-        Some(e) if e.sign.ambiguous => vec![light.direction(), e.alternative.direction()],
-        _ => vec![light.direction()],
-    };
+    let (estimate, notes) = (light.estimate, light.notes);
+    let (arrows, light) = (light.arrows, light.light);
     let solver =
         SfsSolver::new(cols, rows, &config.sfs_params(light)).context("shape from shading")?;
     stages.advance(1);
@@ -272,7 +200,7 @@ pub fn reconstruct_into(
         albedo_sum: 0.0,
     };
     frames.fill(&mut stages)?;
-    let mut next = frames.next_frame(&mut stages)?;
+    let next = frames.next_frame(&mut stages)?;
 
     // The fluid starts in the first frame's shape, at rest and hydrostatic, guided by its
     // targets for `start_time` (issue 16): no flat settle, no pull into shape. `targets`
@@ -305,18 +233,68 @@ pub fn reconstruct_into(
     for kind in &kinds[1..] {
         std::fs::create_dir_all(dir.join(kind))?;
     }
-    let (d, dx) = (params.sph.spacing, scene.width / cols as f32);
+    let records = guide_frames(
+        &mut frames,
+        next,
+        &mut run,
+        scene,
+        &mut stages,
+        stop,
+        &arrows,
+    )?;
+    ensure!(
+        records.len() == n,
+        "the input gave {} frames on the main pass but {n} on the first",
+        records.len()
+    );
+    let timings = finish_with_previews(stages, config.previews, dir, n, &records, &notes)?;
+
+    let manifest = RunSummary {
+        name,
+        stop,
+        cols,
+        rows,
+        scene: &scene,
+        params: &params,
+        run: &run,
+        light,
+        estimate: estimate.as_ref(),
+        albedo: config.albedo.unwrap_or(frames.albedo_sum / n as f32),
+        settled: &settled,
+        transfer,
+        preprocessor: &preprocessor,
+        kinds,
+    }
+    .manifest(config, timings, records);
+    manifest.write(dir)?;
+    Ok(manifest)
+}
+
+/// The main pass: each frame's targets (and, for `Stop::Fluid`, its guided fluid), files and
+/// previews, as the frames stream in; `next` is the first frame.
+fn guide_frames(
+    frames: &mut FrameStream<'_>,
+    mut next: Option<(usize, Frame, SurfaceFrame)>,
+    run: &mut GuidedRun,
+    scene: guiding::Scene,
+    stages: &mut Stages<'_, '_>,
+    stop: Stop,
+    arrows: &[[f32; 3]],
+) -> Result<Vec<FrameRecord>> {
+    let (config, dir) = (frames.config, frames.dir);
+    let (cols, rows) = frames.solver.size();
+    let dx = scene.width / cols as f32;
     let mut style = None;
-    let mut records = Vec::with_capacity(n);
+    let mut records = Vec::with_capacity(frames.n);
     while let Some((k, input, surface_frame)) = next.take() {
         // The preview colours span the heights of the first window.
         let style =
-            style.get_or_insert_with(|| PreviewStyle::new(scene, &frames.height_sample(), &arrows));
+            style.get_or_insert_with(|| PreviewStyle::new(scene, &frames.height_sample(), arrows));
         let targets = run.targets(&surface_frame)?;
         write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
         let heights = &surface_frame.height.data;
         let (record, preview) = if stop == Stop::Fluid {
-            let (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;
+            let (record, surface) = guide_and_write(run, &targets, dir, k, (cols, rows, dx))?;
             let preview = config
                 .previews
                 .then(|| PreviewFrame::capture(&input, heights, &surface.data, style));
@@ -332,74 +310,98 @@ pub fn reconstruct_into(
         }
         records.push(record);
         stages.advance(k + 1);
-        next = frames.next_frame(&mut stages)?;
+        next = frames.next_frame(stages)?;
     }
-    ensure!(
-        records.len() == n,
-        "the input gave {} frames on the main pass but {n} on the first",
-        records.len()
-    );
-    let timings = finish_with_previews(stages, config.previews, dir, n, &records, &notes)?;
+    Ok(records)
+}
 
-    let (ni, nj) = target_sites(scene.width, scene.height, d);
-    let manifest = RunManifest {
-        version: env!("CARGO_PKG_VERSION").into(),
-        command: match stop {
-            Stop::Fluid => "reconstruct",
-            Stop::Targets => "targets",
+/// What a finished run hands to its `run.json`.
+struct RunSummary<'a> {
+    name: &'a str,
+    stop: Stop,
+    cols: usize,
+    rows: usize,
+    scene: &'a guiding::Scene,
+    params: &'a guiding::RunParams,
+    run: &'a GuidedRun,
+    light: Light,
+    estimate: Option<&'a sfs::LightEstimate>,
+    /// The albedo given, or the mean of the per-frame estimates.
+    albedo: f32,
+    settled: &'a guiding::SettleReport,
+    transfer: Option<TransferDecision>,
+    preprocessor: &'a SequencePreprocessor,
+    kinds: &'a [&'a str],
+}
+
+impl RunSummary<'_> {
+    /// The manifest of the run.
+    fn manifest(
+        self,
+        config: &ReconstructConfig,
+        timings: std::collections::BTreeMap<String, f64>,
+        records: Vec<FrameRecord>,
+    ) -> RunManifest {
+        let (scene, params, d) = (self.scene, self.params, self.params.sph.spacing);
+        let (ni, nj) = target_sites(scene.width, scene.height, d);
+        let dx = scene.width / self.cols as f32;
+        let estimate = self.estimate;
+        RunManifest {
+            version: env!("CARGO_PKG_VERSION").into(),
+            command: match self.stop {
+                Stop::Fluid => "reconstruct",
+                Stop::Targets => "targets",
+            }
+            .into(),
+            input: InputInfo {
+                name: self.name.into(),
+                cols: self.cols,
+                rows: self.rows,
+                frames: records.len(),
+            },
+            domain: domain_info(scene, dx, self.run.simulation()),
+            light: Some(LightInfo {
+                direction: self.light.direction(),
+                slant_deg: self.light.slant_deg,
+                tilt_deg: self.light.tilt_deg,
+                albedo: self.albedo,
+                estimated: estimate.is_some(),
+                ambiguous: estimate.as_ref().is_some_and(|e| e.sign.ambiguous),
+                alternative: estimate.as_ref().map(|e| e.alternative.direction()),
+                sign_confidence: estimate.as_ref().map(|e| e.sign.confidence),
+            }),
+            particles: ParticleInfo {
+                spacing: d,
+                support_radius: Some(params.sph.support_radius),
+                sites: [ni, nj],
+                delta_h: self.settled.delta_h,
+                method: config.method.name().into(),
+            },
+            parameters: serde_json::json!({
+                "config": config,
+                // How the frames were decoded to linear radiance, and why (null: frames given in
+                // memory, linear already).
+                "transfer": self.transfer.map(|t| serde_json::json!({
+                    "curve": t.transfer.to_string(),
+                    "reason": t.reason,
+                })),
+                "illumination": {
+                    "variation_of_mean_frame": self.preprocessor.variation,
+                    "corrected": self.preprocessor.illumination.is_some(),
+                },
+                "settle": {
+                    "steps": self.settled.steps,
+                    "time": self.settled.time,
+                    "energy_per_particle": self.settled.energy_per_particle,
+                    "particles": self.settled.particles,
+                },
+                "run": run_params_json(params),
+            }),
+            timings,
+            frames: records,
+            outputs: output_files(self.kinds, config.previews),
         }
-        .into(),
-        input: InputInfo {
-            name: name.into(),
-            cols,
-            rows,
-            frames: n,
-        },
-        domain: domain_info(&scene, dx, run.simulation()),
-        light: Some(LightInfo {
-            direction: light.direction(),
-            slant_deg: light.slant_deg,
-            tilt_deg: light.tilt_deg,
-            albedo: config.albedo.unwrap_or(frames.albedo_sum / n as f32),
-            estimated: estimate.is_some(),
-            ambiguous: estimate.as_ref().is_some_and(|e| e.sign.ambiguous),
-            alternative: estimate.as_ref().map(|e| e.alternative.direction()),
-            sign_confidence: estimate.as_ref().map(|e| e.sign.confidence),
-        }),
-        particles: ParticleInfo {
-            spacing: d,
-            support_radius: Some(params.sph.support_radius),
-            sites: [ni, nj],
-            delta_h: settled.delta_h,
-            method: config.method.name().into(),
-        },
-        parameters: serde_json::json!({
-            "config": config,
-            "resolved_spacing": d,
-            // How the frames were decoded to linear radiance, and why (null: frames given in
-            // memory, linear already).
-            "transfer": transfer.map(|t| serde_json::json!({
-                "curve": t.transfer.to_string(),
-                "reason": t.reason,
-            })),
-            "illumination": {
-                "variation_of_mean_frame": preprocessor.variation,
-                "corrected": preprocessor.illumination.is_some(),
-            },
-            "settle": {
-                "steps": settled.steps,
-                "time": settled.time,
-                "energy_per_particle": settled.energy_per_particle,
-                "particles": settled.particles,
-            },
-            "run": run_params_json(&params),
-        }),
-        timings,
-        frames: records,
-        outputs: output_files(kinds, config.previews),
-    };
-    manifest.write(dir)?;
-    Ok(manifest)
+    }
 }
 
 /// The first pass: the frame count and the mean frame (mixed sizes refused).
@@ -427,6 +429,44 @@ fn mean_frame(
     let n = mean.count();
     let mean = mean.mean().context("no frames for the selected range")?;
     Ok((mean, n, transfer))
+}
+
+/// The run's light: given, or estimated from the frames, with what the user must be told.
+struct LightChoice {
+    light: Light,
+    /// The estimate when the light was not given.
+    estimate: Option<sfs::LightEstimate>,
+    /// Warnings, shown on stderr and at the top of the preview page.
+    notes: Vec<String>,
+    /// The directions drawn on the preview: both candidates when the estimate could not tell
+    /// them apart.
+    arrows: Vec<[f32; 3]>,
+}
+
+/// The light stage: the configured light, or the estimate pooled over the frames.
+fn choose_light(
+    source: FrameSource<'_>,
+    config: &ReconstructConfig,
+    preprocessor: &SequencePreprocessor,
+    n: usize,
+) -> Result<LightChoice> {
+    let (light, estimate) = match config.given_light()? {
+        Some(l) => (l, None),
+        None => {
+            let e = estimate_light(source, config, preprocessor, n)?;
+            (e.light, Some(e))
+        }
+    };
+    let ambiguous = estimate.as_ref().filter(|e| e.sign.ambiguous);
+    Ok(LightChoice {
+        light,
+        notes: ambiguous.map(ambiguity_warning).into_iter().collect(),
+        arrows: match ambiguous {
+            Some(e) => vec![light.direction(), e.alternative.direction()],
+            None => vec![light.direction()],
+        },
+        estimate,
+    })
 }
 
 /// The light pooled over up to 32 preprocessed frames spread over the video (a second pass).
@@ -485,183 +525,4 @@ pub fn ambiguity_warning(e: &sfs::LightEstimate) -> String {
         sun_flags(&e.light),
         sun_flags(&e.alternative)
     )
-}
-
-/// A frame of the main pass: the input frame, its SfS heights and the velocity of its flow
-/// pair (known once the next frame is read).
-struct WindowFrame {
-    input: Frame,
-    image: Image,
-    height: Grid2,
-    velocity: Option<(Grid2, Grid2)>,
-}
-
-/// The main pass: frames in, a window at a time through preprocessing, SfS and optical flow;
-/// each frame's [`SurfaceFrame`] out once its successor is known.
-struct FrameStream<'a> {
-    source: Box<dyn Iterator<Item = Result<Frame>> + 'a>,
-    preprocessor: &'a SequencePreprocessor,
-    solver: &'a SfsSolver,
-    flow: HornSchunckParams,
-    config: &'a ReconstructConfig,
-    dir: &'a Path,
-    n: usize,
-    next_index: usize,
-    window: VecDeque<WindowFrame>,
-    /// The height of the frame before the window's first (for its `w`).
-    previous: Option<Grid2>,
-    /// That frame's flow velocity (the last frame keeps it).
-    previous_velocity: Option<(Grid2, Grid2)>,
-    /// Frames handed out so far.
-    emitted: usize,
-    albedo_sum: f32,
-}
-
-impl FrameStream<'_> {
-    /// Read and process frames until the window holds [`WINDOW`] (or the video ends).
-    fn fill(&mut self, stages: &mut Stages<'_, '_>) -> Result<()> {
-        let mut inputs = Vec::new();
-        while self.window.len() + inputs.len() < WINDOW {
-            match self.source.next() {
-                Some(frame) => inputs.push(frame?),
-                None => break,
-            }
-        }
-        if inputs.is_empty() {
-            return Ok(());
-        }
-        let (cols, rows) = (inputs[0].width, inputs[0].height);
-        ensure!(
-            self.next_index + inputs.len() <= self.n,
-            "the input holds more frames than on the first pass"
-        );
-        let dx = self.config.width / cols as f32;
-        let pre: Vec<Frame> = stages.timed("preprocess", || {
-            inputs
-                .par_iter()
-                .map(|f| self.preprocessor.apply(f))
-                .collect()
-        });
-        let solutions = stages.timed("shape from shading", || {
-            pre.chunks(8)
-                .map(|chunk| self.solver.solve_batch(chunk, true))
-                .collect::<Result<Vec<_>, _>>()
-        });
-        let heights: Vec<HeightField> = solutions
-            .context("shape from shading")?
-            .into_iter()
-            .flatten()
-            .map(|s| {
-                self.albedo_sum += s.albedo;
-                s.height
-            })
-            .collect();
-        for (k, h) in heights.iter().enumerate() {
-            crate::limits::check_heights(&h.data, self.config.depth, self.config.width)
-                .with_context(|| format!("frame {}", self.next_index + k))?;
-        }
-        write_grids(self.dir, "heights", self.next_index, (cols, rows), &heights)?;
-        let mut images: Vec<Image> = pre
-            .into_iter()
-            .map(|f| Image::new(f.width, f.height, f.data))
-            .collect::<Result<_, _>>()
-            .context("optical flow input")?;
-        // The pairs of this window, and the pair from the last frame held to the first new one.
-        let held = self.window.back().map(|w| w.image.clone());
-        let with_held: Vec<Image> = held.into_iter().chain(images.iter().cloned()).collect();
-        let flows = stages.timed("optical flow", || {
-            optflow::flow_sequence(&with_held, &self.flow)
-        });
-        let mut velocities = flows
-            .context("optical flow")?
-            .iter()
-            .map(|f| {
-                let vel = f.to_domain_velocity(self.config.width, self.config.fps)?;
-                Ok((
-                    Grid2::new(cols, rows, dx, vel.vx)?,
-                    Grid2::new(cols, rows, dx, vel.vy)?,
-                ))
-            })
-            .collect::<Result<Vec<_>>>()
-            .context("optical flow")?
-            .into_iter();
-        if let Some(last) = self.window.back_mut() {
-            last.velocity = velocities.next();
-        }
-        self.next_index += inputs.len();
-        for ((input, height), image) in inputs.into_iter().zip(heights).zip(images.drain(..)) {
-            self.window.push_back(WindowFrame {
-                input,
-                image,
-                height: Grid2::new(cols, rows, dx, height.data)?,
-                velocity: velocities.next(),
-            });
-        }
-        Ok(())
-    }
-
-    /// A sample of the heights of the frames in the window (the previews' colour scale).
-    fn height_sample(&self) -> Vec<f32> {
-        let sampled: Vec<f32> = self
-            .window
-            .iter()
-            .flat_map(|w| w.height.data.iter().step_by(7).copied())
-            .collect();
-        sampled
-    }
-
-    /// The next frame's index, input and guiding input, or `None` at the end.
-    fn next_frame(
-        &mut self,
-        stages: &mut Stages<'_, '_>,
-    ) -> Result<Option<(usize, Frame, SurfaceFrame)>> {
-        if self.window.len() < 2 {
-            self.fill(stages)?;
-        }
-        let Some(current) = self.window.pop_front() else {
-            return Ok(None);
-        };
-        let k = self.emitted;
-        self.emitted += 1;
-        let next = self.window.front();
-        // The last frame keeps the previous pair's velocity; a single frame has none.
-        let (u, v) = match (&current.velocity, &self.previous_velocity) {
-            (Some(vel), _) | (None, Some(vel)) => vel.clone(),
-            (None, None) => {
-                let h = &current.height;
-                let zero = Grid2::constant(h.cols, h.rows, h.dx, 0.0);
-                (zero.clone(), zero)
-            }
-        };
-        let frame = guiding::surface_frame(
-            self.previous.as_ref(),
-            &current.height,
-            next.map(|w| &w.height),
-            u,
-            v,
-            1.0 / self.config.fps,
-        )?;
-        self.previous = Some(current.height);
-        self.previous_velocity = current.velocity;
-        Ok(Some((k, current.input, frame)))
-    }
-}
-
-/// Write one `.npy` grid per frame into `dir/kind/`, numbered from `first`.
-fn write_grids(
-    dir: &Path,
-    kind: &str,
-    first: usize,
-    (cols, rows): (usize, usize),
-    grids: &[HeightField],
-) -> Result<()> {
-    std::fs::create_dir_all(dir.join(kind))?;
-    grids.par_iter().enumerate().try_for_each(|(k, g)| {
-        write_npy_f32(
-            &frame_path(dir, kind, first + k, "npy"),
-            rows,
-            cols,
-            &g.data,
-        )
-    })
 }

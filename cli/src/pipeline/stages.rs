@@ -191,25 +191,8 @@ pub(crate) fn domain_info(scene: &Scene, dx: f32, sim: &sph_core::Simulation) ->
 }
 
 pub(crate) fn run_params_json(p: &RunParams) -> serde_json::Value {
-    serde_json::json!({
-        "spacing": p.sph.spacing,
-        "support_radius": p.sph.support_radius,
-        "rest_density": p.sph.rest_density,
-        "speed_of_sound": p.sph.speed_of_sound,
-        "viscosity": p.sph.viscosity,
-        "cfl": p.sph.cfl,
-        "fps": p.fps,
-        "iterations_per_frame": p.iterations_per_frame,
-        "settle_dt": p.settle_dt,
-        "position_weight": p.guiding.position_weight,
-        "velocity_weight": p.guiding.velocity_weight,
-        "amend_threshold": p.guiding.amend_threshold,
-        "model": format!("{:?}", p.guiding.model),
-        "fx_layers": format!("{:?}", p.guiding.fx_layers),
-        "emitter_period": p.emitter_period,
-        "generator_width": p.generator_width,
-        "extinction_distance": p.extinction_distance,
-    })
+    // Every field of the library's parameter set, as the run used it (`guiding`'s `serde`).
+    serde_json::to_value(p).unwrap_or(serde_json::Value::Null)
 }
 
 /// `record` with the frame's tracking fidelity (`guiding::GuidedRun::tracking`) filled in.

@@ -9,7 +9,7 @@ use super::{
 use crate::edit::{BatchFile, EditOp, ExtractOp, FuseOp, Pick, run_ops};
 use editing::{
     ExtractParams, Feature, FuseParams, IdBuffer, Placement, Region, SelectParams, Selection,
-    TargetParticles, View,
+    TargetParticles,
 };
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -182,21 +182,9 @@ impl State {
         if let Some(b) = lock(&self.buffers).get(&(s, f)) {
             return Ok((frame, b));
         }
-        let params = SelectParams::default();
-        let d = scene.spacing();
-        let bounds = editing::surface_bounds(&frame).ok_or_else(|| {
-            err(
-                422,
-                format!("frame {f} of scene {s} has no surface particle"),
-            )
-        })?;
-        let splat = params.splat_radius * d;
-        let view = View::covering(
-            [bounds[0] - splat, bounds[1] - splat],
-            [bounds[2] + splat, bounds[3] + splat],
-            params.pixel * d,
-        )?;
-        let buffer = Arc::new(IdBuffer::render(&frame, view, splat)?);
+        let buffer = IdBuffer::of_surface(&frame, scene.spacing(), &SelectParams::default())
+            .map_err(|e| err(422, format!("frame {f} of scene {s}: {e}")))?;
+        let buffer = Arc::new(buffer);
         lock(&self.buffers).put((s, f), buffer.clone());
         Ok((frame, buffer))
     }
@@ -310,7 +298,7 @@ fn preview(state: &State, body: &Value) -> ApiResult {
         &s_sel,
         &ExtractParams::default(),
     )?;
-    feature.anchor = anchor(&frame0, &s_sel)
+    feature.anchor = editing::selection_anchor(&frame0, &s_sel)
         .ok_or_else(|| err(422, "the feature is not present in frame 0 of its scene"))?;
     let mut placement = req.placement;
     placement.position = Some(placement.position.unwrap_or([req.area.x, req.area.y]));
@@ -356,36 +344,30 @@ fn preview(state: &State, body: &Value) -> ApiResult {
         "after": row.iter().map(|&k| fused.positions[k].z).collect::<Vec<_>>(),
         "zeta": row.iter().map(|&k| zeta.get(&frame.ids[k]).copied().unwrap_or(0.0)).collect::<Vec<_>>(),
     });
-    Ok(Reply::Json(json!({
+    // The fusion report as `edit fuse` writes it, with this frame's numbers and what the
+    // editor draws next to it.
+    let report = editing::FrameFusion {
+        scene_frame: req.frame,
+        feature_frame: ff,
+        ..r.clone()
+    };
+    let mut reply = serde_json::to_value(&report)
+        .map_err(|e| err(500, format!("cannot encode the fusion report: {e}")))?;
+    let extra = json!({
         "frame": req.frame,
-        "feature_frame": ff,
         "feature_count": s_sel.len(),
         "area_count": m_sel.len(),
-        "fused": r.fused,
-        "weighted": r.weighted,
-        "max_zeta": r.max_zeta,
-        "varpi": r.varpi,
-        "tau": r.tau,
-        "base": r.base,
         "position": pos,
         "ids": ids,
         "z": zs,
         "zeta": ws,
         "side": side,
         "millis": start.elapsed().as_secs_f64() * 1e3,
-    })))
-}
-
-/// The centroid of the selected surface particles of a frame, summed as [`editing::extract`]
-/// sums it.
-fn anchor(frame: &TargetParticles, sel: &Selection) -> Option<[f32; 2]> {
-    let (mut sx, mut sy, mut n) = (0.0f64, 0.0f64, 0usize);
-    for (k, p) in frame.positions.iter().enumerate() {
-        if frame.layers[k] == 0 && sel.contains(frame.ids[k]) {
-            (sx, sy, n) = (sx + p.x as f64, sy + p.y as f64, n + 1);
-        }
+    });
+    if let (Some(map), Value::Object(more)) = (reply.as_object_mut(), extra) {
+        map.extend(more);
     }
-    (n > 0).then(|| [(sx / n as f64) as f32, (sy / n as f64) as f32])
+    Ok(Reply::Json(reply))
 }
 
 #[derive(Debug, Deserialize)]

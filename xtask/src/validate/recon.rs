@@ -160,34 +160,33 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
         let surf = read("surface")?;
         let z = &truth.data;
         let (_, wave_std) = metrics::mean_std(z);
-        let (sfs_raw, sfs_shape, _, _) = metrics::errors(z, &sfs, |_| true);
-        let (surf_raw, surf_shape, surf_offset, finite) = metrics::errors(z, &surf, &keep);
+        let sfs_error = metrics::depth_error(z, &sfs, |_| true);
+        let surf_error = metrics::depth_error(z, &surf, &keep);
         let interior = (0..z.len()).filter(|&i| keep(i)).count();
         let (sfs_mean, _) = metrics::mean_std(&sfs);
         let target: Vec<f32> = sfs.iter().map(|h| delta_h + h - sfs_mean).collect();
         let holes = metrics::holes(&surf, &target, d, &keep);
         let (detail_gain, hp_energy) = metrics::detail(z, &surf, cols, rows, sigma_hp, &keep);
         let rec = manifest.frames.get(k);
-        out.push(FrameMetrics {
-            frame: k,
-            wave_std,
-            sfs_raw,
-            sfs_shape,
-            surf_raw,
-            surf_shape,
-            surf_offset,
-            surf_nan: interior - finite,
-            interior,
-            holes,
-            detail_gain,
-            hp_energy,
-            particles: rec.map_or(0, |r| r.fluid_particles),
-            simulate_seconds: rec.map_or(0.0, |r| r.simulate_seconds),
-            steps: rec.map_or(0, |r| r.steps),
-            tracking_correlation: tracked(rec.and_then(|r| r.tracking_correlation)),
-            tracking_amplitude_ratio: tracked(rec.and_then(|r| r.tracking_amplitude_ratio)),
-            tracking_error: tracked(rec.and_then(|r| r.tracking_error)),
-        });
+        out.push(
+            FrameMetrics {
+                frame: k,
+                wave_std,
+                sfs_raw: sfs_error.raw,
+                sfs_shape: sfs_error.shape,
+                holes,
+                detail_gain,
+                hp_energy,
+                particles: rec.map_or(0, |r| r.fluid_particles),
+                simulate_seconds: rec.map_or(0.0, |r| r.simulate_seconds),
+                steps: rec.map_or(0, |r| r.steps),
+                tracking_correlation: tracked(rec.and_then(|r| r.tracking_correlation)),
+                tracking_amplitude_ratio: tracked(rec.and_then(|r| r.tracking_amplitude_ratio)),
+                tracking_error: tracked(rec.and_then(|r| r.tracking_error)),
+                ..FrameMetrics::default()
+            }
+            .with_surface(&surf_error, interior),
+        );
     }
     Ok(out)
 }

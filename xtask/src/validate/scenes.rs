@@ -12,6 +12,7 @@
 //! (foam) and sensor noise.
 
 use anyhow::{Context, Result};
+use sfs::synthetic::{DriftingMound, TravellingWave, WaveScene};
 use sfs::{Frame, HeightField, Light, lambertian};
 use sph_core::{Domain, FluidParticles, Real, SideWalls, Simulation, Vec3, WcsphParams};
 
@@ -154,53 +155,6 @@ impl SplitMix {
     }
 }
 
-/// One travelling sine: `amp · sin(kx x + ky y − ω t + phase)`.
-#[derive(Debug, Clone, Copy)]
-struct Sine {
-    amp: f32,
-    kx: f32,
-    ky: f32,
-    omega: f32,
-    phase: f32,
-}
-
-/// A Gaussian mound moving at constant velocity.
-#[derive(Debug, Clone, Copy)]
-struct Mound {
-    amp: f32,
-    sigma: f32,
-    x0: f32,
-    y0: f32,
-    vx: f32,
-    vy: f32,
-}
-
-/// The analytic scene's surface.
-#[derive(Debug, Clone)]
-struct Analytic {
-    sines: Vec<Sine>,
-    mound: Mound,
-}
-
-impl Analytic {
-    fn z_grad(&self, x: f32, y: f32, t: f32) -> (f32, [f32; 2]) {
-        let (mut z, mut p, mut q) = (0.0, 0.0, 0.0);
-        for s in &self.sines {
-            let a = s.kx * x + s.ky * y - s.omega * t + s.phase;
-            z += s.amp * a.sin();
-            p += s.amp * s.kx * a.cos();
-            q += s.amp * s.ky * a.cos();
-        }
-        let m = &self.mound;
-        let (dx, dy) = (x - (m.x0 + m.vx * t), y - (m.y0 + m.vy * t));
-        let e = m.amp * (-(dx * dx + dy * dy) / (2.0 * m.sigma * m.sigma)).exp();
-        z += e;
-        p -= e * dx / (m.sigma * m.sigma);
-        q -= e * dy / (m.sigma * m.sigma);
-        (z, [p, q])
-    }
-}
-
 /// `gt`'s heights re-rendered the way a camera stores them (`sfs::render_camera` with its
 /// defaults: ambient 0.06, Oren–Nayar σ 0.1, a 0.02 Blinn–Phong sheen, read and shot noise,
 /// sRGB 8-bit) under `gt`'s light, a different noise seed per frame; `albedo` records the
@@ -261,31 +215,32 @@ pub fn analytic(
     let (k1, k2) = (tau / 0.32, tau / 0.21);
     let dir2 = 60f32.to_radians();
     let height_extent = width * rows as f32 / cols as f32;
-    let scene = Analytic {
-        sines: vec![
-            Sine {
-                amp: 0.012,
-                kx: k1,
-                ky: 0.0,
+    // Sines as cosines a quarter period later: `A·sin(θ) = A·cos(θ − π/2)`.
+    let quarter = std::f32::consts::FRAC_PI_2;
+    let scene = WaveScene {
+        level: 0.0,
+        waves: vec![
+            TravellingWave {
+                amplitude: 0.012,
+                wavenumber: [k1, 0.0],
                 omega: k1 * 0.16,
-                phase: 0.4,
+                phase: 0.4 - quarter,
+                stokes: 0.0,
             },
-            Sine {
-                amp: 0.006,
-                kx: k2 * dir2.cos(),
-                ky: k2 * dir2.sin(),
+            TravellingWave {
+                amplitude: 0.006,
+                wavenumber: [k2 * dir2.cos(), k2 * dir2.sin()],
                 omega: k2 * 0.12,
-                phase: 1.3,
+                phase: 1.3 - quarter,
+                stokes: 0.0,
             },
         ],
-        mound: Mound {
-            amp: 0.015,
+        mounds: vec![DriftingMound {
+            amplitude: 0.015,
             sigma: 0.05,
-            x0: 0.3 * width,
-            y0: 0.4 * height_extent,
-            vx: 0.10,
-            vy: 0.05,
-        },
+            start: [0.3 * width, 0.4 * height_extent],
+            velocity: [0.10, 0.05],
+        }],
     };
     let light = Light::new(45.0, 0.0);
     let albedo = 0.8;
@@ -295,12 +250,12 @@ pub fn analytic(
     let mut out = Vec::with_capacity(frames);
     for f in 0..frames {
         let t = f as f32 / fps;
-        let mut h = HeightField::from_fn(cols, rows, dx, |x, y| scene.z_grad(x, y, t).0);
+        let mut h = HeightField::from_fn(cols, rows, dx, |x, y| scene.height(x, y, t));
         let m = h.mean();
         h.data.iter_mut().for_each(|z| *z += depth - m);
         let mut frame = Frame::from_fn(cols, rows, |c, r| {
             let (x, y) = sfs::pixel_centre(c, r, rows, dx);
-            let [p, q] = scene.z_grad(x, y, t).1;
+            let [p, q] = scene.height_and_gradient(x, y, t).1;
             (albedo * lambertian(p, q, l)).clamp(0.0, 1.0)
         });
         degradation.apply(&mut frame, f);
@@ -455,7 +410,7 @@ pub fn sloshing_tank(
                 .map(|z| if z.is_finite() { *z } else { mean })
                 .collect()
         };
-        let smooth = blur(&filled, o.cols, o.rows, sigma_px);
+        let smooth = sfs::metrics::blur_grid(&filled, o.cols, o.rows, sigma_px);
         let mut h = HeightField {
             cols: o.cols,
             rows: o.rows,
@@ -498,37 +453,4 @@ pub fn sloshing_tank(
         heights,
         frames,
     })
-}
-
-/// Separable Gaussian blur of a `cols × rows` grid (σ in px), borders clamped.
-pub fn blur(data: &[f32], cols: usize, rows: usize, sigma: f32) -> Vec<f32> {
-    if sigma <= 0.0 {
-        return data.to_vec();
-    }
-    let radius = (3.0 * sigma).ceil() as isize;
-    let weights: Vec<f32> = (-radius..=radius)
-        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
-        .collect();
-    let norm: f32 = weights.iter().sum();
-    let pass = |src: &[f32], along_rows: bool| -> Vec<f32> {
-        let mut out = vec![0.0; src.len()];
-        for r in 0..rows {
-            for c in 0..cols {
-                let mut s = 0.0;
-                for (k, w) in weights.iter().enumerate() {
-                    let o = k as isize - radius;
-                    let (cc, rr) = if along_rows {
-                        ((c as isize + o).clamp(0, cols as isize - 1) as usize, r)
-                    } else {
-                        (c, (r as isize + o).clamp(0, rows as isize - 1) as usize)
-                    };
-                    s += w * src[rr * cols + cc];
-                }
-                out[r * cols + c] = s / norm;
-            }
-        }
-        out
-    };
-    let tmp = pass(data, true);
-    pass(&tmp, false)
 }

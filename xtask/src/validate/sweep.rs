@@ -158,7 +158,7 @@ pub fn run(
         let surf = run.surface_map(cols, rows, dx).data;
         let z = &gt.heights[k].data;
         let (_, wave_std) = metrics::mean_std(z);
-        let (surf_raw, surf_shape, surf_offset, finite) = metrics::errors(z, &surf, &keep);
+        let surf_error = metrics::depth_error(z, &surf, &keep);
         let interior = (0..z.len()).filter(|&i| keep(i)).count();
         let hmean = f.height.mean();
         let target: Vec<f32> = f
@@ -169,21 +169,19 @@ pub fn run(
             .collect();
         let (detail_gain, hp_energy) =
             metrics::detail(z, &surf, cols, rows, 3.0 * spacing / dx, &keep);
-        out.push(FrameMetrics {
-            frame: k,
-            wave_std,
-            surf_raw,
-            surf_shape,
-            surf_offset,
-            surf_nan: interior - finite,
-            interior,
-            holes: metrics::holes(&surf, &target, spacing, &keep),
-            detail_gain,
-            hp_energy,
-            particles: report.particles,
-            simulate_seconds: sim,
-            ..FrameMetrics::default()
-        });
+        out.push(
+            FrameMetrics {
+                frame: k,
+                wave_std,
+                holes: metrics::holes(&surf, &target, spacing, &keep),
+                detail_gain,
+                hp_energy,
+                particles: report.particles,
+                simulate_seconds: sim,
+                ..FrameMetrics::default()
+            }
+            .with_surface(&surf_error, interior),
+        );
     }
     Ok(SweepRun {
         variant,

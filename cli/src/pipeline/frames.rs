@@ -1,0 +1,250 @@
+//! The frames of a run: where they come from ([`FrameSource`], one pass per read), and the
+//! main pass's window ([`FrameStream`]): [`WINDOW`] frames at a time through preprocessing,
+//! shape from shading and optical flow, each frame's [`SurfaceFrame`] handed out once its
+//! successor is known.
+
+use super::config::ReconstructConfig;
+use super::stages::Stages;
+use crate::manifest::frame_path;
+use crate::npy::write_npy_f32;
+use anyhow::{Context, Result, ensure};
+use guiding::{Grid2, SurfaceFrame};
+use optflow::{HornSchunckParams, Image};
+use rayon::prelude::*;
+use sfs::{
+    Frame, FrameReader, FrameSelection, HeightField, SequencePreprocessor, SfsSolver,
+    TransferDecision,
+};
+use std::collections::VecDeque;
+use std::path::Path;
+
+/// Frames the main pass holds at once (preprocessed, heights, flow): the parallel stages run
+/// over a window, and memory does not grow with the number of frames.
+pub const WINDOW: usize = 16;
+
+/// One pass over a run's frames.
+type FramePass<'s> = Box<dyn Iterator<Item = Result<Frame>> + 's>;
+
+/// Where the frames of a run come from. Each pass over the video reads them again.
+#[derive(Debug, Clone, Copy)]
+pub enum FrameSource<'a> {
+    /// A video file, a folder of images or one image, with the configured range and stride.
+    Input(&'a Path),
+    /// Frames already in memory (e.g. rendered ones), described by a name in `run.json`.
+    Memory(&'a [Frame]),
+}
+
+impl FrameSource<'_> {
+    /// One pass over the frames.
+    pub(super) fn frames<'s>(
+        &'s self,
+        config: &ReconstructConfig,
+    ) -> Result<Box<dyn Iterator<Item = Result<Frame>> + 's>> {
+        Ok(self.frames_and_transfer(config)?.0)
+    }
+
+    /// One pass over the frames, and the transfer curve they are decoded with (`None` for
+    /// frames in memory, which are linear already).
+    pub(super) fn frames_and_transfer<'s>(
+        &'s self,
+        config: &ReconstructConfig,
+    ) -> Result<(FramePass<'s>, Option<TransferDecision>)> {
+        match *self {
+            FrameSource::Input(path) => {
+                let selection = FrameSelection {
+                    start: config.start,
+                    end: config.end,
+                    step: config.stride,
+                };
+                let reader = FrameReader::open_with(path, &selection, config.transfer_choice()?)
+                    .with_context(|| format!("cannot open input {}", path.display()))?;
+                let decision = reader.transfer().clone();
+                let pass: FramePass<'s> =
+                    Box::new(reader.map(move |f| {
+                        f.with_context(|| format!("cannot read {}", path.display()))
+                    }));
+                Ok((pass, Some(decision)))
+            }
+            FrameSource::Memory(frames) => Ok((Box::new(frames.iter().cloned().map(Ok)), None)),
+        }
+    }
+}
+
+/// A frame of the main pass: the input frame, its SfS heights and the velocity of its flow
+/// pair (known once the next frame is read).
+pub(super) struct WindowFrame {
+    input: Frame,
+    image: Image,
+    height: Grid2,
+    velocity: Option<(Grid2, Grid2)>,
+}
+
+/// The main pass: frames in, a window at a time through preprocessing, SfS and optical flow;
+/// each frame's [`SurfaceFrame`] out once its successor is known.
+pub(super) struct FrameStream<'a> {
+    pub(super) source: Box<dyn Iterator<Item = Result<Frame>> + 'a>,
+    pub(super) preprocessor: &'a SequencePreprocessor,
+    pub(super) solver: &'a SfsSolver,
+    pub(super) flow: HornSchunckParams,
+    pub(super) config: &'a ReconstructConfig,
+    pub(super) dir: &'a Path,
+    pub(super) n: usize,
+    pub(super) next_index: usize,
+    pub(super) window: VecDeque<WindowFrame>,
+    /// The height of the frame before the window's first (for its `w`).
+    pub(super) previous: Option<Grid2>,
+    /// That frame's flow velocity (the last frame keeps it).
+    pub(super) previous_velocity: Option<(Grid2, Grid2)>,
+    /// Frames handed out so far.
+    pub(super) emitted: usize,
+    pub(super) albedo_sum: f32,
+}
+
+impl FrameStream<'_> {
+    /// Read and process frames until the window holds [`WINDOW`] (or the video ends).
+    pub(super) fn fill(&mut self, stages: &mut Stages<'_, '_>) -> Result<()> {
+        let mut inputs = Vec::new();
+        while self.window.len() + inputs.len() < WINDOW {
+            match self.source.next() {
+                Some(frame) => inputs.push(frame?),
+                None => break,
+            }
+        }
+        if inputs.is_empty() {
+            return Ok(());
+        }
+        let (cols, rows) = (inputs[0].width, inputs[0].height);
+        ensure!(
+            self.next_index + inputs.len() <= self.n,
+            "the input holds more frames than on the first pass"
+        );
+        let dx = self.config.width / cols as f32;
+        let pre: Vec<Frame> = stages.timed("preprocess", || {
+            inputs
+                .par_iter()
+                .map(|f| self.preprocessor.apply(f))
+                .collect()
+        });
+        let solutions = stages.timed("shape from shading", || {
+            pre.chunks(8)
+                .map(|chunk| self.solver.solve_batch(chunk, true))
+                .collect::<Result<Vec<_>, _>>()
+        });
+        let heights: Vec<HeightField> = solutions
+            .context("shape from shading")?
+            .into_iter()
+            .flatten()
+            .map(|s| {
+                self.albedo_sum += s.albedo;
+                s.height
+            })
+            .collect();
+        for (k, h) in heights.iter().enumerate() {
+            crate::limits::check_heights(&h.data, self.config.depth, self.config.width)
+                .with_context(|| format!("frame {}", self.next_index + k))?;
+        }
+        write_grids(self.dir, "heights", self.next_index, (cols, rows), &heights)?;
+        let mut images: Vec<Image> = pre
+            .into_iter()
+            .map(|f| Image::new(f.width, f.height, f.data))
+            .collect::<Result<_, _>>()
+            .context("optical flow input")?;
+        // The pairs of this window, and the pair from the last frame held to the first new one.
+        let held = self.window.back().map(|w| w.image.clone());
+        let with_held: Vec<Image> = held.into_iter().chain(images.iter().cloned()).collect();
+        let flows = stages.timed("optical flow", || {
+            optflow::flow_sequence(&with_held, &self.flow)
+        });
+        let mut velocities = flows
+            .context("optical flow")?
+            .iter()
+            .map(|f| {
+                let vel = f.to_domain_velocity(self.config.width, self.config.fps)?;
+                Ok((
+                    Grid2::new(cols, rows, dx, vel.vx)?,
+                    Grid2::new(cols, rows, dx, vel.vy)?,
+                ))
+            })
+            .collect::<Result<Vec<_>>>()
+            .context("optical flow")?
+            .into_iter();
+        if let Some(last) = self.window.back_mut() {
+            last.velocity = velocities.next();
+        }
+        self.next_index += inputs.len();
+        for ((input, height), image) in inputs.into_iter().zip(heights).zip(images.drain(..)) {
+            self.window.push_back(WindowFrame {
+                input,
+                image,
+                height: Grid2::new(cols, rows, dx, height.data)?,
+                velocity: velocities.next(),
+            });
+        }
+        Ok(())
+    }
+
+    /// A sample of the heights of the frames in the window (the previews' colour scale).
+    pub(super) fn height_sample(&self) -> Vec<f32> {
+        let sampled: Vec<f32> = self
+            .window
+            .iter()
+            .flat_map(|w| w.height.data.iter().step_by(7).copied())
+            .collect();
+        sampled
+    }
+
+    /// The next frame's index, input and guiding input, or `None` at the end.
+    pub(super) fn next_frame(
+        &mut self,
+        stages: &mut Stages<'_, '_>,
+    ) -> Result<Option<(usize, Frame, SurfaceFrame)>> {
+        if self.window.len() < 2 {
+            self.fill(stages)?;
+        }
+        let Some(current) = self.window.pop_front() else {
+            return Ok(None);
+        };
+        let k = self.emitted;
+        self.emitted += 1;
+        let next = self.window.front();
+        // The last frame keeps the previous pair's velocity; a single frame has none.
+        let (u, v) = match (&current.velocity, &self.previous_velocity) {
+            (Some(vel), _) | (None, Some(vel)) => vel.clone(),
+            (None, None) => {
+                let h = &current.height;
+                let zero = Grid2::constant(h.cols, h.rows, h.dx, 0.0);
+                (zero.clone(), zero)
+            }
+        };
+        let frame = guiding::surface_frame(
+            self.previous.as_ref(),
+            &current.height,
+            next.map(|w| &w.height),
+            u,
+            v,
+            1.0 / self.config.fps,
+        )?;
+        self.previous = Some(current.height);
+        self.previous_velocity = current.velocity;
+        Ok(Some((k, current.input, frame)))
+    }
+}
+
+/// Write one `.npy` grid per frame into `dir/kind/`, numbered from `first`.
+pub(super) fn write_grids(
+    dir: &Path,
+    kind: &str,
+    first: usize,
+    (cols, rows): (usize, usize),
+    grids: &[HeightField],
+) -> Result<()> {
+    std::fs::create_dir_all(dir.join(kind))?;
+    grids.par_iter().enumerate().try_for_each(|(k, g)| {
+        write_npy_f32(
+            &frame_path(dir, kind, first + k, "npy"),
+            rows,
+            cols,
+            &g.data,
+        )
+    })
+}

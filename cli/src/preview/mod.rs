@@ -1,0 +1,562 @@
+//! `preview/`: per-frame PNGs and an `index.html` with a frame slider.
+//!
+//! - `maps/NNNN.png`: the input frame with the light's azimuth as arrows (one per candidate
+//!   light), the shape-from-shading height and the fluid's surface, on one diverging colour
+//!   scale of height about the mean with a colour bar in mm.
+//! - `view/NNNN.png`: the fluid surface (the surface map) as a shaded height field seen
+//!   obliquely, heights about the mean exaggerated by a stated factor ([`PreviewStyle`]) so
+//!   the waves are visible, lit from the run's light and coloured as the maps.
+//! - plots per frame: particles, births and deaths, time, and the tracking fidelity when the
+//!   frame records have it; with ground truth ([`write_ground_truth`], the demo), the error
+//!   maps `error/NNNN.png` and the error curve `error.png`.
+//!
+//! The images are rendered while the run goes and kept PNG-encoded, so a long run's previews
+//! take little memory.
+
+mod draw;
+mod truth;
+
+pub use truth::{FrameError, write_ground_truth};
+
+use crate::manifest::FrameRecord;
+use anyhow::{Context, Result};
+use draw::{
+    HOLE, diverging, gray, line_plot, map_panel, panel_scale, panels_image, png, surface_view,
+};
+use guiding::Scene;
+use image::Rgb;
+use rayon::prelude::*;
+use sfs::Frame;
+use sph_core::Vec3;
+use std::path::Path;
+
+/// The on-screen size of the waves in the 3D view: the height std times the exaggeration is
+/// this fraction of the frame width.
+const WAVE_FRACTION: f32 = 0.05;
+
+/// A light direction to show as an arrow on the input frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LightArrow {
+    /// Direction towards the light, z up (need not be unit).
+    pub direction: [f32; 3],
+    /// Label drawn at the arrow's tip (e.g. `light`, `or`).
+    pub label: String,
+}
+
+/// How a run's previews look; resolved once per run from a sample of its heights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreviewStyle {
+    /// The frame footprint and still depth.
+    pub scene: Scene,
+    /// Mean of the sampled heights (m): the white of the colour scale.
+    pub mean: f32,
+    /// Half the colour range (m): `mean ± span` are the ends of the scale.
+    pub span: f32,
+    /// Standard deviation of the sampled heights about their mean (m).
+    pub std: f32,
+    /// Vertical exaggeration of the 3D view (heights about the mean): the 1–2–5 value nearest
+    /// (on a log scale) to the one that makes `std · exaggeration = 5 %` of the frame width;
+    /// at least 1.
+    pub exaggeration: f32,
+    /// Unit direction towards the light that shades the 3D view (the run's first light).
+    pub light: Vec3,
+    /// Arrows on the input frame: every candidate light (two when the azimuth's sign is
+    /// ambiguous); empty when the run has no light.
+    pub arrows: Vec<LightArrow>,
+}
+
+/// The value of the 1–2–5 series nearest to `x` on a log scale.
+pub(super) fn nice_round(x: f32) -> f32 {
+    let lo = nice_floor(x);
+    let m = lo / 10f32.powf(lo.log10().floor());
+    let hi = lo * if (m - 2.0).abs() < 0.01 { 2.5 } else { 2.0 };
+    if (x / lo).ln() <= (hi / x).ln() {
+        lo
+    } else {
+        hi
+    }
+}
+
+/// The largest value of the 1–2–5 series that is at most `x`.
+pub(super) fn nice_floor(x: f32) -> f32 {
+    if !(x.is_finite() && x > 0.0) {
+        return 1.0;
+    }
+    let p = 10f32.powf(x.log10().floor());
+    let m = x / p;
+    let f = if m >= 5.0 {
+        5.0
+    } else if m >= 2.0 {
+        2.0
+    } else {
+        1.0
+    };
+    f * p
+}
+
+impl PreviewStyle {
+    /// The style of a run over `scene` whose heights are sampled in `heights` (non-finite
+    /// values ignored), lit by `lights` (directions towards the light, z up; the first shades
+    /// the 3D view, each one gets an arrow).
+    pub fn new(scene: Scene, heights: &[f32], lights: &[[f32; 3]]) -> Self {
+        let mut v: Vec<f32> = heights.iter().copied().filter(|z| z.is_finite()).collect();
+        let (mean, std, span) = if v.is_empty() {
+            (scene.depth, 0.0, 0.001)
+        } else {
+            let n = v.len() as f64;
+            let mean = v.iter().map(|&z| f64::from(z)).sum::<f64>() / n;
+            let var = v
+                .iter()
+                .map(|&z| (f64::from(z) - mean).powi(2))
+                .sum::<f64>()
+                / n;
+            let mean = mean as f32;
+            v.sort_by(f32::total_cmp);
+            let at = |q: f32| v[((v.len() - 1) as f32 * q) as usize];
+            let span = (at(0.99) - mean).max(mean - at(0.01)).max(0.001);
+            (mean, var.sqrt() as f32, span)
+        };
+        let exaggeration = if std > 0.0 {
+            nice_round(WAVE_FRACTION * scene.width / std).max(1.0)
+        } else {
+            1.0
+        };
+        let unit = |d: &[f32; 3]| Vec3::new(d[0], d[1], d[2]).try_normalize(1e-9);
+        let light = lights
+            .first()
+            .and_then(unit)
+            .unwrap_or_else(|| Vec3::new(-0.4, 0.5, 0.77).normalize());
+        let arrows = lights
+            .iter()
+            .enumerate()
+            .map(|(k, d)| LightArrow {
+                direction: *d,
+                label: if k == 0 { "light".into() } else { "or".into() },
+            })
+            .collect();
+        Self {
+            scene,
+            mean,
+            span,
+            std,
+            exaggeration,
+            light,
+            arrows,
+        }
+    }
+
+    fn colour(&self, z: f32) -> Rgb<u8> {
+        diverging((z - self.mean) / self.span)
+    }
+}
+
+/// One frame's preview images, rendered while the run goes and kept PNG-encoded.
+#[derive(Debug, Clone)]
+pub struct PreviewFrame {
+    /// Input | height | surface, side by side, with the light arrows and a colour bar.
+    pub maps: Vec<u8>,
+    /// The shaded, exaggerated 3D view of the surface.
+    pub view: Vec<u8>,
+}
+
+impl PreviewFrame {
+    /// The previews of a guided frame: `heights` are the SfS heights, `surface` the fluid's
+    /// surface map (both on the frame's pixel grid, `NaN` = no fluid), shown in 3D.
+    pub fn capture(
+        frame: &Frame,
+        heights: &[f32],
+        surface: &[f32],
+        style: &PreviewStyle,
+    ) -> Result<Self> {
+        Self::render(frame, heights, Some(surface), style)
+    }
+
+    /// The previews of a target-only frame (`fluidrec targets`): the SfS heights in 3D.
+    pub fn capture_targets(frame: &Frame, heights: &[f32], style: &PreviewStyle) -> Result<Self> {
+        Self::render(frame, heights, None, style)
+    }
+
+    fn render(
+        frame: &Frame,
+        heights: &[f32],
+        surface: Option<&[f32]>,
+        style: &PreviewStyle,
+    ) -> Result<Self> {
+        let (cols, rows) = (frame.width, frame.height);
+        let s = panel_scale(cols);
+        let map = |data: &[f32]| {
+            map_panel(cols, rows, s, |c, r| {
+                let z = data[r * cols + c];
+                if z.is_finite() { style.colour(z) } else { HOLE }
+            })
+        };
+        let mut panels = vec![
+            ("input", map_panel(cols, rows, s, |c, r| gray(frame, c, r))),
+            ("shape from shading", map(heights)),
+        ];
+        if let Some(surf) = surface {
+            panels.push(("fluid surface (grey: no fluid)", map(surf)));
+        }
+        let maps = panels_image(
+            &panels,
+            1000.0 * style.span,
+            // The mean itself is printed on the 3D view; a longer label is cut at the bar.
+            "height − mean (mm)",
+            &style.arrows,
+        )?;
+        let view = surface_view(cols, rows, surface.unwrap_or(heights), style)?;
+        Ok(Self {
+            maps: png(&maps)?,
+            view: png(&view)?,
+        })
+    }
+}
+
+fn per_frame(records: &[FrameRecord], f: impl Fn(&FrameRecord) -> Option<f64>) -> Vec<Option<f64>> {
+    records.iter().map(f).collect()
+}
+
+/// Write one frame's `maps/NNNN.png` and `view/NNNN.png` into `dir/` (created), as the run
+/// goes, so the previews of a long video are never held in memory.
+pub fn write_preview_frame(dir: &Path, k: usize, frame: &PreviewFrame) -> Result<()> {
+    for (sub, bytes) in [("maps", &frame.maps), ("view", &frame.view)] {
+        std::fs::create_dir_all(dir.join(sub))
+            .with_context(|| format!("cannot create {}", dir.join(sub).display()))?;
+        let p = dir.join(sub).join(format!("{k:04}.png"));
+        std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Write `dir/` (created): `maps/NNNN.png`, `view/NNNN.png`, then the plots and
+/// `index.html` ([`write_preview_summary`]).
+pub fn write_previews(
+    dir: &Path,
+    frames: &[PreviewFrame],
+    records: &[FrameRecord],
+    stage_seconds: &std::collections::BTreeMap<String, f64>,
+    notes: &[String],
+) -> Result<()> {
+    frames
+        .par_iter()
+        .enumerate()
+        .try_for_each(|(k, f)| write_preview_frame(dir, k, f))?;
+    write_preview_summary(dir, frames.len(), records, stage_seconds, notes)
+}
+
+/// Write the plots (`particles.png`, `births.png`, `time.png`, and `tracking.png` /
+/// `tracking_error.png` when the records have tracking figures) and `index.html` of `dir/`
+/// for `frames` frames whose PNGs [`write_preview_frame`] wrote. `notes` (warnings about the
+/// run, e.g. an ambiguous light) are shown at the top of the page.
+pub fn write_preview_summary(
+    dir: &Path,
+    frames: usize,
+    records: &[FrameRecord],
+    stage_seconds: &std::collections::BTreeMap<String, f64>,
+    notes: &[String],
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let count = |v: usize| Some(v as f64);
+    line_plot(
+        &dir.join("particles.png"),
+        "Particles per frame",
+        "particles",
+        true,
+        &[
+            ("fluid", per_frame(records, |r| count(r.fluid_particles))),
+            ("targets", per_frame(records, |r| count(r.target_particles))),
+        ],
+    )?;
+    line_plot(
+        &dir.join("births.png"),
+        "Generation and extinction per frame",
+        "particles",
+        true,
+        &[
+            ("born", per_frame(records, |r| count(r.born))),
+            ("died", per_frame(records, |r| count(r.died))),
+        ],
+    )?;
+    line_plot(
+        &dir.join("time.png"),
+        "Guided simulation time per frame",
+        "seconds",
+        true,
+        &[("simulate", per_frame(records, |r| Some(r.simulate_seconds)))],
+    )?;
+    let mut plots = vec![
+        ("particles.png", "particles per frame"),
+        ("births.png", "births and deaths per frame"),
+        ("time.png", "time per frame"),
+    ];
+    let correlation = per_frame(records, |r| r.tracking_correlation);
+    let ratio = per_frame(records, |r| r.tracking_amplitude_ratio);
+    if correlation.iter().chain(&ratio).any(Option::is_some) {
+        line_plot(
+            &dir.join("tracking.png"),
+            "Tracking: fluid surface vs its targets",
+            "(1 = perfect)",
+            true,
+            &[("correlation", correlation), ("amplitude ratio", ratio)],
+        )?;
+        plots.push(("tracking.png", "tracking fidelity"));
+    }
+    let error = per_frame(records, |r| r.tracking_error.map(|e| 1000.0 * e));
+    if error.iter().any(Option::is_some) {
+        line_plot(
+            &dir.join("tracking_error.png"),
+            "Tracking: RMS fluid surface − targets",
+            "mm",
+            true,
+            &[("RMS difference", error)],
+        )?;
+        plots.push(("tracking_error.png", "tracking error"));
+    }
+    let plots: String = plots
+        .iter()
+        .map(|(f, alt)| format!("<img src=\"{f}\" alt=\"{alt}\">\n"))
+        .collect();
+    let rows: String = stage_seconds
+        .iter()
+        .map(|(name, s)| format!("<tr><td>{name}</td><td>{s:.2}</td></tr>"))
+        .collect();
+    let html = format!(
+        r#"<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>fluidrec preview</title>
+<style>
+body {{ font-family: sans-serif; margin: 1em 1.5em; color: #222; }}
+img {{ max-width: 100%; }}
+.row {{ display: flex; gap: 0.8em; flex-wrap: wrap; align-items: flex-start; }}
+table {{ border-collapse: collapse; }} td {{ padding: 2px 10px; border-bottom: 1px solid #ddd; }}
+p {{ margin: 0.4em 0; }}
+.warn {{ background: #fff3cd; border: 1px solid #e0b400; padding: 0.5em; }}
+</style></head>
+<body>
+<h1>fluidrec preview</h1>
+{notes}<p>Top: the input frame (arrow: where the light comes from), the shape-from-shading height and
+the reconstructed fluid surface on one colour scale. Below: the fluid surface in 3D, heights
+about the mean exaggerated by the factor printed on it, lit from the run's light.</p>
+<p><button id="play">play</button>
+<input id="frame" type="range" min="0" max="{last}" value="0" style="width: 50%">
+<span id="label">frame 0 / {last}</span></p>
+<div><img id="maps" src="maps/0000.png" alt="maps"></div>
+<div class="row"><img id="view" src="view/0000.png" alt="3D view of the fluid surface">
+<img id="error" src="error/0000.png" alt="error against the ground truth" onerror="this.style.display='none'"></div>
+<h2>Run</h2>
+<div class="row">{plots}<img src="error.png" alt="error against the ground truth per frame" onerror="this.style.display='none'">
+<table><tr><th>stage</th><th>seconds</th></tr>{rows}</table></div>
+<script>
+const slider = document.getElementById('frame');
+const pad = k => String(k).padStart(4, '0');
+function show(k) {{
+  for (const id of ['maps', 'view', 'error']) {{
+    document.getElementById(id).src = id + '/' + pad(k) + '.png';
+  }}
+  document.getElementById('label').textContent = 'frame ' + k + ' / {last}';
+}}
+slider.addEventListener('input', () => show(+slider.value));
+let timer = null;
+document.getElementById('play').addEventListener('click', e => {{
+  if (timer) {{ clearInterval(timer); timer = null; e.target.textContent = 'play'; return; }}
+  e.target.textContent = 'pause';
+  timer = setInterval(() => {{ slider.value = (+slider.value + 1) % ({last} + 1); show(+slider.value); }}, 80);
+}});
+</script>
+</body></html>
+"#,
+        last = frames.saturating_sub(1),
+        notes = notes
+            .iter()
+            .map(|n| format!("<p class=\"warn\">{}</p>\n", html_escape(n)))
+            .collect::<String>(),
+    );
+    std::fs::write(dir.join("index.html"), html).context("cannot write preview/index.html")
+}
+
+/// `text` with the characters HTML gives a meaning escaped.
+fn html_escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::manifest::frame_path;
+    use sfs::HeightField;
+
+    fn scene() -> Scene {
+        Scene {
+            width: 1.0,
+            height: 0.8,
+            depth: 0.1,
+        }
+    }
+
+    #[test]
+    fn plots_render_with_the_embedded_font() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("p.png");
+        line_plot(
+            &p,
+            "test",
+            "y",
+            false,
+            &[("a", vec![Some(1.0), None, Some(-2.0)])],
+        )
+        .unwrap();
+        let img = image::open(&p).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (560, 320));
+        // Something was drawn: not all white.
+        assert!(img.pixels().any(|p| p.0 != [255, 255, 255]));
+    }
+
+    #[test]
+    fn exaggeration_makes_the_height_std_five_percent_of_the_width() {
+        // A 5 mm std on a 1 m frame: ×10 shows it as 5 cm.
+        let h: Vec<f32> = (0..1000)
+            .map(|i| 0.1 + 0.005 * std::f32::consts::SQRT_2 * (i as f32 * 0.37).sin())
+            .collect();
+        let s = PreviewStyle::new(scene(), &h, &[[0.5, 0.0, 0.8]]);
+        assert!((s.std - 0.005).abs() < 2e-4, "std {}", s.std);
+        assert_eq!(s.exaggeration, 10.0);
+        assert!((s.mean - 0.1).abs() < 1e-4);
+        // A 2 cm std needs ×2; still water is shown at true scale.
+        let big: Vec<f32> = h.iter().map(|z| 0.1 + 4.0 * (z - 0.1)).collect();
+        assert_eq!(PreviewStyle::new(scene(), &big, &[]).exaggeration, 2.0);
+        assert_eq!(
+            PreviewStyle::new(scene(), &[0.1; 10], &[]).exaggeration,
+            1.0
+        );
+        assert_eq!(nice_floor(37.0), 20.0);
+        assert_eq!(nice_floor(0.7), 0.5);
+        assert_eq!(nice_round(4.9), 5.0);
+        assert_eq!(nice_round(9.99), 10.0);
+        assert_eq!(nice_round(3.0), 2.0);
+        assert_eq!(nice_round(3.5), 5.0);
+    }
+
+    /// A wavy surface in the 3D view has visible contrast: the shading varies across the
+    /// crests far more than over a flat surface.
+    #[test]
+    fn the_3d_view_shows_the_waves() {
+        let (cols, rows) = (64usize, 48usize);
+        let dx = 1.0 / cols as f32;
+        let wave = |amp: f32| -> Vec<f32> {
+            (0..rows * cols)
+                .map(|i| 0.1 + amp * ((i % cols) as f32 * dx * 20.0).sin())
+                .collect()
+        };
+        let spread = |data: &[f32]| {
+            let style = PreviewStyle::new(scene(), &wave(0.005), &[[0.7, 0.0, 0.7]]);
+            let img = surface_view(cols, rows, data, &style).unwrap();
+            // Luminance spread over the rendered pixels in the middle of the image.
+            let lum: Vec<f32> = (150..300)
+                .flat_map(|y| (150..400).map(move |x| (x, y)))
+                .map(|(x, y)| img.get_pixel(x, y).0.iter().map(|&c| f32::from(c)).sum())
+                .collect();
+            let m = lum.iter().sum::<f32>() / lum.len() as f32;
+            (lum.iter().map(|l| (l - m).powi(2)).sum::<f32>() / lum.len() as f32).sqrt()
+        };
+        let (wavy, flat) = (spread(&wave(0.005)), spread(&wave(0.0)));
+        assert!(wavy > 3.0 * flat.max(1.0), "wavy {wavy}, flat {flat}");
+    }
+
+    #[test]
+    fn the_light_arrow_points_towards_the_light() {
+        // Light from the right (+x): the arrow's yellow pixels lie right of the centre.
+        let frame = Frame::filled(80, 60, 0.5);
+        let h = vec![0.1f32; 80 * 60];
+        let style = PreviewStyle::new(scene(), &h, &[[1.0, 0.0, 1.0]]);
+        let maps = panels_image(
+            &[("input", map_panel(80, 60, 4, |c, r| gray(&frame, c, r)))],
+            1.0,
+            "mm",
+            &style.arrows,
+        )
+        .unwrap();
+        let (pw, top, ph) = (320u32, 28u32, 240u32);
+        let (mut left, mut right) = (0, 0);
+        for y in top..top + ph {
+            for x in 0..pw {
+                let p = maps.get_pixel(x, y).0;
+                if p[0] > 200 && p[1] > 150 && p[2] < 80 {
+                    if x < pw / 2 { left += 1 } else { right += 1 }
+                }
+            }
+        }
+        assert!(right > 100 && left < 10, "left {left}, right {right}");
+    }
+
+    #[test]
+    fn previews_and_ground_truth_are_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let (cols, rows) = (40usize, 32usize);
+        let dx = 1.0 / cols as f32;
+        let truth: Vec<HeightField> = (0..2)
+            .map(|k| {
+                HeightField::from_fn(cols, rows, dx, |x, y| {
+                    0.1 + 0.01 * (10.0 * x + y + k as f32).sin()
+                })
+            })
+            .collect();
+        for kind in ["heights", "surface"] {
+            std::fs::create_dir_all(dir.path().join(kind)).unwrap();
+        }
+        let style = PreviewStyle::new(
+            Scene {
+                width: 1.0,
+                height: 0.8,
+                depth: 0.1,
+            },
+            &truth[0].data,
+            &[[0.5, 0.5, 0.7], [-0.5, -0.5, 0.7]],
+        );
+        let frame = Frame::filled(cols, rows, 0.5);
+        let mut previews = Vec::new();
+        let mut records = Vec::new();
+        for (k, t) in truth.iter().enumerate() {
+            let mut s = t.data.clone();
+            s[0] = f32::NAN;
+            let h: Vec<f32> = t.data.iter().map(|z| z + 0.002).collect();
+            crate::npy::write_npy_f32(&frame_path(dir.path(), "heights", k, "npy"), rows, cols, &h)
+                .unwrap();
+            crate::npy::write_npy_f32(&frame_path(dir.path(), "surface", k, "npy"), rows, cols, &s)
+                .unwrap();
+            previews.push(PreviewFrame::capture(&frame, &h, &s, &style).unwrap());
+            records.push(FrameRecord {
+                index: k,
+                tracking_correlation: Some(0.9),
+                tracking_amplitude_ratio: Some(0.8),
+                ..Default::default()
+            });
+        }
+        let p = dir.path().join("preview");
+        let notes = ["warning: <ambiguous> & co".to_string()];
+        write_previews(&p, &previews, &records, &Default::default(), &notes).unwrap();
+        let errors = write_ground_truth(dir.path(), &truth).unwrap();
+        for f in [
+            "maps/0001.png",
+            "view/0001.png",
+            "particles.png",
+            "births.png",
+            "tracking.png",
+            "error/0001.png",
+            "error.png",
+        ] {
+            assert!(p.join(f).exists(), "{f}");
+        }
+        assert!(!p.join("tracking_error.png").exists());
+        let index = std::fs::read_to_string(p.join("index.html")).unwrap();
+        assert!(index.contains("tracking.png"));
+        assert!(
+            index.contains("<p class=\"warn\">warning: &lt;ambiguous&gt; &amp; co</p>"),
+            "the note is shown, escaped"
+        );
+        // The SfS heights are 2 mm high everywhere; the surface is exact where there is fluid.
+        assert!((errors[1].sfs - 0.002).abs() < 1e-5, "{:?}", errors[1]);
+        assert!(errors[1].surface.unwrap() < 1e-6);
+    }
+}
