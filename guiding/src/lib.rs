@@ -99,7 +99,7 @@ pub use grid::Grid2;
 pub use run::{
     FrameReport, GuidedRun, RunParams, Scene, SettleReport, SurfaceFrame, guide, hydrostatic_column,
 };
-pub use surface::fluid_surface_map;
+pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{
     TargetParticles, amend_velocities, multilayer, surface_targets, target_layers, target_sites,
     vertical_velocity,

@@ -107,6 +107,59 @@ fn column_heights(
     }
 }
 
+/// Interior voids of a fluid under its surface map (issue 16: holes are not only a sagging
+/// surface): sample points on every kept column of `surface` (a finite surface height), one
+/// every `spacing` from half a spacing above the floor up to half a spacing below the surface;
+/// a sample is a void when no particle of `positions` lies within `spacing` of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct InteriorVoids {
+    /// Samples with no particle within a spacing.
+    pub voids: usize,
+    /// Samples taken.
+    pub samples: usize,
+}
+
+impl InteriorVoids {
+    /// The void fraction (0 without samples).
+    pub fn fraction(&self) -> f64 {
+        self.voids as f64 / self.samples.max(1) as f64
+    }
+}
+
+/// [`InteriorVoids`] of `positions` under `surface`, over the pixels where `keep` holds.
+pub fn interior_voids(
+    positions: &[Vec3],
+    surface: &Grid2,
+    spacing: Real,
+    keep: impl Fn(usize) -> bool + Sync,
+) -> InteriorVoids {
+    let Ok(grid) = NeighbourGrid::build(positions, spacing, true) else {
+        return InteriorVoids::default();
+    };
+    let r2 = spacing * spacing;
+    let (voids, samples) = (0..surface.data.len())
+        .into_par_iter()
+        .filter(|&i| keep(i) && surface.data[i].is_finite())
+        .map(|i| {
+            let (x, y) =
+                Grid2::centre_of(i % surface.cols, i / surface.cols, surface.rows, surface.dx);
+            let top = surface.data[i] - 0.5 * spacing;
+            let (mut voids, mut samples) = (0usize, 0usize);
+            let mut z = 0.5 * spacing;
+            while z <= top {
+                let q = Vec3::new(x, y, z);
+                let mut near = false;
+                grid.for_each_neighbour(&q, spacing, |_, p| near |= (p - q).norm_squared() <= r2);
+                samples += 1;
+                voids += usize::from(!near);
+                z += spacing;
+            }
+            (voids, samples)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    InteriorVoids { voids, samples }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,5 +203,20 @@ mod tests {
         );
         assert!(wide.get(75, 10).is_nan());
         assert!(wide.get(10, 10).is_finite());
+    }
+
+    #[test]
+    fn a_lattice_has_no_voids_and_a_cavity_is_found() {
+        let d = 0.02;
+        let mut block = lattice_block(Vec3::zeros(), [20, 15, 6], d);
+        let surface = Grid2::constant(40, 30, 0.01, 6.0 * d);
+        let all = interior_voids(&block, &surface, d, |_| true);
+        assert!(all.samples > 0);
+        assert_eq!(all.voids, 0, "{all:?}");
+        // Remove a 4 × 4 × 3 cavity in the middle: its sample points become voids.
+        let centre = Vec3::new(0.2, 0.15, 0.06);
+        block.retain(|p| (p - centre).abs().max() > 2.5 * d);
+        let holed = interior_voids(&block, &surface, d, |_| true);
+        assert!(holed.voids > 0 && holed.fraction() < 0.05, "{holed:?}");
     }
 }

@@ -34,6 +34,10 @@ pub struct FrameMetrics {
     pub interior: usize,
     /// Holes (NaN or more than a spacing below the target layer).
     pub holes: usize,
+    /// Interior voids: fraction of the sample points under the fluid surface (one per spacing
+    /// up every interior column) with no fluid particle within a spacing
+    /// ([`guiding::interior_voids`]).
+    pub interior_voids: f32,
     /// Detail gain of the fluid surface (1 = all of the true relief).
     pub detail_gain: f32,
     /// High-pass energy ratio of the fluid surface.

@@ -172,11 +172,23 @@ fn spec(label: &str, stem: &str, method: Method, light_known: bool, illumination
     }
 }
 
+/// Which baselines a scene runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Baselines {
+    /// None.
+    None,
+    /// Nie 2019 at ΔH = 0 and the paper's Fig. 10 value −0.015 (`--quick`).
+    Two,
+    /// Nie 2019 at ΔH ∈ {0, −0.5 d, −0.75 d (= −0.015, the paper's), −d, −1.5 d} (issue 16: the
+    /// multilayer model at defaults against the best of them).
+    Sweep,
+}
+
 /// The runs of a scene: the multilayer model with the scene's known conditions (light given,
 /// evenly lit so no illumination correction), the same with every pipeline default (light
-/// estimated, illumination correction on), and the baseline at ΔH = 0 and −0.015 under the
-/// known conditions. `illumination`: the scene has an illumination ramp, so correct it.
-fn specs(all_defaults: bool, baselines: bool, illumination: bool) -> Vec<RunSpec> {
+/// estimated, illumination correction on), and the baselines under the known conditions.
+/// `illumination`: the scene has an illumination ramp, so correct it.
+fn specs(all_defaults: bool, baselines: Baselines, illumination: bool) -> Vec<RunSpec> {
     let mut v = vec![spec(
         "multilayer",
         "multilayer",
@@ -193,18 +205,27 @@ fn specs(all_defaults: bool, baselines: bool, illumination: bool) -> Vec<RunSpec
             true,
         ));
     }
-    if baselines {
+    let offsets: &[(f32, &str)] = match baselines {
+        Baselines::None => &[],
+        Baselines::Two => &[(0.0, "nie0"), (NIE_LOW, "nie_low")],
+        Baselines::Sweep => &[
+            (0.0, "nie0"),
+            (-0.5 * SPACING, "nie_half"),
+            (NIE_LOW, "nie_low"),
+            (-SPACING, "nie_one"),
+            (-1.5 * SPACING, "nie_one_half"),
+        ],
+    };
+    for &(delta_h, stem) in offsets {
+        let label = if delta_h == 0.0 {
+            "Nie 2019 ΔH=0".to_string()
+        } else {
+            format!("Nie 2019 ΔH={delta_h}")
+        };
         v.push(spec(
-            "Nie 2019 ΔH=0",
-            "nie0",
-            Method::Nie2019 { delta_h: 0.0 },
-            true,
-            illumination,
-        ));
-        v.push(spec(
-            &format!("Nie 2019 ΔH={NIE_LOW}"),
-            "nie_low",
-            Method::Nie2019 { delta_h: NIE_LOW },
+            &label,
+            stem,
+            Method::Nie2019 { delta_h },
             true,
             illumination,
         ));
@@ -234,6 +255,11 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         if args.quick { " --quick" } else { "" }
     )?;
 
+    let sweep = if args.quick {
+        Baselines::Two
+    } else {
+        Baselines::Sweep
+    };
     // 1. The analytic scene.
     let analytic = scenes::analytic(
         "analytic",
@@ -248,7 +274,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     if args.wants("analytic") {
         let runs = run_scene(
             &analytic,
-            &specs(!args.quick, true, false),
+            &specs(!args.quick, sweep, false),
             &runs_dir,
             args.run_options(),
             &mut log,
@@ -270,7 +296,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         let camera = scenes::camera_like(&analytic, "camera");
         let runs = run_scene(
             &camera,
-            &specs(!args.quick, false, false),
+            &specs(!args.quick, Baselines::None, false),
             &runs_dir,
             args.run_options(),
             &mut log,
@@ -297,7 +323,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         );
         let runs = run_scene(
             &degraded,
-            &specs(true, false, true),
+            &specs(true, Baselines::Sweep, true),
             &runs_dir,
             args.run_options(),
             &mut log,
@@ -334,7 +360,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         )?;
         let runs = run_scene(
             &slosh,
-            &specs(false, true, false),
+            &specs(false, Baselines::Sweep, false),
             &runs_dir,
             args.run_options(),
             &mut log,
@@ -411,7 +437,13 @@ fn sea_section(
     );
     let camera = scenes::camera_like(&linear, "sea_camera");
     for gt in [&linear, &camera] {
-        let runs = run_scene(gt, &specs(true, false, false), runs_dir, opts, log)?;
+        let runs = run_scene(
+            gt,
+            &specs(true, Baselines::None, false),
+            runs_dir,
+            opts,
+            log,
+        )?;
         scene_section(report, gt, &runs, out)?;
         writeln!(
             report,
@@ -505,6 +537,8 @@ struct Summary {
     nan_mean: f32,
     holes_mean: f32,
     holes_total: usize,
+    /// Mean interior-void fraction.
+    voids: f32,
     detail_gain: f32,
     hp_energy: f32,
     particles: f32,
@@ -531,6 +565,7 @@ impl Summary {
             nan_mean: f.iter().map(|m| m.surf_nan as f32).sum::<f32>() / n,
             holes_mean: f.iter().map(|m| m.holes as f32).sum::<f32>() / n,
             holes_total: f.iter().map(|m| m.holes).sum(),
+            voids: finite_mean(f.iter().map(|m| m.interior_voids)),
             detail_gain: mean_max(f.iter().map(|m| m.detail_gain)).0,
             hp_energy: mean_max(f.iter().map(|m| m.hp_energy)).0,
             particles: f.iter().map(|m| m.particles as f32).sum::<f32>() / n,
@@ -784,8 +819,8 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
         report,
         "| run | light | SfS e mean / max (m) | SfS e/σ | surface e raw mean / max (m) | raw e/σ | \
          surface e, level removed, mean / max (m) | level-removed e/σ | level offset (m) | NaN px/frame | \
-         holes/frame (of {}) | detail gain | HP energy ratio | fluid particles | guided sim (s) | pipeline wall (s) |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+         holes/frame (of {}) | interior voids (%) | detail gain | HP energy ratio | fluid particles | guided sim (s) | pipeline wall (s) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         runs.first()
             .and_then(|r| r.frames.first())
             .map_or(0, |f| f.interior)
@@ -793,7 +828,7 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
     let mut csv = String::from(
         "scene,run,light,sfs_raw_mean,sfs_raw_max,sfs_rel,surf_raw_mean,surf_raw_max,surf_raw_rel,\
          surf_shape_mean,surf_shape_max,surf_shape_rel,offset,nan_per_frame,holes_per_frame,\
-         holes_total,detail_gain,hp_energy,particles,simulate_s,wall_s,settle_s,delta_h,light_slant,light_tilt\n",
+         holes_total,detail_gain,hp_energy,particles,simulate_s,wall_s,settle_s,delta_h,light_slant,light_tilt,interior_voids\n",
     );
     for r in runs {
         let s = Summary::of(&r.frames);
@@ -816,7 +851,7 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
         );
         writeln!(
             report,
-            "| {} | {} | {} / {} | {} | {} / {} | {} | {} / {} | {} | {} | {:.1} | {:.1} | {} | {} | {:.0} | {:.1} | {:.1} |",
+            "| {} | {} | {} / {} | {} | {} / {} | {} | {} / {} | {} | {} | {:.1} | {:.1} | {:.2} | {} | {} | {:.0} | {:.1} | {:.1} |",
             r.spec.label,
             light_txt,
             f4(s.sfs_raw.0),
@@ -831,6 +866,7 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
             f4(s.offset),
             s.nan_mean,
             s.holes_mean,
+            100.0 * s.voids,
             f3(s.detail_gain),
             f3(s.hp_energy),
             s.particles,
@@ -839,7 +875,7 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
         )?;
         writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             gt.name,
             r.spec.stem,
             if r.spec.light_known {
@@ -873,6 +909,7 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
             r.manifest.particles.delta_h,
             light.map_or(f32::NAN, |l| l.slant_deg),
             light.map_or(f32::NAN, |l| l.tilt_deg),
+            s.voids,
         )?;
         write_frames_csv(
             &out.join(format!("{}_{}.csv", gt.name, r.spec.stem)),
@@ -880,6 +917,7 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
         )?;
     }
     std::fs::write(out.join(format!("{}_summary.csv", gt.name)), csv)?;
+    claim_section(report, runs)?;
     writeln!(
         report,
         "\nAfter the warm-up (frames {}–{}; the multilayer fluid starts in the first frame's \
@@ -1178,14 +1216,93 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
     Ok(())
 }
 
+/// The paper's claim on one scene (issue 16): the multilayer model at its defaults against
+/// the best baseline ΔH, over all frames (the warm-up included: both start from rest), when
+/// the scene ran more than one baseline.
+fn claim_section(report: &mut String, runs: &[Recon]) -> Result<()> {
+    let Some(ours) = find(runs, "multilayer") else {
+        return Ok(());
+    };
+    let baselines: Vec<&Recon> = runs
+        .iter()
+        .filter(|r| matches!(r.spec.method, Method::Nie2019 { .. }))
+        .collect();
+    if baselines.len() < 2 {
+        return Ok(());
+    }
+    let per_frame = |r: &Recon| r.frames.len().max(1) as f64;
+    let o = Summary::of(&ours.frames);
+    let best_shape = baselines
+        .iter()
+        .map(|r| (Summary::of(&r.frames).surf_shape_rel, r.spec.label.as_str()))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    let best_holes = baselines
+        .iter()
+        .map(|r| (Summary::of(&r.frames).holes_total, r.spec.label.as_str()))
+        .min_by_key(|a| a.0);
+    let zero = find(runs, "nie0").map(|r| Summary::of(&r.frames).holes_total);
+    writeln!(
+        report,
+        "\nThe paper's claim on this scene, all frames: the multilayer model at its defaults \
+         against the best of {} baseline ΔH values.\n\n| measure | multilayer | best baseline | \
+         holds |\n|---|---|---|---|",
+        baselines.len()
+    )?;
+    if let Some((shape, label)) = best_shape {
+        writeln!(
+            report,
+            "| surface e/σ, level removed | {} | {} ({label}) | {} |",
+            f3(o.surf_shape_rel),
+            f3(shape),
+            if o.surf_shape_rel <= shape {
+                "yes"
+            } else {
+                "no"
+            }
+        )?;
+    }
+    if let Some((holes, label)) = best_holes {
+        writeln!(
+            report,
+            "| holes (all frames) | {} | {holes} ({label}) | {} |",
+            o.holes_total,
+            if o.holes_total <= holes { "yes" } else { "no" }
+        )?;
+    }
+    if let Some(h0) = zero {
+        writeln!(
+            report,
+            "| holes, strictly fewer than ΔH = 0 | {} | {h0} | {} |",
+            o.holes_total,
+            if o.holes_total < h0 { "yes" } else { "no" }
+        )?;
+    }
+    writeln!(
+        report,
+        "\n| run | interior voids (%) | fluid particles | guided s/frame |\n|---|---|---|---|"
+    )?;
+    for r in std::iter::once(ours).chain(baselines.iter().copied()) {
+        let s = Summary::of(&r.frames);
+        writeln!(
+            report,
+            "| {} | {:.2} | {:.0} | {:.2} |",
+            r.spec.label,
+            100.0 * s.voids,
+            s.particles,
+            s.simulate / per_frame(r)
+        )?;
+    }
+    Ok(())
+}
+
 fn write_frames_csv(path: &Path, frames: &[FrameMetrics]) -> Result<()> {
     let mut s = String::from(
-        "frame,wave_std,sfs_raw,sfs_shape,surf_raw,surf_shape,surf_offset,surf_nan,interior,holes,detail_gain,hp_energy,particles,simulate_s,steps,tracking_correlation,tracking_amplitude_ratio,tracking_error\n",
+        "frame,wave_std,sfs_raw,sfs_shape,surf_raw,surf_shape,surf_offset,surf_nan,interior,holes,detail_gain,hp_energy,particles,simulate_s,steps,tracking_correlation,tracking_amplitude_ratio,tracking_error,interior_voids\n",
     );
     for m in frames {
         writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             m.frame + 1,
             m.wave_std,
             m.sfs_raw,
@@ -1203,7 +1320,8 @@ fn write_frames_csv(path: &Path, frames: &[FrameMetrics]) -> Result<()> {
             m.steps,
             m.tracking_correlation,
             m.tracking_amplitude_ratio,
-            m.tracking_error
+            m.tracking_error,
+            m.interior_voids
         )?;
     }
     std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))

@@ -166,6 +166,11 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
         let (sfs_mean, _) = metrics::mean_std(&sfs);
         let target: Vec<f32> = sfs.iter().map(|h| delta_h + h - sfs_mean).collect();
         let holes = metrics::holes(&surf, &target, d, &keep);
+        let fluid_path = frame_path(dir, "fluid", k, "ply");
+        let fluid = fluidrec::ply::read_ply(&fluid_path)
+            .with_context(|| format!("cannot read {}", fluid_path.display()))?;
+        let surface_grid = guiding::Grid2::new(cols, rows, dx, surf.clone())?;
+        let voids = guiding::interior_voids(&fluid.positions, &surface_grid, d, &keep);
         let (detail_gain, hp_energy) = metrics::detail(z, &surf, cols, rows, sigma_hp, &keep);
         let rec = manifest.frames.get(k);
         out.push(
@@ -175,6 +180,7 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
                 sfs_raw: sfs_error.raw,
                 sfs_shape: sfs_error.shape,
                 holes,
+                interior_voids: voids.fraction() as f32,
                 detail_gain,
                 hp_energy,
                 particles: rec.map_or(0, |r| r.fluid_particles),
