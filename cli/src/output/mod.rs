@@ -31,16 +31,16 @@
 //! [`PARTIAL_MARKER`]; nothing else beside the target is touched. A process is dead when
 //! `/proc/PID` does not exist (where `/proc` is not available, nothing is recovered).
 
+mod journal;
 mod recovery;
 
 use crate::manifest::{MANIFEST_FILE, RunManifest};
 use anyhow::{Context, Result, bail};
+pub use journal::PARTIAL_MARKER;
+use journal::{Journal, Marker, TOOL, exists};
 use recovery::{recover, remove_stale_partials};
-use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// The marker file inside a partial folder while it is being written.
-pub const PARTIAL_MARKER: &str = ".fluidrec-partial";
 /// The marker file of a result folder that has no `run.json` (written by [`OutputDir::mark`]).
 pub const RESULT_MARKER: &str = ".fluidrec-result";
 /// The environment variable naming the commit step after which the process aborts.
@@ -56,26 +56,6 @@ pub const STEPS: [&str; 5] = [
 
 /// Larger `run.json` / marker files are not read (they are not ours).
 const MAX_MANIFEST_BYTES: u64 = 64 << 20;
-
-/// What the partial marker and the result marker hold.
-#[derive(Debug, Serialize, Deserialize)]
-struct Marker {
-    tool: String,
-    command: String,
-    pid: u32,
-}
-
-/// The journal of a swap in progress, beside the target.
-#[derive(Debug, Serialize, Deserialize)]
-struct Journal {
-    tool: String,
-    /// File name of the complete new result.
-    partial: String,
-    /// File name the old result is moved to, when there is one.
-    old: Option<String>,
-}
-
-const TOOL: &str = "fluidrec";
 
 /// A results folder being written.
 #[derive(Debug)]
@@ -266,25 +246,6 @@ fn crash_point(step: &str) {
     if std::env::var_os(CRASH_VAR).is_some_and(|v| v == step) {
         eprintln!("{CRASH_VAR}={step}: aborting");
         std::process::abort();
-    }
-}
-
-/// Whether `path` is an existing folder; an error for a file or a symbolic link.
-fn exists(path: &Path) -> Result<bool> {
-    match std::fs::symlink_metadata(path) {
-        Ok(m) if m.file_type().is_symlink() => bail!(
-            "{} is a symbolic link: fluidrec never replaces a link (or what it points to); give \
-             --out a path that is not a link",
-            path.display()
-        ),
-        Ok(m) if m.is_dir() => Ok(true),
-        Ok(_) => bail!(
-            "{} is a file, not a folder: fluidrec writes a result folder and never replaces a \
-             file; choose another --out",
-            path.display()
-        ),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
-        Err(e) => Err(e).with_context(|| format!("cannot inspect {}", path.display())),
     }
 }
 

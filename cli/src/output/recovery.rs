@@ -1,7 +1,7 @@
 //! Recovery of what dead processes left beside a target: half-done swaps (finished from
 //! their journal) and stale partial folders (deleted when they carry our marker).
 
-use super::{Journal, Marker, PARTIAL_MARKER, TOOL, exists};
+use super::journal::{Journal, Marker, PARTIAL_MARKER, TOOL, exists};
 use anyhow::{Context, Result, bail};
 use std::path::Path;
 

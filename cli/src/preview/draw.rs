@@ -1,7 +1,7 @@
 //! Drawing for the previews: the diverging colour scale, map panels with a colour bar, the
 //! shaded 3D view of a surface, and line plots (plotters with the embedded font).
 
-use super::{LightArrow, PreviewStyle, nice_floor};
+use super::style::{LightArrow, PreviewStyle, diverging, nice_floor};
 use anyhow::{Context, Result};
 use image::{ImageFormat, Rgb, RgbImage};
 use plotters::coord::Shift;
@@ -14,22 +14,6 @@ use std::sync::Once;
 
 /// The embedded font of the plots (DejaVu Sans; licence in `cli/assets/`).
 const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
-
-/// Blue (low) → white (0) → red (high) for `t` in [−1, 1] (ColorBrewer RdBu).
-pub(super) fn diverging(t: f32) -> Rgb<u8> {
-    const STOPS: [[f32; 3]; 5] = [
-        [33.0, 102.0, 172.0],
-        [103.0, 169.0, 207.0],
-        [247.0, 247.0, 247.0],
-        [239.0, 138.0, 98.0],
-        [178.0, 24.0, 43.0],
-    ];
-    let t = (t.clamp(-1.0, 1.0) + 1.0) * 2.0;
-    let i = (t.floor() as usize).min(3);
-    let f = t - i as f32;
-    let c = |k: usize| STOPS[i][k] + f * (STOPS[i + 1][k] - STOPS[i][k]);
-    Rgb([c(0) as u8, c(1) as u8, c(2) as u8])
-}
 
 pub(super) const HOLE: Rgb<u8> = Rgb([60, 60, 60]);
 pub(super) const BACKGROUND: Rgb<u8> = Rgb([255, 255, 255]);

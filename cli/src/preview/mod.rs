@@ -14,141 +14,18 @@
 //! take little memory.
 
 mod draw;
+mod style;
 mod truth;
 
+pub use style::{LightArrow, PreviewStyle};
 pub use truth::{FrameError, write_ground_truth};
 
 use crate::manifest::FrameRecord;
 use anyhow::{Context, Result};
-use draw::{
-    HOLE, diverging, gray, line_plot, map_panel, panel_scale, panels_image, png, surface_view,
-};
-use guiding::Scene;
-use image::Rgb;
+use draw::{HOLE, gray, line_plot, map_panel, panel_scale, panels_image, png, surface_view};
 use rayon::prelude::*;
 use sfs::Frame;
-use sph_core::Vec3;
 use std::path::Path;
-
-/// The on-screen size of the waves in the 3D view: the height std times the exaggeration is
-/// this fraction of the frame width.
-const WAVE_FRACTION: f32 = 0.05;
-
-/// A light direction to show as an arrow on the input frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LightArrow {
-    /// Direction towards the light, z up (need not be unit).
-    pub direction: [f32; 3],
-    /// Label drawn at the arrow's tip (e.g. `light`, `or`).
-    pub label: String,
-}
-
-/// How a run's previews look; resolved once per run from a sample of its heights.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PreviewStyle {
-    /// The frame footprint and still depth.
-    pub scene: Scene,
-    /// Mean of the sampled heights (m): the white of the colour scale.
-    pub mean: f32,
-    /// Half the colour range (m): `mean ± span` are the ends of the scale.
-    pub span: f32,
-    /// Standard deviation of the sampled heights about their mean (m).
-    pub std: f32,
-    /// Vertical exaggeration of the 3D view (heights about the mean): the 1–2–5 value nearest
-    /// (on a log scale) to the one that makes `std · exaggeration = 5 %` of the frame width;
-    /// at least 1.
-    pub exaggeration: f32,
-    /// Unit direction towards the light that shades the 3D view (the run's first light).
-    pub light: Vec3,
-    /// Arrows on the input frame: every candidate light (two when the azimuth's sign is
-    /// ambiguous); empty when the run has no light.
-    pub arrows: Vec<LightArrow>,
-}
-
-/// The value of the 1–2–5 series nearest to `x` on a log scale.
-pub(super) fn nice_round(x: f32) -> f32 {
-    let lo = nice_floor(x);
-    let m = lo / 10f32.powf(lo.log10().floor());
-    let hi = lo * if (m - 2.0).abs() < 0.01 { 2.5 } else { 2.0 };
-    if (x / lo).ln() <= (hi / x).ln() {
-        lo
-    } else {
-        hi
-    }
-}
-
-/// The largest value of the 1–2–5 series that is at most `x`.
-pub(super) fn nice_floor(x: f32) -> f32 {
-    if !(x.is_finite() && x > 0.0) {
-        return 1.0;
-    }
-    let p = 10f32.powf(x.log10().floor());
-    let m = x / p;
-    let f = if m >= 5.0 {
-        5.0
-    } else if m >= 2.0 {
-        2.0
-    } else {
-        1.0
-    };
-    f * p
-}
-
-impl PreviewStyle {
-    /// The style of a run over `scene` whose heights are sampled in `heights` (non-finite
-    /// values ignored), lit by `lights` (directions towards the light, z up; the first shades
-    /// the 3D view, each one gets an arrow).
-    pub fn new(scene: Scene, heights: &[f32], lights: &[[f32; 3]]) -> Self {
-        let mut v: Vec<f32> = heights.iter().copied().filter(|z| z.is_finite()).collect();
-        let (mean, std, span) = if v.is_empty() {
-            (scene.depth, 0.0, 0.001)
-        } else {
-            let n = v.len() as f64;
-            let mean = v.iter().map(|&z| f64::from(z)).sum::<f64>() / n;
-            let var = v
-                .iter()
-                .map(|&z| (f64::from(z) - mean).powi(2))
-                .sum::<f64>()
-                / n;
-            let mean = mean as f32;
-            v.sort_by(f32::total_cmp);
-            let at = |q: f32| v[((v.len() - 1) as f32 * q) as usize];
-            let span = (at(0.99) - mean).max(mean - at(0.01)).max(0.001);
-            (mean, var.sqrt() as f32, span)
-        };
-        let exaggeration = if std > 0.0 {
-            nice_round(WAVE_FRACTION * scene.width / std).max(1.0)
-        } else {
-            1.0
-        };
-        let unit = |d: &[f32; 3]| Vec3::new(d[0], d[1], d[2]).try_normalize(1e-9);
-        let light = lights
-            .first()
-            .and_then(unit)
-            .unwrap_or_else(|| Vec3::new(-0.4, 0.5, 0.77).normalize());
-        let arrows = lights
-            .iter()
-            .enumerate()
-            .map(|(k, d)| LightArrow {
-                direction: *d,
-                label: if k == 0 { "light".into() } else { "or".into() },
-            })
-            .collect();
-        Self {
-            scene,
-            mean,
-            span,
-            std,
-            exaggeration,
-            light,
-            arrows,
-        }
-    }
-
-    fn colour(&self, z: f32) -> Rgb<u8> {
-        diverging((z - self.mean) / self.span)
-    }
-}
 
 /// One frame's preview images, rendered while the run goes and kept PNG-encoded.
 #[derive(Debug, Clone)]
@@ -383,8 +260,10 @@ fn html_escape(text: &str) -> String {
 
 #[cfg(test)]
 mod tests {
+    use super::style::{nice_floor, nice_round};
     use super::*;
     use crate::manifest::frame_path;
+    use guiding::Scene;
     use sfs::HeightField;
 
     fn scene() -> Scene {

@@ -1,6 +1,7 @@
 //! The demo's comparison with its ground truth: error maps and the error curve.
 
-use super::draw::{HOLE, diverging, line_plot, map_panel, panel_scale, panels_image};
+use super::draw::{HOLE, line_plot, map_panel, panel_scale, panels_image};
+use super::style::diverging;
 use crate::manifest::frame_path;
 use anyhow::{Context, Result};
 use rayon::prelude::*;

@@ -16,8 +16,7 @@
 //!   damaged file answers that one request with an error instead of stopping the server, and
 //!   every answer carries the security headers.
 
-use super::api::route;
-use super::{ApiError, MAX_BODY, Reply, State, err};
+use super::{ApiError, ApiResult, MAX_BODY, Reply, State, err};
 use serde_json::{Value, json};
 use std::io::{Cursor, ErrorKind, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -370,9 +369,14 @@ pub(super) fn body(request: &mut tiny_http::Request) -> Result<Value, ApiError> 
     serde_json::from_slice(&bytes).map_err(|e| err(400, format!("the body is not JSON: {e}")))
 }
 
-/// Answer one request: route it (a panic becomes a 500 for this request only) and send the
-/// answer with the security headers.
-pub(super) fn answer(state: &State, mut request: tiny_http::Request) {
+/// The handler behind the guard: the request (checked by nothing yet) and the frame whose id
+/// buffer to render after the answer.
+pub(super) type Handler =
+    fn(&State, &mut tiny_http::Request, &mut Option<(usize, usize)>) -> ApiResult;
+
+/// Answer one request: hand it to `route` (a panic becomes a 500 for this request only) and
+/// send the answer with the security headers.
+pub(super) fn answer(state: &State, mut request: tiny_http::Request, route: Handler) {
     let mut warm = None;
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         route(state, &mut request, &mut warm)

@@ -220,7 +220,7 @@ pub fn serve(config: ServeConfig) -> Result<Server> {
                 .spawn(move || {
                     while !stop.load(Ordering::SeqCst) {
                         match http.recv_timeout(Duration::from_millis(50)) {
-                            Ok(Some(request)) => guard::answer(&state, request),
+                            Ok(Some(request)) => guard::answer(&state, request, api::route),
                             Ok(None) => {}
                             Err(_) => break,
                         }
