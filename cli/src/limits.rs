@@ -24,6 +24,11 @@ pub const MAX_MANIFEST_FILE: u64 = 16 << 20;
 /// shorter than one SPH step.
 pub const FPS_RANGE: RangeInclusive<f32> = 0.1..=1000.0;
 
+/// Particles across the frame (`--detail`): fewer than 4 cannot carry a wave; above 2000 the
+/// particle count (≥ 2000² × 5 layers) is beyond any memory this tool is run in, and the
+/// memory estimate refuses it anyway.
+pub const DETAIL_RANGE: RangeInclusive<f32> = 4.0..=2000.0;
+
 /// Surface albedos accepted: the reflectance ρ of `I = a + ρ·(n·l)` with linear intensities
 /// in 0..1 is at most 1; below 0.01 the surface is black and shape from shading amplifies
 /// noise into heights of kilometres (`--albedo 1e-30` gave 1e30 m).

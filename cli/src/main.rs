@@ -178,8 +178,13 @@ struct CommonArgs {
     #[arg(long)]
     stride: Option<usize>,
     /// Fluid particle spacing in metres [default: min(width/48, depth/5)].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, conflicts_with = "detail")]
     spacing: Option<f32>,
+    /// Particles across the frame width instead of --spacing: the spacing becomes
+    /// min(width/N, depth/5) [default: 48]. The memory and work estimates are printed first;
+    /// the guided run's cost grows about with N⁴.
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    detail: Option<f32>,
     /// Guiding model [default: multilayer].
     #[arg(long, value_enum)]
     method: Option<MethodArg>,
@@ -244,6 +249,11 @@ impl CommonArgs {
         }
         if self.spacing.is_some() {
             c.spacing = self.spacing;
+            c.detail = None;
+        }
+        if self.detail.is_some() {
+            c.detail = self.detail;
+            c.spacing = None;
         }
         if let Some((start, end)) = self.frames {
             c.start = start;

@@ -2,8 +2,9 @@
 //! resolution into the library parameter structs.
 
 use crate::limits::{
-    ALBEDO_RANGE, FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_LOWPASS_PX, MAX_SETTLE_TIME,
-    MAX_TEXT_FILE, MemoryEstimate, check_length, check_range, check_threads, read_text_capped,
+    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_LOWPASS_PX,
+    MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate, check_length, check_range, check_threads,
+    read_text_capped,
 };
 use anyhow::{Context, Result, ensure};
 use guiding::{RunParams, Scene, target_sites};
@@ -66,6 +67,9 @@ pub struct ReconstructConfig {
     pub stride: usize,
     /// Fluid particle spacing (m); default `min(width / 48, depth / 5)` (see [`default_spacing`]).
     pub spacing: Option<f32>,
+    /// Particles across the frame width instead of a spacing: the spacing is then
+    /// `min(width / detail, depth / 5)` (the default is 48). Not together with `spacing`.
+    pub detail: Option<f32>,
     /// Guiding model. Default multilayer.
     pub method: Method,
     /// Pressure solver of the guided SPH run: `wcsph` (the paper's) or `dfsph`. Default wcsph.
@@ -113,6 +117,7 @@ impl Default for ReconstructConfig {
             end: None,
             stride: 1,
             spacing: None,
+            detail: None,
             method: Method::Multilayer,
             solver: Solver::Wcsph,
             illumination: true,
@@ -151,8 +156,11 @@ impl ReconstructConfig {
 
     /// The particle spacing in use.
     pub fn resolved_spacing(&self) -> f32 {
-        self.spacing
-            .unwrap_or_else(|| default_spacing(self.width, self.depth))
+        match (self.spacing, self.detail) {
+            (Some(d), _) => d,
+            (None, Some(n)) => (self.width / n).min(self.depth / 5.0),
+            (None, None) => default_spacing(self.width, self.depth),
+        }
     }
 
     /// The light the user gave: [`Self::light`], or the sun's azimuth and elevation; `None`
@@ -193,6 +201,14 @@ impl ReconstructConfig {
         check_range("--fps", self.fps, FPS_RANGE)?;
         check_length("--width", self.width)?;
         check_length("--depth", self.depth)?;
+        if let Some(n) = self.detail {
+            ensure!(
+                self.spacing.is_none(),
+                "give either --spacing or --detail, not both (--detail {n} sets the spacing to \
+                 width / {n})"
+            );
+            check_range("--detail", n, DETAIL_RANGE)?;
+        }
         positive("--spacing", self.resolved_spacing())?;
         if let Some(l) = self.light {
             ensure!(
@@ -350,5 +366,42 @@ impl ReconstructConfig {
             lowpass_sigma_px: self.lowpass_sigma_px,
             ..PreprocessParams::default()
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn detail_sets_the_spacing_and_is_checked() {
+        let c = ReconstructConfig {
+            width: 0.96,
+            depth: 0.2,
+            detail: Some(96.0),
+            ..ReconstructConfig::default()
+        };
+        c.validate().unwrap();
+        assert!((c.resolved_spacing() - 0.01).abs() < 1e-7);
+        // Depth still gets five layers at least.
+        let shallow = ReconstructConfig {
+            depth: 0.02,
+            ..c.clone()
+        };
+        assert!((shallow.resolved_spacing() - 0.004).abs() < 1e-7);
+        for bad in [0.0, -3.0, 1.0, f32::NAN, f32::INFINITY, 1e9] {
+            let e = ReconstructConfig {
+                detail: Some(bad),
+                ..c.clone()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.to_string().contains("--detail"), "{bad}: {e}");
+        }
+        let both = ReconstructConfig {
+            spacing: Some(0.02),
+            ..c
+        };
+        assert!(both.validate().unwrap_err().to_string().contains("not both"));
     }
 }
