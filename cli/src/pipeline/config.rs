@@ -402,6 +402,11 @@ mod tests {
             spacing: Some(0.02),
             ..c
         };
-        assert!(both.validate().unwrap_err().to_string().contains("not both"));
+        assert!(
+            both.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("not both")
+        );
     }
 }
