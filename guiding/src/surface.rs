@@ -127,15 +127,17 @@ impl InteriorVoids {
 }
 
 /// [`InteriorVoids`] of `positions` under `surface`, over the pixels where `keep` holds.
+///
+/// # Errors
+/// [`crate::GuidingError::Sph`] when the particles' neighbour grid cannot be built (e.g. a
+/// domain too large for the spacing): no void count is better than a count of zero.
 pub fn interior_voids(
     positions: &[Vec3],
     surface: &Grid2,
     spacing: Real,
     keep: impl Fn(usize) -> bool + Sync,
-) -> InteriorVoids {
-    let Ok(grid) = NeighbourGrid::build(positions, spacing, true) else {
-        return InteriorVoids::default();
-    };
+) -> Result<InteriorVoids, crate::GuidingError> {
+    let grid = NeighbourGrid::build(positions, spacing, true)?;
     let r2 = spacing * spacing;
     let (voids, samples) = (0..surface.data.len())
         .into_par_iter()
@@ -157,7 +159,7 @@ pub fn interior_voids(
             (voids, samples)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
-    InteriorVoids { voids, samples }
+    Ok(InteriorVoids { voids, samples })
 }
 
 #[cfg(test)]
@@ -210,13 +212,14 @@ mod tests {
         let d = 0.02;
         let mut block = lattice_block(Vec3::zeros(), [20, 15, 6], d);
         let surface = Grid2::constant(40, 30, 0.01, 6.0 * d);
-        let all = interior_voids(&block, &surface, d, |_| true);
+        let all = interior_voids(&block, &surface, d, |_| true).unwrap();
         assert!(all.samples > 0);
         assert_eq!(all.voids, 0, "{all:?}");
-        // Remove a 4 × 4 × 3 cavity in the middle: its sample points become voids.
+        // Remove the 5 × 5 × 5 sites around the middle: the samples at the cavity's centre are
+        // more than a spacing from every particle left.
         let centre = Vec3::new(0.2, 0.15, 0.06);
         block.retain(|p| (p - centre).abs().max() > 2.5 * d);
-        let holed = interior_voids(&block, &surface, d, |_| true);
+        let holed = interior_voids(&block, &surface, d, |_| true).unwrap();
         assert!(holed.voids > 0 && holed.fraction() < 0.05, "{holed:?}");
     }
 }

@@ -366,9 +366,9 @@ impl RunSummary<'_> {
                 tilt_deg: self.light.tilt_deg,
                 albedo: self.albedo,
                 estimated: estimate.is_some(),
-                ambiguous: estimate.as_ref().is_some_and(|e| e.sign.ambiguous),
-                alternative: estimate.as_ref().map(|e| e.alternative.direction()),
-                sign_confidence: estimate.as_ref().map(|e| e.sign.confidence),
+                ambiguous: estimate.is_some_and(|e| e.sign.ambiguous),
+                alternative: estimate.map(|e| e.alternative.direction()),
+                sign_confidence: estimate.map(|e| e.sign.confidence),
             }),
             particles: ParticleInfo {
                 spacing: d,

@@ -344,16 +344,13 @@ fn preview(state: &State, body: &Value) -> ApiResult {
         "after": row.iter().map(|&k| fused.positions[k].z).collect::<Vec<_>>(),
         "zeta": row.iter().map(|&k| zeta.get(&frame.ids[k]).copied().unwrap_or(0.0)).collect::<Vec<_>>(),
     });
-    // The fusion report as `edit fuse` writes it, with this frame's numbers and what the
-    // editor draws next to it.
-    let report = editing::FrameFusion {
-        scene_frame: req.frame,
-        feature_frame: ff,
-        ..r.clone()
-    };
-    let mut reply = serde_json::to_value(&report)
+    // The fusion report as `edit fuse` writes it (fused here as a one-frame sequence, so its
+    // frame numbers are this frame's), and what the editor draws next to it.
+    let mut reply = serde_json::to_value(r)
         .map_err(|e| err(500, format!("cannot encode the fusion report: {e}")))?;
     let extra = json!({
+        "scene_frame": req.frame,
+        "feature_frame": ff,
         "frame": req.frame,
         "feature_count": s_sel.len(),
         "area_count": m_sel.len(),

@@ -217,13 +217,8 @@ fn specs(all_defaults: bool, baselines: Baselines, illumination: bool) -> Vec<Ru
         ],
     };
     for &(delta_h, stem) in offsets {
-        let label = if delta_h == 0.0 {
-            "Nie 2019 ΔH=0".to_string()
-        } else {
-            format!("Nie 2019 ΔH={delta_h}")
-        };
         v.push(spec(
-            &label,
+            &format!("Nie 2019 ΔH={delta_h}"),
             stem,
             Method::Nie2019 { delta_h },
             true,
@@ -1223,24 +1218,27 @@ fn claim_section(report: &mut String, runs: &[Recon]) -> Result<()> {
     let Some(ours) = find(runs, "multilayer") else {
         return Ok(());
     };
-    let baselines: Vec<&Recon> = runs
+    let baselines: Vec<(&Recon, Summary)> = runs
         .iter()
         .filter(|r| matches!(r.spec.method, Method::Nie2019 { .. }))
+        .map(|r| (r, Summary::of(&r.frames)))
         .collect();
     if baselines.len() < 2 {
         return Ok(());
     }
-    let per_frame = |r: &Recon| r.frames.len().max(1) as f64;
     let o = Summary::of(&ours.frames);
     let best_shape = baselines
         .iter()
-        .map(|r| (Summary::of(&r.frames).surf_shape_rel, r.spec.label.as_str()))
+        .map(|(r, s)| (s.surf_shape_rel, r.spec.label.as_str()))
         .min_by(|a, b| a.0.total_cmp(&b.0));
     let best_holes = baselines
         .iter()
-        .map(|r| (Summary::of(&r.frames).holes_total, r.spec.label.as_str()))
+        .map(|(r, s)| (s.holes_total, r.spec.label.as_str()))
         .min_by_key(|a| a.0);
-    let zero = find(runs, "nie0").map(|r| Summary::of(&r.frames).holes_total);
+    let zero = baselines
+        .iter()
+        .find(|(r, _)| r.spec.stem == "nie0")
+        .map(|(_, s)| s.holes_total);
     writeln!(
         report,
         "\nThe paper's claim on this scene, all frames: the multilayer model at its defaults \
@@ -1281,15 +1279,14 @@ fn claim_section(report: &mut String, runs: &[Recon]) -> Result<()> {
         report,
         "\n| run | interior voids (%) | fluid particles | guided s/frame |\n|---|---|---|---|"
     )?;
-    for r in std::iter::once(ours).chain(baselines.iter().copied()) {
-        let s = Summary::of(&r.frames);
+    for (r, s) in std::iter::once((ours, &o)).chain(baselines.iter().map(|(r, s)| (*r, s))) {
         writeln!(
             report,
             "| {} | {:.2} | {:.0} | {:.2} |",
             r.spec.label,
             100.0 * s.voids,
             s.particles,
-            s.simulate / per_frame(r)
+            s.simulate / r.frames.len().max(1) as f64
         )?;
     }
     Ok(())

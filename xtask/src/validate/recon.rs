@@ -170,7 +170,8 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
         let fluid = fluidrec::ply::read_ply(&fluid_path)
             .with_context(|| format!("cannot read {}", fluid_path.display()))?;
         let surface_grid = guiding::Grid2::new(cols, rows, dx, surf.clone())?;
-        let voids = guiding::interior_voids(&fluid.positions, &surface_grid, d, &keep);
+        let voids = guiding::interior_voids(&fluid.positions, &surface_grid, d, &keep)
+            .with_context(|| format!("interior voids of {}", fluid_path.display()))?;
         let (detail_gain, hp_energy) = metrics::detail(z, &surf, cols, rows, sigma_hp, &keep);
         let rec = manifest.frames.get(k);
         out.push(
