@@ -1,10 +1,9 @@
 //! The library half of the `fluidrec` command line tool: output formats, atomic output
 //! folders and the composed pipelines. `main.rs` only parses arguments and reports errors.
 //!
-//! - [`ply`]: binary little-endian PLY particle files (ParaView, Blender, Houdini load them).
 //! - [`output`]: results are written into a temporary folder beside the target and renamed
 //!   at the end, so a failed run never leaves a half-written folder that looks complete.
-//! - [`export`]: axis conventions of exported files, VTK files and ParaView collections.
+//! - [`export`]: which axis is up in each exported file.
 //! - [`manifest`]: `run.json`, read back by the later stages.
 //! - [`limits`]: size caps, value ranges and the memory estimate every command checks first.
 //! - [`pipeline`]: the runs the subcommands perform ([`pipeline::ReconstructConfig`] resolved
@@ -18,10 +17,8 @@ pub mod export;
 pub mod limits;
 pub mod manifest;
 pub mod mesh;
-pub mod npy;
 pub mod obstacles;
 pub mod output;
 pub mod pipeline;
-pub mod ply;
 pub mod preview;
 pub mod serve;

@@ -4,14 +4,15 @@
 //! Houdini. Each format is written in the axes of the tool it is made for ([`Up`]), and
 //! `mesh/mesh.json` records them.
 
-use crate::export::{FileAxes, PvdStep, Up, pvd_text, write_mesh_vtu, write_particles_vtu};
+use crate::export::{FileAxes, Up};
 use crate::manifest::{RunManifest, frame_path};
 use crate::output::OutputDir;
 use crate::pipeline::Progress;
-use crate::ply::read_ply;
 use anyhow::{Context, Result, ensure};
 use serde::Serialize;
 use sph_core::Vec3;
+use sph_core::ply::read_ply;
+use sph_core::vtk::{PvdStep, pvd_text, write_mesh_vtu, write_particles_vtu};
 use splashsurf_lib::io::{bgeo_format, obj_format, ply_format};
 use splashsurf_lib::mesh::{MeshWithData, TriMesh3d};
 use splashsurf_lib::{Parameters, reconstruct_surface};

@@ -5,7 +5,7 @@
 //! (CI sets it) it fails instead.
 
 use fluidrec::manifest::RunManifest;
-use fluidrec::npy::read_npy_f32;
+use sfs::npy::read_npy_f32;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

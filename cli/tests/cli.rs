@@ -3,9 +3,9 @@
 //! `targets` + `simulate`, and every bad input's message (with no output folder left).
 
 use fluidrec::manifest::RunManifest;
-use fluidrec::npy::read_npy_f32;
-use fluidrec::ply::read_ply;
+use sfs::npy::read_npy_f32;
 use sfs::synthetic::SyntheticVideo;
+use sph_core::ply::read_ply;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

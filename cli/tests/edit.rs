@@ -6,8 +6,8 @@ use fluidrec::manifest::{
     DomainInfo, FrameRecord, InputInfo, ParticleInfo, RunManifest, frame_path,
 };
 use fluidrec::pipeline::{SimulateConfig, simulate};
-use fluidrec::ply::read_ply;
 use guiding::{Grid2, TargetParticles, multilayer, surface_targets};
+use sph_core::ply::read_ply;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
@@ -106,7 +106,7 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
 }
 
 fn write_targets(path: &Path, t: &TargetParticles) {
-    fluidrec::ply::write_targets(path, t).unwrap();
+    t.write_ply(path).unwrap();
 }
 
 fn read_targets(path: &Path) -> TargetParticles {
@@ -710,7 +710,7 @@ fn an_edited_scene_runs_through_simulate_and_the_fluid_follows_it() {
     for k in frames - 3..frames {
         let targets = read_targets(&frame_path(&path("edited"), "targets", k, "ply"));
         let (r, c, surface) =
-            fluidrec::npy::read_npy_f32(&frame_path(&path("fluid"), "surface", k, "npy")).unwrap();
+            sfs::npy::read_npy_f32(&frame_path(&path("fluid"), "surface", k, "npy")).unwrap();
         assert_eq!((r, c), (rows, cols));
         let mut pairs = vec![];
         for row in 4..rows - 4 {

@@ -7,9 +7,9 @@
 //! The fixtures are one tiny result folder made once (`targets` + `reconstruct` of a 40×32 ×
 //! 3-frame rendered video); every case works on its own copy.
 
-use fluidrec::ply::{PlyParticles, read_ply, write_ply};
 use proptest::prelude::*;
 use sph_core::Vec3;
+use sph_core::ply::{PlyParticles, read_ply, write_ply};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};

@@ -8,10 +8,10 @@ use fluidrec::edit::parse_batch;
 use fluidrec::manifest::{
     DomainInfo, FrameRecord, InputInfo, ParticleInfo, RunManifest, frame_path,
 };
-use fluidrec::ply::{PlyParticles, read_ply, write_ply};
 use fluidrec::serve::{DEFAULT_TIMEOUT, ServeConfig, Server, serve};
 use guiding::{Grid2, multilayer, surface_targets};
 use serde_json::{Value, json};
+use sph_core::ply::{PlyParticles, read_ply, write_ply};
 use std::collections::BTreeMap;
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};

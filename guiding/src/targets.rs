@@ -1,6 +1,7 @@
 //! Target particles from a surface height field and velocity field (paper §4, §5.2).
 
 use crate::{Grid2, GuidingError};
+use sph_core::ply::PlyError;
 use sph_core::{Real, Vec3};
 
 /// Target particles of one frame. Ids are stable across frames: `layer · sites + site`, with
@@ -30,20 +31,51 @@ impl TargetParticles {
 
     /// The surface layer only (λ = 0).
     pub fn surface_layer(&self) -> TargetParticles {
-        self.filter(|layer| layer == 0)
+        self.select(|k| self.layers[k] == 0)
     }
 
-    fn filter(&self, keep: impl Fn(u16) -> bool) -> TargetParticles {
-        let mut out = TargetParticles::default();
-        for k in 0..self.len() {
-            if keep(self.layers[k]) {
-                out.positions.push(self.positions[k]);
-                out.velocities.push(self.velocities[k]);
-                out.ids.push(self.ids[k]);
-                out.layers.push(self.layers[k]);
-            }
+    /// The particles at `indices`, in that order.
+    pub fn subset(&self, indices: &[usize]) -> TargetParticles {
+        TargetParticles {
+            positions: indices.iter().map(|&k| self.positions[k]).collect(),
+            velocities: indices.iter().map(|&k| self.velocities[k]).collect(),
+            ids: indices.iter().map(|&k| self.ids[k]).collect(),
+            layers: indices.iter().map(|&k| self.layers[k]).collect(),
         }
-        out
+    }
+
+    /// The particles whose index passes `keep`, in order.
+    pub fn select(&self, keep: impl Fn(usize) -> bool) -> TargetParticles {
+        let indices: Vec<usize> = (0..self.len()).filter(|&k| keep(k)).collect();
+        self.subset(&indices)
+    }
+
+    /// Write all layers as binary PLY (`x y z vx vy vz id layer`, the layout of fluidrec's
+    /// `targets/NNNN.ply`).
+    pub fn write_ply(&self, path: &std::path::Path) -> Result<(), PlyError> {
+        sph_core::ply::write_ply(
+            path,
+            &sph_core::ply::PlyParticles {
+                positions: &self.positions,
+                velocities: &self.velocities,
+                densities: None,
+                ids: &self.ids,
+                layers: Some(&self.layers),
+            },
+        )
+    }
+
+    /// Read target particles from a particle PLY; a file without a `layer` property is one
+    /// surface layer.
+    pub fn read_ply(path: &std::path::Path) -> Result<TargetParticles, PlyError> {
+        let data = sph_core::ply::read_ply(path)?;
+        let n = data.positions.len();
+        Ok(TargetParticles {
+            positions: data.positions,
+            velocities: data.velocities,
+            ids: data.ids,
+            layers: data.layers.unwrap_or_else(|| vec![0; n]),
+        })
     }
 }
 

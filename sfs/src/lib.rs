@@ -96,6 +96,7 @@ pub mod frame;
 pub mod height;
 pub mod light;
 pub mod metrics;
+pub mod npy;
 pub mod preprocess;
 pub mod sequence;
 pub mod solver;

@@ -9,6 +9,9 @@
 //! - [`neighbours`]: counting-sorted uniform grid, CSR neighbour lists, cross-set queries, and
 //!   the brute-force oracle.
 //! - [`FluidParticles`]: struct-of-arrays particles with stable `u32` ids.
+//! - [`ply`]: binary particle files (positions, velocities, densities, ids) that Blender,
+//!   Houdini and ParaView open, and a reader that checks them; `vtk` (feature `vtk`): the
+//!   same particles, and triangle meshes, as ParaView `.vtu` files and `.pvd` collections.
 //! - [`Domain`], [`Obstacle`]: floor at `z = 0`, optional side walls, parry3d obstacles, all
 //!   sampled with Akinci boundary particles.
 //! - [`Simulation`], [`WcsphParams`]: Tait EOS, eqs. 8–10, CFL step, symplectic Euler.
@@ -42,6 +45,9 @@ pub mod kernels;
 pub mod math;
 pub mod neighbours;
 mod particles;
+pub mod ply;
+#[cfg(feature = "vtk")]
+pub mod vtk;
 pub mod wcsph;
 
 pub use boundary::{BoundaryParticles, Domain, Obstacle, SideWalls};

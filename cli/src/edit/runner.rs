@@ -4,7 +4,6 @@
 use super::ops::*;
 use crate::manifest::{MANIFEST_FILE, RunManifest, frame_path};
 use crate::output::OutputDir;
-use crate::ply::{read_targets, write_targets};
 use anyhow::{Context, Result, bail, ensure};
 use editing::{Feature, FrameRange, Selection};
 use guiding::TargetParticles;
@@ -254,7 +253,7 @@ impl Runner {
             let keep: Vec<usize> = (0..frame.len())
                 .filter(|&k| sel.contains(frame.ids[k]))
                 .collect();
-            write_targets(&dir.join("selected.ply"), &subset(frame, &keep))?;
+            frame.subset(&keep).write_ply(&dir.join("selected.ply"))?;
         }
         if let Some(name) = &op.name {
             self.selections
@@ -294,7 +293,7 @@ impl Runner {
         std::fs::create_dir_all(dir.join("frames"))?;
         let mut records = Vec::with_capacity(feature.len());
         for (k, frame) in feature.frames.iter().enumerate() {
-            write_targets(&frame_path(&dir, "frames", k, "ply"), frame)?;
+            frame.write_ply(&frame_path(&dir, "frames", k, "ply"))?;
             records.push(FeatureFrame {
                 index: k,
                 source_frame: range.start + k,
@@ -385,7 +384,7 @@ impl Runner {
                         particles.support_radius(),
                     )
                 };
-                write_targets(&path, &targets)?;
+                targets.write_ply(&path)?;
                 targets.len()
             } else {
                 let source = frame_path(&scene.dir, "targets", record.index, "ply");
@@ -475,7 +474,7 @@ fn load_scene(name: &Path, dir: &Path) -> Result<Scene> {
              `targets`)",
             frame_path(name, "targets", record.index, "ply").display()
         );
-        surfaces.push(read_targets(&path)?.surface_layer());
+        surfaces.push(TargetParticles::read_ply(&path)?.surface_layer());
     }
     Ok(Scene {
         name: name.display().to_string(),
@@ -503,7 +502,9 @@ pub fn load_feature(dir: &Path) -> Result<(Feature, FeatureManifest)> {
         serde_json::from_str(&text).with_context(|| format!("{} is not valid", file.display()))?;
     let mut frames = Vec::with_capacity(manifest.frames.len());
     for f in &manifest.frames {
-        frames.push(read_targets(&frame_path(dir, "frames", f.index, "ply"))?);
+        frames.push(TargetParticles::read_ply(&frame_path(
+            dir, "frames", f.index, "ply",
+        ))?);
     }
     let feature = Feature {
         spacing: manifest.spacing,
@@ -520,13 +521,4 @@ pub fn load_feature(dir: &Path) -> Result<(Feature, FeatureManifest)> {
 fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
     std::fs::write(path, serde_json::to_string_pretty(value)?)
         .with_context(|| format!("cannot write {}", path.display()))
-}
-
-fn subset(t: &TargetParticles, keep: &[usize]) -> TargetParticles {
-    TargetParticles {
-        positions: keep.iter().map(|&k| t.positions[k]).collect(),
-        velocities: keep.iter().map(|&k| t.velocities[k]).collect(),
-        ids: keep.iter().map(|&k| t.ids[k]).collect(),
-        layers: keep.iter().map(|&k| t.layers[k]).collect(),
-    }
 }

@@ -6,12 +6,12 @@ use super::frames::FrameSource;
 use super::reconstruct::{Stop, reconstruct_into};
 use super::stages::{Progress, with_threads};
 use crate::manifest::{RunManifest, frame_path};
-use crate::npy::write_npy_f32;
 use crate::output::OutputDir;
 use crate::preview;
 use anyhow::{Result, ensure};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use sfs::npy::write_npy_f32;
 use sfs::{Frame, HeightField};
 use std::path::Path;
 
@@ -119,7 +119,8 @@ pub fn demo(
                     rows,
                     cols,
                     &h.data,
-                )
+                )?;
+                anyhow::Ok(())
             })?;
         progress(Progress::Advance { done: video.frames });
         let manifest = reconstruct_into(
@@ -153,8 +154,8 @@ fn demo_accuracy(dir: &Path, truth: &[HeightField]) -> Result<DemoAccuracy> {
     let (mut n_sfs, mut n_surf, mut holes) = (0usize, 0usize, 0usize);
     let warmup = if truth.len() > 10 { 5 } else { 0 };
     for (k, t) in truth.iter().enumerate() {
-        let (_, _, h) = crate::npy::read_npy_f32(&frame_path(dir, "heights", k, "npy"))?;
-        let (_, _, s) = crate::npy::read_npy_f32(&frame_path(dir, "surface", k, "npy"))?;
+        let (_, _, h) = sfs::npy::read_npy_f32(&frame_path(dir, "heights", k, "npy"))?;
+        let (_, _, s) = sfs::npy::read_npy_f32(&frame_path(dir, "surface", k, "npy"))?;
         let (e, _) = rmse_finite(&t.data, &h);
         sfs_sq += e * e * t.data.len() as f64;
         n_sfs += t.data.len();

@@ -6,11 +6,11 @@
 use super::config::ReconstructConfig;
 use super::stages::Stages;
 use crate::manifest::frame_path;
-use crate::npy::write_npy_f32;
 use anyhow::{Context, Result, ensure};
 use guiding::{Grid2, SurfaceFrame};
 use optflow::{HornSchunckParams, Image};
 use rayon::prelude::*;
+use sfs::npy::write_npy_f32;
 use sfs::{
     Frame, FrameReader, FrameSelection, HeightField, SequencePreprocessor, SfsSolver,
     TransferDecision,
@@ -245,6 +245,7 @@ pub(super) fn write_grids(
             rows,
             cols,
             &g.data,
-        )
+        )?;
+        Ok(())
     })
 }

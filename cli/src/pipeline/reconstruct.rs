@@ -16,7 +16,6 @@ use super::stages::{
 };
 use crate::manifest::{FrameRecord, InputInfo, LightInfo, ParticleInfo, RunManifest, frame_path};
 use crate::output::OutputDir;
-use crate::ply::write_targets;
 use crate::preview::{self, PreviewFrame, PreviewStyle};
 use anyhow::{Context, Result, bail, ensure};
 use guiding::{GuidedRun, SurfaceFrame, target_sites};
@@ -291,7 +290,7 @@ fn guide_frames(
         let style =
             style.get_or_insert_with(|| PreviewStyle::new(scene, &frames.height_sample(), arrows));
         let targets = run.targets(&surface_frame)?;
-        write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
+        targets.write_ply(&frame_path(dir, "targets", k, "ply"))?;
         let heights = &surface_frame.height.data;
         let (record, preview) = if stop == Stop::Fluid {
             let (record, surface) = guide_and_write(run, &targets, dir, k, (cols, rows, dx))?;

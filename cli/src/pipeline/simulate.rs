@@ -8,12 +8,11 @@ use super::stages::{
 };
 use crate::manifest::{InputInfo, ParticleInfo, RunManifest, frame_path};
 use crate::output::OutputDir;
-use crate::ply::{read_targets, write_targets};
 use crate::preview::{self, PreviewFrame, PreviewStyle};
 use anyhow::{Context, Result, ensure};
 use guiding::{GuidedRun, TargetParticles};
 use sfs::Frame;
-use sph_core::{Obstacle, Vec3};
+use sph_core::Obstacle;
 use std::path::Path;
 
 /// Parameters of [`simulate`].
@@ -115,15 +114,15 @@ fn simulate_into(
     // (they cannot be reached; dropping them keeps the fluid from being pulled into the solid).
     let frame_targets = |k: usize, shift: f32| -> Result<TargetParticles> {
         let path = frame_path(targets_dir, "targets", k, "ply");
-        let mut targets = read_targets(&path)?;
+        let mut targets = TargetParticles::read_ply(&path)?;
         crate::limits::check_targets(&targets, &scene, &path.display().to_string())?;
         for p in &mut targets.positions {
             p.z += shift;
         }
         if !config.obstacles.is_empty() {
-            retain_targets(&mut targets, |p| {
-                !config.obstacles.iter().any(|o| o.contains(p))
-            });
+            let positions = &targets.positions;
+            targets =
+                targets.select(|k| !config.obstacles.iter().any(|o| o.contains(&positions[k])));
             ensure!(
                 !targets.positions.is_empty(),
                 "the obstacles cover every target particle of frame {k}: there is no water to \
@@ -152,11 +151,11 @@ fn simulate_into(
     let mut records = Vec::with_capacity(n);
     for k in 0..n {
         let targets = frame_targets(k, shift)?;
-        write_targets(&frame_path(dir, "targets", k, "ply"), &targets)?;
+        targets.write_ply(&frame_path(dir, "targets", k, "ply"))?;
         let (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;
         if recon.previews {
             // The source's SfS heights when it has them (an edited scene may not).
-            let heights = crate::npy::read_npy_f32(&frame_path(targets_dir, "heights", k, "npy"))
+            let heights = sfs::npy::read_npy_f32(&frame_path(targets_dir, "heights", k, "npy"))
                 .ok()
                 .filter(|(r, c, _)| (*r, *c) == (rows, cols))
                 .map(|(_, _, h)| h)
@@ -197,17 +196,4 @@ fn simulate_into(
     };
     manifest.write(dir)?;
     Ok(manifest)
-}
-
-fn retain_targets(t: &mut TargetParticles, keep: impl Fn(&Vec3) -> bool) {
-    let mut out = TargetParticles::default();
-    for k in 0..t.len() {
-        if keep(&t.positions[k]) {
-            out.positions.push(t.positions[k]);
-            out.velocities.push(t.velocities[k]);
-            out.ids.push(t.ids[k]);
-            out.layers.push(t.layers[k]);
-        }
-    }
-    *t = out;
 }

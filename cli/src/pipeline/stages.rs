@@ -2,11 +2,11 @@
 //! frame and its files, and the parts of `run.json` every command writes.
 
 use crate::manifest::{DomainInfo, FrameRecord, frame_path};
-use crate::npy::write_npy_f32;
-use crate::ply::write_fluid;
 use crate::preview;
 use anyhow::{Context, Result};
 use guiding::{Grid2, GuidedRun, RunParams, Scene, TargetParticles};
+use sfs::npy::write_npy_f32;
+use sph_core::ply::write_fluid;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;

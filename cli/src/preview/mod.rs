@@ -400,9 +400,9 @@ mod tests {
             let mut s = t.data.clone();
             s[0] = f32::NAN;
             let h: Vec<f32> = t.data.iter().map(|z| z + 0.002).collect();
-            crate::npy::write_npy_f32(&frame_path(dir.path(), "heights", k, "npy"), rows, cols, &h)
+            sfs::npy::write_npy_f32(&frame_path(dir.path(), "heights", k, "npy"), rows, cols, &h)
                 .unwrap();
-            crate::npy::write_npy_f32(&frame_path(dir.path(), "surface", k, "npy"), rows, cols, &s)
+            sfs::npy::write_npy_f32(&frame_path(dir.path(), "surface", k, "npy"), rows, cols, &s)
                 .unwrap();
             previews.push(PreviewFrame::capture(&frame, &h, &s, &style).unwrap());
             records.push(FrameRecord {

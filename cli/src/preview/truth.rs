@@ -42,7 +42,7 @@ pub fn write_ground_truth(result: &Path, truth: &[HeightField]) -> Result<Vec<Fr
     std::fs::create_dir_all(dir.join("error"))
         .with_context(|| format!("cannot create {}", dir.join("error").display()))?;
     let read = |kind: &str, k: usize| -> Result<Vec<f32>> {
-        let (_, _, v) = crate::npy::read_npy_f32(&frame_path(result, kind, k, "npy"))?;
+        let (_, _, v) = sfs::npy::read_npy_f32(&frame_path(result, kind, k, "npy"))?;
         Ok(v)
     };
     let grids: Vec<(Vec<f32>, Vec<f32>)> = (0..truth.len())

@@ -49,7 +49,6 @@ use api::Click;
 
 use crate::edit::EditOp;
 use crate::manifest::{RunManifest, frame_path};
-use crate::ply::read_targets;
 use anyhow::{Context, Result, bail, ensure};
 use editing::{EditError, IdBuffer, TargetParticles};
 use serde_json::Value;
@@ -302,7 +301,7 @@ impl SceneEntry {
     fn load(&self, f: usize) -> Result<TargetParticles> {
         let index = self.manifest.frames[f].index;
         let file = frame_path(&self.path, "targets", index, "ply");
-        Ok(read_targets(&file)
+        Ok(TargetParticles::read_ply(&file)
             .with_context(|| format!("cannot read the targets of frame {f}"))?
             .surface_layer())
     }

@@ -147,7 +147,7 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
     for (k, truth) in gt.heights.iter().enumerate() {
         let read = |kind: &str| -> Result<Vec<f32>> {
             let path = frame_path(dir, kind, k, "npy");
-            let (r, c, data) = fluidrec::npy::read_npy_f32(&path)
+            let (r, c, data) = sfs::npy::read_npy_f32(&path)
                 .with_context(|| format!("cannot read {}", path.display()))?;
             ensure!(
                 (r, c) == (rows, cols),
@@ -167,7 +167,7 @@ pub fn evaluate(gt: &GroundTruth, dir: &Path, manifest: &RunManifest) -> Result<
         let target: Vec<f32> = sfs.iter().map(|h| delta_h + h - sfs_mean).collect();
         let holes = metrics::holes(&surf, &target, d, &keep);
         let fluid_path = frame_path(dir, "fluid", k, "ply");
-        let fluid = fluidrec::ply::read_ply(&fluid_path)
+        let fluid = sph_core::ply::read_ply(&fluid_path)
             .with_context(|| format!("cannot read {}", fluid_path.display()))?;
         let surface_grid = guiding::Grid2::new(cols, rows, dx, surf.clone())?;
         let voids = guiding::interior_voids(&fluid.positions, &surface_grid, d, &keep)
@@ -204,8 +204,8 @@ fn tracked(v: Option<f64>) -> f32 {
 
 /// The SfS heights and fluid surface of frame `k` of a finished run.
 pub fn read_frame(dir: &Path, k: usize) -> Result<(Vec<f32>, Vec<f32>)> {
-    let h = fluidrec::npy::read_npy_f32(&frame_path(dir, "heights", k, "npy"))?.2;
-    let s = fluidrec::npy::read_npy_f32(&frame_path(dir, "surface", k, "npy"))?.2;
+    let h = sfs::npy::read_npy_f32(&frame_path(dir, "heights", k, "npy"))?.2;
+    let s = sfs::npy::read_npy_f32(&frame_path(dir, "surface", k, "npy"))?.2;
     Ok((h, s))
 }
 

@@ -87,7 +87,7 @@ pub fn surface_frames(gt: &GroundTruth, run_dir: &Path) -> Result<Vec<SurfaceFra
     let mut heights = Vec::with_capacity(n);
     for k in 0..n {
         let path = fluidrec::manifest::frame_path(run_dir, "heights", k, "npy");
-        let (_, _, data) = fluidrec::npy::read_npy_f32(&path)
+        let (_, _, data) = sfs::npy::read_npy_f32(&path)
             .with_context(|| format!("cannot read {}", path.display()))?;
         heights.push(Grid2::new(cols, rows, dx, data)?);
     }

@@ -1,15 +1,61 @@
-//! Binary little-endian PLY particle files.
+//! Binary little-endian PLY particle files, as Blender, Houdini and ParaView read them.
 //!
 //! Vertex properties written: `x y z` (float), `vx vy vz` (float), then optional `density`
 //! (float), then `id` (uint), then optional `layer` (uint: the target layer λ of eq. 4, 0 =
 //! surface), every value 4 bytes, little endian. The reader finds properties by name and reads
 //! each by its declared type, and refuses a file whose size does not match its header.
 
-use anyhow::{Context, Result};
-use guiding::TargetParticles;
-use sph_core::Vec3;
-use std::io::{BufWriter, Write};
-use std::path::Path;
+use crate::{FluidParticles, Vec3};
+use std::io::{BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+
+/// Why a particle file could not be written or read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlyError {
+    /// The particle arrays passed to [`write_ply`] differ in length.
+    #[error("particle arrays of different lengths")]
+    LengthMismatch,
+    /// The file system refused (`action` is "create", "write" or "read").
+    #[error("cannot {action} {path}")]
+    Io {
+        /// What was tried.
+        action: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not a particle PLY this reader accepts (`reason` says why).
+    #[error("cannot read {path}: {reason}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
+}
+
+/// What went wrong inside the reader, before the path is attached.
+enum Failure {
+    Io(std::io::Error),
+    Bad(String),
+}
+
+impl From<std::io::Error> for Failure {
+    fn from(e: std::io::Error) -> Self {
+        Self::Io(e)
+    }
+}
+
+macro_rules! bad {
+    ($($t:tt)*) => { Failure::Bad(format!($($t)*)) };
+}
+
+macro_rules! ensure {
+    ($cond:expr, $($t:tt)*) => { if !$cond { return Err(bad!($($t)*)); } };
+}
 
 /// Particle arrays to write; `densities` is optional (fluid files have it, targets do not).
 pub struct PlyParticles<'a> {
@@ -26,18 +72,28 @@ pub struct PlyParticles<'a> {
 }
 
 /// Write `particles` to `path` as binary little-endian PLY.
-pub fn write_ply(path: &Path, particles: &PlyParticles<'_>) -> Result<()> {
+pub fn write_ply(path: &Path, particles: &PlyParticles<'_>) -> Result<(), PlyError> {
     let n = particles.positions.len();
-    anyhow::ensure!(
-        particles.velocities.len() == n
-            && particles.ids.len() == n
-            && particles.densities.is_none_or(|d| d.len() == n)
-            && particles.layers.is_none_or(|l| l.len() == n),
-        "particle arrays of different lengths"
-    );
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut w = BufWriter::new(file);
+    if !(particles.velocities.len() == n
+        && particles.ids.len() == n
+        && particles.densities.is_none_or(|d| d.len() == n)
+        && particles.layers.is_none_or(|l| l.len() == n))
+    {
+        return Err(PlyError::LengthMismatch);
+    }
+    let io = |action| {
+        move |source| PlyError::Io {
+            action,
+            path: path.to_path_buf(),
+            source,
+        }
+    };
+    let file = std::fs::File::create(path).map_err(io("create"))?;
+    write_body(BufWriter::new(file), particles).map_err(io("write"))
+}
+
+fn write_body(mut w: impl Write, particles: &PlyParticles<'_>) -> std::io::Result<()> {
+    let n = particles.positions.len();
     let mut header = format!(
         "ply\nformat binary_little_endian 1.0\ncomment written by fluidrec {}\nelement vertex {n}\n\
          property float x\nproperty float y\nproperty float z\n\
@@ -67,8 +123,6 @@ pub fn write_ply(path: &Path, particles: &PlyParticles<'_>) -> Result<()> {
         }
     }
     w.flush()
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
 }
 
 /// Particle arrays read from a PLY file.
@@ -160,16 +214,17 @@ struct Header {
     stride: usize,
 }
 
-fn parse_header(bytes: &[u8]) -> Result<Header> {
+fn parse_header(bytes: &[u8]) -> Result<Header, Failure> {
     let end = b"end_header\n";
     let len = bytes
         .windows(end.len())
         .position(|w| w == end)
-        .context("not a PLY file (no end_header in its first 64 KiB)")?
+        .ok_or_else(|| bad!("not a PLY file (no end_header in its first 64 KiB)"))?
         + end.len();
-    let text = std::str::from_utf8(&bytes[..len]).context("the PLY header is not text")?;
+    let text =
+        std::str::from_utf8(&bytes[..len]).map_err(|_| bad!("the PLY header is not text"))?;
     let mut lines = text.lines();
-    anyhow::ensure!(
+    ensure!(
         lines.next() == Some("ply"),
         "not a PLY file (no `ply` line)"
     );
@@ -181,44 +236,48 @@ fn parse_header(bytes: &[u8]) -> Result<Header> {
             ["format", f, v] => format = Some(((*f).to_string(), (*v).to_string())),
             ["comment", ..] | ["obj_info", ..] | [] | ["end_header"] => {}
             ["element", name, count] => {
-                anyhow::ensure!(
+                ensure!(
                     *name == "vertex" && vertices.is_none(),
                     "element `{name}`: only one `vertex` element is supported"
                 );
                 vertices = Some(
                     count
                         .parse::<u64>()
-                        .with_context(|| format!("bad vertex count {count:?}"))?,
+                        .map_err(|_| bad!("bad vertex count {count:?}"))?,
                 );
                 in_vertex = true;
             }
             ["property", "list", ..] => {
-                anyhow::bail!("list properties are not supported in particle files ({line:?})")
+                return Err(bad!(
+                    "list properties are not supported in particle files ({line:?})"
+                ));
             }
             ["property", ty, name] => {
-                anyhow::ensure!(in_vertex, "property {name:?} before the vertex element");
+                ensure!(in_vertex, "property {name:?} before the vertex element");
                 let ty = PlyType::parse(ty)
-                    .with_context(|| format!("property {name:?} has an unknown type {ty:?}"))?;
-                anyhow::ensure!(
+                    .ok_or_else(|| bad!("property {name:?} has an unknown type {ty:?}"))?;
+                ensure!(
                     props.iter().all(|(n, _, _)| n != name),
                     "property {name:?} is declared twice"
                 );
                 props.push(((*name).to_string(), ty, stride));
                 stride += ty.size();
             }
-            _ => anyhow::bail!("unexpected header line {line:?}"),
+            _ => return Err(bad!("unexpected header line {line:?}")),
         }
     }
     match format {
         Some((f, v)) if f == "binary_little_endian" && v == "1.0" => {}
         Some((f, v)) => {
-            anyhow::bail!("format {f} {v}: only binary_little_endian 1.0 PLY is supported")
+            return Err(bad!(
+                "format {f} {v}: only binary_little_endian 1.0 PLY is supported"
+            ));
         }
-        None => anyhow::bail!("the PLY header has no format line"),
+        None => return Err(bad!("the PLY header has no format line")),
     }
     Ok(Header {
         len,
-        vertices: vertices.context("the PLY header declares no vertex element")?,
+        vertices: vertices.ok_or_else(|| bad!("the PLY header declares no vertex element"))?,
         props,
         stride,
     })
@@ -229,12 +288,21 @@ fn parse_header(bytes: &[u8]) -> Result<Header> {
 /// `double`, `int`, `uint`, `uchar`, … in any order), `id` and `layer` must be integers. The
 /// file's size must be exactly the header plus the declared vertices (checked before anything
 /// is allocated), and every position, velocity and density must be finite.
-pub fn read_ply(path: &Path) -> Result<PlyData> {
-    read_ply_inner(path).with_context(|| format!("cannot read {}", path.display()))
+pub fn read_ply(path: &Path) -> Result<PlyData, PlyError> {
+    read_ply_inner(path).map_err(|f| match f {
+        Failure::Io(source) => PlyError::Io {
+            action: "read",
+            path: path.to_path_buf(),
+            source,
+        },
+        Failure::Bad(reason) => PlyError::Invalid {
+            path: path.to_path_buf(),
+            reason,
+        },
+    })
 }
 
-fn read_ply_inner(path: &Path) -> Result<PlyData> {
-    use std::io::Read;
+fn read_ply_inner(path: &Path) -> Result<PlyData, Failure> {
     let mut file = std::fs::File::open(path)?;
     let file_len = file.metadata()?.len();
     let mut head = Vec::with_capacity(MAX_HEADER.min(file_len as usize));
@@ -256,7 +324,7 @@ fn read_ply_inner(path: &Path) -> Result<PlyData> {
         .copied()
         .filter(|r| prop(r).is_none())
         .collect();
-    anyhow::ensure!(
+    ensure!(
         missing.is_empty(),
         "vertex properties {missing:?} are missing (the file has {names:?})"
     );
@@ -264,16 +332,16 @@ fn read_ply_inner(path: &Path) -> Result<PlyData> {
     let (density, layer) = (prop("density"), prop("layer"));
     for (name, p) in [("id", Some(id)), ("layer", layer)] {
         if let Some((ty, _)) = p {
-            anyhow::ensure!(ty.is_integer(), "property {name} must be an integer type");
+            ensure!(ty.is_integer(), "property {name} must be an integer type");
         }
     }
     let body_len = (header.stride as u64)
         .checked_mul(header.vertices)
-        .context(
-            "the declared vertex count overflows any file size: the file is truncated or damaged",
-        )?;
+        .ok_or_else(|| {
+            bad!("the declared vertex count overflows any file size: the file is truncated or damaged")
+        })?;
     let actual = file_len.saturating_sub(header.len as u64);
-    anyhow::ensure!(
+    ensure!(
         actual == body_len,
         "the header declares {} vertices of {} bytes ({body_len} bytes) but the file holds {actual} \
          bytes after the header ({})",
@@ -285,24 +353,24 @@ fn read_ply_inner(path: &Path) -> Result<PlyData> {
             "trailing bytes"
         }
     );
-    let n = usize::try_from(header.vertices).context("too many vertices")?;
-    let body_len = usize::try_from(body_len).context("file too large")?;
+    let n = usize::try_from(header.vertices).map_err(|_| bad!("too many vertices"))?;
+    let body_len = usize::try_from(body_len).map_err(|_| bad!("file too large"))?;
     let mut body = head.split_off(header.len.min(head.len()));
     body.reserve_exact(body_len.saturating_sub(body.len()));
     // One byte more than expected, so a file that grew (or a device) is caught, not read.
     let rest = (body_len as u64).saturating_sub(body.len() as u64) + 1;
     file.take(rest).read_to_end(&mut body)?;
-    anyhow::ensure!(body.len() == body_len, "the file changed while it was read");
+    ensure!(body.len() == body_len, "the file changed while it was read");
     let value = |i: usize, (ty, off): (PlyType, usize)| -> f64 {
         ty.read(&body[i * header.stride + off..])
     };
-    let vec3 = |i: usize, c: [(PlyType, usize); 3], what: &str| -> Result<Vec3> {
+    let vec3 = |i: usize, c: [(PlyType, usize); 3], what: &str| -> Result<Vec3, Failure> {
         let v = Vec3::new(
             value(i, c[0]) as f32,
             value(i, c[1]) as f32,
             value(i, c[2]) as f32,
         );
-        anyhow::ensure!(
+        ensure!(
             v.iter().all(|c| c.is_finite()),
             "vertex {i} has a non-finite {what} ({}, {}, {})",
             v.x,
@@ -311,9 +379,9 @@ fn read_ply_inner(path: &Path) -> Result<PlyData> {
         );
         Ok(v)
     };
-    let int = |i: usize, p: (PlyType, usize), name: &str, max: f64| -> Result<f64> {
+    let int = |i: usize, p: (PlyType, usize), name: &str, max: f64| -> Result<f64, Failure> {
         let v = value(i, p);
-        anyhow::ensure!(
+        ensure!(
             (0.0..=max).contains(&v),
             "{name} {v} of vertex {i} is out of range"
         );
@@ -332,7 +400,7 @@ fn read_ply_inner(path: &Path) -> Result<PlyData> {
         data.ids.push(int(i, id, "id", f64::from(u32::MAX))? as u32);
         if let (Some(d), Some(c)) = (data.densities.as_mut(), density) {
             let v = value(i, c) as f32;
-            anyhow::ensure!(v.is_finite(), "vertex {i} has a non-finite density");
+            ensure!(v.is_finite(), "vertex {i} has a non-finite density");
             d.push(v);
         }
         if let (Some(l), Some(c)) = (data.layers.as_mut(), layer) {
@@ -342,22 +410,8 @@ fn read_ply_inner(path: &Path) -> Result<PlyData> {
     Ok(data)
 }
 
-/// Write target particles (all layers) as `targets/NNNN.ply` does.
-pub fn write_targets(path: &Path, t: &TargetParticles) -> Result<()> {
-    write_ply(
-        path,
-        &PlyParticles {
-            positions: &t.positions,
-            velocities: &t.velocities,
-            densities: None,
-            ids: &t.ids,
-            layers: Some(&t.layers),
-        },
-    )
-}
-
-/// Write fluid particles as `fluid/NNNN.ply` does.
-pub fn write_fluid(path: &Path, f: &sph_core::FluidParticles) -> Result<()> {
+/// Write fluid particles with their densities (the layout of fluidrec's `fluid/NNNN.ply`).
+pub fn write_fluid(path: &Path, f: &FluidParticles) -> Result<(), PlyError> {
     write_ply(
         path,
         &PlyParticles {
@@ -368,18 +422,6 @@ pub fn write_fluid(path: &Path, f: &sph_core::FluidParticles) -> Result<()> {
             layers: None,
         },
     )
-}
-
-/// Read the target particles `targets/NNNN.ply` of a result folder.
-pub fn read_targets(path: &Path) -> Result<TargetParticles> {
-    let data = read_ply(path)?;
-    let n = data.positions.len();
-    Ok(TargetParticles {
-        positions: data.positions,
-        velocities: data.velocities,
-        ids: data.ids,
-        layers: data.layers.unwrap_or_else(|| vec![0; n]),
-    })
 }
 
 #[cfg(test)]
@@ -435,7 +477,7 @@ mod tests {
         .unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 5]).unwrap();
-        let err = format!("{:#}", read_ply(&path).unwrap_err());
+        let err = read_ply(&path).unwrap_err().to_string();
         assert!(err.contains("truncated"), "{err}");
     }
 
@@ -556,7 +598,7 @@ mod tests {
             ),
         ] {
             let path = file(dir.path(), &header, body);
-            let err = format!("{:#}", read_ply(&path).unwrap_err());
+            let err = read_ply(&path).unwrap_err().to_string();
             assert!(err.contains(needle), "{needle}: {err}");
         }
         let path = dir.path().join("ascii.ply");
@@ -565,7 +607,12 @@ mod tests {
             "ply\nformat ascii 1.0\nelement vertex 0\nend_header\n",
         )
         .unwrap();
-        assert!(format!("{:#}", read_ply(&path).unwrap_err()).contains("only binary"));
+        assert!(
+            read_ply(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("only binary")
+        );
     }
 
     #[test]
@@ -584,7 +631,7 @@ mod tests {
             },
         )
         .unwrap();
-        let err = format!("{:#}", read_ply(&path).unwrap_err());
+        let err = read_ply(&path).unwrap_err().to_string();
         assert!(err.contains("non-finite position"), "{err}");
     }
 }
