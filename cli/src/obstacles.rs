@@ -19,9 +19,10 @@
 //! scale = 0.1
 //! ```
 
-use anyhow::{Context, Result, bail, ensure};
+use anyhow::{Context, Result, ensure};
 use serde::Deserialize;
-use sph_core::{Isometry3, Obstacle, Point3, Vec3};
+use sph_core::Obstacle;
+use sph_core::obstacle_spec::ObstacleSpec;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Deserialize)]
@@ -29,20 +30,6 @@ use std::path::{Path, PathBuf};
 struct ObstacleFile {
     #[serde(default)]
     obstacle: Vec<ObstacleSpec>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ObstacleSpec {
-    shape: String,
-    centre: [f32; 3],
-    half_extents: Option<[f32; 3]>,
-    radius: Option<f32>,
-    path: Option<String>,
-    scale: Option<f32>,
-    /// Rotation about z, degrees.
-    #[serde(default)]
-    rotation_deg: f32,
 }
 
 /// Read the obstacles listed in a TOML file.
@@ -59,7 +46,10 @@ pub fn load_obstacles(path: &Path) -> Result<Vec<Obstacle>> {
     file.obstacle
         .iter()
         .enumerate()
-        .map(|(k, spec)| build(spec, base).with_context(|| format!("obstacle {}", k + 1)))
+        .map(|(k, spec)| {
+            spec.build(base)
+                .with_context(|| format!("obstacle {}", k + 1))
+        })
         .collect()
 }
 
@@ -79,74 +69,10 @@ pub fn obstacle_files(path: &Path) -> Result<Vec<PathBuf>> {
         .collect())
 }
 
-fn build(spec: &ObstacleSpec, base: &Path) -> Result<Obstacle> {
-    let pose = Isometry3::new(
-        Vec3::from(spec.centre),
-        Vec3::z() * spec.rotation_deg.to_radians(),
-    );
-    Ok(match spec.shape.as_str() {
-        "box" => {
-            let h = spec
-                .half_extents
-                .context("a box needs half_extents = [hx, hy, hz]")?;
-            Obstacle::cuboid(Vec3::from(h), pose)?
-        }
-        "ball" => Obstacle::ball(spec.radius.context("a ball needs a radius")?, pose)?,
-        "mesh" => {
-            let rel = spec.path.as_deref().context("a mesh needs a path")?;
-            let (vertices, indices) = load_obj(&base.join(rel), spec.scale.unwrap_or(1.0))?;
-            Obstacle::trimesh(vertices, indices, pose)?
-        }
-        other => bail!("unknown shape {other:?} (expected \"box\", \"ball\" or \"mesh\")"),
-    })
-}
-
-/// Largest OBJ file read (256 MiB, some million triangles).
-const MAX_OBJ_FILE: u64 = 256 << 20;
-
-/// All triangles of an OBJ file (faces triangulated), scaled.
-pub fn load_obj(path: &Path, scale: f32) -> Result<(Vec<Point3>, Vec<[u32; 3]>)> {
-    ensure!(scale.is_finite() && scale > 0.0, "scale must be > 0");
-    let meta =
-        std::fs::metadata(path).with_context(|| format!("cannot load {}", path.display()))?;
-    ensure!(
-        meta.is_file() && meta.len() <= MAX_OBJ_FILE,
-        "{} is not an OBJ file of at most {} MiB",
-        path.display(),
-        MAX_OBJ_FILE >> 20
-    );
-    let (models, _) = tobj::load_obj(
-        path,
-        &tobj::LoadOptions {
-            triangulate: true,
-            single_index: true,
-            ..Default::default()
-        },
-    )
-    .with_context(|| format!("cannot load {}", path.display()))?;
-    let (mut vertices, mut indices) = (Vec::new(), Vec::new());
-    for m in &models {
-        let offset = vertices.len() as u32;
-        vertices.extend(
-            m.mesh
-                .positions
-                .chunks_exact(3)
-                .map(|p| Point3::new(p[0] * scale, p[1] * scale, p[2] * scale)),
-        );
-        indices.extend(
-            m.mesh
-                .indices
-                .chunks_exact(3)
-                .map(|t| [t[0] + offset, t[1] + offset, t[2] + offset]),
-        );
-    }
-    ensure!(!indices.is_empty(), "{} has no triangles", path.display());
-    Ok((vertices, indices))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sph_core::Vec3;
 
     #[test]
     fn boxes_balls_and_meshes_load() {

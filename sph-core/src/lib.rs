@@ -13,7 +13,8 @@
 //!   Houdini and ParaView open, and a reader that checks them; `vtk` (feature `vtk`): the
 //!   same particles, and triangle meshes, as ParaView `.vtu` files and `.pvd` collections.
 //! - [`Domain`], [`Obstacle`]: floor at `z = 0`, optional side walls, parry3d obstacles, all
-//!   sampled with Akinci boundary particles.
+//!   sampled with Akinci boundary particles; [`obstacle_spec`]: obstacles as data (box, ball,
+//!   OBJ mesh with the `obj` feature).
 //! - [`Simulation`], [`WcsphParams`]: Tait EOS, eqs. 8–10, CFL step, symplectic Euler.
 //! - [`dfsph`]: the divergence-free SPH pressure solver (Bender & Koschier), chosen with
 //!   [`WcsphParams::pressure_solver`] = [`PressureSolver::Dfsph`]; same boundaries, same
@@ -44,6 +45,7 @@ mod error;
 pub mod kernels;
 pub mod math;
 pub mod neighbours;
+pub mod obstacle_spec;
 mod particles;
 pub mod ply;
 #[cfg(feature = "vtk")]
