@@ -97,7 +97,8 @@ pub use forces::{
 pub use frames::{surface_frame, surface_frames, velocity_pair_of};
 pub use grid::Grid2;
 pub use run::{
-    FrameReport, GuidedRun, RunParams, Scene, SettleReport, SurfaceFrame, guide, hydrostatic_column,
+    FrameReport, GuidedRun, RunParams, Scene, SettleReport, SurfaceFrame, far_field_update, guide,
+    hydrostatic_column,
 };
 pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{

@@ -73,7 +73,14 @@ pub struct RunParams {
     pub sponge_rate: Real,
     /// Time constant (s) of the far-field flow `v_far` the absorbing layer relaxes to: an
     /// exponential moving average of the frames' mean surface-target velocity, started at the
-    /// first guided frame's. 0 = the current frame's mean alone.
+    /// first guided frame's ([`far_field_update`]), so a steady current passes unchanged and
+    /// the back-and-forth mean of sloshing water is smoothed instead of being pumped through
+    /// the open sides. 0 = the current frame's mean alone. Default 0.25 s, measured with
+    /// `cargo xtask validate --only sloshing --no-baselines --far-field-time T` (level-removed
+    /// surface error / holes per frame / interior voids): T = 0: 0.915σ / 9.0 / 0.07 %,
+    /// 0.1: 0.534σ / 0.7 / 0.05 %, **0.25: 0.444σ / 4.2 / 0.12 %**, 0.5: 0.450σ / 19.5 / 0.30 %,
+    /// 1: 0.472σ / 79.6 / 0.50 %, 2: 0.491σ / 154 / 0.65 %, 5: 0.524σ / 254 / 0.80 %; the ball
+    /// drop and the analytic and degraded scenes are unchanged (0.239σ → 0.241σ, 0.357σ).
     pub far_field_time: Real,
     /// Simulated time (s) of the damped start of [`GuidedRun::settle_into`]: the fluid filled in
     /// the first frame's shape is guided by the first frame's targets with `settle_damping`
@@ -103,7 +110,7 @@ impl RunParams {
             level_gain: 0.0,
             settle_level_gain: 0.0,
             sponge_rate: 500.0,
-            far_field_time: 0.0,
+            far_field_time: 0.25,
             start_time: 0.2,
         }
     }
@@ -249,6 +256,19 @@ pub struct GuidedRun {
     /// current frame's surface targets (zero while settling), averaged over
     /// `far_field_time`; `None` before the first guided frame.
     far_velocity: Option<Vec3>,
+}
+
+/// One frame of the far-field flow's moving average: `previous` moved towards this frame's
+/// mean target velocity `mean` with time constant `time` (s) at `fps` frames per second; the
+/// first frame (`previous = None`) or `time = 0` takes `mean` as it is.
+pub fn far_field_update(previous: Option<Vec3>, mean: Vec3, fps: Real, time: Real) -> Vec3 {
+    match previous {
+        Some(far) if time > 0.0 => {
+            let w = 1.0 - (-1.0 / (fps * time)).exp();
+            far + w * (mean - far)
+        }
+        _ => mean,
+    }
 }
 
 impl GuidedRun {
@@ -654,13 +674,12 @@ impl GuidedRun {
         } else {
             Vec3::zeros()
         };
-        self.far_velocity = Some(match self.far_velocity {
-            Some(far) if p.far_field_time > 0.0 => {
-                let w = 1.0 - (-1.0 / (p.fps * p.far_field_time)).exp();
-                far + w * (mean - far)
-            }
-            _ => mean,
-        });
+        self.far_velocity = Some(far_field_update(
+            self.far_velocity,
+            mean,
+            p.fps,
+            p.far_field_time,
+        ));
         for _ in 0..p.iterations_per_frame {
             guiding_accelerations(
                 &self.sim.fluid,
@@ -777,6 +796,33 @@ pub fn guide(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_far_field_keeps_a_current_and_smooths_sloshing() {
+        let (fps, time) = (25.0, 0.25);
+        let current = Vec3::new(0.2, -0.1, 0.0);
+        let mut far = None;
+        for _ in 0..50 {
+            far = Some(far_field_update(far, current, fps, time));
+        }
+        assert_eq!(far, Some(current));
+        // A mean that swings ±0.3 m/s with a 1 s period (the sloshing tank's first mode).
+        let swing = |k: usize| Vec3::x() * 0.3 * (std::f32::consts::TAU * k as f32 / fps).sin();
+        let (mut far, mut peak) = (None, 0.0f32);
+        for k in 0..200 {
+            let v = far_field_update(far, swing(k), fps, time);
+            if k >= 100 {
+                peak = peak.max(v.x.abs());
+            }
+            far = Some(v);
+        }
+        // A first-order low-pass at ωτ = π/2: gain 1/√(1 + (π/2)²) ≈ 0.54.
+        assert!(peak > 0.12 && peak < 0.2, "{peak}");
+        assert_eq!(
+            far_field_update(Some(current), swing(5), fps, 0.0),
+            swing(5)
+        );
+    }
+
     #[test]
     fn the_step_estimate_follows_the_solver_and_saturates() {
         let scene = Scene {

@@ -88,6 +88,10 @@ pub struct ReconstructConfig {
     pub settle_max_time: f32,
     /// Guiding iterations per video frame. Default 20 (paper §7.4).
     pub iterations_per_frame: usize,
+    /// Time constant (s) of the far-field flow the open sides' absorbing layer relaxes to
+    /// ([`guiding::RunParams::far_field_time`]); 0 = each frame's mean target velocity.
+    /// Default 0.25 s.
+    pub far_field_time: f32,
     /// The frames' transfer curve: `auto` (from the file: PNG chunks, the video's `color_trc`;
     /// untagged 8-bit frames are sRGB), `srgb`, `bt709`, `linear` or `gamma=G`. Frames are
     /// decoded to linear radiance with it before preprocessing. Default `auto`.
@@ -127,6 +131,8 @@ impl Default for ReconstructConfig {
             max_particles: 5_000_000,
             settle_max_time: 3.0,
             iterations_per_frame: 20,
+            // RunParams::for_scene's (measured there).
+            far_field_time: 0.25,
             transfer: "auto".into(),
             allow_large: false,
             config_file: None,
@@ -248,6 +254,7 @@ impl ReconstructConfig {
             self.settle_max_time,
             0.0..=MAX_SETTLE_TIME,
         )?;
+        check_range("far_field_time", self.far_field_time, 0.0..=MAX_SETTLE_TIME)?;
         ensure!(
             (1..=MAX_ITERATIONS_PER_FRAME).contains(&self.iterations_per_frame),
             "iterations_per_frame = {} is outside 1..={MAX_ITERATIONS_PER_FRAME}",
@@ -290,6 +297,7 @@ impl ReconstructConfig {
         params.fps = self.fps;
         params.iterations_per_frame = self.iterations_per_frame;
         params.settle_max_time = self.settle_max_time;
+        params.far_field_time = self.far_field_time;
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
         params.guiding.model = self.method;
         if self.solver == Solver::Dfsph {

@@ -31,6 +31,8 @@ pub struct BallDropOptions {
     pub current: f32,
     /// Ball radius (m).
     pub radius: f32,
+    /// The absorbing layer's far-field time constant (s), `None` = the default.
+    pub far_field_time: Option<f32>,
 }
 
 /// One frame of the experiment.
@@ -75,6 +77,9 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
     };
     let mut params = RunParams::for_scene(&scene, o.spacing);
     params.guiding = guiding;
+    if let Some(t) = o.far_field_time {
+        params.far_field_time = t;
+    }
     let mut run = GuidedRun::new(scene, params)?;
     let settled = run.settle()?;
     let d = o.spacing;

@@ -92,6 +92,14 @@ pub struct Args {
     /// Pressure solver of the guided runs: wcsph (default, the paper's) or dfsph.
     #[arg(long, value_enum, default_value = "wcsph")]
     pub solver: fluidrec::pipeline::Solver,
+    /// Time constant (s) of the far-field flow the absorbing layer relaxes to (default: the
+    /// pipeline's).
+    #[arg(long, value_name = "S")]
+    pub far_field_time: Option<f32>,
+    /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
+    /// model alone).
+    #[arg(long)]
+    pub no_baselines: bool,
     /// Run only these sections (comma separated: analytic, camera, sweep, degraded, sea,
     /// sloshing, balldrop).
     #[arg(long, value_delimiter = ',', value_name = "SECTION")]
@@ -103,6 +111,7 @@ impl Args {
         RunOptions {
             threads: self.threads,
             solver: self.solver,
+            far_field_time: self.far_field_time,
         }
     }
 
@@ -250,8 +259,11 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         if args.quick { " --quick" } else { "" }
     )?;
 
+    // `--no-baselines` (full mode only: `--quick`'s gates compare against them).
     let sweep = if args.quick {
         Baselines::Two
+    } else if args.no_baselines {
+        Baselines::None
     } else {
         Baselines::Sweep
     };
@@ -318,7 +330,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         );
         let runs = run_scene(
             &degraded,
-            &specs(true, Baselines::Sweep, true),
+            &specs(true, sweep, true),
             &runs_dir,
             args.run_options(),
             &mut log,
@@ -355,7 +367,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         )?;
         let runs = run_scene(
             &slosh,
-            &specs(false, Baselines::Sweep, false),
+            &specs(false, sweep, false),
             &runs_dir,
             args.run_options(),
             &mut log,
@@ -365,7 +377,13 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
 
     if !args.quick && !args.no_ball_drop && args.wants("balldrop") {
         log("ball drop");
-        ball_drop_section(&mut report, &out, sizes.ball_frames, &mut log)?;
+        ball_drop_section(
+            &mut report,
+            &out,
+            sizes.ball_frames,
+            args.far_field_time,
+            &mut log,
+        )?;
     }
 
     // Gates.
@@ -1328,6 +1346,7 @@ fn ball_drop_section(
     report: &mut String,
     out: &Path,
     frames: usize,
+    far_field_time: Option<f32>,
     log: &mut dyn FnMut(&str),
 ) -> Result<()> {
     let o = balldrop::BallDropOptions {
@@ -1338,6 +1357,7 @@ fn ball_drop_section(
         frames,
         current: 0.2,
         radius: 0.04,
+        far_field_time,
     };
     let runs = [
         balldrop::run(&o, "multilayer", GuidingParams::default())?,

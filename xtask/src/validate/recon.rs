@@ -49,6 +49,8 @@ pub struct RunOptions {
     pub threads: Option<usize>,
     /// Pressure solver of the guided runs.
     pub solver: fluidrec::pipeline::Solver,
+    /// The absorbing layer's far-field time constant (s); `None` = the default.
+    pub far_field_time: Option<f32>,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -75,6 +77,9 @@ pub fn reconstruct(
         previews: false,
         threads: opts.threads,
         solver: opts.solver,
+        far_field_time: opts
+            .far_field_time
+            .unwrap_or(ReconstructConfig::default().far_field_time),
         ..ReconstructConfig::default()
     };
     log(&format!(
