@@ -94,6 +94,10 @@ pub struct ParticleInfo {
     /// eq. 4). Absent in results written before it was recorded, which used `h = 2d`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub support_radius: Option<f32>,
+    /// The step of the multilayer targets' copies (eq. 4). Absent in results written before it
+    /// was recorded, which stepped by the support radius.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub layer_step: Option<f32>,
     /// Target sites `(ni, nj)`: the surface layer has one target per site, id `j·ni + i`.
     pub sites: [usize; 2],
     /// `ΔH` of eq. 3: where the surface layer of a flat frame sits.
@@ -106,6 +110,11 @@ impl ParticleInfo {
     /// The support radius `h` of the run (`2d` for results that predate its record).
     pub fn support_radius(&self) -> f32 {
         self.support_radius.unwrap_or(2.0 * self.spacing)
+    }
+
+    /// The step of the target layers (the support radius for results that predate its record).
+    pub fn layer_step(&self) -> f32 {
+        self.layer_step.unwrap_or_else(|| self.support_radius())
     }
 }
 

@@ -89,6 +89,7 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
         light: None,
         particles: ParticleInfo {
             support_radius: None,
+            layer_step: None,
             spacing: d,
             sites,
             delta_h: DEPTH,

@@ -92,6 +92,7 @@ fn write_scene(
         light: None,
         particles: ParticleInfo {
             support_radius: None,
+            layer_step: None,
             spacing: D,
             sites: [ni, nj],
             delta_h: DEPTH,

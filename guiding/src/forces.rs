@@ -68,6 +68,28 @@ pub enum FxLayers {
     All,
 }
 
+/// The spacing of the multilayer targets' copies down the column (eq. 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum LayerStep {
+    /// The SPH support radius `h` (the paper's smooth radius, eq. 4 as printed).
+    #[default]
+    SupportRadius,
+    /// The fluid particle spacing `d` (twice the layers).
+    Spacing,
+}
+
+impl LayerStep {
+    /// The step length for a run of `spacing` and `support_radius`.
+    pub fn length(self, spacing: Real, support_radius: Real) -> Real {
+        match self {
+            LayerStep::SupportRadius => support_radius,
+            LayerStep::Spacing => spacing,
+        }
+    }
+}
+
 /// Parameters of the guiding forces. `Default` is the paper's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
@@ -80,6 +102,8 @@ pub struct GuidingParams {
     pub velocity_weight: Real,
     /// Layers of `F_X`. Default [`FxLayers::Surface`] (eq. 6 as printed).
     pub fx_layers: FxLayers,
+    /// Step of the multilayer copies. Default [`LayerStep::SupportRadius`] (eq. 4).
+    pub layer_step: LayerStep,
     /// `Δt_ref` of the force convention (s). Default 0.002.
     pub reference_step: Real,
     /// Speed below which the flow counts as still and is amended by eq. 11, in domain units
@@ -94,6 +118,7 @@ impl Default for GuidingParams {
             position_weight: 0.018,
             velocity_weight: 0.005,
             fx_layers: FxLayers::Surface,
+            layer_step: LayerStep::SupportRadius,
             reference_step: 0.002,
             amend_threshold: 0.005,
         }

@@ -91,7 +91,7 @@ mod targets;
 mod tracking;
 
 pub use forces::{
-    FxLayers, GuidingModel, GuidingParams, GuidingWorkspace, coverage_factors,
+    FxLayers, GuidingModel, GuidingParams, GuidingWorkspace, LayerStep, coverage_factors,
     guiding_accelerations,
 };
 pub use frames::{surface_frame, surface_frames, velocity_pair_of};

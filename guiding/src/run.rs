@@ -637,7 +637,9 @@ impl GuidedRun {
                 let (mut u, mut v) = (frame.u.clone(), frame.v.clone());
                 amend_velocities(&mut u, &mut v, self.params.guiding.amend_threshold);
                 let surface = surface_targets(&frame.height, &u, &v, &frame.w, d, delta_h)?;
-                Ok(target_layers(&surface, d, self.params.sph.support_radius))
+                let step =
+                    (self.params.guiding.layer_step).length(d, self.params.sph.support_radius);
+                Ok(target_layers(&surface, d, step))
             }
             GuidingModel::Nie2019 { delta_h: offset } => {
                 // Vertical guidance only: the horizontal flow is not used.

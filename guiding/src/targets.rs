@@ -234,15 +234,15 @@ pub fn multilayer(
 }
 
 /// The target layers of the adaptive multilayer model for one surface layer: [`multilayer`]
-/// with the layer step of eq. 4 (the support radius `h`, which ties the layers to the fluid
-/// spacing), down to half a spacing above the floor, ids offset by the site count. Every
-/// producer of multilayer targets (a guided run, an edit) builds them here.
+/// every `layer_step` (eq. 4: the support radius `h` by default, see
+/// [`crate::LayerStep`]), down to half a spacing above the floor, ids offset by the site
+/// count. Every producer of multilayer targets (a guided run, an edit) builds them here.
 pub fn target_layers(
     surface: &TargetParticles,
     spacing: Real,
-    support_radius: Real,
+    layer_step: Real,
 ) -> TargetParticles {
-    multilayer(surface, support_radius, 0.5 * spacing, surface.len() as u32)
+    multilayer(surface, layer_step, 0.5 * spacing, surface.len() as u32)
 }
 
 #[cfg(test)]

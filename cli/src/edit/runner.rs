@@ -381,7 +381,7 @@ impl Runner {
                     guiding::target_layers(
                         &fusion.frames[k],
                         particles.spacing,
-                        particles.support_radius(),
+                        particles.layer_step(),
                     )
                 };
                 targets.write_ply(&path)?;

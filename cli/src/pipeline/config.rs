@@ -72,6 +72,9 @@ pub struct ReconstructConfig {
     pub detail: Option<f32>,
     /// Guiding model. Default multilayer.
     pub method: Method,
+    /// Step of the multilayer target copies (eq. 4): `support_radius` (h, the paper's,
+    /// default) or `spacing` (d). Config file only.
+    pub layer_step: guiding::LayerStep,
     /// Pressure solver of the guided SPH run: `wcsph` (the paper's) or `dfsph`. Default wcsph.
     pub solver: Solver,
     /// Correct uneven illumination (applied only to frames that need it). Default true.
@@ -123,6 +126,7 @@ impl Default for ReconstructConfig {
             spacing: None,
             detail: None,
             method: Method::Multilayer,
+            layer_step: guiding::LayerStep::SupportRadius,
             solver: Solver::Wcsph,
             illumination: true,
             lowpass_sigma_px: 1.5,
@@ -300,6 +304,7 @@ impl ReconstructConfig {
         params.far_field_time = self.far_field_time;
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
         params.guiding.model = self.method;
+        params.guiding.layer_step = self.layer_step;
         if self.solver == Solver::Dfsph {
             params.sph.pressure_solver =
                 sph_core::PressureSolver::Dfsph(sph_core::DfsphParams::default());

@@ -372,6 +372,12 @@ impl RunSummary<'_> {
             particles: ParticleInfo {
                 spacing: d,
                 support_radius: Some(params.sph.support_radius),
+                layer_step: Some(
+                    params
+                        .guiding
+                        .layer_step
+                        .length(d, params.sph.support_radius),
+                ),
                 sites: [ni, nj],
                 delta_h: self.settled.delta_h,
                 method: config.method.name().into(),

@@ -96,6 +96,10 @@ pub struct Args {
     /// pipeline's).
     #[arg(long, value_name = "S")]
     pub far_field_time: Option<f32>,
+    /// Step of the multilayer target copies: `h` (the support radius, eq. 4, default) or `d`
+    /// (the spacing).
+    #[arg(long, value_name = "h|d", default_value = "h", value_parser = ["h", "d"])]
+    pub layer_step: String,
     /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
     /// model alone).
     #[arg(long)]
@@ -112,6 +116,11 @@ impl Args {
             threads: self.threads,
             solver: self.solver,
             far_field_time: self.far_field_time,
+            layer_step: if self.layer_step == "d" {
+                guiding::LayerStep::Spacing
+            } else {
+                guiding::LayerStep::SupportRadius
+            },
         }
     }
 

@@ -51,6 +51,8 @@ pub struct RunOptions {
     pub solver: fluidrec::pipeline::Solver,
     /// The absorbing layer's far-field time constant (s); `None` = the default.
     pub far_field_time: Option<f32>,
+    /// The multilayer targets' step.
+    pub layer_step: guiding::LayerStep,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -80,6 +82,7 @@ pub fn reconstruct(
         far_field_time: opts
             .far_field_time
             .unwrap_or(ReconstructConfig::default().far_field_time),
+        layer_step: opts.layer_step,
         ..ReconstructConfig::default()
     };
     log(&format!(
