@@ -422,4 +422,30 @@ mod tests {
                 .contains("not both")
         );
     }
+
+    #[test]
+    fn the_far_field_and_layer_step_keys_reach_the_run_parameters() {
+        let c: ReconstructConfig =
+            toml::from_str("far_field_time = 1.5\nlayer_step = \"spacing\"\n").unwrap();
+        c.validate().unwrap();
+        let (_, params) = c.resolve(64, 48).unwrap();
+        assert_eq!(params.far_field_time, 1.5);
+        assert_eq!(params.guiding.layer_step, guiding::LayerStep::Spacing);
+        let (_, defaults) = ReconstructConfig::default().resolve(64, 48).unwrap();
+        assert_eq!(defaults.far_field_time, 0.25);
+        assert_eq!(
+            defaults.guiding.layer_step,
+            guiding::LayerStep::SupportRadius
+        );
+        assert!(toml::from_str::<ReconstructConfig>("layer_step = \"h\"\n").is_err());
+        for bad in [-1.0, f32::NAN, 1e6] {
+            let e = ReconstructConfig {
+                far_field_time: bad,
+                ..ReconstructConfig::default()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.to_string().contains("far_field_time"), "{bad}: {e}");
+        }
+    }
 }
