@@ -93,7 +93,7 @@ pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>), NpyError> {
     }
     // Checked before the array is allocated: a header may declare any shape.
     let values = shape[0].checked_mul(shape[1]);
-    if !values.is_some_and(|n| n.saturating_mul(4) <= bytes.len() as u64) {
+    if values.is_none_or(|n| n.saturating_mul(4) > bytes.len() as u64) {
         return Err(invalid(format!(
             "the header declares {}×{} values, more than the file holds",
             shape[0], shape[1]
