@@ -1,7 +1,7 @@
 //! Binary little-endian PLY particle files, as Blender, Houdini and ParaView read them.
 //!
 //! Vertex properties written: `x y z` (float), `vx vy vz` (float), then optional `density`
-//! (float), then `id` (uint), then optional `layer` (uint: the target layer λ of eq. 4, 0 =
+//! (float), then `id` (uint), then optional `layer` (uint: a guiding target's layer, 0 =
 //! surface), every value 4 bytes, little endian. The reader finds properties by name and reads
 //! each by its declared type, and refuses a file whose size does not match its header.
 

@@ -1,0 +1,8 @@
+//! End-to-end tests of the `fluidrec` binary and library, one test binary (one link, one
+//! process whose tests share the cores) instead of five.
+
+mod blender;
+mod cli;
+mod edit;
+mod hostile;
+mod serve;
