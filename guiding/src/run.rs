@@ -826,6 +826,28 @@ mod tests {
     }
 
     #[test]
+    fn the_guided_speed_of_sound_keeps_the_hydrostatic_compression_under_one_percent() {
+        for depth in [0.02, 0.1, 0.5, 3.0] {
+            for spacing in [0.005, 0.02, 0.05] {
+                let scene = Scene {
+                    width: 1.0,
+                    height: 1.0,
+                    depth,
+                };
+                let sph = RunParams::for_scene(&scene, spacing).sph;
+                // Tait: the density at the floor under a still column of `depth`.
+                let floor = (1.0 + sph.rest_density * 9.81 * depth.max(spacing) / sph.stiffness())
+                    .powf(1.0 / sph.gamma);
+                assert!(
+                    floor - 1.0 < 0.01 && floor > 1.0,
+                    "{depth} m, d = {spacing}: {floor}"
+                );
+                assert!(sph.viscosity > 0.0 && sph.speed_of_sound > 1.0);
+            }
+        }
+    }
+
+    #[test]
     fn the_step_estimate_follows_the_solver_and_saturates() {
         let scene = Scene {
             width: 1.0,

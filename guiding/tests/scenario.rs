@@ -47,6 +47,10 @@ struct Outcome {
     /// Samples whose surface is more than a spacing below the target (or without fluid).
     holes: usize,
     samples: usize,
+    /// Mean compression max(ρ/ρ₀ − 1, 0) of the fluid particles after the last frame (the
+    /// incompressible-SPH literature's density error; a free surface's particles have a
+    /// kernel deficit, not a compression).
+    density_error: f64,
 }
 
 /// Guide for `seconds` and measure the last five frames' surface against the target layer.
@@ -115,16 +119,24 @@ fn run(params: GuidingParams, seconds: Real) -> Outcome {
         offset: (offset_sum / frames_measured as f64) as Real,
         holes,
         samples,
+        density_error: {
+            let (rho0, rho) = (rp.sph.rest_density as f64, &run.fluid().densities);
+            rho.iter()
+                .map(|&r| (r as f64 / rho0 - 1.0).abs())
+                .sum::<f64>()
+                / rho.len() as f64
+        },
     };
     eprintln!(
-        "{:?}: ΔH {:.4}, {} particles; shape RMSE / σ = {:.3}, level offset {:.4} m, holes {} of {}",
+        "{:?}: ΔH {:.4}, {} particles; shape RMSE / σ = {:.3}, level offset {:.4} m, holes {} of {}, density error {:.2} %",
         params.model,
         settled.delta_h,
         run.fluid().len(),
         out.shape_rmse_over_std,
         out.offset,
         out.holes,
-        out.samples
+        out.samples,
+        100.0 * out.density_error
     );
     out
 }
@@ -140,6 +152,13 @@ fn multilayer_follows_a_travelling_wave_with_fewer_holes_than_the_baseline() {
         ours.shape_rmse_over_std <= 0.35,
         "multilayer surface RMSE / σ = {}",
         ours.shape_rmse_over_std
+    );
+    // Printed, not bounded: the guided runs' compression is 3.7 % (multilayer and baseline
+    // alike, at c = 14 m/s and at 9.9 m/s), above the settled tank's 1 % (issue 16 note).
+    eprintln!(
+        "compression: multilayer {:.2} %, Nie 2019 {:.2} %",
+        100.0 * ours.density_error,
+        100.0 * nie.density_error
     );
     // The surface sits about half a spacing above the target layer (α_g), never a spacing.
     assert!(ours.offset.abs() < spacing, "level offset {}", ours.offset);
