@@ -91,7 +91,11 @@ pub struct RunParams {
 impl RunParams {
     /// The paper's schedule for a scene at particle spacing `spacing`.
     pub fn for_scene(scene: &Scene, spacing: Real) -> Self {
-        let sph = WcsphParams::for_spacing(spacing, scene.depth);
+        let mut sph = WcsphParams::for_spacing(spacing, scene.depth);
+        // Twice sph-core's artificial viscosity (μ = ρ₀ α c d / 10 with α = 0.2): the guided
+        // surface tracks its targets better with it, measured in ARCHITECTURE.md ("Viscosity").
+        sph.viscosity *= 2.0;
+        sph.boundary_viscosity *= 2.0;
         let mass = sph.particle_mass() as f64;
         Self {
             sph,

@@ -72,6 +72,10 @@ pub struct ReconstructConfig {
     pub detail: Option<f32>,
     /// Guiding model. Default multilayer.
     pub method: Method,
+    /// The factor α of the SPH viscosity μ = ρ₀ α c d / 10 (eq. 9's artificial viscosity, also
+    /// the wall friction). Default 0.2, the guided runs' ([`guiding::RunParams::for_scene`]).
+    /// Config file only.
+    pub viscosity_factor: f32,
     /// Step of the multilayer target copies (eq. 4): `support_radius` (h, the paper's,
     /// default) or `spacing` (d). Config file only.
     pub layer_step: guiding::LayerStep,
@@ -127,6 +131,7 @@ impl Default for ReconstructConfig {
             detail: None,
             method: Method::Multilayer,
             layer_step: guiding::LayerStep::SupportRadius,
+            viscosity_factor: 0.2,
             solver: Solver::Wcsph,
             illumination: true,
             lowpass_sigma_px: 1.5,
@@ -259,6 +264,7 @@ impl ReconstructConfig {
             0.0..=MAX_SETTLE_TIME,
         )?;
         check_range("far_field_time", self.far_field_time, 0.0..=MAX_SETTLE_TIME)?;
+        check_range("viscosity_factor", self.viscosity_factor, 0.0..=10.0)?;
         ensure!(
             (1..=MAX_ITERATIONS_PER_FRAME).contains(&self.iterations_per_frame),
             "iterations_per_frame = {} is outside 1..={MAX_ITERATIONS_PER_FRAME}",
@@ -305,6 +311,10 @@ impl ReconstructConfig {
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
         params.guiding.model = self.method;
         params.guiding.layer_step = self.layer_step;
+        let sph = &mut params.sph;
+        sph.viscosity =
+            sph.rest_density * self.viscosity_factor * sph.speed_of_sound * sph.spacing / 10.0;
+        sph.boundary_viscosity = sph.viscosity;
         if self.solver == Solver::Dfsph {
             params.sph.pressure_solver =
                 sph_core::PressureSolver::Dfsph(sph_core::DfsphParams::default());
@@ -437,6 +447,10 @@ mod tests {
             defaults.guiding.layer_step,
             guiding::LayerStep::SupportRadius
         );
+        // The config's default viscosity is the library's.
+        let (scene, _) = ReconstructConfig::default().resolve(64, 48).unwrap();
+        let library = RunParams::for_scene(&scene, defaults.sph.spacing).sph;
+        assert!((defaults.sph.viscosity / library.viscosity - 1.0).abs() < 1e-5);
         assert!(toml::from_str::<ReconstructConfig>("layer_step = \"h\"\n").is_err());
         for bad in [-1.0, f32::NAN, 1e6] {
             let e = ReconstructConfig {

@@ -100,6 +100,9 @@ pub struct Args {
     /// (the spacing).
     #[arg(long, value_name = "h|d", default_value = "h", value_parser = ["h", "d"])]
     pub layer_step: String,
+    /// The viscosity factor α of μ = ρ₀ α c d / 10 (default: the pipeline's).
+    #[arg(long, value_name = "ALPHA")]
+    pub viscosity_factor: Option<f32>,
     /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
     /// model alone).
     #[arg(long)]
@@ -116,6 +119,7 @@ impl Args {
             threads: self.threads,
             solver: self.solver,
             far_field_time: self.far_field_time,
+            viscosity_factor: self.viscosity_factor,
             layer_step: if self.layer_step == "d" {
                 guiding::LayerStep::Spacing
             } else {

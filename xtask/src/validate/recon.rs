@@ -53,6 +53,8 @@ pub struct RunOptions {
     pub far_field_time: Option<f32>,
     /// The multilayer targets' step.
     pub layer_step: guiding::LayerStep,
+    /// The viscosity factor α (`None` = the default).
+    pub viscosity_factor: Option<f32>,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -83,6 +85,9 @@ pub fn reconstruct(
             .far_field_time
             .unwrap_or(ReconstructConfig::default().far_field_time),
         layer_step: opts.layer_step,
+        viscosity_factor: opts
+            .viscosity_factor
+            .unwrap_or(ReconstructConfig::default().viscosity_factor),
         ..ReconstructConfig::default()
     };
     log(&format!(
