@@ -49,9 +49,7 @@ fn main() {
         rp.sph.speed_of_sound = v.parse().unwrap();
     }
     if let Ok(v) = std::env::var("VISC") {
-        let a: Real = v.parse().unwrap();
-        rp.sph.viscosity = rp.sph.rest_density * a * rp.sph.speed_of_sound * spacing / 10.0;
-        rp.sph.boundary_viscosity = rp.sph.viscosity;
+        rp.sph.set_viscosity_factor(v.parse().unwrap());
     }
     if let Ok(v) = std::env::var("FAR") {
         rp.far_field_time = v.parse().unwrap();

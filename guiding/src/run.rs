@@ -94,8 +94,7 @@ impl RunParams {
         let mut sph = WcsphParams::for_spacing(spacing, scene.depth);
         // Twice sph-core's artificial viscosity (μ = ρ₀ α c d / 10 with α = 0.2): the guided
         // surface tracks its targets better with it, measured in ARCHITECTURE.md ("Viscosity").
-        sph.viscosity *= 2.0;
-        sph.boundary_viscosity *= 2.0;
+        sph.set_viscosity_factor(0.2);
         let mass = sph.particle_mass() as f64;
         Self {
             sph,

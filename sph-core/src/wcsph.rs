@@ -82,16 +82,15 @@ impl WcsphParams {
     pub fn for_spacing(spacing: Real, max_depth: Real) -> Self {
         let rest_density = 1000.0;
         let speed_of_sound = 10.0 * (2.0 * GRAVITY * max_depth.max(spacing)).sqrt();
-        let viscosity = rest_density * 0.1 * speed_of_sound * spacing / 10.0;
-        Self {
+        let mut params = Self {
             spacing,
             support_radius: 2.0 * spacing,
             rest_density,
             speed_of_sound,
             gamma: 7.0,
             pressure_form: PressureForm::Symmetric,
-            viscosity,
-            boundary_viscosity: viscosity,
+            viscosity: 0.0,
+            boundary_viscosity: 0.0,
             gravity: Vec3::new(0.0, 0.0, -GRAVITY),
             cfl: 0.4,
             parallel: true,
@@ -99,7 +98,9 @@ impl WcsphParams {
             velocity_damping: 0.0,
             pressure_solver: PressureSolver::Wcsph,
             neighbour_skin: 0.0,
-        }
+        };
+        params.set_viscosity_factor(0.1);
+        params
     }
 
     /// Check every field; the error names the first invalid one.
@@ -132,6 +133,13 @@ impl WcsphParams {
             });
         }
         Ok(())
+    }
+
+    /// Set the artificial viscosity of eq. 9, `μ = ρ₀ α c d / 10`, and the wall friction to
+    /// the same value, from the factor `alpha` ([`WcsphParams::for_spacing`] uses 0.1).
+    pub fn set_viscosity_factor(&mut self, alpha: Real) {
+        self.viscosity = self.rest_density * alpha * self.speed_of_sound * self.spacing / 10.0;
+        self.boundary_viscosity = self.viscosity;
     }
 
     /// Tait stiffness `B = ρ₀ c² / γ` (Pa).

@@ -311,10 +311,7 @@ impl ReconstructConfig {
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
         params.guiding.model = self.method;
         params.guiding.layer_step = self.layer_step;
-        let sph = &mut params.sph;
-        sph.viscosity =
-            sph.rest_density * self.viscosity_factor * sph.speed_of_sound * sph.spacing / 10.0;
-        sph.boundary_viscosity = sph.viscosity;
+        params.sph.set_viscosity_factor(self.viscosity_factor);
         if self.solver == Solver::Dfsph {
             params.sph.pressure_solver =
                 sph_core::PressureSolver::Dfsph(sph_core::DfsphParams::default());
@@ -450,7 +447,7 @@ mod tests {
         // The config's default viscosity is the library's.
         let (scene, _) = ReconstructConfig::default().resolve(64, 48).unwrap();
         let library = RunParams::for_scene(&scene, defaults.sph.spacing).sph;
-        assert!((defaults.sph.viscosity / library.viscosity - 1.0).abs() < 1e-5);
+        assert_eq!(defaults.sph.viscosity, library.viscosity);
         assert!(toml::from_str::<ReconstructConfig>("layer_step = \"h\"\n").is_err());
         for bad in [-1.0, f32::NAN, 1e6] {
             let e = ReconstructConfig {
