@@ -196,6 +196,14 @@ impl RunParams {
         }
     }
 
+    /// The step of the multilayer target copies ([`GuidingParams::layer_step`] at this run's
+    /// spacing and support radius).
+    pub fn layer_step_length(&self) -> Real {
+        self.guiding
+            .layer_step
+            .length(self.sph.spacing, self.sph.support_radius)
+    }
+
     /// The guiding iteration length `1 / (fps · iterations_per_frame)` (0.002 s by default).
     pub fn iteration_dt(&self) -> Real {
         1.0 / (self.fps * self.iterations_per_frame as Real)
@@ -640,9 +648,7 @@ impl GuidedRun {
                 let (mut u, mut v) = (frame.u.clone(), frame.v.clone());
                 amend_velocities(&mut u, &mut v, self.params.guiding.amend_threshold);
                 let surface = surface_targets(&frame.height, &u, &v, &frame.w, d, delta_h)?;
-                let step =
-                    (self.params.guiding.layer_step).length(d, self.params.sph.support_radius);
-                Ok(target_layers(&surface, d, step))
+                Ok(target_layers(&surface, d, self.params.layer_step_length()))
             }
             GuidingModel::Nie2019 { delta_h: offset } => {
                 // Vertical guidance only: the horizontal flow is not used.

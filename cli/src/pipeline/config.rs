@@ -440,14 +440,16 @@ mod tests {
         assert_eq!(params.guiding.layer_step, guiding::LayerStep::Spacing);
         let (_, defaults) = ReconstructConfig::default().resolve(64, 48).unwrap();
         assert_eq!(defaults.far_field_time, 0.25);
+        // The config's defaults are the library's.
         assert_eq!(
             defaults.guiding.layer_step,
             guiding::LayerStep::SupportRadius
         );
-        // The config's default viscosity is the library's.
         let (scene, _) = ReconstructConfig::default().resolve(64, 48).unwrap();
-        let library = RunParams::for_scene(&scene, defaults.sph.spacing).sph;
-        assert_eq!(defaults.sph.viscosity, library.viscosity);
+        let library = RunParams::for_scene(&scene, defaults.sph.spacing);
+        assert_eq!(defaults.sph.viscosity, library.sph.viscosity);
+        assert_eq!(defaults.far_field_time, library.far_field_time);
+        assert_eq!(defaults.guiding.layer_step, library.guiding.layer_step);
         assert!(toml::from_str::<ReconstructConfig>("layer_step = \"h\"\n").is_err());
         for bad in [-1.0, f32::NAN, 1e6] {
             let e = ReconstructConfig {

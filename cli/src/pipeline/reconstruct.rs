@@ -372,12 +372,7 @@ impl RunSummary<'_> {
             particles: ParticleInfo {
                 spacing: d,
                 support_radius: Some(params.sph.support_radius),
-                layer_step: Some(
-                    params
-                        .guiding
-                        .layer_step
-                        .length(d, params.sph.support_radius),
-                ),
+                layer_step: Some(params.layer_step_length()),
                 sites: [ni, nj],
                 delta_h: self.settled.delta_h,
                 method: config.method.name().into(),
