@@ -2,7 +2,7 @@
 //! surface RMSE against the target layer, its correlation and amplitude ratio.
 //! `cargo run --release -p guiding --example wave_follow` (env: WA, WV, ALL, NIE=ΔH, EP, GW, EX, SPEED, FLAT=1 for the flat settle,
 //! C = speed of sound, VISC = viscosity factor α of μ = ρ₀ α c d / 10, FAR = far_field_time,
-//! START = start_time).
+//! START = start_time, SOLVER=dfsph).
 use guiding::*;
 use sph_core::Real;
 fn main() {
@@ -57,6 +57,9 @@ fn main() {
     if let Ok(v) = std::env::var("START") {
         rp.start_time = v.parse().unwrap();
     }
+    if std::env::var("SOLVER").as_deref() == Ok("dfsph") {
+        rp.sph.pressure_solver = sph_core::PressureSolver::Dfsph(Default::default());
+    }
     if std::env::var_os("ALL").is_some() {
         rp.guiding.fx_layers = FxLayers::All;
     }
@@ -96,12 +99,15 @@ fn main() {
     );
     let started = std::time::Instant::now();
     let mut total_steps = 0;
+    let (mut density_iterations, mut divergence_iterations) = (0, 0);
     for f in 0..50 {
         let frame = frame_at(f);
         let c = frame.height.clone();
         let targets = run.targets(&frame).unwrap();
         let rep = run.advance_frame(&targets).unwrap();
         total_steps += rep.steps;
+        density_iterations += rep.density_iterations;
+        divergence_iterations += rep.divergence_iterations;
         let tr = run
             .tracking(&run.surface_map(cols, rows, dx), &targets)
             .unwrap();
@@ -147,8 +153,10 @@ fn main() {
         }
     }
     println!(
-        "guided 50 frames: {total_steps} steps ({:.1}/frame), {:.1} s wall",
+        "guided 50 frames: {total_steps} steps ({:.1}/frame), {:.1} s wall; DFSPH iterations per step: density {:.2}, divergence {:.2}",
         total_steps as f64 / 50.0,
-        started.elapsed().as_secs_f64()
+        started.elapsed().as_secs_f64(),
+        density_iterations as f64 / total_steps as f64,
+        divergence_iterations as f64 / total_steps as f64,
     );
 }

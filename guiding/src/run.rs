@@ -251,6 +251,10 @@ pub struct FrameReport {
     pub particles: usize,
     /// Target particles used.
     pub targets: usize,
+    /// DFSPH only: Jacobi iterations of the constant-density solves, summed over the steps.
+    pub density_iterations: u64,
+    /// DFSPH only: Jacobi iterations of the divergence-free solves, summed over the steps.
+    pub divergence_iterations: u64,
 }
 
 /// A guided reconstruction in progress.
@@ -717,6 +721,8 @@ impl GuidedRun {
                     self.sim.step(remaining, Some(&self.external))?
                 };
                 report.steps += 1;
+                report.density_iterations += u64::from(info.density_solve.iterations);
+                report.divergence_iterations += u64::from(info.divergence_solve.iterations);
                 if info.reordered {
                     let order = self.sim.last_reorder();
                     self.external = order.iter().map(|&i| self.external[i as usize]).collect();

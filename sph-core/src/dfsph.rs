@@ -21,6 +21,10 @@
 //! and `α_i = 1 / (|Σ_j V ∇W_ij + Σ_b V_b ∇W_ib|² + Σ_j |V ∇W_ij|²)`. Every pass computes
 //! each particle's sum over its neighbour list in list order into its own output slot, so
 //! results are bitwise identical with and without rayon.
+//!
+//! Positions do not change during a step's solves, so the fused pass stores every fluid
+//! pair's kernel gradient and each particle's summed boundary gradient ([`PairGradients`]);
+//! the Jacobi iterations then only gather (no kernel evaluation, no boundary list).
 
 use crate::boundary::BoundaryParticles;
 use crate::error::{SphError, positive};
@@ -100,34 +104,64 @@ pub struct DfsphGeometry<'a> {
     pub parallel: bool,
 }
 
-impl DfsphGeometry<'_> {
-    /// `Σ_j V (v_i − v_j)·∇W_ij + Σ_b V_b v_i·∇W_ib`: the relative density change rate
-    /// `(Dρ_i/Dt)/ρ₀` (1/s) of particle `i` under `velocities` (static boundary).
-    #[inline]
-    fn divergence(&self, i: usize, velocities: &[Vec3]) -> Real {
-        let (x, w) = (self.positions, &self.kernels.cubic);
-        let (xi, vi) = (x[i], velocities[i]);
-        let mut s = 0.0;
-        for &j in self.fluid_neighbours.neighbours(i) {
-            let j = j as usize;
-            s += (vi - velocities[j]).dot(&w.gradient(&(xi - x[j])));
-        }
-        let mut sb = 0.0;
-        for &b in self.boundary_neighbours.neighbours(i) {
-            let b = b as usize;
-            sb +=
-                self.boundary.volumes[b] * vi.dot(&w.gradient(&(xi - self.boundary.positions[b])));
-        }
-        self.volume * s + sb
+/// The kernel gradients of one step's geometry, stored by [`density_factor_divergence`] for the
+/// Jacobi iterations.
+#[derive(Debug, Clone, Default)]
+pub struct PairGradients {
+    /// `∇W_ij` for every entry of the fluid neighbour list, in list order (zero for the
+    /// particle itself and for entries beyond the support radius).
+    pub fluid: Vec<Vec3>,
+    /// `Σ_b V_b ∇W_ib` of every fluid particle.
+    pub boundary_sum: Vec<Vec3>,
+}
+
+impl PairGradients {
+    /// The gradients of `g`'s geometry (what [`density_factor_divergence`] stores as a side
+    /// effect, for callers that only need the Jacobi updates).
+    pub fn new(g: &DfsphGeometry<'_>) -> Self {
+        let n = g.positions.len();
+        let mut out = Self::default();
+        let (mut rho, mut alpha, mut div, mut count) =
+            (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0; n]);
+        density_factor_divergence(
+            g,
+            1.0,
+            1.0,
+            &vec![Vec3::zeros(); n],
+            &mut rho,
+            &mut alpha,
+            &mut div,
+            &mut count,
+            &mut out,
+        );
+        out
     }
 }
 
+/// Splits `buffer` into the per-query slices of `list` (`buffer.len() == list.pair_count()`).
+fn per_query<'a, T>(mut buffer: &'a mut [T], list: &NeighbourList) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(list.len());
+    for w in list.offsets.windows(2) {
+        let (head, tail) = buffer.split_at_mut((w[1] - w[0]) as usize);
+        out.push(head);
+        buffer = tail;
+    }
+    out
+}
+
 /// One particle's output slots of [`density_factor_divergence`].
-type FusedSlots<'a> = (((&'a mut Real, &'a mut Real), &'a mut Real), &'a mut u32);
+type FusedSlots<'a> = (
+    (
+        (((&'a mut Real, &'a mut Real), &'a mut Real), &'a mut u32),
+        &'a mut [Vec3],
+    ),
+    &'a mut Vec3,
+);
 
 /// One fused pass over every particle's neighbours: density `ρ_i` (kg/m³), the DFSPH factor
 /// `α_i` (m², 0 for a particle without neighbours), the relative density change rate of
-/// `velocities` (1/s), and the neighbour count within the support radius.
+/// `velocities` (1/s), the neighbour count within the support radius, and the step's kernel
+/// gradients into `gradients` (resized).
 #[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
 pub fn density_factor_divergence(
     g: &DfsphGeometry<'_>,
@@ -138,57 +172,74 @@ pub fn density_factor_divergence(
     factors: &mut [Real],
     divergence: &mut [Real],
     neighbour_counts: &mut [u32],
+    gradients: &mut PairGradients,
 ) {
     let (x, w) = (g.positions, &g.kernels.cubic);
     let h2 = w.support_radius() * w.support_radius();
-    let pass = |(i, (((rho, alpha), div), count)): (usize, FusedSlots<'_>)| {
-        let (xi, vi) = (x[i], velocities[i]);
-        let (mut sum_w, mut grad, mut grad2, mut s_div, mut n) =
-            (0.0, Vec3::zeros(), 0.0, 0.0, 0u32);
-        for &j in g.fluid_neighbours.neighbours(i) {
-            let j = j as usize;
-            let xij = xi - x[j];
-            let r2 = xij.norm_squared();
-            if r2 >= h2 {
-                continue;
+    gradients
+        .fluid
+        .resize(g.fluid_neighbours.pair_count(), Vec3::zeros());
+    gradients.boundary_sum.resize(x.len(), Vec3::zeros());
+    let pair_slots = per_query(&mut gradients.fluid, g.fluid_neighbours);
+    let pass =
+        |(i, (((((rho, alpha), div), count), pairs), boundary_sum)): (usize, FusedSlots<'_>)| {
+            let (xi, vi) = (x[i], velocities[i]);
+            let (mut sum_w, mut grad, mut grad2, mut s_div, mut n) =
+                (0.0, Vec3::zeros(), 0.0, 0.0, 0u32);
+            for (&j, gij) in g
+                .fluid_neighbours
+                .neighbours(i)
+                .iter()
+                .zip(pairs.iter_mut())
+            {
+                let j = j as usize;
+                let xij = xi - x[j];
+                let r2 = xij.norm_squared();
+                *gij = Vec3::zeros();
+                if r2 >= h2 {
+                    continue;
+                }
+                n += 1;
+                sum_w += w.value(r2.sqrt());
+                if j != i {
+                    let gw = w.gradient(&xij);
+                    *gij = gw;
+                    grad += gw;
+                    grad2 += gw.norm_squared();
+                    s_div += (vi - velocities[j]).dot(&gw);
+                }
             }
-            n += 1;
-            sum_w += w.value(r2.sqrt());
-            if j != i {
-                let gw = w.gradient(&xij);
-                grad += gw;
-                grad2 += gw.norm_squared();
-                s_div += (vi - velocities[j]).dot(&gw);
+            let (mut sum_wb, mut grad_b, mut s_div_b) = (0.0, Vec3::zeros(), 0.0);
+            for &b in g.boundary_neighbours.neighbours(i) {
+                let b = b as usize;
+                let xib = xi - g.boundary.positions[b];
+                let r2 = xib.norm_squared();
+                if r2 >= h2 {
+                    continue;
+                }
+                n += 1;
+                let vb = g.boundary.volumes[b];
+                sum_wb += vb * w.value(r2.sqrt());
+                let gw = w.gradient(&xib) * vb;
+                grad_b += gw;
+                s_div_b += vi.dot(&gw);
             }
-        }
-        let (mut sum_wb, mut grad_b, mut s_div_b) = (0.0, Vec3::zeros(), 0.0);
-        for &b in g.boundary_neighbours.neighbours(i) {
-            let b = b as usize;
-            let xib = xi - g.boundary.positions[b];
-            let r2 = xib.norm_squared();
-            if r2 >= h2 {
-                continue;
-            }
-            n += 1;
-            let vb = g.boundary.volumes[b];
-            sum_wb += vb * w.value(r2.sqrt());
-            let gw = w.gradient(&xib) * vb;
-            grad_b += gw;
-            s_div_b += vi.dot(&gw);
-        }
-        *rho = mass * sum_w + rest_density * sum_wb;
-        let v = g.volume;
-        let denom = (grad * v + grad_b).norm_squared() + v * v * grad2;
-        *alpha = if denom > 1e-6 { 1.0 / denom } else { 0.0 };
-        *div = v * s_div + s_div_b;
-        *count = n;
-    };
+            *rho = mass * sum_w + rest_density * sum_wb;
+            let v = g.volume;
+            let denom = (grad * v + grad_b).norm_squared() + v * v * grad2;
+            *alpha = if denom > 1e-6 { 1.0 / denom } else { 0.0 };
+            *div = v * s_div + s_div_b;
+            *count = n;
+            *boundary_sum = grad_b;
+        };
     if g.parallel {
         densities
             .par_iter_mut()
             .zip(factors.par_iter_mut())
             .zip(divergence.par_iter_mut())
             .zip(neighbour_counts.par_iter_mut())
+            .zip(pair_slots.into_par_iter())
+            .zip(gradients.boundary_sum.par_iter_mut())
             .enumerate()
             .for_each(pass);
     } else {
@@ -197,14 +248,31 @@ pub fn density_factor_divergence(
             .zip(factors.iter_mut())
             .zip(divergence.iter_mut())
             .zip(neighbour_counts.iter_mut())
+            .zip(pair_slots)
+            .zip(gradients.boundary_sum.iter_mut())
             .enumerate()
             .for_each(pass);
     }
 }
 
-/// Relative density change rates `(Dρ_i/Dt)/ρ₀` (1/s) of `velocities` for every particle.
-pub fn divergences(g: &DfsphGeometry<'_>, velocities: &[Vec3], out: &mut [Real]) {
-    let f = |(i, d): (usize, &mut Real)| *d = g.divergence(i, velocities);
+/// Relative density change rates `(Dρ_i/Dt)/ρ₀` (1/s) of `velocities` for every particle:
+/// `Σ_j V (v_i − v_j)·∇W_ij + v_i·Σ_b V_b ∇W_ib` (static boundary).
+pub fn divergences(
+    g: &DfsphGeometry<'_>,
+    gradients: &PairGradients,
+    velocities: &[Vec3],
+    out: &mut [Real],
+) {
+    let list = g.fluid_neighbours;
+    let f = |(i, d): (usize, &mut Real)| {
+        let vi = velocities[i];
+        let (a, b) = (list.offsets[i] as usize, list.offsets[i + 1] as usize);
+        let mut s = 0.0;
+        for (&j, gij) in list.indices[a..b].iter().zip(&gradients.fluid[a..b]) {
+            s += (vi - velocities[j as usize]).dot(gij);
+        }
+        *d = g.volume * s + vi.dot(&gradients.boundary_sum[i]);
+    };
     if g.parallel {
         out.par_iter_mut().enumerate().for_each(f);
     } else {
@@ -215,21 +283,21 @@ pub fn divergences(g: &DfsphGeometry<'_>, velocities: &[Vec3], out: &mut [Real])
 /// The DFSPH pressure acceleration of the stiffness values `kappa` (m²/s²) for every
 /// particle: `a_i = −Σ_j V (κ_i + κ_j) ∇W_ij − κ_i Σ_b V_b ∇W_ib`, written into `out`.
 /// Between fluid particles these are pair forces (they sum to zero for equal masses).
-pub fn pressure_accelerations(g: &DfsphGeometry<'_>, kappa: &[Real], out: &mut [Vec3]) {
-    let (x, w) = (g.positions, &g.kernels.cubic);
+pub fn pressure_accelerations(
+    g: &DfsphGeometry<'_>,
+    gradients: &PairGradients,
+    kappa: &[Real],
+    out: &mut [Vec3],
+) {
+    let list = g.fluid_neighbours;
     let f = |(i, a): (usize, &mut Vec3)| {
-        let (xi, ki) = (x[i], kappa[i]);
+        let ki = kappa[i];
+        let (lo, hi) = (list.offsets[i] as usize, list.offsets[i + 1] as usize);
         let mut s = Vec3::zeros();
-        for &j in g.fluid_neighbours.neighbours(i) {
-            let j = j as usize;
-            s += w.gradient(&(xi - x[j])) * (ki + kappa[j]);
+        for (&j, gij) in list.indices[lo..hi].iter().zip(&gradients.fluid[lo..hi]) {
+            s += gij * (ki + kappa[j as usize]);
         }
-        let mut sb = Vec3::zeros();
-        for &b in g.boundary_neighbours.neighbours(i) {
-            let b = b as usize;
-            sb += w.gradient(&(xi - g.boundary.positions[b])) * g.boundary.volumes[b];
-        }
-        *a = -(s * g.volume + sb * ki);
+        *a = -(s * g.volume + gradients.boundary_sum[i] * ki);
     };
     if g.parallel {
         out.par_iter_mut().enumerate().for_each(f);
@@ -257,6 +325,7 @@ pub(crate) struct DfsphWork {
     pub kappa_total: Vec<Real>,
     pub pressure_acc: Vec<Vec3>,
     pub v_start: Vec<Vec3>,
+    pub gradients: PairGradients,
 }
 
 impl DfsphWork {
@@ -312,9 +381,9 @@ pub(crate) fn divergence_solve(
         {
             break;
         }
-        pressure_accelerations(g, &work.kappa, &mut work.pressure_acc);
+        pressure_accelerations(g, &work.gradients, &work.kappa, &mut work.pressure_acc);
         kick(velocities, &work.pressure_acc, dt, g.parallel);
-        divergences(g, velocities, &mut work.divergence);
+        divergences(g, &work.gradients, velocities, &mut work.divergence);
         report.iterations += 1;
     }
     report
@@ -336,7 +405,7 @@ pub(crate) fn density_solve(
     let inv_rho0 = 1.0 / rest_density;
     let inv_dt2 = 1.0 / (dt * dt);
     work.kappa_total.iter_mut().for_each(|k| *k = 0.0);
-    divergences(g, velocities, &mut work.divergence);
+    divergences(g, &work.gradients, velocities, &mut work.divergence);
     let mut report = SolveReport::default();
     loop {
         let mut sum = 0.0f64;
@@ -362,9 +431,9 @@ pub(crate) fn density_solve(
             }
             break;
         }
-        pressure_accelerations(g, &work.kappa, &mut work.pressure_acc);
+        pressure_accelerations(g, &work.gradients, &work.kappa, &mut work.pressure_acc);
         kick(velocities, &work.pressure_acc, dt, g.parallel);
-        divergences(g, velocities, &mut work.divergence);
+        divergences(g, &work.gradients, velocities, &mut work.divergence);
         report.iterations += 1;
     }
     report

@@ -601,6 +601,7 @@ impl Simulation {
             &mut work.factors,
             &mut work.divergence,
             &mut work.counts,
+            &mut work.gradients,
         );
         work.v_start.clone_from(&fluid.velocities);
         // The update is independent of the step length (κ ∝ 1/Δt, Δv ∝ Δt κ); only the

@@ -1,7 +1,7 @@
 //! The DFSPH pressure solver and the Verlet neighbour lists, tested as physics.
 
 use proptest::prelude::*;
-use sph_core::dfsph::{DfsphGeometry, pressure_accelerations};
+use sph_core::dfsph::{DfsphGeometry, PairGradients, divergences, pressure_accelerations};
 use sph_core::{
     BoundaryParticles, DfsphParams, Domain, Kernels, NeighbourGrid, PressureSolver, Real,
     SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
@@ -313,10 +313,71 @@ proptest! {
             parallel,
         };
         let mut acc = vec![Vec3::zeros(); positions.len()];
-        pressure_accelerations(&g, &kappa, &mut acc);
+        pressure_accelerations(&g, &PairGradients::new(&g), &kappa, &mut acc);
         let total: Vec3 = acc.iter().sum();
         let scale: Real = acc.iter().map(|a| a.norm()).sum::<Real>().max(1e-20);
         prop_assert!(total.norm() <= 1e-4 * scale, "net {} vs {}", total.norm(), scale);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+    /// The Jacobi passes read the gradients stored once per step; they must equal the
+    /// formulas with every kernel gradient evaluated afresh (fluid and boundary pairs).
+    #[test]
+    fn stored_gradients_give_the_direct_divergence_and_pressure(
+        (positions, kappa) in random_cloud(),
+        speeds in prop::collection::vec((-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0), 300),
+        parallel in any::<bool>(),
+    ) {
+        let params = WcsphParams::for_spacing(0.05, 1.0);
+        let h = params.support_radius;
+        let kernels = Kernels::new(h);
+        let w = &kernels.cubic;
+        let n = positions.len();
+        let velocities: Vec<Vec3> = speeds[..n].iter().map(|&(x, y, z)| Vec3::new(x, y, z)).collect();
+        let wall: Vec<Vec3> = lattice_block(Vec3::new(0.0, 0.0, -0.1), [9, 9, 2], 0.05);
+        let volumes: Vec<Real> = (0..wall.len()).map(|k| 1e-4 * (1.0 + (k % 3) as Real)).collect();
+        let boundary = BoundaryParticles::new(wall, volumes, h).unwrap();
+        let grid = NeighbourGrid::build(&positions, h, parallel).unwrap();
+        let fluid_neighbours = grid.query(&positions, h, parallel);
+        let boundary_neighbours = boundary.grid().query(&positions, h, parallel);
+        let volume = params.particle_mass() / params.rest_density;
+        let g = DfsphGeometry {
+            positions: &positions,
+            fluid_neighbours: &fluid_neighbours,
+            boundary: &boundary,
+            boundary_neighbours: &boundary_neighbours,
+            kernels: &kernels,
+            volume,
+            parallel,
+        };
+        let gradients = PairGradients::new(&g);
+        let mut div = vec![0.0; n];
+        divergences(&g, &gradients, &velocities, &mut div);
+        let mut acc = vec![Vec3::zeros(); n];
+        pressure_accelerations(&g, &gradients, &kappa, &mut acc);
+        for i in 0..n {
+            let (xi, vi) = (positions[i], velocities[i]);
+            let (mut d, mut a) = (0.0, Vec3::zeros());
+            let mut scale = 0.0;
+            for &j in fluid_neighbours.neighbours(i) {
+                let gw = w.gradient(&(xi - positions[j as usize]));
+                d += volume * (vi - velocities[j as usize]).dot(&gw);
+                a -= gw * (volume * (kappa[i] + kappa[j as usize]));
+                scale += volume * gw.norm() * (1.0 + kappa[i] + kappa[j as usize]);
+            }
+            for &b in boundary_neighbours.neighbours(i) {
+                let b = b as usize;
+                let gw = w.gradient(&(xi - boundary.positions[b])) * boundary.volumes[b];
+                d += vi.dot(&gw);
+                a -= gw * kappa[i];
+                scale += gw.norm() * (1.0 + kappa[i]);
+            }
+            let tol = 1e-4 * scale.max(1e-6);
+            prop_assert!((div[i] - d).abs() <= tol, "divergence {} vs {}", div[i], d);
+            prop_assert!((acc[i] - a).norm() <= tol, "pressure {} vs {}", acc[i], a);
+        }
     }
 }
 
