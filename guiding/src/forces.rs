@@ -21,7 +21,9 @@
 
 use crate::{GuidingError, TargetParticles};
 use rayon::prelude::*;
-use sph_core::{CubicSpline, FluidParticles, NeighbourGrid, Real, Vec3, WcsphParams};
+use sph_core::{
+    CubicSpline, FluidParticles, NeighbourGrid, NeighbourList, Real, Vec3, WcsphParams,
+};
 
 /// Which guiding model. With the `serde` feature it (de)serialises as `"multilayer"` or
 /// `{ "nie2019": { "delta_h": … } }`.
@@ -190,13 +192,21 @@ pub fn coverage_factors(
 /// Reusable buffers for [`guiding_accelerations`].
 #[derive(Debug, Clone, Default)]
 pub struct GuidingWorkspace {
-    fluid_grid: NeighbourGrid,
     target_grid: NeighbourGrid,
+    /// The target positions `target_grid` was built from: a frame's targets do not move over
+    /// its guiding iterations, so the grid is rebuilt only when they change.
+    grid_positions: Vec<Vec3>,
+    /// Targets within `h` of each fluid particle.
+    pairs: NeighbourList,
+    coverage: Vec<Real>,
     alpha: Vec<Real>,
 }
 
 /// External accelerations `a_X + a_V` (eqs. 6–7, convention in the module docs) of every
 /// fluid particle from `targets`, written to `out` (resized to the fluid's length).
+///
+/// One fluid → target neighbour list serves both sums: the coverage factors `α_g` (the same
+/// values as [`coverage_factors`], summed over the list's transpose) and the forces.
 pub fn guiding_accelerations(
     fluid: &FluidParticles,
     targets: &TargetParticles,
@@ -221,42 +231,45 @@ pub fn guiding_accelerations(
     let vertical_only = matches!(params.model, GuidingModel::Nie2019 { .. });
     let fx_all = params.fx_layers == FxLayers::All;
 
-    // Grids with cells of half the support radius (fewer candidates per query, as in
-    // sph-core's own search).
-    workspace
-        .fluid_grid
-        .rebuild(&fluid.positions, 0.5 * h, sph.parallel)?;
-    // α_g only matters for the targets that F_X sums over: with the surface reading that is
-    // one layer of many, so only those are evaluated (the rest get 0 and are never read).
-    let fx_targets: Vec<usize> = (0..targets.len())
-        .filter(|&g| fx_all || targets.layers[g] == 0)
-        .collect();
-    let fx_positions: Vec<Vec3> = fx_targets.iter().map(|&g| targets.positions[g]).collect();
-    let alpha_fx = coverage_factors(
-        &fx_positions,
-        &workspace.fluid_grid,
-        fluid,
-        mass,
-        &kernel,
-        sph.parallel,
-    );
-    workspace.alpha.clear();
-    workspace.alpha.resize(targets.len(), 0.0);
-    for (&g, a) in fx_targets.iter().zip(alpha_fx) {
-        workspace.alpha[g] = a;
+    // Cells of half the support radius (fewer candidates per query, as in sph-core's own
+    // search).
+    if workspace.grid_positions != targets.positions {
+        workspace
+            .target_grid
+            .rebuild(&targets.positions, 0.5 * h, sph.parallel)?;
+        workspace.grid_positions.clone_from(&targets.positions);
     }
     workspace
         .target_grid
-        .rebuild(&targets.positions, 0.5 * h, sph.parallel)?;
-    let (alpha, tgrid) = (&workspace.alpha, &workspace.target_grid);
+        .query_into(&fluid.positions, h, sph.parallel, &mut workspace.pairs);
+    let pairs = &workspace.pairs;
+
+    // α_g only matters for the targets that F_X sums over: with the surface reading that is
+    // one layer of many, so only those are summed (the rest keep 0 and are never read).
+    workspace.coverage.clear();
+    workspace.coverage.resize(targets.len(), 0.0);
+    for i in 0..n {
+        let (xi, share) = (fluid.positions[i], mass / fluid.densities[i]);
+        for &g in pairs.neighbours(i) {
+            let g = g as usize;
+            if fx_all || targets.layers[g] == 0 {
+                workspace.coverage[g] += share * kernel.value((targets.positions[g] - xi).norm());
+            }
+        }
+    }
+    workspace.alpha.clear();
+    workspace
+        .alpha
+        .extend(workspace.coverage.iter().map(|&c| 1.0 - c.min(1.0)));
+    let alpha = &workspace.alpha;
 
     let accel = |(i, a): (usize, &mut Vec3)| {
         let (xi, vi) = (fluid.positions[i], fluid.velocities[i]);
         let mut fx = Vec3::zeros();
         let mut fv = Vec3::zeros();
-        tgrid.for_each_neighbour(&xi, h, |g, xg| {
+        for &g in pairs.neighbours(i) {
             let g = g as usize;
-            let d = xg - xi;
+            let d = targets.positions[g] - xi;
             let r = d.norm();
             let w = volume * kernel.value(r);
             if (fx_all || targets.layers[g] == 0) && r > 1e-9 {
@@ -268,7 +281,7 @@ pub fn guiding_accelerations(
             } else {
                 fv += (vg - vi) * w;
             }
-        });
+        }
         *a = fx * k_x + fv * k_v;
     };
     if sph.parallel {
@@ -362,6 +375,81 @@ mod tests {
             let t2 = one_target(Vec3::new(0.5, 0.5, 0.5), vel + Vec3::new(0.5, 0.0, 0.0));
             guiding_accelerations(&f, &t2, &sph, &GuidingParams::default(), &mut GuidingWorkspace::default(), &mut out).unwrap();
             prop_assert!(out[0].x > 0.0 && out[0].y.abs() < 1e-5);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        /// The shared neighbour list gives eqs. 6–7 summed over every target, with `α_g`
+        /// from `coverage_factors` (the definition), for either F_X reading, serial or not,
+        /// and with the target grid kept from an earlier call.
+        #[test]
+        fn accelerations_equal_the_direct_sums(
+            seed in any::<u64>(),
+            count in 1usize..200,
+            all_layers in any::<bool>(),
+            parallel in any::<bool>(),
+        ) {
+            let mut sph = WcsphParams::for_spacing(0.02, 0.2);
+            sph.parallel = parallel;
+            let h = sph.support_radius;
+            let mut s = seed | 1;
+            let mut next = move || {
+                s ^= s << 13; s ^= s >> 7; s ^= s << 17;
+                (s >> 40) as Real / (1u64 << 24) as Real
+            };
+            let mut f = fluid_block([6, 6, 5], 0.02);
+            for (x, v) in f.positions.iter_mut().zip(f.velocities.iter_mut()) {
+                *x += Vec3::new(next(), next(), next()) * 0.01;
+                *v = Vec3::new(next(), next(), next()) - Vec3::repeat(0.5);
+            }
+            for rho in f.densities.iter_mut() {
+                *rho = 950.0 + 100.0 * next();
+            }
+            let mut t = TargetParticles::default();
+            for g in 0..count {
+                t.positions.push(Vec3::new(next(), next(), next()) * 0.14 - Vec3::repeat(0.01));
+                t.velocities.push(Vec3::new(next(), next(), next()));
+                t.ids.push(g as u32);
+                t.layers.push((g % 3) as u16);
+            }
+            let mut params = GuidingParams::default();
+            if all_layers {
+                params.fx_layers = FxLayers::All;
+            }
+            let mut ws = GuidingWorkspace::default();
+            let mut out = Vec::new();
+            // A first call on other targets, so the second must notice they changed.
+            let mut other = t.clone();
+            other.positions.iter_mut().for_each(|x| x.z += 0.05);
+            guiding_accelerations(&f, &other, &sph, &params, &mut ws, &mut out).unwrap();
+            guiding_accelerations(&f, &t, &sph, &params, &mut ws, &mut out).unwrap();
+
+            let kernel = CubicSpline::new(h);
+            let grid = NeighbourGrid::build(&f.positions, h, false).unwrap();
+            let alpha = coverage_factors(&t.positions, &grid, &f, sph.particle_mass(), &kernel, false);
+            let volume = sph.spacing.powi(3);
+            let k_x = params.position_weight * h / (params.reference_step * params.reference_step);
+            let k_v = params.velocity_weight / params.reference_step;
+            for i in 0..f.len() {
+                let (xi, vi) = (f.positions[i], f.velocities[i]);
+                let (mut fx, mut fv, mut scale) = (Vec3::zeros(), Vec3::zeros(), 0.0);
+                for g in 0..t.len() {
+                    let d = t.positions[g] - xi;
+                    let r = d.norm();
+                    if r >= h {
+                        continue;
+                    }
+                    let w = volume * kernel.value(r);
+                    if (all_layers || t.layers[g] == 0) && r > 1e-9 {
+                        fx += d * (alpha[g] * w / r);
+                    }
+                    fv += (t.velocities[g] - vi) * w;
+                    scale += w * (k_x + k_v * 3.0);
+                }
+                let direct = fx * k_x + fv * k_v;
+                prop_assert!((out[i] - direct).norm() <= 1e-4 * scale.max(1e-9), "{} vs {}", out[i], direct);
+            }
         }
     }
 
