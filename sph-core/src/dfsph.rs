@@ -391,19 +391,25 @@ pub(crate) fn divergence_solve(
 
 /// The constant-density solve: corrects the predicted `velocities` so that the densities
 /// predicted one step ahead are at most the rest density. `densities` are this step's (kg/m³).
-/// Leaves the accumulated stiffness in `work.kappa_total`.
+/// The density error already present is removed at the rate of a step of `correction_time`
+/// (≥ `dt`; equal to it except for a step much shorter than the usual ones), the compression
+/// the velocities would add within `dt` in full. Leaves the accumulated stiffness in
+/// `work.kappa_total`.
+#[allow(clippy::too_many_arguments)] // one solve over the step's buffers
 pub(crate) fn density_solve(
     g: &DfsphGeometry<'_>,
     params: &DfsphParams,
     rest_density: Real,
     densities: &[Real],
     dt: Real,
+    correction_time: Real,
     velocities: &mut [Vec3],
     work: &mut DfsphWork,
 ) -> SolveReport {
     let n = velocities.len();
     let inv_rho0 = 1.0 / rest_density;
     let inv_dt2 = 1.0 / (dt * dt);
+    let share = dt / correction_time.max(dt);
     work.kappa_total.iter_mut().for_each(|k| *k = 0.0);
     divergences(g, &work.gradients, velocities, &mut work.divergence);
     let mut report = SolveReport::default();
@@ -416,7 +422,7 @@ pub(crate) fn density_solve(
             .zip(&work.divergence)
             .zip(work.factors.iter().zip(densities))
         {
-            let b = (rho * inv_rho0 + dt * d - 1.0).max(0.0);
+            let b = ((rho * inv_rho0 - 1.0) * share + dt * d).max(0.0);
             sum += b as f64;
             *k = b * a * inv_dt2;
             *kt += *k;

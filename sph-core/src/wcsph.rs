@@ -631,13 +631,29 @@ impl Simulation {
             &mut self.accelerations,
         );
         let (v_max, a_max) = max_speed_and_acceleration(&fluid.velocities, &self.accelerations);
-        let mut dt = max_dt;
+        let mut natural = Real::INFINITY;
         if v_max > 0.0 {
-            dt = dt.min(p.cfl * p.spacing / v_max);
+            natural = natural.min(p.cfl * p.spacing / v_max);
         }
         if a_max > 0.0 {
-            dt = dt.min(0.25 * (p.spacing / a_max).sqrt());
+            natural = natural.min(0.25 * (p.spacing / a_max).sqrt());
         }
+        let dt = max_dt.min(natural);
+        // A step shorter than both the CFL step and the previous one (a caller's remainder)
+        // removes only its share of the present density error: over 10 µs the whole of it
+        // would take velocities of m/s, which later steps keep (test
+        // `a_tiny_step_does_not_kick_a_settled_tank`).
+        let previous = if self.last_dt > 0.0 {
+            self.last_dt
+        } else {
+            Real::INFINITY
+        };
+        let reference = natural.min(previous);
+        let correction_time = if reference.is_finite() {
+            dt.max(reference)
+        } else {
+            dt
+        };
         let damping = 1.0 / (1.0 + p.velocity_damping * dt);
         let kick = |(v, a): (&mut Vec3, &Vec3)| *v = (*v + a * dt) * damping;
         if p.parallel {
@@ -659,6 +675,7 @@ impl Simulation {
             p.rest_density,
             &fluid.densities,
             dt,
+            correction_time,
             &mut fluid.velocities,
             work,
         );

@@ -144,6 +144,39 @@ fn dfsph_tank_settles_at_rest_density_with_large_steps() {
     );
 }
 
+/// A caller that ends a time interval exactly (the guided run's iterations) can be left a tiny
+/// last step. The constant-density solve must not remove the whole remaining density error
+/// within it: over 10 µs that takes velocities of metres per second, which the next steps
+/// carry on (a guided run exploded this way). The correction velocity stays that of a
+/// regular step.
+#[test]
+fn a_tiny_step_does_not_kick_a_settled_tank() {
+    let (n, layers) = (8, 10);
+    let spacing = 0.05;
+    let params = dfsph(WcsphParams::for_spacing(spacing, layers as Real * spacing));
+    let mut sim = tank(params, n, layers);
+    sim.settle(1.0, 0.005, 5.0, 1e-9).unwrap();
+    for _ in 0..20 {
+        sim.step(0.005, None).unwrap();
+    }
+    let before = sim
+        .fluid
+        .velocities
+        .iter()
+        .map(|v| v.norm())
+        .fold(0.0, Real::max);
+    let mut after = 0.0 as Real;
+    for max_dt in [1e-5, 0.005, 2e-6, 0.005] {
+        let info = sim.step(max_dt, None).unwrap();
+        after = after.max(info.max_speed);
+    }
+    eprintln!("settled tank: max speed {before} m/s, after tiny steps {after} m/s");
+    assert!(
+        after < 0.05 + 2.0 * before,
+        "kicked to {after} m/s from {before}"
+    );
+}
+
 #[test]
 fn dfsph_dam_break_stays_in_the_box_and_loses_energy() {
     let spacing = 0.05;
