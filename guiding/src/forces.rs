@@ -431,24 +431,23 @@ mod tests {
             let volume = sph.spacing.powi(3);
             let k_x = params.position_weight * h / (params.reference_step * params.reference_step);
             let k_v = params.velocity_weight / params.reference_step;
-            for i in 0..f.len() {
-                let (xi, vi) = (f.positions[i], f.velocities[i]);
+            for ((xi, vi), got) in f.positions.iter().zip(&f.velocities).zip(&out) {
                 let (mut fx, mut fv, mut scale) = (Vec3::zeros(), Vec3::zeros(), 0.0);
-                for g in 0..t.len() {
-                    let d = t.positions[g] - xi;
+                for (((xg, vg), &layer), &alpha_g) in t.positions.iter().zip(&t.velocities).zip(&t.layers).zip(&alpha) {
+                    let d = xg - xi;
                     let r = d.norm();
                     if r >= h {
                         continue;
                     }
                     let w = volume * kernel.value(r);
-                    if (all_layers || t.layers[g] == 0) && r > 1e-9 {
-                        fx += d * (alpha[g] * w / r);
+                    if (all_layers || layer == 0) && r > 1e-9 {
+                        fx += d * (alpha_g * w / r);
                     }
-                    fv += (t.velocities[g] - vi) * w;
+                    fv += (vg - vi) * w;
                     scale += w * (k_x + k_v * 3.0);
                 }
                 let direct = fx * k_x + fv * k_v;
-                prop_assert!((out[i] - direct).norm() <= 1e-4 * scale.max(1e-9), "{} vs {}", out[i], direct);
+                prop_assert!((got - direct).norm() <= 1e-4 * scale.max(1e-9), "{} vs {}", got, direct);
             }
         }
     }
