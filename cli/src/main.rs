@@ -188,7 +188,7 @@ struct CommonArgs {
     /// Guiding model [default: multilayer].
     #[arg(long, value_enum)]
     method: Option<MethodArg>,
-    /// Pressure solver of the guided fluid: wcsph (the paper's) or dfsph [default: wcsph].
+    /// Pressure solver of the guided fluid: dfsph, or wcsph (the paper's) [default: dfsph].
     #[arg(long, value_enum)]
     solver: Option<fluidrec::pipeline::Solver>,
     /// Offset of the baseline's single layer from ΔH, in metres (with --method nie2019).

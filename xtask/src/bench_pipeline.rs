@@ -24,8 +24,8 @@ pub struct Args {
     /// Particle spacing (m); the pipeline's default when absent.
     #[arg(long)]
     spacing: Option<f32>,
-    /// Pressure solver of the guided run: wcsph (default) or dfsph.
-    #[arg(long, value_enum, default_value = "wcsph")]
+    /// Pressure solver of the guided run: dfsph (default, the pipeline's) or wcsph.
+    #[arg(long, value_enum, default_value = "dfsph")]
     solver: fluidrec::pipeline::Solver,
 }
 

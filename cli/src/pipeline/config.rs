@@ -21,10 +21,12 @@ pub use guiding::GuidingModel as Method;
 #[serde(rename_all = "lowercase")]
 pub enum Solver {
     /// Weakly compressible SPH, the paper's (eqs. 8–10); steps limited by the speed of sound.
-    #[default]
     Wcsph,
     /// Divergence-free SPH (implicit pressure, Bender & Koschier); steps limited by the flow
-    /// speed, so one guiding iteration (0.002 s) takes about one step.
+    /// speed, so one guiding iteration (0.002 s) takes about one step. The default: equal or
+    /// better fidelity than WCSPH on the validation scenes at about a third of the guided
+    /// time (ARCHITECTURE.md, "Pressure solver of the guided run").
+    #[default]
     Dfsph,
 }
 
@@ -79,7 +81,7 @@ pub struct ReconstructConfig {
     /// Step of the multilayer target copies (eq. 4): `support_radius` (h, the paper's,
     /// default) or `spacing` (d). Config file only.
     pub layer_step: guiding::LayerStep,
-    /// Pressure solver of the guided SPH run: `wcsph` (the paper's) or `dfsph`. Default wcsph.
+    /// Pressure solver of the guided SPH run: `dfsph` (default) or `wcsph` (the paper's).
     pub solver: Solver,
     /// Correct uneven illumination (applied only to frames that need it). Default true.
     pub illumination: bool,
@@ -132,7 +134,7 @@ impl Default for ReconstructConfig {
             method: Method::Multilayer,
             layer_step: guiding::LayerStep::SupportRadius,
             viscosity_factor: 0.2,
-            solver: Solver::Wcsph,
+            solver: Solver::default(),
             illumination: true,
             lowpass_sigma_px: 1.5,
             threads: None,

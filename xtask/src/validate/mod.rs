@@ -89,8 +89,9 @@ pub struct Args {
     /// Skip the ball drop.
     #[arg(long)]
     pub no_ball_drop: bool,
-    /// Pressure solver of the guided runs: wcsph (default, the paper's) or dfsph.
-    #[arg(long, value_enum, default_value = "wcsph")]
+    /// Pressure solver of the guided runs: dfsph (default, the pipeline's) or wcsph (the
+    /// paper's).
+    #[arg(long, value_enum, default_value = "dfsph")]
     pub solver: fluidrec::pipeline::Solver,
     /// Time constant (s) of the far-field flow the absorbing layer relaxes to (default: the
     /// pipeline's).
