@@ -311,6 +311,31 @@ fn verlet_lists_do_not_change_the_physics() {
     }
 }
 
+/// Runs `f` on the DFSPH geometry of `positions` (fluid and boundary lists within the support
+/// radius of `params`).
+fn with_geometry<R>(
+    positions: &[Vec3],
+    boundary: &BoundaryParticles,
+    params: &WcsphParams,
+    parallel: bool,
+    f: impl FnOnce(&DfsphGeometry<'_>) -> R,
+) -> R {
+    let h = params.support_radius;
+    let kernels = Kernels::new(h);
+    let grid = NeighbourGrid::build(positions, h, parallel).unwrap();
+    let fluid_neighbours = grid.query(positions, h, parallel);
+    let boundary_neighbours = boundary.grid().query(positions, h, parallel);
+    f(&DfsphGeometry {
+        positions,
+        fluid_neighbours: &fluid_neighbours,
+        boundary,
+        boundary_neighbours: &boundary_neighbours,
+        kernels: &kernels,
+        volume: params.particle_mass() / params.rest_density,
+        parallel,
+    })
+}
+
 fn random_cloud() -> impl Strategy<Value = (Vec<Vec3>, Vec<Real>)> {
     (2usize..300).prop_flat_map(|n| {
         (
@@ -330,23 +355,11 @@ proptest! {
     #[test]
     fn dfsph_pressure_conserves_momentum((positions, kappa) in random_cloud(), parallel in any::<bool>()) {
         let params = WcsphParams::for_spacing(0.05, 1.0);
-        let h = params.support_radius;
-        let kernels = Kernels::new(h);
-        let grid = NeighbourGrid::build(&positions, h, parallel).unwrap();
-        let fluid_neighbours = grid.query(&positions, h, parallel);
         let boundary = BoundaryParticles::default();
-        let boundary_neighbours = boundary.grid().query(&positions, h, parallel);
-        let g = DfsphGeometry {
-            positions: &positions,
-            fluid_neighbours: &fluid_neighbours,
-            boundary: &boundary,
-            boundary_neighbours: &boundary_neighbours,
-            kernels: &kernels,
-            volume: params.particle_mass() / params.rest_density,
-            parallel,
-        };
         let mut acc = vec![Vec3::zeros(); positions.len()];
-        pressure_accelerations(&g, &PairGradients::new(&g), &kappa, &mut acc);
+        with_geometry(&positions, &boundary, &params, parallel, |g| {
+            pressure_accelerations(g, &PairGradients::new(g), &kappa, &mut acc)
+        });
         let total: Vec3 = acc.iter().sum();
         let scale: Real = acc.iter().map(|a| a.norm()).sum::<Real>().max(1e-20);
         prop_assert!(total.norm() <= 1e-4 * scale, "net {} vs {}", total.norm(), scale);
@@ -376,20 +389,13 @@ proptest! {
         let fluid_neighbours = grid.query(&positions, h, parallel);
         let boundary_neighbours = boundary.grid().query(&positions, h, parallel);
         let volume = params.particle_mass() / params.rest_density;
-        let g = DfsphGeometry {
-            positions: &positions,
-            fluid_neighbours: &fluid_neighbours,
-            boundary: &boundary,
-            boundary_neighbours: &boundary_neighbours,
-            kernels: &kernels,
-            volume,
-            parallel,
-        };
-        let gradients = PairGradients::new(&g);
         let mut div = vec![0.0; n];
-        divergences(&g, &gradients, &velocities, &mut div);
         let mut acc = vec![Vec3::zeros(); n];
-        pressure_accelerations(&g, &gradients, &kappa, &mut acc);
+        with_geometry(&positions, &boundary, &params, parallel, |g| {
+            let gradients = PairGradients::new(g);
+            divergences(g, &gradients, &velocities, &mut div);
+            pressure_accelerations(g, &gradients, &kappa, &mut acc);
+        });
         for i in 0..n {
             let (xi, vi) = (positions[i], velocities[i]);
             let (mut d, mut a) = (0.0, Vec3::zeros());
