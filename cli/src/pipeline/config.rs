@@ -30,6 +30,16 @@ pub enum Solver {
     Dfsph,
 }
 
+impl Solver {
+    /// sph-core's solver with its default parameters.
+    pub fn pressure_solver(self) -> sph_core::PressureSolver {
+        match self {
+            Self::Wcsph => sph_core::PressureSolver::Wcsph,
+            Self::Dfsph => sph_core::PressureSolver::Dfsph(sph_core::DfsphParams::default()),
+        }
+    }
+}
+
 /// Every parameter of a reconstruction. The defaults are the paper's; a `--config` TOML file
 /// sets any of them by name, and command-line flags win over the file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -314,10 +324,7 @@ impl ReconstructConfig {
         params.guiding.model = self.method;
         params.guiding.layer_step = self.layer_step;
         params.sph.set_viscosity_factor(self.viscosity_factor);
-        if self.solver == Solver::Dfsph {
-            params.sph.pressure_solver =
-                sph_core::PressureSolver::Dfsph(sph_core::DfsphParams::default());
-        }
+        params.sph.pressure_solver = self.solver.pressure_solver();
         // The memory check first: a spacing far too fine is above all too many particles.
         self.check_size(&scene, &params, cols * rows)?;
         ensure!(

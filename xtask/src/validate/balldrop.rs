@@ -33,6 +33,8 @@ pub struct BallDropOptions {
     pub radius: f32,
     /// The absorbing layer's far-field time constant (s), `None` = the default.
     pub far_field_time: Option<f32>,
+    /// Pressure solver of the guided runs.
+    pub solver: fluidrec::pipeline::Solver,
 }
 
 /// One frame of the experiment.
@@ -77,6 +79,7 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
     };
     let mut params = RunParams::for_scene(&scene, o.spacing);
     params.guiding = guiding;
+    params.sph.pressure_solver = o.solver.pressure_solver();
     if let Some(t) = o.far_field_time {
         params.far_field_time = t;
     }

@@ -396,6 +396,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             &out,
             sizes.ball_frames,
             args.far_field_time,
+            args.solver,
             &mut log,
         )?;
     }
@@ -1361,6 +1362,7 @@ fn ball_drop_section(
     out: &Path,
     frames: usize,
     far_field_time: Option<f32>,
+    solver: fluidrec::pipeline::Solver,
     log: &mut dyn FnMut(&str),
 ) -> Result<()> {
     let o = balldrop::BallDropOptions {
@@ -1372,6 +1374,7 @@ fn ball_drop_section(
         current: 0.2,
         radius: 0.04,
         far_field_time,
+        solver,
     };
     let runs = [
         balldrop::run(&o, "multilayer", GuidingParams::default())?,
@@ -1393,8 +1396,9 @@ fn ball_drop_section(
         report,
         "## Ball drop (Fig. 11)\n\nA ball of tagged particles (radius {} m, d = {} m) dropped \
          into the settled water of a {}×{} m frame, {} m deep; then {} frames guided by flowing \
-         water (a {} m/s current along +x carrying a travelling wave). Guiding crate directly.\n",
-        o.radius, o.spacing, o.width, o.height, o.depth, frames, o.current
+         water (a {} m/s current along +x carrying a travelling wave). Guiding crate directly, \
+         pressure solver {:?}.\n",
+        o.radius, o.spacing, o.width, o.height, o.depth, frames, o.current, o.solver
     )?;
     writeln!(
         report,
