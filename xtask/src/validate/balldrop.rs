@@ -35,6 +35,8 @@ pub struct BallDropOptions {
     pub far_field_time: Option<f32>,
     /// Pressure solver of the guided runs.
     pub solver: fluidrec::pipeline::Solver,
+    /// Guiding iterations per frame (`None` = the default).
+    pub iterations_per_frame: Option<usize>,
 }
 
 /// One frame of the experiment.
@@ -80,6 +82,9 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
     let mut params = RunParams::for_scene(&scene, o.spacing);
     params.guiding = guiding;
     params.sph.pressure_solver = o.solver.pressure_solver();
+    if let Some(n) = o.iterations_per_frame {
+        params.iterations_per_frame = n;
+    }
     if let Some(t) = o.far_field_time {
         params.far_field_time = t;
     }

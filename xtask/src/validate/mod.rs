@@ -104,6 +104,10 @@ pub struct Args {
     /// The viscosity factor α of μ = ρ₀ α c d / 10 (default: the pipeline's).
     #[arg(long, value_name = "ALPHA")]
     pub viscosity_factor: Option<f32>,
+    /// Guiding iterations per video frame (default: the pipeline's, 20, i.e. 0.002 s at 25
+    /// fps).
+    #[arg(long, value_name = "N")]
+    pub iterations_per_frame: Option<usize>,
     /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
     /// model alone).
     #[arg(long)]
@@ -121,6 +125,7 @@ impl Args {
             solver: self.solver,
             far_field_time: self.far_field_time,
             viscosity_factor: self.viscosity_factor,
+            iterations_per_frame: self.iterations_per_frame,
             layer_step: if self.layer_step == "d" {
                 guiding::LayerStep::Spacing
             } else {
@@ -397,6 +402,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             sizes.ball_frames,
             args.far_field_time,
             args.solver,
+            args.iterations_per_frame,
             &mut log,
         )?;
     }
@@ -1363,6 +1369,7 @@ fn ball_drop_section(
     frames: usize,
     far_field_time: Option<f32>,
     solver: fluidrec::pipeline::Solver,
+    iterations_per_frame: Option<usize>,
     log: &mut dyn FnMut(&str),
 ) -> Result<()> {
     let o = balldrop::BallDropOptions {
@@ -1375,6 +1382,7 @@ fn ball_drop_section(
         radius: 0.04,
         far_field_time,
         solver,
+        iterations_per_frame,
     };
     let runs = [
         balldrop::run(&o, "multilayer", GuidingParams::default())?,

@@ -55,6 +55,8 @@ pub struct RunOptions {
     pub layer_step: guiding::LayerStep,
     /// The viscosity factor α (`None` = the default).
     pub viscosity_factor: Option<f32>,
+    /// Guiding iterations per frame (`None` = the default).
+    pub iterations_per_frame: Option<usize>,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -88,6 +90,9 @@ pub fn reconstruct(
         viscosity_factor: opts
             .viscosity_factor
             .unwrap_or(ReconstructConfig::default().viscosity_factor),
+        iterations_per_frame: opts
+            .iterations_per_frame
+            .unwrap_or(ReconstructConfig::default().iterations_per_frame),
         ..ReconstructConfig::default()
     };
     log(&format!(
