@@ -200,9 +200,9 @@ pub fn density_factor_divergence(
                     continue;
                 }
                 n += 1;
-                sum_w += w.value(r2.sqrt());
+                let (wij, gw) = w.value_and_gradient(&xij, r2.sqrt());
+                sum_w += wij;
                 if j != i {
-                    let gw = w.gradient(&xij);
                     *gij = gw;
                     grad += gw;
                     grad2 += gw.norm_squared();
@@ -219,8 +219,9 @@ pub fn density_factor_divergence(
                 }
                 n += 1;
                 let vb = g.boundary.volumes[b];
-                sum_wb += vb * w.value(r2.sqrt());
-                let gw = w.gradient(&xib) * vb;
+                let (wib, gw) = w.value_and_gradient(&xib, r2.sqrt());
+                sum_wb += vb * wib;
+                let gw = gw * vb;
                 grad_b += gw;
                 s_div_b += vi.dot(&gw);
             }

@@ -61,7 +61,18 @@ impl CubicSpline {
     /// `∇W(x)` for the separation vector `x = x_i − x_j` (zero at `x = 0`).
     #[inline]
     pub fn gradient(&self, x: &Vec3) -> Vec3 {
-        let r = x.norm();
+        self.gradient_at(x, x.norm())
+    }
+
+    /// `(W(r), ∇W(x))` for `x` with its length `r = |x|` already known (one square root for
+    /// both; the same values as [`Self::value`] and [`Self::gradient`]).
+    #[inline]
+    pub fn value_and_gradient(&self, x: &Vec3, r: Real) -> (Real, Vec3) {
+        (self.value(r), self.gradient_at(x, r))
+    }
+
+    #[inline]
+    fn gradient_at(&self, x: &Vec3, r: Real) -> Vec3 {
         let q = r * self.inv_h;
         if r <= 1.0e-9 || q > 1.0 {
             return Vec3::zeros();
@@ -255,6 +266,15 @@ mod tests {
                 // W decreases with distance, so ∇W points back toward the origin.
                 prop_assert!(a.dot(&d) <= 1e-6 * a.norm() * d.norm());
             }
+        }
+
+        #[test]
+        fn value_and_gradient_equal_the_separate_calls(x in -0.3f32..0.3, y in -0.3f32..0.3, z in -0.3f32..0.3) {
+            let k = CubicSpline::new(0.2);
+            let v = Vec3::new(x, y, z);
+            let (w, g) = k.value_and_gradient(&v, v.norm());
+            prop_assert_eq!(w, k.value(v.norm()));
+            prop_assert_eq!(g, k.gradient(&v));
         }
 
         #[test]
