@@ -1,7 +1,10 @@
 use guiding::{Grid2, GuidedRun, GuidingParams, RunParams, Scene, SurfaceFrame, vertical_velocity};
-use sph_core::Real;
+use sph_core::{DfsphParams, PressureSolver, Real};
 
 const RELEASE: bool = !cfg!(debug_assertions);
+
+/// The first frame whose surface the wave scenario measures.
+const MEASURED_FROM: usize = 10;
 
 /// A travelling sine wave plus a gentle cross wave, sampled on the frame's pixel grid.
 struct Wave {
@@ -51,10 +54,19 @@ struct Outcome {
     /// incompressible-SPH literature's density error; a free surface's particles have a
     /// kernel deficit, not a compression).
     density_error: f64,
+    /// Mean |ρ/ρ₀ − 1| (deficit at the free surface included), for comparison.
+    density_deviation: f64,
 }
 
-/// Guide for `seconds` and measure the last five frames' surface against the target layer.
-fn run(params: GuidingParams, seconds: Real) -> Outcome {
+/// Guide for `seconds` and measure the surface of the frames from the tenth on against the
+/// target layer.
+/// The mean of `f(ρ/ρ₀ − 1)` over the fluid particles.
+fn mean_over_fluid(run: &GuidedRun, f: impl Fn(f64) -> f64) -> f64 {
+    let (rho0, rho) = (run.params().sph.rest_density as f64, &run.fluid().densities);
+    rho.iter().map(|&r| f(r as f64 / rho0 - 1.0)).sum::<f64>() / rho.len() as f64
+}
+
+fn run(params: GuidingParams, seconds: Real, solver: PressureSolver) -> Outcome {
     let spacing = 0.02;
     let (w, h) = if RELEASE { (0.8, 0.48) } else { (0.48, 0.32) };
     let scene = Scene {
@@ -72,6 +84,7 @@ fn run(params: GuidingParams, seconds: Real) -> Outcome {
     let (cols, rows) = ((w / dx).round() as usize, (h / dx).round() as usize);
     let mut rp = RunParams::for_scene(&scene, spacing);
     rp.guiding = params;
+    rp.sph.pressure_solver = solver;
     let mut run = GuidedRun::new(scene, rp).unwrap();
     // As the pipeline starts: in the first frame's shape (the baseline settles flat).
     let settled = run
@@ -86,7 +99,7 @@ fn run(params: GuidingParams, seconds: Real) -> Outcome {
         let frame = wave.frame(cols, rows, dx, t, rp.fps);
         let targets = run.targets(&frame).unwrap();
         run.advance_frame(&targets).unwrap();
-        if f + 5 >= frames {
+        if f >= MEASURED_FROM {
             let surf = run.surface_map(cols, rows, dx);
             let mean_h = frame.height.mean();
             let delta_h = run.delta_h().unwrap();
@@ -119,46 +132,68 @@ fn run(params: GuidingParams, seconds: Real) -> Outcome {
         offset: (offset_sum / frames_measured as f64) as Real,
         holes,
         samples,
-        density_error: {
-            let (rho0, rho) = (rp.sph.rest_density as f64, &run.fluid().densities);
-            rho.iter()
-                .map(|&r| (r as f64 / rho0 - 1.0).abs())
-                .sum::<f64>()
-                / rho.len() as f64
-        },
+        density_error: mean_over_fluid(&run, |e| e.max(0.0)),
+        density_deviation: mean_over_fluid(&run, f64::abs),
     };
     eprintln!(
-        "{:?}: ΔH {:.4}, {} particles; shape RMSE / σ = {:.3}, level offset {:.4} m, holes {} of {}, density error {:.2} %",
+        "{:?}, {}: ΔH {:.4}, {} particles; shape RMSE / σ = {:.3}, level offset {:.4} m, holes {} of {}, mean compression {:.2} %, mean |ρ/ρ₀ − 1| {:.2} %",
         params.model,
+        solver_name(solver),
         settled.delta_h,
         run.fluid().len(),
         out.shape_rmse_over_std,
         out.offset,
         out.holes,
         out.samples,
-        100.0 * out.density_error
+        100.0 * out.density_error,
+        100.0 * out.density_deviation
     );
     out
 }
 
+fn solver_name(solver: PressureSolver) -> &'static str {
+    match solver {
+        PressureSolver::Wcsph => "WCSPH",
+        _ => "DFSPH",
+    }
+}
+
 #[test]
 fn multilayer_follows_a_travelling_wave_with_fewer_holes_than_the_baseline() {
-    // The shaped start leaves no warm-up to wait out: the last five of 30 frames are measured.
+    follows_a_travelling_wave(PressureSolver::Wcsph);
+}
+
+/// The pipeline's default solver.
+#[test]
+fn multilayer_follows_a_travelling_wave_with_dfsph() {
+    follows_a_travelling_wave(PressureSolver::Dfsph(DfsphParams::default()));
+}
+
+fn follows_a_travelling_wave(solver: PressureSolver) {
+    // The shaped start leaves no warm-up to wait out: frames 10–29 are measured. (The last
+    // five alone were a chaotic single sample: changing only the summation order of the
+    // coverage factors moved their RMSE / σ between 0.15 and 0.30.)
     let seconds = 1.2;
     let spacing = 0.02;
-    let ours = run(GuidingParams::default(), seconds);
-    let nie = run(GuidingParams::nie2019(0.0), seconds);
+    let ours = run(GuidingParams::default(), seconds, solver);
+    let nie = run(GuidingParams::nie2019(0.0), seconds, solver);
     assert!(
         ours.shape_rmse_over_std <= 0.35,
         "multilayer surface RMSE / σ = {}",
         ours.shape_rmse_over_std
     );
-    // Printed, not bounded: the guided runs' compression is 3.7 % (multilayer and baseline
-    // alike, at c = 14 m/s and at 9.9 m/s), above the settled tank's 1 % (issue 16 note).
     eprintln!(
-        "compression: multilayer {:.2} %, Nie 2019 {:.2} %",
+        "{}: mean compression: multilayer {:.2} %, Nie 2019 {:.2} %",
+        solver_name(solver),
         100.0 * ours.density_error,
         100.0 * nie.density_error
+    );
+    // The guided fluid stays weakly compressed: under 1 % as a settled tank is. (The 3.7 %
+    // reported earlier was the mean |ρ/ρ₀ − 1|, the free surface's kernel deficit included.)
+    assert!(
+        ours.density_error < 0.01,
+        "mean compression {} %",
+        100.0 * ours.density_error
     );
     // The surface sits about half a spacing above the target layer (α_g), never a spacing.
     assert!(ours.offset.abs() < spacing, "level offset {}", ours.offset);
