@@ -1,4 +1,5 @@
-//! `cargo xtask bench sph`: sph-core's WCSPH against salva3d 0.11's DFSPH on one dam break.
+//! `cargo xtask bench sph`: sph-core's WCSPH and DFSPH against salva3d 0.11's DFSPH on one dam
+//! break.
 //!
 //! Both solvers run the same scene in the same process, one after the other: a block of
 //! `side × side × 2·side` particles on the simple cubic lattice of spacing 0.05 m (kernel support
@@ -8,7 +9,8 @@
 //!
 //! Each library is used as its own documentation and examples use it:
 //! - **sph-core**: [`WcsphParams::for_spacing`] for the block's depth (speed of sound from it),
-//!   `Simulation::step(max_dt, None)`, which takes one CFL-limited step; rayon on.
+//!   `Simulation::step(max_dt, None)`, which takes one CFL-limited step; rayon on; run once with
+//!   each `PressureSolver` (DFSPH with its default tolerances: 0.1 % mean density error).
 //! - **salva3d**: `LiquidWorld` with its default `DFSPHSolver` (cubic spline kernels, default
 //!   tolerances), particle radius = spacing / 2 and smoothing factor 2 (so the kernel radius is
 //!   0.1), `ArtificialViscosity::new(1.0, 0.0)` as in salva's examples, the tank as one static
@@ -47,7 +49,10 @@ use salva3d::object::interaction_groups::InteractionGroups;
 use salva3d::object::{Boundary, Fluid};
 #[cfg(feature = "salva")]
 use salva3d::solver::{ArtificialViscosity, DFSPHSolver};
-use sph_core::{Domain, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block};
+use sph_core::{
+    DfsphParams, Domain, PressureSolver, Real, SideWalls, Simulation, Vec3, WcsphParams,
+    lattice_block,
+};
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
@@ -269,8 +274,33 @@ impl Outcome {
     }
 }
 
+/// One solver's run of a scene.
+type Runner = fn(&Scene, &Args) -> Result<Outcome>;
+
+/// The solvers, in the order they run on each block size: salva3d, the reference, last.
+const RUNNERS: [(&str, Runner); 3] = [
+    ("sph-core WCSPH", run_sph_core),
+    ("sph-core DFSPH", run_sph_core_dfsph),
+    ("salva3d", run_salva),
+];
+
 fn run_sph_core(scene: &Scene, args: &Args) -> Result<Outcome> {
-    let params = WcsphParams::for_spacing(SPACING, scene.height());
+    run_sph_core_with(scene, args, PressureSolver::Wcsph, "sph-core WCSPH")
+}
+
+fn run_sph_core_dfsph(scene: &Scene, args: &Args) -> Result<Outcome> {
+    let dfsph = PressureSolver::Dfsph(DfsphParams::default());
+    run_sph_core_with(scene, args, dfsph, "sph-core DFSPH")
+}
+
+fn run_sph_core_with(
+    scene: &Scene,
+    args: &Args,
+    solver: PressureSolver,
+    name: &'static str,
+) -> Result<Outcome> {
+    let mut params = WcsphParams::for_spacing(SPACING, scene.height());
+    params.pressure_solver = solver;
     ensure!(
         params.support_radius == SUPPORT && params.rest_density == REST_DENSITY,
         "WcsphParams::for_spacing no longer gives support {SUPPORT} and ρ₀ {REST_DENSITY}"
@@ -292,7 +322,7 @@ fn run_sph_core(scene: &Scene, args: &Args) -> Result<Outcome> {
         &arrays(&sim.fluid.velocities),
     );
     Ok(Outcome {
-        solver: "sph-core WCSPH",
+        solver: name,
         particles: sim.fluid.len(),
         boundary_particles: sim.boundary().len(),
         timing,
@@ -398,13 +428,7 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
     let mut outcomes = Vec::new();
     for &n in &args.particles {
         let scene = Scene::new(n)?;
-        for (name, run) in [
-            (
-                "sph-core",
-                run_sph_core as fn(&Scene, &Args) -> Result<Outcome>,
-            ),
-            ("salva3d", run_salva),
-        ] {
+        for (name, run) in RUNNERS {
             let count: usize = scene.block.iter().product();
             eprintln!(
                 "bench sph: {name}, {count} particles, {} s simulated …",
@@ -518,7 +542,7 @@ fn markdown(
 ) -> String {
     let mut s = String::new();
     let command: Vec<String> = std::env::args().skip(1).collect();
-    let _ = writeln!(s, "# SPH: sph-core WCSPH vs salva3d 0.11 DFSPH\n");
+    let _ = writeln!(s, "# SPH: sph-core WCSPH and DFSPH vs salva3d 0.11 DFSPH\n");
     let _ = writeln!(s, "Command: `cargo xtask {}`\n", command.join(" "));
     let _ = writeln!(
         s,
@@ -566,16 +590,21 @@ fn markdown(
         s,
         "Speed-up of sph-core over salva3d (salva's time / ours; > 1: sph-core is faster):\n"
     );
-    let _ = writeln!(s, "| particles | per step | per simulated second |");
-    let _ = writeln!(s, "|---:|---:|---:|");
-    for pair in outcomes.chunks(2) {
-        if let [ours, salva] = pair {
+    let _ = writeln!(s, "| sph-core solver | particles | per step | per simulated second |");
+    let _ = writeln!(s, "|---|---:|---:|---:|");
+    // The runs of one block size come together, salva's last.
+    for group in outcomes.chunks(RUNNERS.len()) {
+        let Some((salva, ours)) = group.split_last() else {
+            continue;
+        };
+        for o in ours {
             let _ = writeln!(
                 s,
-                "| {} | {:.2} | {:.2} |",
-                ours.particles,
-                salva.timing.median / ours.timing.median,
-                salva.timing.wall_per_sim_second() / ours.timing.wall_per_sim_second(),
+                "| {} | {} | {:.2} | {:.2} |",
+                o.solver,
+                o.particles,
+                salva.timing.median / o.timing.median,
+                salva.timing.wall_per_sim_second() / o.timing.wall_per_sim_second(),
             );
         }
     }
