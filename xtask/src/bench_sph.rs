@@ -590,7 +590,10 @@ fn markdown(
         s,
         "Speed-up of sph-core over salva3d (salva's time / ours; > 1: sph-core is faster):\n"
     );
-    let _ = writeln!(s, "| sph-core solver | particles | per step | per simulated second |");
+    let _ = writeln!(
+        s,
+        "| sph-core solver | particles | per step | per simulated second |"
+    );
     let _ = writeln!(s, "|---|---:|---:|---:|");
     // The runs of one block size come together, salva's last.
     for group in outcomes.chunks(RUNNERS.len()) {
