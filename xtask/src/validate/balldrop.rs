@@ -31,12 +31,9 @@ pub struct BallDropOptions {
     pub current: f32,
     /// Ball radius (m).
     pub radius: f32,
-    /// The absorbing layer's far-field time constant (s), `None` = the default.
-    pub far_field_time: Option<f32>,
-    /// Pressure solver of the guided runs.
-    pub solver: fluidrec::pipeline::Solver,
-    /// Guiding iterations per frame (`None` = the default).
-    pub iterations_per_frame: Option<usize>,
+    /// The validation's run options: the solver, and the far-field time and iterations per
+    /// frame when given (its layer step and viscosity factor are not applied here).
+    pub run: super::recon::RunOptions,
 }
 
 /// One frame of the experiment.
@@ -81,11 +78,11 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
     };
     let mut params = RunParams::for_scene(&scene, o.spacing);
     params.guiding = guiding;
-    params.sph.pressure_solver = o.solver.pressure_solver();
-    if let Some(n) = o.iterations_per_frame {
+    params.sph.pressure_solver = o.run.solver.pressure_solver();
+    if let Some(n) = o.run.iterations_per_frame {
         params.iterations_per_frame = n;
     }
-    if let Some(t) = o.far_field_time {
+    if let Some(t) = o.run.far_field_time {
         params.far_field_time = t;
     }
     let mut run = GuidedRun::new(scene, params)?;

@@ -400,9 +400,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             &mut report,
             &out,
             sizes.ball_frames,
-            args.far_field_time,
-            args.solver,
-            args.iterations_per_frame,
+            args.run_options(),
             &mut log,
         )?;
     }
@@ -1367,9 +1365,7 @@ fn ball_drop_section(
     report: &mut String,
     out: &Path,
     frames: usize,
-    far_field_time: Option<f32>,
-    solver: fluidrec::pipeline::Solver,
-    iterations_per_frame: Option<usize>,
+    run: RunOptions,
     log: &mut dyn FnMut(&str),
 ) -> Result<()> {
     let o = balldrop::BallDropOptions {
@@ -1380,9 +1376,7 @@ fn ball_drop_section(
         frames,
         current: 0.2,
         radius: 0.04,
-        far_field_time,
-        solver,
-        iterations_per_frame,
+        run,
     };
     let runs = [
         balldrop::run(&o, "multilayer", GuidingParams::default())?,
@@ -1406,7 +1400,7 @@ fn ball_drop_section(
          into the settled water of a {}×{} m frame, {} m deep; then {} frames guided by flowing \
          water (a {} m/s current along +x carrying a travelling wave). Guiding crate directly, \
          pressure solver {:?}.\n",
-        o.radius, o.spacing, o.width, o.height, o.depth, frames, o.current, o.solver
+        o.radius, o.spacing, o.width, o.height, o.depth, frames, o.current, o.run.solver
     )?;
     writeln!(
         report,
