@@ -198,7 +198,7 @@ pub struct GuidingWorkspace {
     grid_positions: Vec<Vec3>,
     /// Targets within `h` of each fluid particle.
     pairs: NeighbourList,
-    coverage: Vec<Real>,
+    /// The coverage sum of each target, then `α_g` derived from it in place.
     alpha: Vec<Real>,
 }
 
@@ -246,21 +246,19 @@ pub fn guiding_accelerations(
 
     // α_g only matters for the targets that F_X sums over: with the surface reading that is
     // one layer of many, so only those are summed (the rest keep 0 and are never read).
-    workspace.coverage.clear();
-    workspace.coverage.resize(targets.len(), 0.0);
+    let alpha = &mut workspace.alpha;
+    alpha.clear();
+    alpha.resize(targets.len(), 0.0);
     for i in 0..n {
         let (xi, share) = (fluid.positions[i], mass / fluid.densities[i]);
         for &g in pairs.neighbours(i) {
             let g = g as usize;
             if fx_all || targets.layers[g] == 0 {
-                workspace.coverage[g] += share * kernel.value((targets.positions[g] - xi).norm());
+                alpha[g] += share * kernel.value((targets.positions[g] - xi).norm());
             }
         }
     }
-    workspace.alpha.clear();
-    workspace
-        .alpha
-        .extend(workspace.coverage.iter().map(|&c| 1.0 - c.min(1.0)));
+    alpha.iter_mut().for_each(|c| *c = 1.0 - c.min(1.0));
     let alpha = &workspace.alpha;
 
     let accel = |(i, a): (usize, &mut Vec3)| {
