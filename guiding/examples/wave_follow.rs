@@ -99,7 +99,7 @@ fn main() {
     );
     let started = std::time::Instant::now();
     let mut total_steps = 0;
-    let (mut density_iterations, mut divergence_iterations) = (0, 0);
+    let (mut density_iterations, mut divergence_iterations, mut rebuilds) = (0, 0, 0);
     for f in 0..50 {
         let frame = frame_at(f);
         let c = frame.height.clone();
@@ -108,6 +108,7 @@ fn main() {
         total_steps += rep.steps;
         density_iterations += rep.density_iterations;
         divergence_iterations += rep.divergence_iterations;
+        rebuilds += rep.neighbour_rebuilds;
         let tr = run
             .tracking(&run.surface_map(cols, rows, dx), &targets)
             .unwrap();
@@ -153,7 +154,7 @@ fn main() {
         }
     }
     println!(
-        "guided 50 frames: {total_steps} steps ({:.1}/frame), {:.1} s wall; DFSPH iterations per step: density {:.2}, divergence {:.2}",
+        "guided 50 frames: {total_steps} steps ({:.1}/frame, {rebuilds} rebuilt the neighbour lists), {:.1} s wall; DFSPH iterations per step: density {:.2}, divergence {:.2}",
         total_steps as f64 / 50.0,
         started.elapsed().as_secs_f64(),
         density_iterations as f64 / total_steps as f64,

@@ -255,6 +255,8 @@ pub struct FrameReport {
     pub density_iterations: u64,
     /// DFSPH only: Jacobi iterations of the divergence-free solves, summed over the steps.
     pub divergence_iterations: u64,
+    /// Steps that rebuilt the neighbour lists (all of them without a Verlet skin).
+    pub neighbour_rebuilds: u64,
 }
 
 /// A guided reconstruction in progress.
@@ -723,6 +725,7 @@ impl GuidedRun {
                 report.steps += 1;
                 report.density_iterations += u64::from(info.density_solve.iterations);
                 report.divergence_iterations += u64::from(info.divergence_solve.iterations);
+                report.neighbour_rebuilds += u64::from(info.neighbours_rebuilt);
                 if info.reordered {
                     let order = self.sim.last_reorder();
                     self.external = order.iter().map(|&i| self.external[i as usize]).collect();

@@ -105,14 +105,26 @@ pub struct DfsphGeometry<'a> {
 }
 
 /// The kernel gradients of one step's geometry, stored by [`density_factor_divergence`] for the
-/// Jacobi iterations.
+/// Jacobi iterations and the viscosity.
+///
+/// Row `i` of the fluid neighbour list owns the slots `offsets[i]..offsets[i + 1]` of the
+/// per-slot arrays; its first `within[i]` slots hold, in list order, the neighbours `j ≠ i`
+/// strictly inside the support radius. A list built with a Verlet skin carries ~1.5× more
+/// entries than that; the gathers read only the compacted prefix.
 #[derive(Debug, Clone, Default)]
 pub struct PairGradients {
-    /// `∇W_ij` for every entry of the fluid neighbour list, in list order (zero for the
-    /// particle itself and for entries beyond the support radius).
+    /// The neighbour `j` of each compacted slot.
+    pub neighbour: Vec<u32>,
+    /// `∇W_ij` (cubic spline) of each compacted slot.
     pub fluid: Vec<Vec3>,
+    /// The viscosity kernel `W_visc(|x_ij|)` of each compacted slot.
+    pub viscosity_kernel: Vec<Real>,
+    /// Number of compacted slots of each row.
+    pub within: Vec<u32>,
     /// `Σ_b V_b ∇W_ib` of every fluid particle.
     pub boundary_sum: Vec<Vec3>,
+    /// `Σ_b V_b W_visc(|x_ib|)` of every fluid particle.
+    pub boundary_viscosity_sum: Vec<Real>,
 }
 
 impl PairGradients {
@@ -136,6 +148,13 @@ impl PairGradients {
         );
         out
     }
+
+    /// The compacted slot range of row `i` of `list` (the list these gradients were built on).
+    #[inline]
+    pub fn row(&self, list: &NeighbourList, i: usize) -> std::ops::Range<usize> {
+        let a = list.offsets[i] as usize;
+        a..a + self.within[i] as usize
+    }
 }
 
 /// Splits `buffer` into the per-query slices of `list` (`buffer.len() == list.pair_count()`).
@@ -150,18 +169,23 @@ fn per_query<'a, T>(mut buffer: &'a mut [T], list: &NeighbourList) -> Vec<&'a mu
 }
 
 /// One particle's output slots of [`density_factor_divergence`].
-type FusedSlots<'a> = (
-    (
-        (((&'a mut Real, &'a mut Real), &'a mut Real), &'a mut u32),
-        &'a mut [Vec3],
-    ),
-    &'a mut Vec3,
-);
+struct FusedSlots<'a> {
+    density: &'a mut Real,
+    factor: &'a mut Real,
+    divergence: &'a mut Real,
+    count: &'a mut u32,
+    neighbour: &'a mut [u32],
+    gradient: &'a mut [Vec3],
+    viscosity_kernel: &'a mut [Real],
+    within: &'a mut u32,
+    boundary_sum: &'a mut Vec3,
+    boundary_viscosity_sum: &'a mut Real,
+}
 
 /// One fused pass over every particle's neighbours: density `ρ_i` (kg/m³), the DFSPH factor
 /// `α_i` (m², 0 for a particle without neighbours), the relative density change rate of
 /// `velocities` (1/s), the neighbour count within the support radius, and the step's kernel
-/// gradients into `gradients` (resized).
+/// gradients and viscosity kernel values into `gradients` (resized).
 #[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
 pub fn density_factor_divergence(
     g: &DfsphGeometry<'_>,
@@ -175,84 +199,109 @@ pub fn density_factor_divergence(
     gradients: &mut PairGradients,
 ) {
     let (x, w) = (g.positions, &g.kernels.cubic);
+    let visc = &g.kernels.viscosity;
     let h2 = w.support_radius() * w.support_radius();
-    gradients
-        .fluid
-        .resize(g.fluid_neighbours.pair_count(), Vec3::zeros());
-    gradients.boundary_sum.resize(x.len(), Vec3::zeros());
-    let pair_slots = per_query(&mut gradients.fluid, g.fluid_neighbours);
-    let pass =
-        |(i, (((((rho, alpha), div), count), pairs), boundary_sum)): (usize, FusedSlots<'_>)| {
-            let (xi, vi) = (x[i], velocities[i]);
-            let (mut sum_w, mut grad, mut grad2, mut s_div, mut n) =
-                (0.0, Vec3::zeros(), 0.0, 0.0, 0u32);
-            for (&j, gij) in g
-                .fluid_neighbours
-                .neighbours(i)
-                .iter()
-                .zip(pairs.iter_mut())
-            {
-                let j = j as usize;
-                let xij = xi - x[j];
-                let r2 = xij.norm_squared();
-                *gij = Vec3::zeros();
-                if r2 >= h2 {
-                    continue;
-                }
-                n += 1;
-                let (wij, gw) = w.value_and_gradient(&xij, r2.sqrt());
-                sum_w += wij;
-                if j != i {
-                    *gij = gw;
-                    grad += gw;
-                    grad2 += gw.norm_squared();
-                    s_div += (vi - velocities[j]).dot(&gw);
-                }
+    let (n, pairs) = (x.len(), g.fluid_neighbours.pair_count());
+    gradients.neighbour.resize(pairs, 0);
+    gradients.fluid.resize(pairs, Vec3::zeros());
+    gradients.viscosity_kernel.resize(pairs, 0.0);
+    gradients.within.resize(n, 0);
+    gradients.boundary_sum.resize(n, Vec3::zeros());
+    gradients.boundary_viscosity_sum.resize(n, 0.0);
+    let list = g.fluid_neighbours;
+    let slots: Vec<FusedSlots<'_>> = densities
+        .iter_mut()
+        .zip(factors.iter_mut())
+        .zip(divergence.iter_mut())
+        .zip(neighbour_counts.iter_mut())
+        .zip(per_query(&mut gradients.neighbour, list))
+        .zip(per_query(&mut gradients.fluid, list))
+        .zip(per_query(&mut gradients.viscosity_kernel, list))
+        .zip(gradients.within.iter_mut())
+        .zip(gradients.boundary_sum.iter_mut())
+        .zip(gradients.boundary_viscosity_sum.iter_mut())
+        .map(
+            |(
+                (
+                    (
+                        ((((((density, factor), divergence), count), neighbour), gradient), vk),
+                        within,
+                    ),
+                    bs,
+                ),
+                bvs,
+            )| FusedSlots {
+                density,
+                factor,
+                divergence,
+                count,
+                neighbour,
+                gradient,
+                viscosity_kernel: vk,
+                within,
+                boundary_sum: bs,
+                boundary_viscosity_sum: bvs,
+            },
+        )
+        .collect();
+    let pass = |(i, s): (usize, FusedSlots<'_>)| {
+        let (xi, vi) = (x[i], velocities[i]);
+        let (mut sum_w, mut grad, mut grad2, mut s_div, mut n) =
+            (0.0, Vec3::zeros(), 0.0, 0.0, 0u32);
+        let mut k = 0usize;
+        for &j in list.neighbours(i) {
+            let ju = j as usize;
+            let xij = xi - x[ju];
+            let r2 = xij.norm_squared();
+            if r2 >= h2 {
+                continue;
             }
-            let (mut sum_wb, mut grad_b, mut s_div_b) = (0.0, Vec3::zeros(), 0.0);
-            for &b in g.boundary_neighbours.neighbours(i) {
-                let b = b as usize;
-                let xib = xi - g.boundary.positions[b];
-                let r2 = xib.norm_squared();
-                if r2 >= h2 {
-                    continue;
-                }
-                n += 1;
-                let vb = g.boundary.volumes[b];
-                let (wib, gw) = w.value_and_gradient(&xib, r2.sqrt());
-                sum_wb += vb * wib;
-                let gw = gw * vb;
-                grad_b += gw;
-                s_div_b += vi.dot(&gw);
+            n += 1;
+            let r = r2.sqrt();
+            let (wij, gw) = w.value_and_gradient(&xij, r);
+            sum_w += wij;
+            if ju != i {
+                s.neighbour[k] = j;
+                s.gradient[k] = gw;
+                s.viscosity_kernel[k] = visc.value(r);
+                k += 1;
+                grad += gw;
+                grad2 += gw.norm_squared();
+                s_div += (vi - velocities[ju]).dot(&gw);
             }
-            *rho = mass * sum_w + rest_density * sum_wb;
-            let v = g.volume;
-            let denom = (grad * v + grad_b).norm_squared() + v * v * grad2;
-            *alpha = if denom > 1e-6 { 1.0 / denom } else { 0.0 };
-            *div = v * s_div + s_div_b;
-            *count = n;
-            *boundary_sum = grad_b;
-        };
+        }
+        *s.within = k as u32;
+        let (mut sum_wb, mut grad_b, mut s_div_b, mut visc_b) = (0.0, Vec3::zeros(), 0.0, 0.0);
+        for &b in g.boundary_neighbours.neighbours(i) {
+            let b = b as usize;
+            let xib = xi - g.boundary.positions[b];
+            let r2 = xib.norm_squared();
+            if r2 >= h2 {
+                continue;
+            }
+            n += 1;
+            let vb = g.boundary.volumes[b];
+            let r = r2.sqrt();
+            let (wib, gw) = w.value_and_gradient(&xib, r);
+            sum_wb += vb * wib;
+            visc_b += vb * visc.value(r);
+            let gw = gw * vb;
+            grad_b += gw;
+            s_div_b += vi.dot(&gw);
+        }
+        *s.density = mass * sum_w + rest_density * sum_wb;
+        let v = g.volume;
+        let denom = (grad * v + grad_b).norm_squared() + v * v * grad2;
+        *s.factor = if denom > 1e-6 { 1.0 / denom } else { 0.0 };
+        *s.divergence = v * s_div + s_div_b;
+        *s.count = n;
+        *s.boundary_sum = grad_b;
+        *s.boundary_viscosity_sum = visc_b;
+    };
     if g.parallel {
-        densities
-            .par_iter_mut()
-            .zip(factors.par_iter_mut())
-            .zip(divergence.par_iter_mut())
-            .zip(neighbour_counts.par_iter_mut())
-            .zip(pair_slots.into_par_iter())
-            .zip(gradients.boundary_sum.par_iter_mut())
-            .enumerate()
-            .for_each(pass);
+        slots.into_par_iter().enumerate().for_each(pass);
     } else {
-        densities
-            .iter_mut()
-            .zip(factors.iter_mut())
-            .zip(divergence.iter_mut())
-            .zip(neighbour_counts.iter_mut())
-            .zip(pair_slots)
-            .zip(gradients.boundary_sum.iter_mut())
-            .enumerate()
-            .for_each(pass);
+        slots.into_iter().enumerate().for_each(pass);
     }
 }
 
@@ -267,9 +316,12 @@ pub fn divergences(
     let list = g.fluid_neighbours;
     let f = |(i, d): (usize, &mut Real)| {
         let vi = velocities[i];
-        let (a, b) = (list.offsets[i] as usize, list.offsets[i + 1] as usize);
+        let row = gradients.row(list, i);
         let mut s = 0.0;
-        for (&j, gij) in list.indices[a..b].iter().zip(&gradients.fluid[a..b]) {
+        for (&j, gij) in gradients.neighbour[row.clone()]
+            .iter()
+            .zip(&gradients.fluid[row])
+        {
             s += (vi - velocities[j as usize]).dot(gij);
         }
         *d = g.volume * s + vi.dot(&gradients.boundary_sum[i]);
@@ -293,12 +345,57 @@ pub fn pressure_accelerations(
     let list = g.fluid_neighbours;
     let f = |(i, a): (usize, &mut Vec3)| {
         let ki = kappa[i];
-        let (lo, hi) = (list.offsets[i] as usize, list.offsets[i + 1] as usize);
+        let row = gradients.row(list, i);
         let mut s = Vec3::zeros();
-        for (&j, gij) in list.indices[lo..hi].iter().zip(&gradients.fluid[lo..hi]) {
+        for (&j, gij) in gradients.neighbour[row.clone()]
+            .iter()
+            .zip(&gradients.fluid[row])
+        {
             s += gij * (ki + kappa[j as usize]);
         }
         *a = -(s * g.volume + gradients.boundary_sum[i] * ki);
+    };
+    if g.parallel {
+        out.par_iter_mut().enumerate().for_each(f);
+    } else {
+        out.iter_mut().enumerate().for_each(f);
+    }
+}
+
+/// The non-pressure accelerations of a DFSPH step from the stored kernel values: viscosity
+/// `μ/ρ_i Σ_j m/ρ_j (v_j − v_i) W_visc,ij`, boundary friction `−μ_b/ρ_i v_i Σ_b V_b W_visc,ib`,
+/// gravity and the caller's `external` acceleration, written into `out`.
+#[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
+pub fn non_pressure_accelerations(
+    g: &DfsphGeometry<'_>,
+    gradients: &PairGradients,
+    velocities: &[Vec3],
+    densities: &[Real],
+    mass: Real,
+    viscosity: Real,
+    boundary_viscosity: Real,
+    gravity: Vec3,
+    external: Option<&[Vec3]>,
+    out: &mut [Vec3],
+) {
+    let list = g.fluid_neighbours;
+    let f = |(i, a): (usize, &mut Vec3)| {
+        let vi = velocities[i];
+        let row = gradients.row(list, i);
+        let mut f_v = Vec3::zeros();
+        for (&j, &wv) in gradients.neighbour[row.clone()]
+            .iter()
+            .zip(&gradients.viscosity_kernel[row])
+        {
+            let j = j as usize;
+            f_v += (velocities[j] - vi) * (mass / densities[j] * wv);
+        }
+        let f_b = -vi * (gradients.boundary_viscosity_sum[i] * boundary_viscosity);
+        let mut acc = (f_v * viscosity + f_b) / densities[i] + gravity;
+        if let Some(ext) = external {
+            acc += ext[i];
+        }
+        *a = acc;
     };
     if g.parallel {
         out.par_iter_mut().enumerate().for_each(f);

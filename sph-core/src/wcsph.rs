@@ -221,9 +221,15 @@ pub struct Simulation {
     accelerations: Vec<Vec3>,
     time: f64,
     steps: u64,
-    /// Verlet state: fluid ids and positions when the lists were built (empty = invalid).
+    /// Verlet state: fluid ids and reference positions of the lists' rows (empty = invalid),
+    /// and the fluid's next id then (ids from it on are particles added since).
     list_ids: Vec<u32>,
     list_positions: Vec<Vec3>,
+    list_next_id: u32,
+    /// The list index of each point of `grid` (`u32::MAX`: removed since the build), and the
+    /// list indices of the particles added since the build (not in `grid`).
+    grid_slot: Vec<u32>,
+    list_extra: Vec<u32>,
     /// Steps since the arrays were last reordered.
     since_reorder: u32,
     /// The step length of the last step (s), 0 before the first.
@@ -267,6 +273,9 @@ impl Simulation {
             steps: 0,
             list_ids: Vec::new(),
             list_positions: Vec::new(),
+            list_next_id: 0,
+            grid_slot: Vec::new(),
+            list_extra: Vec::new(),
             since_reorder: 0,
             last_dt: 0.0,
             dfsph: DfsphWork::default(),
@@ -329,6 +338,13 @@ impl Simulation {
     pub fn add_particle(&mut self, position: Vec3, velocity: Vec3) -> Result<u32, SphError> {
         self.fluid
             .push(position, velocity, self.params.rest_density)
+    }
+
+    /// The fluid–fluid and fluid–boundary neighbour lists of the last step, as they were at
+    /// its start (before its positions update and any reordering). With a Verlet skin they
+    /// hold every pair closer than the support radius and some beyond it.
+    pub fn neighbour_lists(&self) -> (&NeighbourList, &NeighbourList) {
+        (&self.fluid_neighbours, &self.boundary_neighbours)
     }
 
     /// The accelerations of the last step (same order as the fluid arrays were then).
@@ -462,6 +478,8 @@ impl Simulation {
                     .map(|&i| self.list_positions[i as usize])
                     .collect();
                 self.list_ids.clone_from(&self.fluid.ids);
+                // Right after a build the grid's points are the list's rows in build order.
+                self.grid_slot = inverse;
             }
         }
         Ok(StepInfo {
@@ -479,18 +497,10 @@ impl Simulation {
     fn update_neighbours(&mut self) -> Result<bool, SphError> {
         let p = self.params;
         let skin = p.neighbour_skin;
-        if skin > 0.0 && self.list_ids == self.fluid.ids {
-            let moved = self
-                .fluid
-                .positions
-                .iter()
-                .zip(&self.list_positions)
-                .fold(0.0f32, |m, (x, x0)| m.max((x - x0).norm_squared()));
-            if moved <= 0.25 * skin * skin {
-                return Ok(false);
-            }
-        }
         let r = p.support_radius + skin;
+        if skin > 0.0 && !self.list_ids.is_empty() && self.repair_lists(r) {
+            return Ok(false);
+        }
         // Cells of half the search radius: a query scans 5×5×5 cells (≈ 125 candidates at
         // spacing h/2) instead of 3×3×3 larger ones (≈ 216); measured 7 % faster per step.
         self.grid
@@ -510,8 +520,170 @@ impl Simulation {
         if skin > 0.0 {
             self.list_ids.clone_from(&self.fluid.ids);
             self.list_positions.clone_from(&self.fluid.positions);
+            self.list_next_id = self.fluid.next_id();
+            self.grid_slot = (0..self.fluid.len() as u32).collect();
+            self.list_extra.clear();
         }
         Ok(true)
+    }
+
+    /// Keep the Verlet lists (radius `r`) valid for this step without a grid build: true when
+    /// no particle moved more than half the skin from its row's reference position. Particles
+    /// removed since (extinction) drop out of the rows; particles added since (emission) get
+    /// rows of their own from the build's grid, and join their neighbours' rows. A list pair
+    /// is any two reference positions closer than `r`, so the lists keep every pair closer than
+    /// the support radius while each particle stays within half the skin of its reference.
+    fn repair_lists(&mut self, r: Real) -> bool {
+        const NONE: u32 = u32::MAX;
+        let skin = self.params.neighbour_skin;
+        let limit = 0.25 * skin * skin;
+        let (n, old_n) = (self.fluid.len(), self.list_ids.len());
+        if self.list_ids == self.fluid.ids {
+            return self
+                .fluid
+                .positions
+                .iter()
+                .zip(&self.list_positions)
+                .all(|(x, x0)| (x - x0).norm_squared() <= limit);
+        }
+        // Match the particles to the rows: removal keeps the survivors' order, additions get
+        // ids from `list_next_id` on. Anything else unmatched is treated as added.
+        let mut new_of_old = vec![NONE; old_n];
+        let mut fresh = Vec::new();
+        let mut o = 0;
+        for (i, &id) in self.fluid.ids.iter().enumerate() {
+            let found = if id >= self.list_next_id {
+                None
+            } else {
+                self.list_ids[o..]
+                    .iter()
+                    .position(|&old| old == id)
+                    .map(|k| o + k)
+            };
+            match found {
+                Some(k) => {
+                    if (self.fluid.positions[i] - self.list_positions[k]).norm_squared() > limit {
+                        return false;
+                    }
+                    new_of_old[k] = i as u32;
+                    o = k + 1;
+                }
+                None => fresh.push(i as u32),
+            }
+        }
+        // Many unmatched particles (a reordering by the caller, a big emission): a build is
+        // cheaper than the brute-force part below.
+        let extra_limit = (n / 8).max(64);
+        if fresh.len() + self.list_extra.len() > extra_limit {
+            return false;
+        }
+        for slot in &mut self.grid_slot {
+            if *slot != NONE {
+                *slot = new_of_old[*slot as usize];
+            }
+        }
+        let mut positions = vec![Vec3::zeros(); n];
+        for (k, &i) in new_of_old.iter().enumerate() {
+            if i != NONE {
+                positions[i as usize] = self.list_positions[k];
+            }
+        }
+        for &i in &fresh {
+            positions[i as usize] = self.fluid.positions[i as usize];
+        }
+        let mut extra: Vec<u32> = self
+            .list_extra
+            .iter()
+            .map(|&k| new_of_old[k as usize])
+            .filter(|&i| i != NONE)
+            .collect();
+        extra.extend_from_slice(&fresh);
+
+        // The added particles' rows, and the pairs they add to surviving rows.
+        let r2 = r * r;
+        let mut fresh_rows: Vec<Vec<u32>> = Vec::with_capacity(fresh.len());
+        let mut joins: Vec<(u32, u32)> = Vec::new();
+        let mut is_fresh = vec![false; n];
+        for &a in &fresh {
+            is_fresh[a as usize] = true;
+        }
+        for &a in &fresh {
+            let xa = positions[a as usize];
+            let mut row = Vec::new();
+            let grid_slot = &self.grid_slot;
+            self.grid.for_each_neighbour(&xa, r, |b, _| {
+                let j = grid_slot[b as usize];
+                if j != NONE {
+                    row.push(j);
+                }
+            });
+            row.extend(
+                extra
+                    .iter()
+                    .copied()
+                    .filter(|&j| (positions[j as usize] - xa).norm_squared() < r2),
+            );
+            for &j in &row {
+                if !is_fresh[j as usize] {
+                    joins.push((j, a));
+                }
+            }
+            fresh_rows.push(row);
+        }
+        joins.sort_unstable();
+
+        let mut fluid = NeighbourList {
+            offsets: Vec::with_capacity(n + 1),
+            indices: Vec::with_capacity(self.fluid_neighbours.pair_count() + 2 * joins.len()),
+        };
+        let mut boundary = NeighbourList {
+            offsets: Vec::with_capacity(n + 1),
+            indices: Vec::with_capacity(self.boundary_neighbours.pair_count()),
+        };
+        fluid.offsets.push(0);
+        boundary.offsets.push(0);
+        let mut old_of_new = vec![NONE; n];
+        for (k, &i) in new_of_old.iter().enumerate() {
+            if i != NONE {
+                old_of_new[i as usize] = k as u32;
+            }
+        }
+        let (mut next_fresh, mut next_join) = (0, 0);
+        for (i, &k) in old_of_new.iter().enumerate() {
+            if k != NONE {
+                let k = k as usize;
+                fluid.indices.extend(
+                    self.fluid_neighbours
+                        .neighbours(k)
+                        .iter()
+                        .map(|&j| new_of_old[j as usize])
+                        .filter(|&j| j != NONE),
+                );
+                while next_join < joins.len() && joins[next_join].0 as usize == i {
+                    fluid.indices.push(joins[next_join].1);
+                    next_join += 1;
+                }
+                boundary
+                    .indices
+                    .extend_from_slice(self.boundary_neighbours.neighbours(k));
+            } else {
+                fluid.indices.extend_from_slice(&fresh_rows[next_fresh]);
+                next_fresh += 1;
+                let x = positions[i];
+                self.boundary
+                    .grid()
+                    .for_each_neighbour(&x, r, |b, _| boundary.indices.push(b));
+            }
+            fluid.offsets.push(fluid.indices.len() as u32);
+            boundary.offsets.push(boundary.indices.len() as u32);
+        }
+        self.fluid_neighbours = fluid;
+        self.boundary_neighbours = boundary;
+        self.list_positions = positions;
+        self.list_ids.clone_from(&self.fluid.ids);
+        self.list_next_id = self.fluid.next_id();
+        self.list_extra = extra;
+        true
     }
 
     /// WCSPH: densities, Tait pressures, accelerations, the acoustic CFL step, and the new
@@ -616,17 +788,15 @@ impl Simulation {
         } else {
             dfsph::SolveReport::default()
         };
-        accelerations_impl(
-            fluid.positions.as_slice(),
+        dfsph::non_pressure_accelerations(
+            &g,
+            &work.gradients,
             &fluid.velocities,
             &fluid.densities,
-            None,
-            &self.fluid_neighbours,
-            &self.boundary,
-            &self.boundary_neighbours,
-            &self.kernels,
             self.mass,
-            &p,
+            p.viscosity,
+            p.boundary_viscosity,
+            p.gravity,
             external,
             &mut self.accelerations,
         );
@@ -800,7 +970,7 @@ pub fn compute_accelerations(
         &fluid.positions,
         &fluid.velocities,
         &fluid.densities,
-        Some(&fluid.pressures),
+        &fluid.pressures,
         fluid_neighbours,
         boundary,
         boundary_neighbours,
@@ -812,14 +982,12 @@ pub fn compute_accelerations(
     );
 }
 
-/// [`compute_accelerations`] with the pressure term only when `pressures` are given (DFSPH
-/// computes the rest, the non-pressure accelerations, here).
 #[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
 pub(crate) fn accelerations_impl(
     x: &[Vec3],
     v: &[Vec3],
     rho: &[Real],
-    pressures: Option<&[Real]>,
+    pressures: &[Real],
     fluid_neighbours: &NeighbourList,
     boundary: &BoundaryParticles,
     boundary_neighbours: &NeighbourList,
@@ -837,51 +1005,39 @@ pub(crate) fn accelerations_impl(
         let mut f_v = Vec3::zeros();
         let mut f_b = Vec3::zeros();
         let mut f_bv = Vec3::zeros();
-        if let Some(pr) = pressures {
-            let pi = pr[i];
-            for &j in fluid_neighbours.neighbours(i) {
-                let j = j as usize;
-                if j == i {
-                    continue;
-                }
-                let xij = xi - x[j];
-                let r = xij.norm();
-                // Both forms are accumulated as force densities (multiplied by ρ_i) and divided
-                // by ρ_i below.
-                if symmetric {
-                    f_p -= kernels.cubic.gradient(&xij)
-                        * (mass * rhoi * (pi / (rhoi * rhoi) + pr[j] / (rho[j] * rho[j])));
-                } else {
-                    f_p -= kernels.spiky.gradient(&xij) * (mass * (pi + pr[j]) / (2.0 * rho[j]));
-                }
-                f_v += (v[j] - vi) * (mass / rho[j] * kernels.viscosity.value(r));
+        let pi = pressures[i];
+        let pr = pressures;
+        for &j in fluid_neighbours.neighbours(i) {
+            let j = j as usize;
+            if j == i {
+                continue;
             }
-            for &b in boundary_neighbours.neighbours(i) {
-                let b = b as usize;
-                let xib = xi - boundary.positions[b];
-                let vb = boundary.volumes[b];
-                // Akinci et al. 2012: one term `p_i/ρ_i²`, the derivative of the fluid
-                // particle's own energy through the boundary's share of its density. Mirroring
-                // the pressure into a second equal term (as if the boundary were fluid) is not
-                // energy consistent: measured, it kept a settled tank ~10× noisier.
-                if symmetric {
-                    f_b -= kernels.cubic.gradient(&xib) * (rho0 * vb * pi / rhoi);
-                } else {
-                    f_b -= kernels.spiky.gradient(&xib) * (rho0 * vb * pi / rhoi);
-                }
-                f_bv -= vi * (vb * kernels.viscosity.value(xib.norm()));
+            let xij = xi - x[j];
+            let r = xij.norm();
+            // Both forms are accumulated as force densities (multiplied by ρ_i) and divided
+            // by ρ_i below.
+            if symmetric {
+                f_p -= kernels.cubic.gradient(&xij)
+                    * (mass * rhoi * (pi / (rhoi * rhoi) + pr[j] / (rho[j] * rho[j])));
+            } else {
+                f_p -= kernels.spiky.gradient(&xij) * (mass * (pi + pr[j]) / (2.0 * rho[j]));
             }
-        } else {
-            for &j in fluid_neighbours.neighbours(i) {
-                let j = j as usize;
-                let r = (xi - x[j]).norm();
-                f_v += (v[j] - vi) * (mass / rho[j] * kernels.viscosity.value(r));
+            f_v += (v[j] - vi) * (mass / rho[j] * kernels.viscosity.value(r));
+        }
+        for &b in boundary_neighbours.neighbours(i) {
+            let b = b as usize;
+            let xib = xi - boundary.positions[b];
+            let vb = boundary.volumes[b];
+            // Akinci et al. 2012: one term `p_i/ρ_i²`, the derivative of the fluid
+            // particle's own energy through the boundary's share of its density. Mirroring
+            // the pressure into a second equal term (as if the boundary were fluid) is not
+            // energy consistent: measured, it kept a settled tank ~10× noisier.
+            if symmetric {
+                f_b -= kernels.cubic.gradient(&xib) * (rho0 * vb * pi / rhoi);
+            } else {
+                f_b -= kernels.spiky.gradient(&xib) * (rho0 * vb * pi / rhoi);
             }
-            for &b in boundary_neighbours.neighbours(i) {
-                let b = b as usize;
-                let r = (xi - boundary.positions[b]).norm();
-                f_bv -= vi * (boundary.volumes[b] * kernels.viscosity.value(r));
-            }
+            f_bv -= vi * (vb * kernels.viscosity.value(xib.norm()));
         }
         let mut acc = (f_p + f_v * params.viscosity + f_b + f_bv * params.boundary_viscosity)
             / rhoi

@@ -1,7 +1,9 @@
 //! The DFSPH pressure solver and the Verlet neighbour lists, tested as physics.
 
 use proptest::prelude::*;
-use sph_core::dfsph::{DfsphGeometry, PairGradients, divergences, pressure_accelerations};
+use sph_core::dfsph::{
+    DfsphGeometry, PairGradients, divergences, non_pressure_accelerations, pressure_accelerations,
+};
 use sph_core::{
     BoundaryParticles, DfsphParams, Domain, Kernels, NeighbourGrid, PressureSolver, Real,
     SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
@@ -273,6 +275,87 @@ fn serial_and_parallel_steps_are_bitwise_identical() {
     }
 }
 
+/// A dam break that loses and gains particles between steps (as generation and extinction
+/// do): every step's lists must hold every pair closer than the support radius. Returns the
+/// final positions and how many steps rebuilt the lists.
+fn churning_dam_break(params: WcsphParams, steps: usize) -> (Vec<Vec3>, usize) {
+    let mut sim = dam_break(params, [5, 4, 8]);
+    let (d, h) = (params.spacing, params.support_radius);
+    let mut rebuilds = 0;
+    for step in 0..steps {
+        // Extinction: a few particles by id. Emission: a short row above the water.
+        sim.fluid
+            .retain(|_, _, id| !(id as usize + step).is_multiple_of(23));
+        if step % 3 == 0 {
+            for k in 0..4 {
+                let x = Vec3::new(
+                    (1.0 + 2.0 * k as Real) * d,
+                    (1.0 + (step % 3) as Real) * d,
+                    9.5 * d,
+                );
+                sim.add_particle(x, Vec3::new(0.0, 0.0, -0.5)).unwrap();
+            }
+        }
+        let before = sim.fluid.positions.clone();
+        let info = sim.step(0.004, None).unwrap();
+        rebuilds += usize::from(info.neighbours_rebuilt);
+        let (fluid, boundary) = sim.neighbour_lists();
+        let exact = sph_core::brute_force_neighbours(&before, &before, h);
+        let walls = sph_core::brute_force_neighbours(&before, &sim.boundary().positions, h);
+        for i in 0..before.len() {
+            for (list, truth, what) in [(fluid, &exact, "fluid"), (boundary, &walls, "boundary")] {
+                let row = list.neighbours(i);
+                for j in truth.neighbours(i) {
+                    assert!(
+                        row.contains(j),
+                        "step {step}: {what} pair ({i}, {j}) missing"
+                    );
+                }
+            }
+        }
+    }
+    (sim.fluid.positions, rebuilds)
+}
+
+#[test]
+fn verlet_lists_follow_generation_and_extinction() {
+    let steps = if RELEASE { 60 } else { 24 };
+    for solver in [
+        PressureSolver::Wcsph,
+        PressureSolver::Dfsph(DfsphParams::default()),
+    ] {
+        let mut params = WcsphParams::for_spacing(0.05, 0.4);
+        params.pressure_solver = solver;
+        params.reorder_interval = 0;
+        let plain = churning_dam_break(params, steps);
+        params.neighbour_skin = 0.2 * params.support_radius;
+        let verlet = churning_dam_break(params, steps);
+        eprintln!(
+            "{solver:?}: {} of {steps} steps rebuilt the lists",
+            verlet.1
+        );
+        // DFSPH's 4 ms steps move the falling rows by more than half the skin in a few
+        // steps; WCSPH's acoustic steps are ~10× shorter.
+        let most = if solver == PressureSolver::Wcsph {
+            steps / 2
+        } else {
+            steps - 1
+        };
+        assert!(verlet.1 < most, "rebuilt {} times", verlet.1);
+        assert_eq!(plain.0.len(), verlet.0.len());
+        if solver == PressureSolver::Wcsph {
+            // Only the order of the neighbour sums differs: round-off.
+            let worst = plain
+                .0
+                .iter()
+                .zip(&verlet.0)
+                .map(|(a, b)| (a - b).norm())
+                .fold(0.0, Real::max);
+            assert!(worst < 1e-4 * params.spacing, "positions differ by {worst}");
+        }
+    }
+}
+
 #[test]
 fn verlet_lists_do_not_change_the_physics() {
     // Same dam break with and without a skin: the kernels vanish beyond the support radius, so
@@ -320,10 +403,23 @@ fn with_geometry<R>(
     parallel: bool,
     f: impl FnOnce(&DfsphGeometry<'_>) -> R,
 ) -> R {
+    with_geometry_reach(positions, boundary, params, parallel, 1.0, f)
+}
+
+/// [`with_geometry`] with the fluid list built `reach` times the support radius wide (a
+/// Verlet list's skin).
+fn with_geometry_reach<R>(
+    positions: &[Vec3],
+    boundary: &BoundaryParticles,
+    params: &WcsphParams,
+    parallel: bool,
+    reach: Real,
+    f: impl FnOnce(&DfsphGeometry<'_>) -> R,
+) -> R {
     let h = params.support_radius;
     let kernels = Kernels::new(h);
     let grid = NeighbourGrid::build(positions, h, parallel).unwrap();
-    let fluid_neighbours = grid.query(positions, h, parallel);
+    let fluid_neighbours = grid.query(positions, h * reach, parallel);
     let boundary_neighbours = boundary.grid().query(positions, h, parallel);
     f(&DfsphGeometry {
         positions,
@@ -416,6 +512,90 @@ proptest! {
             let tol = 1e-4 * scale.max(1e-6);
             prop_assert!((div[i] - d).abs() <= tol, "divergence {} vs {}", div[i], d);
             prop_assert!((acc[i] - a).norm() <= tol, "pressure {} vs {}", acc[i], a);
+        }
+    }
+}
+
+/// The DFSPH passes of one geometry: divergence, pressure and non-pressure accelerations.
+type Passes = (Vec<Real>, Vec<Vec3>, Vec<Vec3>);
+
+fn passes(
+    g: &DfsphGeometry<'_>,
+    v: &[Vec3],
+    kappa: &[Real],
+    rho: &[Real],
+    p: &WcsphParams,
+) -> Passes {
+    let n = v.len();
+    let gradients = PairGradients::new(g);
+    let (mut div, mut acc, mut other) =
+        (vec![0.0; n], vec![Vec3::zeros(); n], vec![Vec3::zeros(); n]);
+    divergences(g, &gradients, v, &mut div);
+    pressure_accelerations(g, &gradients, kappa, &mut acc);
+    non_pressure_accelerations(
+        g,
+        &gradients,
+        v,
+        rho,
+        p.particle_mass(),
+        p.viscosity,
+        p.boundary_viscosity,
+        p.gravity,
+        None,
+        &mut other,
+    );
+    (div, acc, other)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+    /// The passes read only the compacted pairs inside the support radius: a list with a
+    /// Verlet skin's extra entries gives the same values, and the non-pressure accelerations
+    /// equal WCSPH's force loop with the pressure switched off.
+    #[test]
+    fn skin_entries_change_nothing_and_viscosity_matches_the_force_loop(
+        (positions, kappa) in random_cloud(),
+        speeds in prop::collection::vec((-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0), 300),
+        reach in 1.05f32..1.6,
+        parallel in any::<bool>(),
+    ) {
+        let mut params = WcsphParams::for_spacing(0.05, 1.0);
+        params.boundary_viscosity = 0.7 * params.viscosity;
+        let h = params.support_radius;
+        let n = positions.len();
+        let velocities: Vec<Vec3> = speeds[..n].iter().map(|&(x, y, z)| Vec3::new(x, y, z)).collect();
+        let densities: Vec<Real> = (0..n).map(|k| 950.0 + (k % 7) as Real * 15.0).collect();
+        let wall: Vec<Vec3> = lattice_block(Vec3::new(0.0, 0.0, -0.1), [9, 9, 2], 0.05);
+        let volumes: Vec<Real> = (0..wall.len()).map(|k| 1e-4 * (1.0 + (k % 3) as Real)).collect();
+        let boundary = BoundaryParticles::new(wall, volumes, h).unwrap();
+        let exact = with_geometry(&positions, &boundary, &params, parallel, |g| {
+            passes(g, &velocities, &kappa, &densities, &params)
+        });
+        let skinned = with_geometry_reach(&positions, &boundary, &params, parallel, reach, |g| {
+            passes(g, &velocities, &kappa, &densities, &params)
+        });
+        for i in 0..n {
+            prop_assert!((exact.0[i] - skinned.0[i]).abs() <= 1e-5 * (1.0 + exact.0[i].abs()));
+            prop_assert!((exact.1[i] - skinned.1[i]).norm() <= 1e-5 * (1.0 + exact.1[i].norm()));
+            prop_assert!((exact.2[i] - skinned.2[i]).norm() <= 1e-5 * (1.0 + exact.2[i].norm()));
+        }
+        // WCSPH's loop with zero pressures is viscosity, friction and gravity alone.
+        let mut fluid = sph_core::FluidParticles::new();
+        for (x, v) in positions.iter().zip(&velocities) {
+            fluid.push(*x, *v, 1000.0).unwrap();
+        }
+        fluid.densities.clone_from(&densities);
+        let grid = NeighbourGrid::build(&positions, h, parallel).unwrap();
+        let fl = grid.query(&positions, h, parallel);
+        let bl = boundary.grid().query(&positions, h, parallel);
+        let mut reference = vec![Vec3::zeros(); n];
+        sph_core::wcsph::compute_accelerations(
+            &fluid, &fl, &boundary, &bl, &Kernels::new(h), params.particle_mass(), &params, None,
+            &mut reference,
+        );
+        for (ours, theirs) in exact.2.iter().zip(&reference) {
+            let tol = 1e-4 * (1.0 + theirs.norm());
+            prop_assert!((ours - theirs).norm() <= tol, "{} vs {}", ours, theirs);
         }
     }
 }
