@@ -230,6 +230,8 @@ pub struct Simulation {
     /// list indices of the particles added since the build (not in `grid`).
     grid_slot: Vec<u32>,
     list_extra: Vec<u32>,
+    /// The lists' buffers of the step before, reused by the next repair.
+    spare_lists: (NeighbourList, NeighbourList),
     /// Steps since the arrays were last reordered.
     since_reorder: u32,
     /// The step length of the last step (s), 0 before the first.
@@ -276,6 +278,7 @@ impl Simulation {
             list_next_id: 0,
             grid_slot: Vec::new(),
             list_extra: Vec::new(),
+            spare_lists: Default::default(),
             since_reorder: 0,
             last_dt: 0.0,
             dfsph: DfsphWork::default(),
@@ -538,16 +541,20 @@ impl Simulation {
         let skin = self.params.neighbour_skin;
         let limit = 0.25 * skin * skin;
         let (n, old_n) = (self.fluid.len(), self.list_ids.len());
-        if self.list_ids == self.fluid.ids {
-            return self
+        if self.list_ids == self.fluid.ids
+            && self
                 .fluid
                 .positions
                 .iter()
                 .zip(&self.list_positions)
-                .all(|(x, x0)| (x - x0).norm_squared() <= limit);
+                .all(|(x, x0)| (x - x0).norm_squared() <= limit)
+        {
+            return true;
         }
         // Match the particles to the rows: removal keeps the survivors' order, additions get
-        // ids from `list_next_id` on. Anything else unmatched is treated as added.
+        // ids from `list_next_id` on. Anything else unmatched is treated as added, and so is a
+        // particle that moved more than half the skin (it leaves its old row and the rows it
+        // was in, and is queried afresh at its new reference position).
         let mut new_of_old = vec![NONE; old_n];
         let mut fresh = Vec::new();
         let mut o = 0;
@@ -563,17 +570,18 @@ impl Simulation {
             match found {
                 Some(k) => {
                     if (self.fluid.positions[i] - self.list_positions[k]).norm_squared() > limit {
-                        return false;
+                        fresh.push(i as u32);
+                    } else {
+                        new_of_old[k] = i as u32;
                     }
-                    new_of_old[k] = i as u32;
                     o = k + 1;
                 }
                 None => fresh.push(i as u32),
             }
         }
-        // Many unmatched particles (a reordering by the caller, a big emission): a build is
-        // cheaper than the brute-force part below.
-        let extra_limit = (n / 8).max(64);
+        // Many unmatched particles (a reordering by the caller, a big emission, a fast flow):
+        // a build is cheaper than the brute-force part below.
+        let extra_limit = (n / 16).max(64);
         if fresh.len() + self.list_extra.len() > extra_limit {
             return false;
         }
@@ -632,14 +640,12 @@ impl Simulation {
         }
         joins.sort_unstable();
 
-        let mut fluid = NeighbourList {
-            offsets: Vec::with_capacity(n + 1),
-            indices: Vec::with_capacity(self.fluid_neighbours.pair_count() + 2 * joins.len()),
-        };
-        let mut boundary = NeighbourList {
-            offsets: Vec::with_capacity(n + 1),
-            indices: Vec::with_capacity(self.boundary_neighbours.pair_count()),
-        };
+        // Into the spare lists (kept across steps: no fresh pages for a ~1 MB list per step).
+        let (mut fluid, mut boundary) = std::mem::take(&mut self.spare_lists);
+        fluid.offsets.clear();
+        fluid.indices.clear();
+        boundary.offsets.clear();
+        boundary.indices.clear();
         fluid.offsets.push(0);
         boundary.offsets.push(0);
         let mut old_of_new = vec![NONE; n];
@@ -677,8 +683,10 @@ impl Simulation {
             fluid.offsets.push(fluid.indices.len() as u32);
             boundary.offsets.push(boundary.indices.len() as u32);
         }
-        self.fluid_neighbours = fluid;
-        self.boundary_neighbours = boundary;
+        self.spare_lists = (
+            std::mem::replace(&mut self.fluid_neighbours, fluid),
+            std::mem::replace(&mut self.boundary_neighbours, boundary),
+        );
         self.list_positions = positions;
         self.list_ids.clone_from(&self.fluid.ids);
         self.list_next_id = self.fluid.next_id();
