@@ -129,6 +129,15 @@ enum MethodArg {
     Nie2019,
 }
 
+/// `--velocity` (the library's [`guiding::VelocitySource`]).
+#[derive(Clone, Copy, ValueEnum)]
+enum VelocityArg {
+    /// The optical flow (the paper's).
+    Flow,
+    /// The linear-wave potential flow of the height change.
+    MassConserving,
+}
+
 /// Options shared by `reconstruct` and `targets`; each can also be set in `--config`.
 #[derive(Args)]
 struct CommonArgs {
@@ -191,6 +200,11 @@ struct CommonArgs {
     /// Pressure solver of the guided fluid: dfsph, or wcsph (the paper's) [default: dfsph].
     #[arg(long, value_enum)]
     solver: Option<fluidrec::pipeline::Solver>,
+    /// The targets' horizontal velocity: flow (the optical flow, the paper's) or
+    /// mass-conserving (the linear-wave potential flow of the height change: the water's
+    /// orbital velocity under waves, blind to a uniform current) [default: flow].
+    #[arg(long, value_enum)]
+    velocity: Option<VelocityArg>,
     /// Offset of the baseline's single layer from ΔH, in metres (with --method nie2019).
     #[arg(long, allow_hyphen_values = true)]
     baseline_offset: Option<f32>,
@@ -275,6 +289,13 @@ impl CommonArgs {
         }
         if let Some(solver) = self.solver {
             c.solver = solver;
+        }
+        match self.velocity {
+            Some(VelocityArg::Flow) => c.velocity = guiding::VelocitySource::Flow,
+            Some(VelocityArg::MassConserving) => {
+                c.velocity = guiding::VelocitySource::MassConserving
+            }
+            None => {}
         }
         if self.no_illumination {
             c.illumination = false;

@@ -89,6 +89,7 @@ mod run;
 mod surface;
 mod targets;
 mod tracking;
+mod velocity;
 
 pub use forces::{
     FxLayers, GuidingModel, GuidingParams, GuidingWorkspace, LayerStep, coverage_factors,
@@ -105,6 +106,7 @@ pub use targets::{
     TargetParticles, amend_velocities, multilayer, surface_targets, target_layers, target_sites,
     vertical_velocity,
 };
+pub use velocity::{VelocitySource, WaveVelocity, height_rate};
 
 pub use tracking::{Tracking, tracking_fidelity};
 

@@ -93,6 +93,11 @@ pub struct ReconstructConfig {
     pub layer_step: guiding::LayerStep,
     /// Pressure solver of the guided SPH run: `dfsph` (default) or `wcsph` (the paper's).
     pub solver: Solver,
+    /// The targets' horizontal velocity: `flow` (the optical flow, the paper's, default) or
+    /// `mass-conserving` (the linear potential flow of the height change,
+    /// [`guiding::WaveVelocity`]: the water's orbital velocity under waves, blind to a uniform
+    /// current).
+    pub velocity: guiding::VelocitySource,
     /// Correct uneven illumination (applied only to frames that need it). Default true.
     pub illumination: bool,
     /// σ (px) of the Gaussian low-pass against foam and specks; 0 disables. Default 1.5.
@@ -145,6 +150,7 @@ impl Default for ReconstructConfig {
             layer_step: guiding::LayerStep::SupportRadius,
             viscosity_factor: 0.2,
             solver: Solver::default(),
+            velocity: guiding::VelocitySource::Flow,
             illumination: true,
             lowpass_sigma_px: 1.5,
             threads: None,
@@ -437,6 +443,18 @@ mod tests {
                 .to_string()
                 .contains("not both")
         );
+    }
+
+    #[test]
+    fn the_velocity_key_names_the_source_and_defaults_to_the_flow() {
+        let c: ReconstructConfig = toml::from_str("velocity = \"mass-conserving\"\n").unwrap();
+        assert_eq!(c.velocity, guiding::VelocitySource::MassConserving);
+        assert_eq!(
+            ReconstructConfig::default().velocity,
+            guiding::VelocitySource::default()
+        );
+        assert_eq!(guiding::VelocitySource::default(), guiding::VelocitySource::Flow);
+        assert!(toml::from_str::<ReconstructConfig>("velocity = \"orbital\"\n").is_err());
     }
 
     #[test]

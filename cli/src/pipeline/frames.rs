@@ -97,6 +97,9 @@ pub(super) struct FrameStream<'a> {
     pub(super) previous_velocity: Option<(Grid2, Grid2)>,
     /// Frames handed out so far.
     pub(super) emitted: usize,
+    /// The wave-velocity transform of `velocity = mass-conserving` (planned at the first
+    /// frame).
+    pub(super) wave_velocity: Option<guiding::WaveVelocity>,
     pub(super) albedo_sum: f32,
 }
 
@@ -214,6 +217,39 @@ impl FrameStream<'_> {
                 let h = &current.height;
                 let zero = Grid2::constant(h.cols, h.rows, h.dx, 0.0);
                 (zero.clone(), zero)
+            }
+        };
+        let (u, v) = match self.config.velocity {
+            guiding::VelocitySource::Flow => (u, v),
+            guiding::VelocitySource::MassConserving => {
+                let h = &current.height;
+                let dt = 1.0 / self.config.fps;
+                let rate = guiding::height_rate(
+                    self.previous.as_ref().unwrap_or(h),
+                    h,
+                    next.map(|w| &w.height).unwrap_or(h),
+                    if self.previous.is_some() { dt } else { 0.0 },
+                    if next.is_some() { dt } else { 0.0 },
+                );
+                match rate {
+                    // A single frame: no change, no velocity.
+                    Err(_) => (
+                        Grid2::constant(u.cols, u.rows, u.dx, 0.0),
+                        Grid2::constant(v.cols, v.rows, v.dx, 0.0),
+                    ),
+                    Ok(rate) => {
+                        let wave = match &mut self.wave_velocity {
+                            Some(w) => w,
+                            empty => empty.insert(guiding::WaveVelocity::new(
+                                h.cols,
+                                h.rows,
+                                h.dx,
+                                self.config.depth,
+                            )?),
+                        };
+                        wave.surface_velocity(&rate)?
+                    }
+                }
             }
         };
         let frame = guiding::surface_frame(

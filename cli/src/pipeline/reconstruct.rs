@@ -196,6 +196,7 @@ pub fn reconstruct_into(
         previous: None,
         previous_velocity: None,
         emitted: 0,
+        wave_velocity: None,
         albedo_sum: 0.0,
     };
     frames.fill(&mut stages)?;

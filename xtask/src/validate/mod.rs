@@ -108,6 +108,10 @@ pub struct Args {
     /// fps).
     #[arg(long, value_name = "N")]
     pub iterations_per_frame: Option<usize>,
+    /// The targets' horizontal velocity: `flow` (the optical flow, the pipeline's default) or
+    /// `mass-conserving` (the linear-wave potential flow of the height change).
+    #[arg(long, value_name = "SOURCE", default_value = "flow", value_parser = ["flow", "mass-conserving"])]
+    pub velocity: String,
     /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
     /// model alone).
     #[arg(long)]
@@ -126,6 +130,11 @@ impl Args {
             far_field_time: self.far_field_time,
             viscosity_factor: self.viscosity_factor,
             iterations_per_frame: self.iterations_per_frame,
+            velocity: if self.velocity == "mass-conserving" {
+                guiding::VelocitySource::MassConserving
+            } else {
+                guiding::VelocitySource::Flow
+            },
             layer_step: if self.layer_step == "d" {
                 guiding::LayerStep::Spacing
             } else {

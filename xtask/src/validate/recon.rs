@@ -57,6 +57,8 @@ pub struct RunOptions {
     pub viscosity_factor: Option<f32>,
     /// Guiding iterations per frame (`None` = the default).
     pub iterations_per_frame: Option<usize>,
+    /// The targets' horizontal velocity.
+    pub velocity: guiding::VelocitySource,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -83,6 +85,7 @@ pub fn reconstruct(
         previews: false,
         threads: opts.threads,
         solver: opts.solver,
+        velocity: opts.velocity,
         far_field_time: opts
             .far_field_time
             .unwrap_or(ReconstructConfig::default().far_field_time),
