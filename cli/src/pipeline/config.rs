@@ -453,7 +453,10 @@ mod tests {
             ReconstructConfig::default().velocity,
             guiding::VelocitySource::default()
         );
-        assert_eq!(guiding::VelocitySource::default(), guiding::VelocitySource::Flow);
+        assert_eq!(
+            guiding::VelocitySource::default(),
+            guiding::VelocitySource::Flow
+        );
         assert!(toml::from_str::<ReconstructConfig>("velocity = \"orbital\"\n").is_err());
     }
 
