@@ -674,3 +674,45 @@ fn the_sun_flags_give_the_light_and_an_ambiguous_estimate_is_reported() {
     );
     assert!(text.contains("memory estimate: about"), "{text}");
 }
+
+#[test]
+fn the_mass_conserving_velocity_is_recorded_and_carries_no_pattern_speed() {
+    // The test video's mounds move at 0.1 m/s along x: the optical flow gives the targets
+    // that pattern speed (spread over the still regions by eq. 11), the mass-conserving
+    // velocity the water's own motion under them, which has no such drift.
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    let mut mean_vx = Vec::new();
+    for source in ["flow", "mass-conserving"] {
+        let out = tmp.path().join(source);
+        let (ok, text) = fluidrec(&[
+            "targets",
+            s(&frames),
+            "--out",
+            s(&out),
+            "--config",
+            s(&config),
+            "--velocity",
+            source,
+        ]);
+        assert!(ok, "{text}");
+        let m = RunManifest::read(&out).unwrap();
+        assert_eq!(m.parameters["config"]["velocity"], source);
+        let t = read_ply(&out.join("targets/0002.ply")).unwrap();
+        let layers = t.layers.expect("target layers");
+        let surface: Vec<f32> = t
+            .velocities
+            .iter()
+            .zip(&layers)
+            .filter(|(_, l)| **l == 0)
+            .map(|(v, _)| v.x)
+            .collect();
+        mean_vx.push(surface.iter().sum::<f32>() / surface.len() as f32);
+    }
+    eprintln!(
+        "mean target vx: flow {:.4}, mass-conserving {:.4}",
+        mean_vx[0], mean_vx[1]
+    );
+    assert!(mean_vx[0] > 0.05, "flow {}", mean_vx[0]);
+    assert!(mean_vx[1].abs() < 0.3 * mean_vx[0], "{mean_vx:?}");
+}
