@@ -100,20 +100,14 @@ pub fn vertical_velocity(
     dt_previous: Real,
     dt_next: Real,
 ) -> Result<Grid2, GuidingError> {
-    for g in [previous, next, u, v] {
+    for g in [u, v] {
         if !g.same_shape(current) {
             return Err(GuidingError::InvalidGrid(
                 "height and velocity grids differ in size".into(),
             ));
         }
     }
-    let span = dt_previous + dt_next;
-    if !(span.is_finite() && span > 0.0) {
-        return Err(GuidingError::InvalidParameter {
-            name: "dt",
-            reason: "time between frames must be > 0".into(),
-        });
-    }
+    let rate = crate::velocity::height_rate(previous, current, next, dt_previous, dt_next)?;
     let (cols, rows, dx) = (current.cols, current.rows, current.dx);
     let mut w = Vec::with_capacity(cols * rows);
     for r in 0..rows {
@@ -123,8 +117,7 @@ pub fn vertical_velocity(
             let dhdx = (current.get(cr, r) - current.get(cl, r)) / ((cr - cl).max(1) as Real * dx);
             // Rows grow downward, y grows upward.
             let dhdy = (current.get(c, ru) - current.get(c, rd)) / ((rd - ru).max(1) as Real * dx);
-            let dhdt = (next.get(c, r) - previous.get(c, r)) / span;
-            w.push(dhdt + u.get(c, r) * dhdx + v.get(c, r) * dhdy);
+            w.push(rate.get(c, r) + u.get(c, r) * dhdx + v.get(c, r) * dhdy);
         }
     }
     Grid2::new(cols, rows, dx, w)

@@ -317,6 +317,14 @@ fn churning_dam_break(params: WcsphParams, steps: usize) -> (Vec<Vec3>, usize) {
     (sim.fluid.positions, rebuilds)
 }
 
+/// The largest distance between corresponding positions of two runs (m).
+fn largest_difference(a: &[Vec3], b: &[Vec3]) -> Real {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, Real::max)
+}
+
 #[test]
 fn verlet_lists_follow_generation_and_extinction() {
     let steps = if RELEASE { 60 } else { 24 };
@@ -345,12 +353,7 @@ fn verlet_lists_follow_generation_and_extinction() {
         assert_eq!(plain.0.len(), verlet.0.len());
         if solver == PressureSolver::Wcsph {
             // Only the order of the neighbour sums differs: round-off.
-            let worst = plain
-                .0
-                .iter()
-                .zip(&verlet.0)
-                .map(|(a, b)| (a - b).norm())
-                .fold(0.0, Real::max);
+            let worst = largest_difference(&plain.0, &verlet.0);
             assert!(worst < 1e-4 * params.spacing, "positions differ by {worst}");
         }
     }
@@ -372,12 +375,7 @@ fn verlet_lists_do_not_change_the_physics() {
         params.neighbour_skin = 0.2 * params.support_radius;
         let verlet = trajectory(params, steps);
         assert_eq!(plain.2, verlet.2);
-        let worst = plain
-            .0
-            .iter()
-            .zip(&verlet.0)
-            .map(|(a, b)| (a - b).norm())
-            .fold(0.0, Real::max);
+        let worst = largest_difference(&plain.0, &verlet.0);
         eprintln!(
             "{solver:?}: {} of {steps} steps rebuilt the lists, largest position difference {worst:.2e} m",
             verlet.3
