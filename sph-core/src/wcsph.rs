@@ -556,6 +556,7 @@ impl Simulation {
         // particle that moved more than half the skin (it leaves its old row and the rows it
         // was in, and is queried afresh at its new reference position).
         let mut new_of_old = vec![NONE; old_n];
+        let mut old_of_new = vec![NONE; n];
         let mut fresh = Vec::new();
         let mut o = 0;
         for (i, &id) in self.fluid.ids.iter().enumerate() {
@@ -573,6 +574,7 @@ impl Simulation {
                         fresh.push(i as u32);
                     } else {
                         new_of_old[k] = i as u32;
+                        old_of_new[i] = k as u32;
                     }
                     o = k + 1;
                 }
@@ -611,10 +613,6 @@ impl Simulation {
         let r2 = r * r;
         let mut fresh_rows: Vec<Vec<u32>> = Vec::with_capacity(fresh.len());
         let mut joins: Vec<(u32, u32)> = Vec::new();
-        let mut is_fresh = vec![false; n];
-        for &a in &fresh {
-            is_fresh[a as usize] = true;
-        }
         for &a in &fresh {
             let xa = positions[a as usize];
             let mut row = Vec::new();
@@ -632,7 +630,7 @@ impl Simulation {
                     .filter(|&j| (positions[j as usize] - xa).norm_squared() < r2),
             );
             for &j in &row {
-                if !is_fresh[j as usize] {
+                if old_of_new[j as usize] != NONE {
                     joins.push((j, a));
                 }
             }
@@ -648,12 +646,6 @@ impl Simulation {
         boundary.indices.clear();
         fluid.offsets.push(0);
         boundary.offsets.push(0);
-        let mut old_of_new = vec![NONE; n];
-        for (k, &i) in new_of_old.iter().enumerate() {
-            if i != NONE {
-                old_of_new[i as usize] = k as u32;
-            }
-        }
         let (mut next_fresh, mut next_join) = (0, 0);
         for (i, &k) in old_of_new.iter().enumerate() {
             if k != NONE {
