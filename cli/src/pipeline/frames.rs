@@ -219,9 +219,10 @@ impl FrameStream<'_> {
                 (zero.clone(), zero)
             }
         };
+        // A single frame has no height change and keeps its zero velocity.
+        let moving = self.previous.is_some() || next.is_some();
         let (u, v) = match self.config.velocity {
-            guiding::VelocitySource::Flow => (u, v),
-            guiding::VelocitySource::MassConserving => {
+            guiding::VelocitySource::MassConserving if moving => {
                 let h = &current.height;
                 let dt = 1.0 / self.config.fps;
                 let rate = guiding::height_rate(
@@ -230,27 +231,19 @@ impl FrameStream<'_> {
                     next.map(|w| &w.height).unwrap_or(h),
                     if self.previous.is_some() { dt } else { 0.0 },
                     if next.is_some() { dt } else { 0.0 },
-                );
-                match rate {
-                    // A single frame: no change, no velocity.
-                    Err(_) => (
-                        Grid2::constant(u.cols, u.rows, u.dx, 0.0),
-                        Grid2::constant(v.cols, v.rows, v.dx, 0.0),
-                    ),
-                    Ok(rate) => {
-                        let wave = match &mut self.wave_velocity {
-                            Some(w) => w,
-                            empty => empty.insert(guiding::WaveVelocity::new(
-                                h.cols,
-                                h.rows,
-                                h.dx,
-                                self.config.depth,
-                            )?),
-                        };
-                        wave.surface_velocity(&rate)?
-                    }
-                }
+                )?;
+                let wave = match &mut self.wave_velocity {
+                    Some(w) => w,
+                    empty => empty.insert(guiding::WaveVelocity::new(
+                        h.cols,
+                        h.rows,
+                        h.dx,
+                        self.config.depth,
+                    )?),
+                };
+                wave.surface_velocity(&rate)?
             }
+            _ => (u, v),
         };
         let frame = guiding::surface_frame(
             self.previous.as_ref(),

@@ -122,20 +122,23 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
         })
     };
     let mut samples = Vec::with_capacity(o.frames);
-    let mut wave = None;
+    // The transform of `--velocity mass-conserving`, planned once.
+    let wave = match o.run.velocity {
+        guiding::VelocitySource::Flow => None,
+        guiding::VelocitySource::MassConserving => {
+            Some(guiding::WaveVelocity::new(cols, rows, dx, o.depth)?)
+        }
+    };
     for f in 0..o.frames {
         let t = f as Real / fps;
         let dt = 1.0 / fps;
         let (p, cur, nx) = (height(t - dt), height(t), height(t + dt));
-        let (u, v) = match o.run.velocity {
-            guiding::VelocitySource::Flow => (
+        let (u, v) = match &wave {
+            None => (
                 Grid2::constant(cols, rows, dx, o.current),
                 Grid2::constant(cols, rows, dx, 0.0),
             ),
-            guiding::VelocitySource::MassConserving => {
-                let wave = wave.get_or_insert(guiding::WaveVelocity::new(cols, rows, dx, o.depth)?);
-                wave.surface_velocity(&guiding::height_rate(&p, &cur, &nx, dt, dt)?)?
-            }
+            Some(wave) => wave.surface_velocity(&guiding::height_rate(&p, &cur, &nx, dt, dt)?)?,
         };
         let w = vertical_velocity(&p, &cur, &nx, &u, &v, dt, dt)?;
         let frame = SurfaceFrame {
