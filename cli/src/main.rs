@@ -211,6 +211,10 @@ struct CommonArgs {
     /// Do not correct uneven illumination.
     #[arg(long)]
     no_illumination: bool,
+    /// Keep isolated outliers (foam specks, glints, dead pixels) instead of replacing them by
+    /// their 5×5 median.
+    #[arg(long)]
+    no_despeckle: bool,
     /// σ in pixels of the Gaussian low-pass (0 = off) [default: 1.5].
     #[arg(long, allow_negative_numbers = true)]
     lowpass: Option<f32>,
@@ -299,6 +303,9 @@ impl CommonArgs {
         }
         if self.no_illumination {
             c.illumination = false;
+        }
+        if self.no_despeckle {
+            c.despeckle = false;
         }
         if let Some(s) = self.lowpass {
             c.lowpass_sigma_px = s;

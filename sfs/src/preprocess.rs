@@ -63,6 +63,11 @@ pub struct PreprocessParams {
     /// σ (px) of the Gaussian low-pass against foam, spray and specks; `0` disables it.
     /// Default 1.5.
     pub lowpass_sigma_px: f32,
+    /// Replace isolated outliers (foam specks, sun glints, dead pixels) by their 5×5 median
+    /// before anything else ([`despeckle`]). A low-pass only smears a speck into a bump that
+    /// SfS reads as relief, and a few saturated pixels skew the image statistics the light
+    /// estimate rests on. Default true.
+    pub despeckle: bool,
 }
 
 impl Default for PreprocessParams {
@@ -74,6 +79,7 @@ impl Default for PreprocessParams {
             illumination_threshold: 0.1,
             polynomial_degree: 2,
             lowpass_sigma_px: 1.5,
+            despeckle: true,
         }
     }
 }
@@ -84,9 +90,116 @@ impl PreprocessParams {
         Self {
             illumination: IlluminationCorrection::None,
             lowpass_sigma_px: 0.0,
+            despeckle: false,
             ..Self::default()
         }
     }
+}
+
+/// How far from its 5×5 median a pixel must be to count as a speck in [`despeckle`]: this
+/// many robust standard deviations of the frame's median residual…
+pub const SPECK_SIGMAS: f32 = 6.0;
+/// …and at least this fraction of the frame's median brightness (on noise-free frames the
+/// residual of smooth shading alone sets the scale).
+pub const SPECK_MIN_CONTRAST: f32 = 0.05;
+
+/// Replace isolated outliers by the median of their 5×5 neighbourhood (borders clamped).
+///
+/// A pixel is an outlier when it differs from that median by more than
+/// `max(SPECK_SIGMAS · s, SPECK_MIN_CONTRAST · median(I))`, `s = 1.4826 · median|I − med|`
+/// the robust scale of the frame's median residual (sampled on every 9th pixel; the median is
+/// taken only where the 5×5 box mean is more than half the bound away). Smooth shading (wavelengths of more than
+/// ~10 px) stays well inside the bound; a 3×3 white speck, a glint or a dead pixel does not.
+/// Patches wider than about 3×3 px are left alone: they are structure, not specks. Returns the
+/// cleaned frame and the number of pixels replaced. An inconsistent frame is returned
+/// unchanged.
+pub fn despeckle(frame: &Frame) -> (Frame, usize) {
+    let (w, h) = (frame.width, frame.height);
+    if !frame.is_consistent() || w < 5 || h < 5 {
+        return (frame.clone(), 0);
+    }
+    let median_of = |c: usize, r: usize| {
+        let mut win = [0.0f32; 25];
+        let mut k = 0;
+        for dr in 0..5 {
+            let rr = (r + dr).saturating_sub(2).min(h - 1);
+            for dc in 0..5 {
+                let cc = (c + dc).saturating_sub(2).min(w - 1);
+                win[k] = frame.data[rr * w + cc];
+                k += 1;
+            }
+        }
+        *win.select_nth_unstable_by(12, f32::total_cmp).1
+    };
+    let middle = |mut v: Vec<f32>| {
+        let n = v.len() / 2;
+        *v.select_nth_unstable_by(n, f32::total_cmp).1
+    };
+    // The robust scale from the medians of every 3rd pixel of every 3rd row.
+    let sample: Vec<f32> = (0..h)
+        .step_by(3)
+        .flat_map(|r| (0..w).step_by(3).map(move |c| (c, r)))
+        .map(|(c, r)| (frame.data[r * w + c] - median_of(c, r)).abs())
+        .collect();
+    let scale = 1.4826 * middle(sample);
+    let brightness = middle(frame.data.clone()).abs();
+    let bound = (SPECK_SIGMAS * scale).max(SPECK_MIN_CONTRAST * brightness);
+    // Only pixels far from their 5×5 box mean can be far from their median (a speck of up to
+    // 3×3 px moves the box mean by at most 9/25 of its contrast), so the median is taken only
+    // there.
+    let box_mean = box_mean_5x5(frame);
+    let mut replaced = 0;
+    let data = frame
+        .data
+        .iter()
+        .zip(&box_mean)
+        .enumerate()
+        .map(|(i, (&v, &b))| {
+            if (v - b).abs() <= 0.5 * bound {
+                return v;
+            }
+            let m = median_of(i % w, i / w);
+            // NaN pixels are replaced too: `!(|v − m| <= bound)`.
+            if (v - m).abs() <= bound {
+                v
+            } else {
+                replaced += 1;
+                m
+            }
+        })
+        .collect();
+    (
+        Frame {
+            width: w,
+            height: h,
+            data,
+        },
+        replaced,
+    )
+}
+
+/// Mean of each pixel's 5×5 neighbourhood, clipped to the frame (summed-area table).
+fn box_mean_5x5(frame: &Frame) -> Vec<f32> {
+    let (w, h) = (frame.width, frame.height);
+    let mut sat = vec![0.0f64; (w + 1) * (h + 1)];
+    for r in 0..h {
+        let mut row = 0.0f64;
+        for c in 0..w {
+            row += f64::from(frame.data[r * w + c]);
+            sat[(r + 1) * (w + 1) + c + 1] = sat[r * (w + 1) + c + 1] + row;
+        }
+    }
+    let mut out = Vec::with_capacity(w * h);
+    for r in 0..h {
+        let (r0, r1) = (r.saturating_sub(2), (r + 3).min(h));
+        for c in 0..w {
+            let (c0, c1) = (c.saturating_sub(2), (c + 3).min(w));
+            let sum = sat[r1 * (w + 1) + c1] - sat[r0 * (w + 1) + c1] - sat[r1 * (w + 1) + c0]
+                + sat[r0 * (w + 1) + c0];
+            out.push((sum / ((r1 - r0) * (c1 - c0)) as f64) as f32);
+        }
+    }
+    out
 }
 
 /// Gaussian blur of a frame with `imageproc` (σ in px, borders padded by continuity).
@@ -313,6 +426,13 @@ pub fn preprocess(frame: &Frame, params: &PreprocessParams) -> Frame {
     if !frame.is_consistent() {
         return frame.clone();
     }
+    let cleaned;
+    let frame = if params.despeckle {
+        cleaned = despeckle(frame).0;
+        &cleaned
+    } else {
+        frame
+    };
     let mode = if params.illumination != IlluminationCorrection::None
         && params.illumination_threshold > 0.0
         && illumination_variation(frame) <= params.illumination_threshold
@@ -339,6 +459,79 @@ mod tests {
 
     fn ramp(w: usize, h: usize) -> Frame {
         Frame::from_fn(w, h, |c, _| 0.2 + 0.6 * c as f32 / (w - 1) as f32)
+    }
+
+    /// Smooth shading: two waves of 12 and 17 px, ±20 % about 0.4.
+    fn shading(w: usize, h: usize) -> Frame {
+        Frame::from_fn(w, h, |c, r| {
+            let (x, y) = (c as f32, r as f32);
+            0.4 * (1.0
+                + 0.14 * (x * std::f32::consts::TAU / 12.0).sin()
+                + 0.06 * ((0.6 * x + 0.8 * y) * std::f32::consts::TAU / 17.0).cos())
+        })
+    }
+
+    #[test]
+    fn smooth_shading_is_left_alone() {
+        let f = shading(96, 80);
+        let (out, replaced) = despeckle(&f);
+        assert_eq!(replaced, 0);
+        assert_eq!(out, f);
+    }
+
+    #[test]
+    fn specks_and_glints_are_replaced_and_structure_is_kept() {
+        use rand::{Rng, SeedableRng};
+        let (w, h) = (96, 80);
+        let clean = shading(w, h);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut noisy = clean.clone();
+        for v in &mut noisy.data {
+            *v += 0.01 * (rng.random::<f32>() - 0.5) * 12f32.sqrt();
+        }
+        let noise_only = noisy.clone();
+        // 3×3 white specks, a single saturated glint and a dead pixel, kept apart.
+        let mut bad = 0;
+        for k in 0..12 {
+            let (c0, r0) = (6 + (k % 4) * 22, 8 + (k / 4) * 24);
+            for r in r0 - 1..=r0 + 1 {
+                for c in c0 - 1..=c0 + 1 {
+                    noisy.data[r * w + c] = 1.0;
+                    bad += 1;
+                }
+            }
+        }
+        noisy.data[70 * w + 50] = 1.0;
+        noisy.data[40 * w + 90] = 0.0;
+        bad += 2;
+        let (out, replaced) = despeckle(&noisy);
+        assert!(
+            (bad..bad + 20).contains(&replaced),
+            "{replaced} replaced for {bad} bad pixels"
+        );
+        let worst = out
+            .data
+            .iter()
+            .zip(&clean.data)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        // The specks were 0.5–0.7 off; a replaced pixel is off by its neighbourhood's shading
+        // variation plus the noise.
+        assert!(
+            worst < 0.1,
+            "largest difference from the clean frame {worst}"
+        );
+        // Noise alone is not an outlier.
+        assert!(despeckle(&noise_only).1 < 5);
+        // A 7×7 bright patch is structure, not a speck.
+        let mut patch = clean.clone();
+        for r in 30..37 {
+            for c in 40..47 {
+                patch.data[r * w + c] = 0.9;
+            }
+        }
+        let (kept, _) = despeckle(&patch);
+        assert_eq!(kept.get(43, 33), 0.9);
     }
 
     #[test]

@@ -102,6 +102,10 @@ pub struct ReconstructConfig {
     pub illumination: bool,
     /// σ (px) of the Gaussian low-pass against foam and specks; 0 disables. Default 1.5.
     pub lowpass_sigma_px: f32,
+    /// Replace isolated outliers (foam specks, glints, dead pixels) by their 5×5 median
+    /// before the illumination correction and the low-pass (`sfs::preprocess::despeckle`).
+    /// Default true.
+    pub despeckle: bool,
     /// Worker threads (all cores when absent). Results do not depend on it.
     pub threads: Option<usize>,
     /// Write `preview/` (PNGs, plots, index.html). Default true.
@@ -153,6 +157,7 @@ impl Default for ReconstructConfig {
             velocity: guiding::VelocitySource::Flow,
             illumination: true,
             lowpass_sigma_px: 1.5,
+            despeckle: true,
             threads: None,
             previews: true,
             max_particles: 5_000_000,
@@ -399,6 +404,7 @@ impl ReconstructConfig {
                 IlluminationCorrection::None
             },
             lowpass_sigma_px: self.lowpass_sigma_px,
+            despeckle: self.despeckle,
             ..PreprocessParams::default()
         }
     }

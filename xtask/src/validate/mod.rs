@@ -265,6 +265,14 @@ fn specs(all_defaults: bool, baselines: Baselines, illumination: bool) -> Vec<Ru
     v
 }
 
+/// The degraded scene's defects: a ±35 % illumination ramp, 1 % white specks, noise 0.02.
+const DEGRADATION: Degradation = Degradation {
+    ramp: 0.35,
+    specks: 0.01,
+    noise: 0.02,
+    seed: 7,
+};
+
 /// Run the validation.
 pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     let started = Instant::now();
@@ -349,12 +357,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             sizes.rows,
             sizes.frames,
             25.0,
-            &Degradation {
-                ramp: 0.35,
-                specks: 0.01,
-                noise: 0.02,
-                seed: 7,
-            },
+            &DEGRADATION,
         );
         let runs = run_scene(
             &degraded,
@@ -364,6 +367,17 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             &mut log,
         )?;
         scene_section(&mut report, &degraded, &runs, &out)?;
+        // The same degradation on the camera-like render (issue 15: the degraded scene
+        // re-rendered camera-like), the light given and every default.
+        let camera = scenes::camera_like_degraded(&degraded, "camera_degraded", &DEGRADATION);
+        let runs = run_scene(
+            &camera,
+            &specs(true, Baselines::None, true),
+            &runs_dir,
+            args.run_options(),
+            &mut log,
+        )?;
+        scene_section(&mut report, &camera, &runs, &out)?;
     }
 
     if !args.quick && args.wants("sea") {
@@ -494,8 +508,25 @@ fn sea_section(
              without the perpendicular part | truth's share within ±30° |\n|---|---|---|---|---|---|",
             gt.name
         )?;
+        let mut band_lines = Vec::new();
         for r in &runs {
             let s = sea::error_split(gt, &sea, &r.dir, 30.0)?;
+            // Narrower sectors: within ±5° a component's shading is under 9 % of its full
+            // contrast, so its error is its whole amplitude whatever the solver does.
+            let mut bands = Vec::new();
+            for hw in [5.0, 10.0, 20.0] {
+                let b = sea::error_split(gt, &sea, &r.dir, hw)?;
+                bands.push(format!(
+                    "±{hw:.0}°: error {:.3}, truth {:.3}",
+                    b.perpendicular, b.truth_perpendicular
+                ));
+            }
+            let bands = bands.join("; ");
+            log(&format!(
+                "{} / {}: near-perpendicular sectors {bands}",
+                gt.name, r.spec.label
+            ));
+            band_lines.push(format!("- {}: {bands}", r.spec.label));
             let without = (s.total * s.total - s.perpendicular * s.perpendicular)
                 .max(0.0)
                 .sqrt();
@@ -521,7 +552,11 @@ fn sea_section(
                 s.truth_perpendicular
             )?;
         }
-        writeln!(report)?;
+        writeln!(
+            report,
+            "\nThe same error and the truth on narrower sectors about the perpendicular (over σ):\n\n{}\n",
+            band_lines.join("\n")
+        )?;
     }
     Ok(())
 }

@@ -193,6 +193,50 @@ pub fn camera_like(gt: &GroundTruth, name: &str) -> GroundTruth {
     }
 }
 
+/// [`camera_like`] with a [`Degradation`] applied to the linear radiance before the camera
+/// stores it: the illumination ramp multiplies the radiance, the specks are white (foam at
+/// the sensor's clip), and the degradation's noise replaces the camera's read and shot noise.
+/// Then the sRGB curve and 8-bit quantisation, as a camera writes the frames.
+pub fn camera_like_degraded(
+    gt: &GroundTruth,
+    name: &str,
+    degradation: &Degradation,
+) -> GroundTruth {
+    let camera = sfs::CameraModel {
+        light: gt.light,
+        ..sfs::CameraModel::default()
+    };
+    let frames = gt
+        .heights
+        .iter()
+        .enumerate()
+        .map(|(k, h)| {
+            let mut f = sfs::camera_radiance(h, &camera);
+            degradation.apply(&mut f, k);
+            for v in &mut f.data {
+                *v = (camera.transfer.encode(v.clamp(0.0, 1.0)) * 255.0).round() / 255.0;
+            }
+            f
+        })
+        .collect();
+    GroundTruth {
+        name: name.into(),
+        description: format!(
+            "{}; re-rendered camera-like (ambient {}, Oren–Nayar σ {}, sheen {}){}, sRGB 8-bit \
+             PNG read back through the pipeline's decoder",
+            gt.description,
+            camera.ambient,
+            camera.roughness,
+            camera.specular,
+            degradation_note(degradation)
+        ),
+        albedo: camera.albedo,
+        frames,
+        encoded: true,
+        ..gt.clone()
+    }
+}
+
 /// The analytic scene: a frame `width` wide (m) over water `depth` deep, `cols × rows`
 /// pixels, `frames` frames at `fps`, light slant 45° from the right (tilt 0°), albedo 0.8.
 ///
