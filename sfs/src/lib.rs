@@ -6,7 +6,8 @@
 //!   [`FrameSelection`] of range and stride.
 //! - [`preprocess()`] with [`PreprocessParams`]: illumination correction of one frame (the
 //!   default degree-2 polynomial division, the paper's adaptive 2D gamma, or a local-mean
-//!   division) and a Gaussian low-pass; [`SequencePreprocessor`] fits the illumination once on
+//!   division), after [`preprocess::despeckle`] has replaced isolated outliers (specks, glints)
+//!   by their 5×5 median, and a Gaussian low-pass; [`SequencePreprocessor`] fits the illumination once on
 //!   a video's mean frame ([`MeanFrame`], one pass) and applies it frame by frame.
 //! - [`estimate_light`] / [`estimate_light_frames`]: light direction and albedo from image
 //!   statistics (pooled over frames of a video: much steadier), when unknown.
