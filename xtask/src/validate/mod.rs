@@ -369,7 +369,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         scene_section(&mut report, &degraded, &runs, &out)?;
         // The same degradation on the camera-like render (issue 15: the degraded scene
         // re-rendered camera-like), the light given and every default.
-        let camera = scenes::camera_like_degraded(&degraded, "camera_degraded", &DEGRADATION);
+        let camera = scenes::camera_like_with(&degraded, "camera_degraded", Some(&DEGRADATION));
         let runs = run_scene(
             &camera,
             &specs(true, Baselines::None, true),

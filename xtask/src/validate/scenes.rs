@@ -161,46 +161,17 @@ impl SplitMix {
 /// camera's diffuse radiance (0.45), which the runs are not told (no Lambertian albedo
 /// describes these frames; the pipeline calibrates it).
 pub fn camera_like(gt: &GroundTruth, name: &str) -> GroundTruth {
-    let camera = sfs::CameraModel {
-        light: gt.light,
-        ..sfs::CameraModel::default()
-    };
-    let frames = gt
-        .heights
-        .iter()
-        .enumerate()
-        .map(|(k, h)| {
-            sfs::render_camera(
-                h,
-                &sfs::CameraModel {
-                    seed: k as u64,
-                    ..camera.clone()
-                },
-            )
-        })
-        .collect();
-    GroundTruth {
-        name: name.into(),
-        description: format!(
-            "{}; re-rendered camera-like (ambient {}, Oren–Nayar σ {}, sheen {}, noise, sRGB \
-             8-bit PNG read back through the pipeline's decoder)",
-            gt.description, camera.ambient, camera.roughness, camera.specular
-        ),
-        albedo: camera.albedo,
-        frames,
-        encoded: true,
-        ..gt.clone()
-    }
+    camera_like_with(gt, name, None)
 }
 
-/// [`camera_like`] with a [`Degradation`] applied to the linear radiance before the camera
+/// [`camera_like`], or with `degradation` applied to the linear radiance before the camera
 /// stores it: the illumination ramp multiplies the radiance, the specks are white (foam at
 /// the sensor's clip), and the degradation's noise replaces the camera's read and shot noise.
 /// Then the sRGB curve and 8-bit quantisation, as a camera writes the frames.
-pub fn camera_like_degraded(
+pub fn camera_like_with(
     gt: &GroundTruth,
     name: &str,
-    degradation: &Degradation,
+    degradation: Option<&Degradation>,
 ) -> GroundTruth {
     let camera = sfs::CameraModel {
         light: gt.light,
@@ -210,25 +181,34 @@ pub fn camera_like_degraded(
         .heights
         .iter()
         .enumerate()
-        .map(|(k, h)| {
-            let mut f = sfs::camera_radiance(h, &camera);
-            degradation.apply(&mut f, k);
-            for v in &mut f.data {
-                *v = (camera.transfer.encode(v.clamp(0.0, 1.0)) * 255.0).round() / 255.0;
+        .map(|(k, h)| match degradation {
+            None => sfs::render_camera(
+                h,
+                &sfs::CameraModel {
+                    seed: k as u64,
+                    ..camera.clone()
+                },
+            ),
+            Some(d) => {
+                let mut f = sfs::camera_radiance(h, &camera);
+                d.apply(&mut f, k);
+                for v in &mut f.data {
+                    *v = (camera.transfer.encode(v.clamp(0.0, 1.0)) * 255.0).round() / 255.0;
+                }
+                f
             }
-            f
         })
         .collect();
+    let noise = match degradation {
+        None => "noise",
+        Some(_) => "the degradation applied to the radiance",
+    };
     GroundTruth {
         name: name.into(),
         description: format!(
-            "{}; re-rendered camera-like (ambient {}, Oren–Nayar σ {}, sheen {}){}, sRGB 8-bit \
-             PNG read back through the pipeline's decoder",
-            gt.description,
-            camera.ambient,
-            camera.roughness,
-            camera.specular,
-            degradation_note(degradation)
+            "{}; re-rendered camera-like (ambient {}, Oren–Nayar σ {}, sheen {}, {noise}, sRGB \
+             8-bit PNG read back through the pipeline's decoder)",
+            gt.description, camera.ambient, camera.roughness, camera.specular
         ),
         albedo: camera.albedo,
         frames,
