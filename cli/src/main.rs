@@ -136,6 +136,8 @@ enum VelocityArg {
     Flow,
     /// The linear-wave potential flow of the height change.
     MassConserving,
+    /// mass-conserving when the first frames move as linear waves over still water, else flow.
+    Auto,
 }
 
 /// Options shared by `reconstruct` and `targets`; each can also be set in `--config`.
@@ -200,9 +202,10 @@ struct CommonArgs {
     /// Pressure solver of the guided fluid: dfsph, or wcsph (the paper's) [default: dfsph].
     #[arg(long, value_enum)]
     solver: Option<fluidrec::pipeline::Solver>,
-    /// The targets' horizontal velocity: flow (the optical flow, the paper's) or
+    /// The targets' horizontal velocity: flow (the optical flow, the paper's),
     /// mass-conserving (the linear-wave potential flow of the height change: the water's
-    /// orbital velocity under waves, blind to a uniform current) [default: flow].
+    /// orbital velocity under waves, blind to a uniform current) or auto (mass-conserving
+    /// when the first frames move as linear waves over still water, else flow) [default: auto].
     #[arg(long, value_enum)]
     velocity: Option<VelocityArg>,
     /// Offset of the baseline's single layer from ΔH, in metres (with --method nie2019).
@@ -299,6 +302,7 @@ impl CommonArgs {
             Some(VelocityArg::MassConserving) => {
                 c.velocity = guiding::VelocitySource::MassConserving
             }
+            Some(VelocityArg::Auto) => c.velocity = guiding::VelocitySource::Auto,
             None => {}
         }
         if self.no_illumination {

@@ -683,7 +683,7 @@ fn the_mass_conserving_velocity_is_recorded_and_carries_no_pattern_speed() {
     let tmp = tempfile::tempdir().unwrap();
     let (frames, config) = setup(tmp.path());
     let mut mean_vx = Vec::new();
-    for source in ["flow", "mass-conserving"] {
+    for source in ["flow", "mass-conserving", "auto"] {
         let out = tmp.path().join(source);
         let (ok, text) = fluidrec(&[
             "targets",
@@ -698,6 +698,17 @@ fn the_mass_conserving_velocity_is_recorded_and_carries_no_pattern_speed() {
         assert!(ok, "{text}");
         let m = RunManifest::read(&out).unwrap();
         assert_eq!(m.parameters["config"]["velocity"], source);
+        let used = &m.parameters["velocity"];
+        if source == "auto" {
+            // Mounds carried along are no still-water waves: auto keeps the flow.
+            assert_eq!(used["used"], "flow", "{used}");
+            let misfit = used["dispersion_misfit"].as_f64().expect("misfit recorded");
+            assert!(misfit > guiding::AUTO_DISPERSION_MISFIT, "{used}");
+            assert!(text.contains("velocity auto: flow"), "{text}");
+        } else {
+            assert_eq!(used["used"], source, "{used}");
+            assert!(used["dispersion_misfit"].is_null(), "{used}");
+        }
         let t = read_ply(&out.join("targets/0002.ply")).unwrap();
         let layers = t.layers.expect("target layers");
         let surface: Vec<f32> = t
@@ -715,4 +726,5 @@ fn the_mass_conserving_velocity_is_recorded_and_carries_no_pattern_speed() {
     );
     assert!(mean_vx[0] > 0.05, "flow {}", mean_vx[0]);
     assert!(mean_vx[1].abs() < 0.3 * mean_vx[0], "{mean_vx:?}");
+    assert_eq!(mean_vx[2], mean_vx[0], "auto ran the flow");
 }

@@ -106,7 +106,10 @@ pub use targets::{
     TargetParticles, amend_velocities, multilayer, surface_targets, target_layers, target_sites,
     vertical_velocity,
 };
-pub use velocity::{VelocitySource, WaveVelocity, height_rate};
+pub use velocity::{
+    AUTO_DISPERSION_MISFIT, MISFIT_MIN_WAVELENGTH_PX, VelocitySource, WaveVelocity,
+    choose_velocity_source, height_rate,
+};
 
 pub use tracking::{Tracking, tracking_fidelity};
 

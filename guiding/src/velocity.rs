@@ -22,11 +22,66 @@ use std::sync::Arc;
 #[cfg_attr(feature = "serde", serde(rename_all = "kebab-case"))]
 pub enum VelocitySource {
     /// The optical flow `(u, v)` (the paper's, with the still-region amendment of eq. 11).
-    #[default]
     Flow,
     /// The linear potential flow of the height change ([`WaveVelocity`]).
     MassConserving,
+    /// `MassConserving` when the first frames move as linear gravity waves over still water
+    /// ([`choose_velocity_source`]: dispersion misfit below [`AUTO_DISPERSION_MISFIT`]), else
+    /// `Flow`. The default: on every validation scene it picks the better of the two.
+    #[default]
+    Auto,
 }
+
+/// The dispersion misfit below which [`VelocitySource::Auto`] takes the frames for waves over
+/// still water. Measured on SfS heights (`xtask validate`): physical waves 0.26–0.36 (the SPH
+/// tank, the random sea linear and camera-like), kinematic patterns 0.90–1.06 (the analytic
+/// and degraded scenes), the ball drop's wave on a current 0.58.
+pub const AUTO_DISPERSION_MISFIT: f64 = 0.45;
+
+/// The velocity source [`VelocitySource::Auto`] stands for on these heights (consecutive
+/// frames `dt` apart, over water `depth` deep), with the pooled dispersion misfit
+/// `Σ r̂² / Σ ŝ²` of [`WaveVelocity::dispersion_misfit`] over every three consecutive frames
+/// (`None` with fewer than three: then `Flow`). A source other than `Auto` is returned as is.
+///
+/// The misfit is near 0 for waves that follow `ω² = g k tanh(k D)` and about `(1 − s²)²` for a
+/// pattern moving at `s` times their phase speed, so a current weaker than about a third of
+/// the waves' phase speed passes for still water (its pattern speed is within ~30 % of theirs).
+pub fn choose_velocity_source(
+    requested: VelocitySource,
+    heights: &[&Grid2],
+    dt: Real,
+    depth: Real,
+) -> Result<(VelocitySource, Option<f64>), GuidingError> {
+    if requested != VelocitySource::Auto {
+        return Ok((requested, None));
+    }
+    if heights.len() < 3 {
+        return Ok((VelocitySource::Flow, None));
+    }
+    let first = heights[0];
+    let wave = WaveVelocity::new(first.cols, first.rows, first.dx, depth)?;
+    let (mut misfit, mut scale) = (0.0, 0.0);
+    for t in heights.windows(3) {
+        let (m, s) = wave.dispersion_misfit(t[0], t[1], t[2], dt)?;
+        misfit += m;
+        scale += s;
+    }
+    if scale <= 0.0 {
+        // No height change at all: nothing moves, and the flow is the reference.
+        return Ok((VelocitySource::Flow, None));
+    }
+    let ratio = misfit / scale;
+    let source = if ratio < AUTO_DISPERSION_MISFIT {
+        VelocitySource::MassConserving
+    } else {
+        VelocitySource::Flow
+    };
+    Ok((source, Some(ratio)))
+}
+
+/// Shortest wavelength (px) [`WaveVelocity::dispersion_misfit`] looks at: shorter modes of SfS
+/// heights are mostly noise.
+pub const MISFIT_MIN_WAVELENGTH_PX: f64 = 8.0;
 
 /// The surface velocity of linear waves from the rate of change of the heights, for one grid
 /// size and still depth (the transforms are planned once).
@@ -39,6 +94,10 @@ pub struct WaveVelocity {
     gain: Vec<f64>,
     along_x: Arc<dyn TransformType2And3<f64>>,
     along_y: Arc<dyn TransformType2And3<f64>>,
+    /// Linear-wave angular frequency `√(g k tanh(k D))` per cosine mode (0 for the mean).
+    omega: Vec<f64>,
+    /// Whether a mode is long enough (≥ 8 px) for [`WaveVelocity::dispersion_misfit`].
+    resolved: Vec<bool>,
 }
 
 impl std::fmt::Debug for WaveVelocity {
@@ -72,10 +131,15 @@ impl WaveVelocity {
         // dct3(dct2(x)) = (N / 2) x along each axis.
         let norm = 4.0 / (cols as f64 * rows as f64);
         let mut gain = Vec::with_capacity(cols * rows);
+        let mut omega = Vec::with_capacity(cols * rows);
+        let mut resolved = Vec::with_capacity(cols * rows);
+        let k_max = std::f64::consts::TAU / (MISFIT_MIN_WAVELENGTH_PX * dx as f64);
         for q in 0..rows {
             for p in 0..cols {
                 let k = std::f64::consts::PI
                     * ((p as f64 / lx).powi(2) + (q as f64 / ly).powi(2)).sqrt();
+                omega.push((9.81 * k * (k * depth).tanh()).sqrt());
+                resolved.push(k > 0.0 && k <= k_max);
                 gain.push(if p == 0 && q == 0 {
                     0.0
                 } else {
@@ -91,7 +155,56 @@ impl WaveVelocity {
             gain,
             along_x: planner.plan_dct2(cols),
             along_y: planner.plan_dct2(rows),
+            omega,
+            resolved,
         })
+    }
+
+    /// How far three equally spaced frames of heights are from linear gravity waves over still
+    /// water: `(Σ r̂², Σ ŝ²)` over the cosine modes of wavelength ≥ 8 px, with
+    /// `r̂ = Ĥ₊ + Ĥ₋ − 2 cos(ω dt) Ĥ₀` (zero for every superposition of such waves, standing or
+    /// travelling, at any `dt`) and `ŝ = (2 − 2 cos(ω dt)) Ĥ₀` its scale. Sum both over frames
+    /// and divide: near 0 for waves that follow the dispersion relation, near 1 or above for a
+    /// pattern carried by a current or moving at any other speed.
+    pub fn dispersion_misfit(
+        &self,
+        previous: &Grid2,
+        current: &Grid2,
+        next: &Grid2,
+        dt: Real,
+    ) -> Result<(f64, f64), GuidingError> {
+        let (cols, rows) = (self.cols, self.rows);
+        for g in [previous, current, next] {
+            if g.cols != cols || g.rows != rows {
+                return Err(GuidingError::InvalidGrid(format!(
+                    "heights are {} × {}, the wave velocity was planned for {cols} × {rows}",
+                    g.cols, g.rows
+                )));
+            }
+            g.check_finite("heights")?;
+        }
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(GuidingError::InvalidParameter {
+                name: "dt",
+                reason: format!("must be finite and > 0, got {dt}"),
+            });
+        }
+        let spectrum = |g: &Grid2| {
+            let mut a: Vec<f64> = g.data.iter().map(|&x| x as f64).collect();
+            self.transform(&mut a, true);
+            a
+        };
+        let (p, c, n) = (spectrum(previous), spectrum(current), spectrum(next));
+        let (mut misfit, mut scale) = (0.0, 0.0);
+        for i in 0..p.len() {
+            if !self.resolved[i] {
+                continue;
+            }
+            let two_cos = 2.0 * (self.omega[i] * dt as f64).cos();
+            misfit += (n[i] + p[i] - two_cos * c[i]).powi(2);
+            scale += ((2.0 - two_cos) * c[i]).powi(2);
+        }
+        Ok((misfit, scale))
     }
 
     /// The surface velocity `(u, v)` (m/s, y up) of the height rate `dhdt` (m/s, rows growing
@@ -227,6 +340,72 @@ mod tests {
             );
             assert!(v.get(c, 8).abs() < 1e-3 * scale);
         }
+    }
+
+    /// Three-wave heights on a 1 m × 0.75 m frame at time `t`; each wave travels at `speed`
+    /// times its linear phase speed (1 = real waves over still water).
+    fn three_waves(t: f32, speed: f32) -> Grid2 {
+        let (cols, rows, dx, depth) = (160, 120, 1.0 / 160.0, 0.1);
+        let waves = [
+            (0.3f32, 0.2f32, 0.004f32),
+            (0.17, 1.9, 0.003),
+            (0.11, -0.7, 0.002),
+        ];
+        Grid2::from_fn(cols, rows, dx, |x, y| {
+            depth
+                + waves
+                    .iter()
+                    .map(|&(wavelength, angle, a)| {
+                        let k = 2.0 * PI / wavelength;
+                        let w = speed * omega(k, depth);
+                        a * (k * (angle.cos() * x + angle.sin() * y) - w * t + angle).sin()
+                    })
+                    .sum::<f32>()
+        })
+    }
+
+    #[test]
+    fn auto_tells_waves_over_still_water_from_other_motion() {
+        let dt = 0.04;
+        let choose = |speed: f32| {
+            let frames: Vec<Grid2> = (0..8).map(|f| three_waves(f as f32 * dt, speed)).collect();
+            let refs: Vec<&Grid2> = frames.iter().collect();
+            choose_velocity_source(VelocitySource::Auto, &refs, dt, 0.1).unwrap()
+        };
+        let (source, misfit) = choose(1.0);
+        assert_eq!(source, VelocitySource::MassConserving, "misfit {misfit:?}");
+        assert!(misfit.unwrap() < 0.2, "{misfit:?}");
+        // Patterns carried at a quarter, half and twice the waves' speed are not still-water waves.
+        for speed in [0.25, 0.5, 2.0] {
+            let (source, misfit) = choose(speed);
+            assert_eq!(
+                source,
+                VelocitySource::Flow,
+                "speed {speed}: misfit {misfit:?}"
+            );
+        }
+        // Still relief, two frames, or a source given explicitly.
+        let still = three_waves(0.0, 1.0);
+        let (source, misfit) =
+            choose_velocity_source(VelocitySource::Auto, &[&still, &still, &still], dt, 0.1)
+                .unwrap();
+        assert_eq!(source, VelocitySource::Flow);
+        assert!(misfit.unwrap() > 0.9);
+        assert_eq!(
+            choose_velocity_source(VelocitySource::Auto, &[&still, &still], dt, 0.1).unwrap(),
+            (VelocitySource::Flow, None)
+        );
+        assert_eq!(
+            choose_velocity_source(VelocitySource::MassConserving, &[&still], dt, 0.1).unwrap(),
+            (VelocitySource::MassConserving, None)
+        );
+        let flat = Grid2::constant(160, 120, 1.0 / 160.0, 0.1);
+        assert_eq!(
+            choose_velocity_source(VelocitySource::Auto, &[&flat, &flat, &flat], dt, 0.1)
+                .unwrap()
+                .0,
+            VelocitySource::Flow
+        );
     }
 
     #[test]

@@ -93,10 +93,11 @@ pub struct ReconstructConfig {
     pub layer_step: guiding::LayerStep,
     /// Pressure solver of the guided SPH run: `dfsph` (default) or `wcsph` (the paper's).
     pub solver: Solver,
-    /// The targets' horizontal velocity: `flow` (the optical flow, the paper's, default) or
+    /// The targets' horizontal velocity: `flow` (the optical flow, the paper's),
     /// `mass-conserving` (the linear potential flow of the height change,
     /// [`guiding::WaveVelocity`]: the water's orbital velocity under waves, blind to a uniform
-    /// current).
+    /// current) or `auto` (default: `mass-conserving` when the first frames move as linear
+    /// waves over still water, [`guiding::choose_velocity_source`], else `flow`).
     pub velocity: guiding::VelocitySource,
     /// Correct uneven illumination (applied only to frames that need it). Default true.
     pub illumination: bool,
@@ -154,7 +155,7 @@ impl Default for ReconstructConfig {
             layer_step: guiding::LayerStep::SupportRadius,
             viscosity_factor: 0.2,
             solver: Solver::default(),
-            velocity: guiding::VelocitySource::Flow,
+            velocity: guiding::VelocitySource::Auto,
             illumination: true,
             lowpass_sigma_px: 1.5,
             despeckle: true,
@@ -452,7 +453,7 @@ mod tests {
     }
 
     #[test]
-    fn the_velocity_key_names_the_source_and_defaults_to_the_flow() {
+    fn the_velocity_key_names_the_source_and_defaults_to_auto() {
         let c: ReconstructConfig = toml::from_str("velocity = \"mass-conserving\"\n").unwrap();
         assert_eq!(c.velocity, guiding::VelocitySource::MassConserving);
         assert_eq!(
@@ -461,8 +462,10 @@ mod tests {
         );
         assert_eq!(
             guiding::VelocitySource::default(),
-            guiding::VelocitySource::Flow
+            guiding::VelocitySource::Auto
         );
+        let c: ReconstructConfig = toml::from_str("velocity = \"flow\"\n").unwrap();
+        assert_eq!(c.velocity, guiding::VelocitySource::Flow);
         assert!(toml::from_str::<ReconstructConfig>("velocity = \"orbital\"\n").is_err());
     }
 

@@ -100,6 +100,9 @@ pub(super) struct FrameStream<'a> {
     /// The wave-velocity transform of `velocity = mass-conserving` (planned at the first
     /// frame).
     pub(super) wave_velocity: Option<guiding::WaveVelocity>,
+    /// The source `velocity` stands for in this run, and the dispersion misfit `auto` chose it
+    /// by (decided on the first window).
+    pub(super) velocity_choice: Option<(guiding::VelocitySource, Option<f64>)>,
     pub(super) albedo_sum: f32,
 }
 
@@ -204,6 +207,21 @@ impl FrameStream<'_> {
         if self.window.len() < 2 {
             self.fill(stages)?;
         }
+        let (source, _) = *match &mut self.velocity_choice {
+            Some(choice) => choice,
+            empty => {
+                let heights: Vec<&Grid2> = self.window.iter().map(|w| &w.height).collect();
+                empty.insert(
+                    guiding::choose_velocity_source(
+                        self.config.velocity,
+                        &heights,
+                        1.0 / self.config.fps,
+                        self.config.depth,
+                    )
+                    .context("velocity source")?,
+                )
+            }
+        };
         let Some(current) = self.window.pop_front() else {
             return Ok(None);
         };
@@ -221,7 +239,7 @@ impl FrameStream<'_> {
         };
         // A single frame has no height change and keeps its zero velocity.
         let moving = self.previous.is_some() || next.is_some();
-        let (u, v) = match self.config.velocity {
+        let (u, v) = match source {
             guiding::VelocitySource::MassConserving if moving => {
                 let h = &current.height;
                 let dt = 1.0 / self.config.fps;

@@ -197,10 +197,30 @@ pub fn reconstruct_into(
         previous_velocity: None,
         emitted: 0,
         wave_velocity: None,
+        velocity_choice: None,
         albedo_sum: 0.0,
     };
     frames.fill(&mut stages)?;
     let next = frames.next_frame(&mut stages)?;
+    let velocity = frames.velocity_choice;
+    if let Some((used, Some(misfit))) = velocity {
+        stages.note(&format!(
+            "velocity auto: {} (dispersion misfit {misfit:.2} of the first frames, {} {:.2}: \
+             they move {} linear waves over still water)",
+            velocity_name(used),
+            if misfit < guiding::AUTO_DISPERSION_MISFIT {
+                "below"
+            } else {
+                "not below"
+            },
+            guiding::AUTO_DISPERSION_MISFIT,
+            if misfit < guiding::AUTO_DISPERSION_MISFIT {
+                "as"
+            } else {
+                "unlike"
+            },
+        ));
+    }
 
     // The fluid starts in the first frame's shape, at rest and hydrostatic, guided by its
     // targets for `start_time` (issue 16): no flat settle, no pull into shape. `targets`
@@ -262,6 +282,7 @@ pub fn reconstruct_into(
         albedo: config.albedo.unwrap_or(frames.albedo_sum / n as f32),
         settled: &settled,
         transfer,
+        velocity,
         preprocessor: &preprocessor,
         kinds,
     }
@@ -330,6 +351,8 @@ struct RunSummary<'a> {
     albedo: f32,
     settled: &'a guiding::SettleReport,
     transfer: Option<TransferDecision>,
+    /// The velocity source used and the misfit `auto` chose it by.
+    velocity: Option<(guiding::VelocitySource, Option<f64>)>,
     preprocessor: &'a SequencePreprocessor,
     kinds: &'a [&'a str],
 }
@@ -385,6 +408,12 @@ impl RunSummary<'_> {
                 "transfer": self.transfer.map(|t| serde_json::json!({
                     "curve": t.transfer.to_string(),
                     "reason": t.reason,
+                })),
+                // The targets' horizontal velocity: what `velocity` stood for in this run.
+                "velocity": self.velocity.map(|(used, misfit)| serde_json::json!({
+                    "used": velocity_name(used),
+                    "dispersion_misfit": misfit,
+                    "auto_bound": guiding::AUTO_DISPERSION_MISFIT,
                 })),
                 "illumination": {
                     "variation_of_mean_frame": self.preprocessor.variation,
@@ -526,4 +555,13 @@ pub fn ambiguity_warning(e: &sfs::LightEstimate) -> String {
         sun_flags(&e.light),
         sun_flags(&e.alternative)
     )
+}
+
+/// The config spelling of a velocity source.
+fn velocity_name(source: guiding::VelocitySource) -> &'static str {
+    match source {
+        guiding::VelocitySource::Flow => "flow",
+        guiding::VelocitySource::MassConserving => "mass-conserving",
+        guiding::VelocitySource::Auto => "auto",
+    }
 }

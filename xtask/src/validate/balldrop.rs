@@ -122,12 +122,23 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
         })
     };
     let mut samples = Vec::with_capacity(o.frames);
-    // The transform of `--velocity mass-conserving`, planned once.
-    let wave = match o.run.velocity {
-        guiding::VelocitySource::Flow => None,
+    // `--velocity auto` decides on the first 16 frames, as the pipeline's first window; the
+    // transform of `mass-conserving` is planned once.
+    let first: Vec<Grid2> = (0..16).map(|f| height(f as Real / fps)).collect();
+    let (source, misfit) = guiding::choose_velocity_source(
+        o.run.velocity,
+        &first.iter().collect::<Vec<_>>(),
+        1.0 / fps,
+        o.depth,
+    )?;
+    if let Some(m) = misfit {
+        eprintln!("ball drop, velocity auto: {source:?} (dispersion misfit {m:.3})");
+    }
+    let wave = match source {
         guiding::VelocitySource::MassConserving => {
             Some(guiding::WaveVelocity::new(cols, rows, dx, o.depth)?)
         }
+        _ => None,
     };
     for f in 0..o.frames {
         let t = f as Real / fps;

@@ -108,9 +108,11 @@ pub struct Args {
     /// fps).
     #[arg(long, value_name = "N")]
     pub iterations_per_frame: Option<usize>,
-    /// The targets' horizontal velocity: `flow` (the optical flow, the pipeline's default) or
-    /// `mass-conserving` (the linear-wave potential flow of the height change).
-    #[arg(long, value_name = "SOURCE", default_value = "flow", value_parser = ["flow", "mass-conserving"])]
+    /// The targets' horizontal velocity: `flow` (the optical flow, the paper's),
+    /// `mass-conserving` (the linear-wave potential flow of the height change) or `auto` (the
+    /// pipeline's default: the second when the first frames move as linear waves over still
+    /// water).
+    #[arg(long, value_name = "SOURCE", default_value = "auto", value_parser = ["flow", "mass-conserving", "auto"])]
     pub velocity: String,
     /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
     /// model alone).
@@ -130,10 +132,10 @@ impl Args {
             far_field_time: self.far_field_time,
             viscosity_factor: self.viscosity_factor,
             iterations_per_frame: self.iterations_per_frame,
-            velocity: if self.velocity == "mass-conserving" {
-                guiding::VelocitySource::MassConserving
-            } else {
-                guiding::VelocitySource::Flow
+            velocity: match self.velocity.as_str() {
+                "mass-conserving" => guiding::VelocitySource::MassConserving,
+                "auto" => guiding::VelocitySource::Auto,
+                _ => guiding::VelocitySource::Flow,
             },
             layer_step: if self.layer_step == "d" {
                 guiding::LayerStep::Spacing
