@@ -389,6 +389,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
             &runs_dir,
             &out,
             args.run_options(),
+            sweep,
             &mut log,
         )?;
     }
@@ -486,6 +487,7 @@ fn sea_section(
     runs_dir: &Path,
     out: &Path,
     opts: RunOptions,
+    baselines: Baselines,
     log: &mut dyn FnMut(&str),
 ) -> Result<()> {
     let (linear, sea) = sea::random_sea(
@@ -494,14 +496,13 @@ fn sea_section(
     );
     let camera = scenes::camera_like(&linear, "sea_camera");
     for gt in [&linear, &camera] {
-        let runs = run_scene(
-            gt,
-            &specs(true, Baselines::None, false),
-            runs_dir,
-            opts,
-            log,
-        )?;
+        let runs = run_scene(gt, &specs(true, baselines, false), runs_dir, opts, log)?;
         scene_section(report, gt, &runs, out)?;
+        // The baselines share the multilayer runs' SfS heights, so their split is the same.
+        let runs: Vec<&Recon> = runs
+            .iter()
+            .filter(|r| !matches!(r.spec.method, Method::Nie2019 { .. }))
+            .collect();
         writeln!(
             report,
             "SfS error of `{}` split over the sea's Fourier components (orthogonal projection; \
