@@ -40,8 +40,8 @@ pub const AUTO_DISPERSION_MISFIT: f64 = 0.45;
 
 /// The velocity source [`VelocitySource::Auto`] stands for on these heights (consecutive
 /// frames `dt` apart, over water `depth` deep), with the pooled dispersion misfit
-/// `Σ r̂² / Σ ŝ²` of [`WaveVelocity::dispersion_misfit`] over every three consecutive frames
-/// (`None` with fewer than three: then `Flow`). A source other than `Auto` is returned as is.
+/// `Σ r̂² / Σ ŝ²` of [`WaveVelocity::dispersion_misfit`] (`None` with fewer than three
+/// frames: then `Flow`). A source other than `Auto` is returned as is.
 ///
 /// The misfit is near 0 for waves that follow `ω² = g k tanh(k D)` and about `(1 − s²)²` for a
 /// pattern moving at `s` times their phase speed, so a current weaker than about a third of
@@ -59,13 +59,8 @@ pub fn choose_velocity_source(
         return Ok((VelocitySource::Flow, None));
     }
     let first = heights[0];
-    let wave = WaveVelocity::new(first.cols, first.rows, first.dx, depth)?;
-    let (mut misfit, mut scale) = (0.0, 0.0);
-    for t in heights.windows(3) {
-        let (m, s) = wave.dispersion_misfit(t[0], t[1], t[2], dt)?;
-        misfit += m;
-        scale += s;
-    }
+    let (misfit, scale) = WaveVelocity::new(first.cols, first.rows, first.dx, depth)?
+        .dispersion_misfit(heights, dt)?;
     if scale <= 0.0 {
         // No height change at all: nothing moves, and the flow is the reference.
         return Ok((VelocitySource::Flow, None));
@@ -96,7 +91,8 @@ pub struct WaveVelocity {
     along_y: Arc<dyn TransformType2And3<f64>>,
     /// Linear-wave angular frequency `√(g k tanh(k D))` per cosine mode (0 for the mean).
     omega: Vec<f64>,
-    /// Whether a mode is long enough (≥ 8 px) for [`WaveVelocity::dispersion_misfit`].
+    /// Whether a mode is long enough ([`MISFIT_MIN_WAVELENGTH_PX`]) for
+    /// [`WaveVelocity::dispersion_misfit`].
     resolved: Vec<bool>,
 }
 
@@ -160,21 +156,21 @@ impl WaveVelocity {
         })
     }
 
-    /// How far three equally spaced frames of heights are from linear gravity waves over still
-    /// water: `(Σ r̂², Σ ŝ²)` over the cosine modes of wavelength ≥ 8 px, with
+    /// How far equally spaced frames of heights (`dt` apart) are from linear gravity waves
+    /// over still water: `(Σ r̂², Σ ŝ²)` over every three consecutive frames and the cosine
+    /// modes of wavelength ≥ [`MISFIT_MIN_WAVELENGTH_PX`], with
     /// `r̂ = Ĥ₊ + Ĥ₋ − 2 cos(ω dt) Ĥ₀` (zero for every superposition of such waves, standing or
-    /// travelling, at any `dt`) and `ŝ = (2 − 2 cos(ω dt)) Ĥ₀` its scale. Sum both over frames
-    /// and divide: near 0 for waves that follow the dispersion relation, near 1 or above for a
-    /// pattern carried by a current or moving at any other speed.
+    /// travelling, at any `dt`) and `ŝ = (2 − 2 cos(ω dt)) Ĥ₀` its scale; `(0, 0)` for fewer
+    /// than three frames. Their ratio is near 0 for waves that follow the dispersion relation,
+    /// near 1 or above for a pattern carried by a current or moving at any other speed. Each
+    /// frame is transformed once.
     pub fn dispersion_misfit(
         &self,
-        previous: &Grid2,
-        current: &Grid2,
-        next: &Grid2,
+        heights: &[&Grid2],
         dt: Real,
     ) -> Result<(f64, f64), GuidingError> {
         let (cols, rows) = (self.cols, self.rows);
-        for g in [previous, current, next] {
+        for g in heights {
             if g.cols != cols || g.rows != rows {
                 return Err(GuidingError::InvalidGrid(format!(
                     "heights are {} × {}, the wave velocity was planned for {cols} × {rows}",
@@ -189,20 +185,25 @@ impl WaveVelocity {
                 reason: format!("must be finite and > 0, got {dt}"),
             });
         }
-        let spectrum = |g: &Grid2| {
-            let mut a: Vec<f64> = g.data.iter().map(|&x| x as f64).collect();
-            self.transform(&mut a, true);
-            a
-        };
-        let (p, c, n) = (spectrum(previous), spectrum(current), spectrum(next));
+        let spectra: Vec<Vec<f64>> = heights
+            .iter()
+            .map(|g| {
+                let mut a: Vec<f64> = g.data.iter().map(|&x| x as f64).collect();
+                self.transform(&mut a, true);
+                a
+            })
+            .collect();
         let (mut misfit, mut scale) = (0.0, 0.0);
-        for i in 0..p.len() {
-            if !self.resolved[i] {
-                continue;
+        for t in spectra.windows(3) {
+            let (p, c, n) = (&t[0], &t[1], &t[2]);
+            for i in 0..p.len() {
+                if !self.resolved[i] {
+                    continue;
+                }
+                let two_cos = 2.0 * (self.omega[i] * dt as f64).cos();
+                misfit += (n[i] + p[i] - two_cos * c[i]).powi(2);
+                scale += ((2.0 - two_cos) * c[i]).powi(2);
             }
-            let two_cos = 2.0 * (self.omega[i] * dt as f64).cos();
-            misfit += (n[i] + p[i] - two_cos * c[i]).powi(2);
-            scale += ((2.0 - two_cos) * c[i]).powi(2);
         }
         Ok((misfit, scale))
     }

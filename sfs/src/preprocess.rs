@@ -108,8 +108,9 @@ pub const SPECK_MIN_CONTRAST: f32 = 0.05;
 /// A pixel is an outlier when it differs from that median by more than
 /// `max(SPECK_SIGMAS · s, SPECK_MIN_CONTRAST · median(I))`, `s = 1.4826 · median|I − med|`
 /// the robust scale of the frame's median residual (sampled on every 9th pixel; the median is
-/// taken only where the 5×5 box mean is more than half the bound away). Smooth shading (wavelengths of more than
-/// ~10 px) stays well inside the bound; a 3×3 white speck, a glint or a dead pixel does not.
+/// taken only where the 5×5 box mean is more than half the bound away). Smooth shading
+/// (wavelengths of more than ~10 px) stays well inside the bound; a 3×3 white speck, a glint
+/// or a dead pixel does not.
 /// Patches wider than about 3×3 px are left alone: they are structure, not specks. Returns the
 /// cleaned frame and the number of pixels replaced. An inconsistent frame is returned
 /// unchanged.

@@ -204,21 +204,16 @@ pub fn reconstruct_into(
     let next = frames.next_frame(&mut stages)?;
     let velocity = frames.velocity_choice;
     if let Some((used, Some(misfit))) = velocity {
+        let (relation, how) = if misfit < guiding::AUTO_DISPERSION_MISFIT {
+            ("below", "as")
+        } else {
+            ("not below", "unlike")
+        };
         stages.note(&format!(
-            "velocity auto: {} (dispersion misfit {misfit:.2} of the first frames, {} {:.2}: \
-             they move {} linear waves over still water)",
+            "velocity auto: {} (dispersion misfit {misfit:.2} of the first frames, {relation} \
+             {:.2}: they move {how} linear waves over still water)",
             velocity_name(used),
-            if misfit < guiding::AUTO_DISPERSION_MISFIT {
-                "below"
-            } else {
-                "not below"
-            },
             guiding::AUTO_DISPERSION_MISFIT,
-            if misfit < guiding::AUTO_DISPERSION_MISFIT {
-                "as"
-            } else {
-                "unlike"
-            },
         ));
     }
 
