@@ -202,6 +202,9 @@ pub struct GuidingWorkspace {
     alpha: Vec<Real>,
 }
 
+/// Fluid particles per partial coverage sum of [`guiding_accelerations`].
+const COVERAGE_CHUNK: usize = 4096;
+
 /// External accelerations `a_X + a_V` (eqs. 6–7, convention in the module docs) of every
 /// fluid particle from `targets`, written to `out` (resized to the fluid's length).
 ///
@@ -246,17 +249,32 @@ pub fn guiding_accelerations(
 
     // α_g only matters for the targets that F_X sums over: with the surface reading that is
     // one layer of many, so only those are summed (the rest keep 0 and are never read).
+    // Summed in fixed chunks of fluid particles, each into its own partial sums, which are then
+    // added in chunk order: parallel, yet the same values whatever the thread count.
+    let coverage_of = |chunk: usize| {
+        let mut part = vec![0.0; targets.len()];
+        for i in chunk * COVERAGE_CHUNK..((chunk + 1) * COVERAGE_CHUNK).min(n) {
+            let (xi, share) = (fluid.positions[i], mass / fluid.densities[i]);
+            for &g in pairs.neighbours(i) {
+                let g = g as usize;
+                if fx_all || targets.layers[g] == 0 {
+                    part[g] += share * kernel.value((targets.positions[g] - xi).norm());
+                }
+            }
+        }
+        part
+    };
+    let chunks = n.div_ceil(COVERAGE_CHUNK);
+    let parts: Vec<Vec<Real>> = if sph.parallel {
+        (0..chunks).into_par_iter().map(coverage_of).collect()
+    } else {
+        (0..chunks).map(coverage_of).collect()
+    };
     let alpha = &mut workspace.alpha;
     alpha.clear();
     alpha.resize(targets.len(), 0.0);
-    for i in 0..n {
-        let (xi, share) = (fluid.positions[i], mass / fluid.densities[i]);
-        for &g in pairs.neighbours(i) {
-            let g = g as usize;
-            if fx_all || targets.layers[g] == 0 {
-                alpha[g] += share * kernel.value((targets.positions[g] - xi).norm());
-            }
-        }
+    for part in &parts {
+        alpha.iter_mut().zip(part).for_each(|(a, p)| *a += p);
     }
     alpha.iter_mut().for_each(|c| *c = 1.0 - c.min(1.0));
     let alpha = &workspace.alpha;

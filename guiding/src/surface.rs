@@ -55,8 +55,12 @@ fn column_heights(
     let Ok(grid) = NeighbourGrid::build(&flat, h, parallel) else {
         return Grid2::constant(cols, rows, dx, Real::NAN);
     };
-    let column = |(x, y): (Real, Real)| -> Real {
-        let mut near: Vec<(Real, Real, Real)> = Vec::new();
+    // `near` holds the column's particles (horizontal distance², height, volume), sorted by
+    // height from the top down, so an evaluation at `z` reads only the run of particles within
+    // a support radius of `z`: the search starts just above the top and rarely descends more
+    // than a spacing, while the column holds the whole depth.
+    let column = |near: &mut Vec<(Real, Real, Real)>, (x, y): (Real, Real)| -> Real {
+        near.clear();
         grid.for_each_neighbour(&Vec3::new(x, y, 0.0), h, |j, q| {
             let j = j as usize;
             let r2 = (q.x - x).powi(2) + (q.y - y).powi(2);
@@ -65,12 +69,17 @@ fn column_heights(
         if near.is_empty() {
             return Real::NAN;
         }
+        near.sort_unstable_by(|a, b| b.1.total_cmp(&a.1));
+        let near = &near[..];
         let colour = |z: Real| -> Real {
-            near.iter()
+            let first = near.partition_point(|n| n.1 >= z + h);
+            near[first..]
+                .iter()
+                .take_while(|n| n.1 > z - h)
                 .map(|&(r2, zj, v)| v * kernel.value((r2 + (z - zj).powi(2)).sqrt()))
                 .sum()
         };
-        let top = near.iter().map(|n| n.1).fold(Real::NEG_INFINITY, Real::max);
+        let top = near[0].1;
         let dz = 0.25 * spacing;
         let mut hi = top + 0.5 * h;
         let mut lo = hi - dz;
@@ -95,9 +104,13 @@ fn column_heights(
         .flat_map(|r| (0..cols).map(move |c| Grid2::centre_of(c, r, rows, dx)))
         .collect();
     let data: Vec<Real> = if parallel {
-        centres.par_iter().map(|&c| column(c)).collect()
+        centres
+            .par_iter()
+            .map_init(Vec::new, |near, &c| column(near, c))
+            .collect()
     } else {
-        centres.iter().map(|&c| column(c)).collect()
+        let mut near = Vec::new();
+        centres.iter().map(|&c| column(&mut near, c)).collect()
     };
     Grid2 {
         cols,

@@ -219,7 +219,7 @@ impl NeighbourGrid {
     #[inline]
     fn cell_coords(&self, p: &Vec3) -> [i64; 3] {
         let c = (p - self.origin) * self.inv_cell_size;
-        [c.x.floor() as i64, c.y.floor() as i64, c.z.floor() as i64]
+        [floor_to_i64(c.x), floor_to_i64(c.y), floor_to_i64(c.z)]
     }
 
     #[inline]
@@ -337,6 +337,20 @@ impl NeighbourGrid {
     }
 }
 
+/// `x.floor() as i64` without the floor call: on the x86-64 baseline (no SSE4.1) `floor` is a
+/// library call, and this runs three times per query and per point of every grid build.
+/// Truncation equals the floor for x ≥ 0; below, one less unless x is whole. Saturates and maps
+/// NaN to 0 as the cast does.
+#[inline]
+fn floor_to_i64(x: Real) -> i64 {
+    let t = x as i64;
+    if x < t as Real {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// O(N·M) reference search: for each query, the indices of all `points` strictly closer than
 /// `radius`, ascending. The oracle every fast path is tested against.
 pub fn brute_force_neighbours(queries: &[Vec3], points: &[Vec3], radius: Real) -> NeighbourList {
@@ -425,6 +439,18 @@ mod tests {
             grid.query(&points, 0.02, true).sorted(),
             brute_force_neighbours(&points, &points, 0.02)
         );
+    }
+
+    #[test]
+    fn the_cell_floor_is_the_floor() {
+        for x in [
+            0.0, -0.0, 0.5, 1.0, 1.5, -0.5, -1.0, -1.5, 2.9999, -2.9999, 1e9, -1e9, 1e30, -1e30,
+        ] {
+            assert_eq!(floor_to_i64(x), x.floor() as i64, "{x}");
+        }
+        assert_eq!(floor_to_i64(Real::NAN), 0);
+        assert_eq!(floor_to_i64(Real::INFINITY), i64::MAX);
+        assert_eq!(floor_to_i64(Real::NEG_INFINITY), i64::MIN);
     }
 
     #[test]
