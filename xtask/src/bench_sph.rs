@@ -1,7 +1,10 @@
-//! `cargo xtask bench sph`: sph-core's WCSPH and DFSPH against salva3d 0.11's DFSPH on one dam
-//! break.
+//! `cargo xtask bench sph`: sph-core's WCSPH and DFSPH against salva3d 0.11's DFSPH and
+//! SPlisHSPlasH 2.19's DFSPH on one dam break.
 //!
-//! Both solvers run the same scene in the same process, one after the other: a block of
+//! sph-core and salva run the same scene in the same process, one after the other;
+//! SPlisHSPlasH runs it after them in a Python child process ([`splishsplash`], skipped with
+//! the reason printed when Python or PyPI is not reachable, or with `--no-splishsplash`): a
+//! block of
 //! `side × side × 2·side` particles on the simple cubic lattice of spacing 0.05 m (kernel support
 //! 0.1 m, ρ₀ = 1000 kg/m³) in the corner of a closed tank twice the block's length, as wide as the
 //! block and 1.5 × its height, gravity −z. Each run simulates `--seconds` of the collapse; the
@@ -57,6 +60,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 
+mod splishsplash;
+
 /// Particle spacing (m).
 const SPACING: Real = 0.05;
 /// Kernel support radius (m).
@@ -93,6 +98,11 @@ pub struct Args {
     /// machine); the least disturbed run is kept.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub retries: usize,
+    /// Leave out the SPlisHSPlasH 2.19 run (otherwise made in a Python virtual environment the
+    /// bench creates under the bench folder, and skipped with the reason printed when Python
+    /// or PyPI is not reachable).
+    #[arg(long)]
+    pub no_splishsplash: bool,
 }
 
 /// Other processes' CPU share, beyond the idle cores' share, above which a run is disturbed.
@@ -194,26 +204,39 @@ fn timed_run(
         total_steps += 1;
         peak = peak.max(speed as f64);
     }
-    ensure!(!walls.is_empty(), "no step after the warm-up");
-    let wall = walls.iter().sum();
-    let sim_time = dts.iter().sum();
-    walls.sort_by(f64::total_cmp);
-    let n = walls.len();
-    let median = if n % 2 == 1 {
-        walls[n / 2]
-    } else {
-        0.5 * (walls[n / 2 - 1] + walls[n / 2])
-    };
-    Ok(Timing {
-        steps: n,
-        total_steps,
-        sim_time,
-        wall,
-        median,
-        dt_min: dts.iter().copied().fold(f64::INFINITY, f64::min),
-        dt_max: dts.iter().copied().fold(0.0, f64::max),
-        peak_speed: peak,
-    })
+    Timing::from_steps(walls, dts, total_steps, peak)
+}
+
+impl Timing {
+    /// The timing of the steps in the timed window (`walls[k]` s of wall time for a step of
+    /// `dts[k]` s), in a run of `total_steps` steps whose largest speed was `peak`.
+    fn from_steps(
+        mut walls: Vec<f64>,
+        dts: Vec<f64>,
+        total_steps: usize,
+        peak: f64,
+    ) -> Result<Timing> {
+        ensure!(!walls.is_empty(), "no step after the warm-up");
+        let wall = walls.iter().sum();
+        let sim_time = dts.iter().sum();
+        walls.sort_by(f64::total_cmp);
+        let n = walls.len();
+        let median = if n % 2 == 1 {
+            walls[n / 2]
+        } else {
+            0.5 * (walls[n / 2 - 1] + walls[n / 2])
+        };
+        Ok(Timing {
+            steps: n,
+            total_steps,
+            sim_time,
+            wall,
+            median,
+            dt_min: dts.iter().copied().fold(f64::INFINITY, f64::min),
+            dt_max: dts.iter().copied().fold(0.0, f64::max),
+            peak_speed: peak,
+        })
+    }
 }
 
 /// One solver's run of one scene.
@@ -228,6 +251,18 @@ struct Outcome {
     others_cpu: Option<f64>,
     /// sph-core only: particle-steps in which a wall clamp fired.
     clamped: Option<u64>,
+    /// Mean compression `⟨max(ρ/ρ₀ − 1, 0)⟩` at the end, from the solver's own densities
+    /// (sph-core and SPlisHSPlasH; salva does not expose them).
+    compression: Option<f64>,
+}
+
+/// Mean compression `⟨max(ρ/ρ₀ − 1, 0)⟩` of `densities`.
+fn mean_compression(densities: impl ExactSizeIterator<Item = f64>, rest: f64) -> f64 {
+    let n = densities.len().max(1) as f64;
+    densities
+        .map(|rho| (rho / rest - 1.0).max(0.0))
+        .sum::<f64>()
+        / n
 }
 
 /// Sanity figures of the fluid at the end of a run.
@@ -329,6 +364,10 @@ fn run_sph_core_with(
         end,
         others_cpu: None,
         clamped: Some(clamped),
+        compression: Some(mean_compression(
+            sim.fluid.densities.iter().map(|&r| f64::from(r)),
+            f64::from(REST_DENSITY),
+        )),
     })
 }
 
@@ -404,6 +443,7 @@ fn run_salva(scene: &Scene, args: &Args) -> Result<Outcome> {
         end,
         others_cpu: None,
         clamped: None,
+        compression: None,
     })
 }
 
@@ -426,6 +466,16 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
     let idle_share = cores.saturating_sub(threads) as f64 / cores as f64;
     let load_before = load_average();
     let mut outcomes = Vec::new();
+    let reference_dir = out_dir.join("splishsplash");
+    let mut reference = Vec::new();
+    let mut skipped = args
+        .no_splishsplash
+        .then(|| "left out (--no-splishsplash)".to_string());
+    let python = if skipped.is_none() {
+        splishsplash::environment(&out_dir.join("splishsplash-venv"))
+    } else {
+        Err(anyhow::anyhow!("not set up"))
+    };
     for &n in &args.particles {
         let scene = Scene::new(n)?;
         for (name, run) in RUNNERS {
@@ -465,10 +515,45 @@ pub fn run(args: &Args, out_dir: &Path) -> Result<()> {
             let outcome = best.context("no run")?;
             outcomes.push(outcome);
         }
+        if skipped.is_none() {
+            let count: usize = scene.block.iter().product();
+            eprintln!(
+                "bench sph: SPlisHSPlasH 2.19 DFSPH, {count} particles, {} s simulated …",
+                args.seconds
+            );
+            let start = Instant::now();
+            let ticks = CpuTicks::now();
+            match python
+                .as_ref()
+                .map_err(|e| anyhow::anyhow!("{e:#}"))
+                .and_then(|py| splishsplash::run(&scene, args, py, threads, &reference_dir))
+            {
+                Ok(mut o) => {
+                    o.others_cpu = ticks.zip(CpuTicks::now()).map(|(a, b)| b.others_share(&a));
+                    eprintln!(
+                        "  {:.1} s wall, {} steps, {:.2} ms/step median",
+                        start.elapsed().as_secs_f64(),
+                        o.timing.total_steps,
+                        1e3 * o.timing.median
+                    );
+                    reference.push(o);
+                }
+                Err(e) => {
+                    eprintln!("SKIPPED SPlisHSPlasH: {e:#}");
+                    skipped = Some(format!("{e:#}"));
+                }
+            }
+        }
     }
     let load_after = load_average();
 
-    let md = markdown(args, &outcomes, (threads, cores), &load_before, &load_after);
+    let mut md = markdown(args, &outcomes, (threads, cores), &load_before, &load_after);
+    md.push_str(&reference_markdown(
+        &outcomes,
+        &reference,
+        skipped.as_deref(),
+    ));
+    outcomes.extend(reference);
     print!("{md}");
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let md_path = out_dir.join("sph.md");
@@ -509,7 +594,10 @@ impl CpuTicks {
         // Fields after the parenthesised command name start with the state (field 3);
         // utime and stime are fields 14 and 15.
         let rest: Vec<&str> = own_stat.rsplit_once(')')?.1.split_whitespace().collect();
-        let own = rest.get(11)?.parse::<u64>().ok()? + rest.get(12)?.parse::<u64>().ok()?;
+        // utime + stime, and cutime + cstime: the SPlisHSPlasH run is a waited-for child.
+        let own = (11..=14)
+            .map(|i| rest.get(i)?.parse::<u64>().ok())
+            .sum::<Option<u64>>()?;
         Some(Self {
             busy,
             total: busy + idle,
@@ -542,7 +630,10 @@ fn markdown(
 ) -> String {
     let mut s = String::new();
     let command: Vec<String> = std::env::args().skip(1).collect();
-    let _ = writeln!(s, "# SPH: sph-core WCSPH and DFSPH vs salva3d 0.11 DFSPH\n");
+    let _ = writeln!(
+        s,
+        "# SPH: sph-core WCSPH and DFSPH vs salva3d 0.11 DFSPH and SPlisHSPlasH 2.19 DFSPH\n"
+    );
     let _ = writeln!(s, "Command: `cargo xtask {}`\n", command.join(" "));
     let _ = writeln!(
         s,
@@ -647,13 +738,14 @@ fn csv(outcomes: &[Outcome]) -> String {
     let mut s = String::from(
         "solver,particles,boundary_particles,timed_steps,total_steps,timed_sim_s,timed_wall_s,\
          median_step_ms,dt_mean_ms,dt_min_ms,dt_max_ms,steps_per_sim_s,wall_s_per_sim_s,\
-         particle_steps_per_s,others_cpu_share,left_tank,clamped,peak_speed_m_s,p99_speed_m_s,com_z_m\n",
+         particle_steps_per_s,others_cpu_share,left_tank,clamped,peak_speed_m_s,p99_speed_m_s,com_z_m,\
+         mean_compression\n",
     );
     for o in outcomes {
         let t = &o.timing;
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{},{},{},{:.4},{:.4},{:.4}",
+            "{},{},{},{},{},{:.6},{:.6},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.1},{},{},{},{:.4},{:.4},{:.4},{}",
             o.solver,
             o.particles,
             o.boundary_particles,
@@ -674,7 +766,68 @@ fn csv(outcomes: &[Outcome]) -> String {
             t.peak_speed,
             o.end.p99_speed,
             o.end.com_z,
+            o.compression.map_or(String::new(), |c| format!("{c:.6}")),
         );
+    }
+    s
+}
+
+/// The SPlisHSPlasH section of the report: its runs, and sph-core's solvers against it on
+/// each block size, per step and per simulated second, with each solver's compression.
+fn reference_markdown(ours: &[Outcome], reference: &[Outcome], skipped: Option<&str>) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "\n\n## Against SPlisHSPlasH 2.19 DFSPH\n");
+    if let Some(why) = skipped {
+        let _ = writeln!(s, "SKIPPED: {why}\n");
+    }
+    if reference.is_empty() {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "The same block through pysplishsplash {} (module docs of `bench_sph::splishsplash`: \
+         its Akinci boundary in the plane of sph-core's first boundary layer, its own sampling \
+         of the block at sph-core's positions, tolerances and CFL as sph-core's DFSPH, its \
+         standard viscosity 0.01). Speed-up > 1: sph-core is faster. Compression: mean \
+         max(ρ/ρ₀ − 1, 0) at the end, from each solver's own densities.\n",
+        splishsplash::VERSION
+    );
+    let _ = writeln!(
+        s,
+        "| solver | particles | ms/step (median) | wall s / sim s | speed-up per step | \
+         speed-up per simulated second | dt mean (ms) | compression at the end | left tank | \
+         p99 speed (m/s) | centre of mass z (m) | other processes' CPU |"
+    );
+    let _ = writeln!(
+        s,
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for (group, theirs) in ours.chunks(RUNNERS.len()).zip(reference) {
+        for o in group
+            .iter()
+            .filter(|o| o.solver.starts_with("sph-core"))
+            .chain([theirs])
+        {
+            let t = &o.timing;
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.2} | {:.1} | {:.2} | {:.2} | {:.2} | {} | {} | {:.2} | {:.3} | {} |",
+                o.solver,
+                o.particles,
+                1e3 * t.median,
+                t.wall_per_sim_second(),
+                theirs.timing.median / t.median,
+                theirs.timing.wall_per_sim_second() / t.wall_per_sim_second(),
+                1e3 * t.dt_mean(),
+                o.compression
+                    .map_or("–".to_string(), |c| format!("{:.3} %", 100.0 * c)),
+                o.end.left,
+                o.end.p99_speed,
+                o.end.com_z,
+                o.others_cpu
+                    .map_or("?".to_string(), |c| format!("{:.0} %", 100.0 * c)),
+            );
+        }
     }
     s
 }
