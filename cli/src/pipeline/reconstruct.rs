@@ -513,7 +513,9 @@ fn estimate_light(
         .context("cannot estimate the light from the frames (pass --sun-azimuth/--sun-elevation)")
 }
 
-/// The line that says how much SPH work a guided run of `frames` frames is.
+/// The line that says how much SPH work a guided run of `frames` frames is. The particle count
+/// is the memory check's upper estimate (the open box's generator and extinction bands filled
+/// to 1.2 × the depth): the demo's run ends with 13.3k of the 30.3k it names.
 pub(crate) fn work_estimate(
     scene: &guiding::Scene,
     params: &guiding::RunParams,
@@ -522,8 +524,8 @@ pub(crate) fn work_estimate(
     let steps = params.estimate_steps_per_frame();
     let particles = params.estimate_fluid_particles(scene);
     format!(
-        "work estimate: {frames} frames × about {steps} SPH steps of about {particles} fluid \
-         particles ({:.2e} particle-steps)",
+        "work estimate: {frames} frames × about {steps} SPH steps of at most about {particles} \
+         fluid particles (at most {:.2e} particle-steps)",
         steps as f64 * frames as f64 * particles as f64
     )
 }
