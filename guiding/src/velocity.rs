@@ -134,13 +134,10 @@ impl WaveVelocity {
             for p in 0..cols {
                 let k = std::f64::consts::PI
                     * ((p as f64 / lx).powi(2) + (q as f64 / ly).powi(2)).sqrt();
-                omega.push((9.81 * k * (k * depth).tanh()).sqrt());
+                let k_tanh = k * (k * depth).tanh();
+                omega.push((f64::from(sph_core::math::GRAVITY) * k_tanh).sqrt());
                 resolved.push(k > 0.0 && k <= k_max);
-                gain.push(if p == 0 && q == 0 {
-                    0.0
-                } else {
-                    norm / (k * (k * depth).tanh())
-                });
+                gain.push(if p == 0 && q == 0 { 0.0 } else { norm / k_tanh });
             }
         }
         let mut planner = DctPlanner::new();

@@ -406,7 +406,7 @@ impl RunSummary<'_> {
                 })),
                 // The targets' horizontal velocity: what `velocity` stood for in this run.
                 "velocity": self.velocity.map(|(used, misfit)| serde_json::json!({
-                    "used": velocity_name(used),
+                    "used": used,
                     "dispersion_misfit": misfit,
                     "auto_bound": guiding::AUTO_DISPERSION_MISFIT,
                 })),
@@ -554,11 +554,10 @@ pub fn ambiguity_warning(e: &sfs::LightEstimate) -> String {
     )
 }
 
-/// The config spelling of a velocity source.
-fn velocity_name(source: guiding::VelocitySource) -> &'static str {
-    match source {
-        guiding::VelocitySource::Flow => "flow",
-        guiding::VelocitySource::MassConserving => "mass-conserving",
-        guiding::VelocitySource::Auto => "auto",
+/// The config spelling of a velocity source: its serde name, as `run.json` writes it.
+fn velocity_name(source: guiding::VelocitySource) -> String {
+    match serde_json::to_value(source) {
+        Ok(serde_json::Value::String(name)) => name,
+        _ => format!("{source:?}"),
     }
 }
