@@ -122,9 +122,11 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
         })
     };
     let mut samples = Vec::with_capacity(o.frames);
-    // `--velocity auto` decides on the first 16 frames, as the pipeline's first window; the
-    // transform of `mass-conserving` is planned once.
-    let first: Vec<Grid2> = (0..16).map(|f| height(f as Real / fps)).collect();
+    // `--velocity auto` decides on the pipeline's first window of frames, as the pipeline
+    // does; the transform of `mass-conserving` is planned once.
+    let first: Vec<Grid2> = (0..fluidrec::pipeline::WINDOW)
+        .map(|f| height(f as Real / fps))
+        .collect();
     let (source, misfit) = guiding::choose_velocity_source(
         o.run.velocity,
         &first.iter().collect::<Vec<_>>(),
