@@ -6,6 +6,7 @@ use crate::targets::{amend_velocities, surface_targets, target_layers, target_si
 use crate::tracking::{Tracking, tracking_fidelity};
 use crate::{Grid2, GuidingError, TargetParticles};
 use emitters::{EmitterParams, Emitters};
+use sph_core::math::GRAVITY;
 use sph_core::{
     Domain, FluidParticles, Obstacle, PressureSolver, Real, SideWalls, Simulation, Vec3,
     WcsphParams, lattice_block,
@@ -104,7 +105,9 @@ impl RunParams {
             settle_dt: 0.01,
             settle_damping: 5.0,
             // ½ m v² with v = 1 % of the shallow-water wave speed.
-            settle_energy: 0.5 * mass * (0.01 * (9.81 * scene.depth as f64).sqrt()).powi(2),
+            settle_energy: 0.5
+                * mass
+                * (0.01 * (f64::from(GRAVITY) * scene.depth as f64).sqrt()).powi(2),
             settle_min_time: 0.5,
             settle_max_time: 3.0,
             emitter_period: 0.002,
@@ -854,8 +857,9 @@ mod tests {
                 };
                 let sph = RunParams::for_scene(&scene, spacing).sph;
                 // Tait: the density at the floor under a still column of `depth`.
-                let floor = (1.0 + sph.rest_density * 9.81 * depth.max(spacing) / sph.stiffness())
-                    .powf(1.0 / sph.gamma);
+                let floor = (1.0
+                    + sph.rest_density * GRAVITY * depth.max(spacing) / sph.stiffness())
+                .powf(1.0 / sph.gamma);
                 assert!(
                     floor - 1.0 < 0.01 && floor > 1.0,
                     "{depth} m, d = {spacing}: {floor}"
@@ -888,7 +892,7 @@ mod tests {
         let sph = WcsphParams::for_spacing(0.02, 0.1);
         let d = sph.spacing;
         for top in [0.05, 0.071, 0.09, 0.1033, 0.129] {
-            let zs = hydrostatic_column(top, &sph, 9.81);
+            let zs = hydrostatic_column(top, &sph, GRAVITY);
             assert!((zs[0] - 0.5 * d).abs() < 1e-6);
             assert!((zs.last().unwrap() - top).abs() < 1e-5, "{top}: {zs:?}");
             let gaps: Vec<Real> = zs.windows(2).map(|w| w[1] - w[0]).collect();
@@ -899,11 +903,11 @@ mod tests {
         }
         // A deep column: the lattice gaps below the top three shrink towards the floor, by
         // the Tait density of the hydrostatic pressure.
-        let zs = hydrostatic_column(0.5, &sph, 9.81);
+        let zs = hydrostatic_column(0.5, &sph, GRAVITY);
         let gaps: Vec<Real> = zs.windows(2).map(|w| w[1] - w[0]).collect();
         let n = gaps.len() - 3;
         assert!(gaps[..n].windows(2).all(|w| w[0] <= w[1] + 1e-7));
-        let expect = d / (1.0 + 1000.0 * 9.81 * 0.5 / sph.stiffness()).powf(1.0 / 7.0);
+        let expect = d / (1.0 + 1000.0 * GRAVITY * 0.5 / sph.stiffness()).powf(1.0 / 7.0);
         assert!(
             (gaps[0] - expect).abs() < 0.002 * d,
             "{} vs {expect}",

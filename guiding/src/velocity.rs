@@ -308,7 +308,7 @@ mod tests {
     use super::*;
     use std::f32::consts::PI;
 
-    const G: f32 = 9.81;
+    const G: f32 = sph_core::math::GRAVITY;
 
     fn omega(k: f32, depth: f32) -> f32 {
         (G * k * (k * depth).tanh()).sqrt()

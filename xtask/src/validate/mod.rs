@@ -513,12 +513,13 @@ fn sea_section(
         )?;
         let mut band_lines = Vec::new();
         for r in &runs {
-            let s = sea::error_split(gt, &sea, &r.dir, 30.0)?;
-            // Narrower sectors: within ±5° a component's shading is under 9 % of its full
-            // contrast, so its error is its whole amplitude whatever the solver does.
+            // ±30°, then narrower sectors: within ±5° a component's shading is under 9 % of
+            // its full contrast, so its error is its whole amplitude whatever the solver does.
+            let half_widths = [30.0, 5.0, 10.0, 20.0];
+            let splits = sea::error_splits(gt, &sea, &r.dir, &half_widths)?;
+            let s = &splits[0];
             let mut bands = Vec::new();
-            for hw in [5.0, 10.0, 20.0] {
-                let b = sea::error_split(gt, &sea, &r.dir, hw)?;
+            for (hw, b) in half_widths[1..].iter().zip(&splits[1..]) {
                 bands.push(format!(
                     "±{hw:.0}°: error {:.3}, truth {:.3}",
                     b.perpendicular, b.truth_perpendicular

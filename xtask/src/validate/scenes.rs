@@ -379,7 +379,7 @@ pub fn sloshing_tank(
     // First sloshing modes: ω² = g k tanh(k H), k = π / L.
     let omega = |l: f32| {
         let k = std::f32::consts::PI / l;
-        (9.81 * k * (k * o.depth).tanh()).sqrt()
+        (sph_core::math::GRAVITY * k * (k * o.depth).tanh()).sqrt()
     };
     let (wx, wy) = (omega(lx), omega(ly));
     let start = sim.time();

@@ -14,7 +14,7 @@ use sfs::{Frame, HeightField, Light};
 use std::f64::consts::TAU;
 
 /// Gravity (m/s²).
-const G: f64 = 9.81;
+const G: f64 = sph_core::math::GRAVITY as f64;
 
 /// Options of the random sea.
 #[derive(Debug, Clone, Copy)]
@@ -358,33 +358,40 @@ pub struct ErrorSplit {
     pub truth_perpendicular: f64,
 }
 
-/// Split the SfS error of every frame of a finished run (its `heights/`) over the components.
-pub fn error_split(
+/// Split the SfS error of every frame of a finished run (its `heights/`) over the components,
+/// once per sector half-width of `half_widths_deg` (each frame is read once for all of them).
+pub fn error_splits(
     gt: &GroundTruth,
     sea: &Sea,
     run_dir: &std::path::Path,
-    half_width_deg: f64,
-) -> anyhow::Result<ErrorSplit> {
+    half_widths_deg: &[f64],
+) -> anyhow::Result<Vec<ErrorSplit>> {
     let tilt = f64::from(gt.light.tilt_deg).to_radians();
-    let hw = half_width_deg.to_radians();
-    let perp = |d: f64| near_perpendicular(d, tilt, hw);
-    let mut acc = ErrorSplit::default();
+    let mut acc = vec![ErrorSplit::default(); half_widths_deg.len()];
     for (k, truth) in gt.heights.iter().enumerate() {
         let (sfs, _) = super::recon::read_frame(run_dir, k)?;
         let err: Vec<f32> = sfs.iter().zip(&truth.data).map(|(a, b)| a - b).collect();
         let sigma = std_of(&truth.data);
-        acc.total += std_of(&err) / sigma;
-        acc.perpendicular += sea.projection_rms(&err, perp) / sigma;
-        acc.other += sea.projection_rms(&err, |d| !perp(d)) / sigma;
-        acc.truth_perpendicular += sea.projection_rms(&truth.data, perp) / sigma;
+        let total = std_of(&err) / sigma;
+        for (a, &hw) in acc.iter_mut().zip(half_widths_deg) {
+            let hw = hw.to_radians();
+            let perp = |d: f64| near_perpendicular(d, tilt, hw);
+            a.total += total;
+            a.perpendicular += sea.projection_rms(&err, perp) / sigma;
+            a.other += sea.projection_rms(&err, |d| !perp(d)) / sigma;
+            a.truth_perpendicular += sea.projection_rms(&truth.data, perp) / sigma;
+        }
     }
     let n = gt.heights.len().max(1) as f64;
-    Ok(ErrorSplit {
-        total: acc.total / n,
-        perpendicular: acc.perpendicular / n,
-        other: acc.other / n,
-        truth_perpendicular: acc.truth_perpendicular / n,
-    })
+    Ok(acc
+        .into_iter()
+        .map(|a| ErrorSplit {
+            total: a.total / n,
+            perpendicular: a.perpendicular / n,
+            other: a.other / n,
+            truth_perpendicular: a.truth_perpendicular / n,
+        })
+        .collect())
 }
 
 #[cfg(test)]
