@@ -1,6 +1,7 @@
 //! Frames in: luminance images from a folder, a single image or a video file.
 //!
-//! Folders are read in natural order of file name (`f2.png` before `f10.png`); PNG and JPEG
+//! Folders are read in natural order of file name (`f2.png` before `f10.png`), hidden files
+//! (names starting with `.`, e.g. the `._f1.png` that macOS leaves on other disks) left out; PNG and JPEG
 //! files are decoded with the `image` crate. Video files are decoded by the system `ffmpeg`
 //! (`ffprobe` for the size and the transfer curve, then raw 8-bit gray frames piped from
 //! `ffmpeg -v error -nostdin -i IN -f rawvideo -pix_fmt gray -`), so nothing is linked.
@@ -408,6 +409,8 @@ fn check_min_size(path: &Path, frame: &Frame) -> Result<(), FrameError> {
 }
 
 /// The images of a folder (PNG/JPEG, not recursing), sorted in natural order of file name.
+/// Hidden files (names starting with `.`) are not frames: macOS writes a `._name` resource
+/// file beside every file it copies to a foreign disk, with the same extension.
 pub fn list_folder_images(dir: &Path) -> Result<Vec<PathBuf>, FrameError> {
     let entries = std::fs::read_dir(dir).map_err(|e| FrameError::Unreadable {
         path: dir.to_path_buf(),
@@ -420,7 +423,8 @@ pub fn list_folder_images(dir: &Path) -> Result<Vec<PathBuf>, FrameError> {
             reason: e.to_string(),
         })?;
         let path = entry.path();
-        if path.is_file() && is_image(&path) {
+        let hidden = entry.file_name().to_string_lossy().starts_with('.');
+        if !hidden && path.is_file() && is_image(&path) {
             files.push(path);
         }
     }
@@ -863,6 +867,27 @@ mod tests {
             names,
             vec!["f.png", "f1.png", "f2.png", "f02b.png", "f10.png", "g.png"]
         );
+    }
+
+    #[test]
+    fn a_folder_lists_its_images_without_hidden_files() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["f10.png", "f2.jpg", "._f2.jpg", ".f1.png", "notes.txt"] {
+            std::fs::write(dir.path().join(name), b"x").unwrap();
+        }
+        std::fs::create_dir(dir.path().join("sub.png")).unwrap();
+        let names: Vec<String> = list_folder_images(dir.path())
+            .unwrap()
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["f2.jpg", "f10.png"]);
+        let only_hidden = tempfile::tempdir().unwrap();
+        std::fs::write(only_hidden.path().join("._f1.png"), b"x").unwrap();
+        assert!(matches!(
+            list_folder_images(only_hidden.path()),
+            Err(FrameError::EmptyFolder(_))
+        ));
     }
 
     #[test]
