@@ -355,6 +355,21 @@ pub fn image_transfer(path: &Path, choice: TransferChoice) -> Result<TransferDec
     }
 }
 
+/// Decode an image the way a viewer shows it: a camera held on its side stores the sensor's
+/// pixels and an EXIF orientation tag, so the pixels are turned by the tag (the light's
+/// direction and the frame's x/y are given in the picture as seen).
+fn decode_upright(path: &Path) -> image::ImageResult<image::DynamicImage> {
+    use image::ImageDecoder;
+    let mut decoder = image::ImageReader::open(path)?.into_decoder()?;
+    // `ImageReader::decode` makes this check itself; `from_decoder` does not, and a header
+    // may claim any size.
+    image::Limits::default().reserve(decoder.total_bytes())?;
+    let orientation = decoder.orientation()?;
+    let mut img = image::DynamicImage::from_decoder(decoder)?;
+    img.apply_orientation(orientation);
+    Ok(img)
+}
+
 /// Decode one PNG/JPEG file to a linear luminance frame, detecting its transfer curve.
 pub fn load_image(path: &Path) -> Result<Frame, FrameError> {
     let decision = image_transfer(path, TransferChoice::Auto)?;
@@ -367,7 +382,7 @@ pub fn load_image_with(path: &Path, transfer: Transfer) -> Result<Frame, FrameEr
     if !path.exists() {
         return Err(FrameError::NotFound(path.to_path_buf()));
     }
-    let img = image::open(path).map_err(|e| FrameError::Unreadable {
+    let img = decode_upright(path).map_err(|e| FrameError::Unreadable {
         path: path.to_path_buf(),
         reason: e.to_string(),
     })?;
@@ -888,6 +903,50 @@ mod tests {
             list_folder_images(only_hidden.path()),
             Err(FrameError::EmptyFolder(_))
         ));
+    }
+
+    #[test]
+    fn a_camera_held_on_its_side_gives_an_upright_frame() {
+        // 40 × 30 stored pixels, dark on the left, bright on the right; EXIF orientation 6
+        // ("turn 90° clockwise to view"): seen upright it is 30 × 40, dark at the top.
+        let stored = image::GrayImage::from_fn(40, 30, |x, _| image::Luma([40 + 4 * x as u8]));
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95)
+            .encode_image(&stored)
+            .unwrap();
+        let tiff: [u8; 26] = [
+            b'I', b'I', 0x2A, 0, 8, 0, 0, 0, // little-endian TIFF, first IFD at 8
+            1, 0, // one entry
+            0x12, 0x01, 3, 0, 1, 0, 0, 0, 6, 0, 0, 0, // Orientation, SHORT, 1, value 6
+            0, 0, 0, 0, // no next IFD
+        ];
+        let mut app1 = vec![0xFF, 0xE1, 0, (2 + 6 + tiff.len()) as u8];
+        app1.extend_from_slice(b"Exif\0\0");
+        app1.extend_from_slice(&tiff);
+        jpeg.splice(2..2, app1);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("portrait.jpg");
+        std::fs::write(&path, &jpeg).unwrap();
+        let frame = load_image(&path).unwrap();
+        assert_eq!((frame.width, frame.height), (30, 40));
+        let row_mean = |y: usize| frame.data[y * 30..(y + 1) * 30].iter().sum::<f32>() / 30.0;
+        assert!(
+            row_mean(0) < 0.5 * row_mean(39),
+            "{} {}",
+            row_mean(0),
+            row_mean(39)
+        );
+        // Without the tag the same pixels stay as stored.
+        std::fs::write(&path, {
+            let mut plain = Vec::new();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut plain, 95)
+                .encode_image(&stored)
+                .unwrap();
+            plain
+        })
+        .unwrap();
+        let frame = load_image(&path).unwrap();
+        assert_eq!((frame.width, frame.height), (40, 30));
     }
 
     #[test]
