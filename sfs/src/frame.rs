@@ -3,7 +3,7 @@
 //! Folders are read in natural order of file name (`f2.png` before `f10.png`), hidden files
 //! (names starting with `.`, e.g. the `._f1.png` that macOS leaves on other disks) left out; PNG and JPEG
 //! files are decoded with the `image` crate. Video files are decoded by the system `ffmpeg`
-//! (`ffprobe` for the size and the transfer curve, then raw 8-bit gray frames piped from
+//! (`ffprobe` for the size, the display rotation and the transfer curve, then raw 8-bit gray frames piped from
 //! `ffmpeg -v error -nostdin -i IN -f rawvideo -pix_fmt gray -`), so nothing is linked.
 //!
 //! Every frame is decoded to **linear radiance** with the input's transfer curve (sRGB for
@@ -687,9 +687,13 @@ pub fn probe_video(path: &Path) -> Result<VideoProbe, FrameError> {
     probe_video_with("ffprobe", path)
 }
 
-/// Parse `ffprobe -show_entries stream=width,height,color_trc -of default=nw=1` output.
+/// Parse `ffprobe -show_entries stream=width,height,color_trc:stream_tags=rotate:
+/// stream_side_data=rotation -of default=nw=1` output. The size is the frames' as `ffmpeg`
+/// delivers them: a phone video filmed upright stores its frames on their side with a
+/// rotation of ±90°, which `ffmpeg` applies (autorotate) while `ffprobe` reports the stored
+/// width and height.
 fn parse_probe(text: &str) -> Option<VideoProbe> {
-    let (mut width, mut height, mut trc) = (None, None, None);
+    let (mut width, mut height, mut trc, mut rotation) = (None, None, None, None);
     for line in text.lines() {
         let Some((key, value)) = line.trim().split_once('=') else {
             continue;
@@ -701,12 +705,20 @@ fn parse_probe(text: &str) -> Option<VideoProbe> {
             "color_trc" if trc.is_none() => {
                 trc = Some(value.to_string()).filter(|v| !v.is_empty() && v != "unknown");
             }
+            // The display matrix (side data) wins over the older `rotate` tag.
+            "rotation" => rotation = value.parse::<f64>().ok().or(rotation),
+            "TAG:rotate" if rotation.is_none() => rotation = value.parse::<f64>().ok(),
             _ => {}
         }
     }
+    let (mut width, mut height) = (width?, height?);
+    let quarter_turns = rotation.map_or(0, |r| (r / 90.0).round() as i64);
+    if quarter_turns.rem_euclid(2) == 1 {
+        std::mem::swap(&mut width, &mut height);
+    }
     Some(VideoProbe {
-        width: width?,
-        height: height?,
+        width,
+        height,
         color_trc: trc,
     })
 }
@@ -719,7 +731,7 @@ fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError
             "-select_streams",
             "v:0",
             "-show_entries",
-            "stream=width,height,color_trc",
+            "stream=width,height,color_trc:stream_tags=rotate:stream_side_data=rotation",
             "-of",
             "default=nw=1",
         ])
@@ -989,6 +1001,13 @@ mod tests {
         let p = parse_probe("width=64\nheight=48\ncolor_trc=unknown\n").unwrap();
         assert_eq!(p.color_trc, None);
         assert!(parse_probe("height=48\n").is_none());
+        // A stored-sideways phone video: ffmpeg delivers it turned, so the size swaps.
+        let p = parse_probe("width=1920\nheight=1080\nrotation=-90\n").unwrap();
+        assert_eq!((p.width, p.height), (1080, 1920));
+        let p = parse_probe("width=1920\nheight=1080\nTAG:rotate=270\n").unwrap();
+        assert_eq!((p.width, p.height), (1080, 1920));
+        let p = parse_probe("width=1920\nheight=1080\nrotation=180\n").unwrap();
+        assert_eq!((p.width, p.height), (1920, 1080));
     }
 
     #[test]

@@ -192,6 +192,67 @@ fn video_frames_come_through_ffmpeg() {
 }
 
 #[test]
+fn a_phone_video_filmed_upright_comes_out_upright() {
+    if !ffmpeg_available() {
+        println!("skipped: ffmpeg not installed (apt-get install ffmpeg)");
+        return;
+    }
+    // A phone stores a portrait video's frames on their side with a ±90° display rotation,
+    // which ffmpeg applies: the frames are 48 × 64, the stored ones turned a quarter. (The
+    // `rotate=90` tag becomes a display matrix of +90°, counter-clockwise; an upright iPhone
+    // video has −90°, clockwise.)
+    let dir = tempfile::tempdir().unwrap();
+    let (plain, turned) = (dir.path().join("plain.mp4"), dir.path().join("turned.mp4"));
+    let ffmpeg = |args: &[&str]| {
+        let status = Command::new("ffmpeg")
+            .args(["-v", "error", "-nostdin"])
+            .args(args)
+            .status()
+            .unwrap();
+        assert!(status.success(), "ffmpeg {args:?}");
+    };
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc=size=64x48:rate=10",
+        "-t",
+        "0.3",
+        "-pix_fmt",
+        "yuv420p",
+        plain.to_str().unwrap(),
+    ]);
+    ffmpeg(&[
+        "-i",
+        plain.to_str().unwrap(),
+        "-c",
+        "copy",
+        "-metadata:s:v:0",
+        "rotate=90",
+        turned.to_str().unwrap(),
+    ]);
+    let stored = load_frames(&plain, &FrameSelection::default()).unwrap();
+    let upright = load_frames(&turned, &FrameSelection::default()).unwrap();
+    assert_eq!(upright.len(), stored.len());
+    let reader = sfs::FrameReader::open(&turned, &FrameSelection::default()).unwrap();
+    assert_eq!(reader.size(), Some((48, 64)));
+    for (u, s) in upright.iter().zip(&stored) {
+        assert_eq!((u.width, u.height), (48, 64));
+        let (mut clockwise, mut counter) = (0.0f32, 0.0f32);
+        for r in 0..64 {
+            for c in 0..48 {
+                clockwise = clockwise.max((u.get(c, r) - s.get(r, 47 - c)).abs());
+                counter = counter.max((u.get(c, r) - s.get(63 - r, c)).abs());
+            }
+        }
+        assert!(
+            counter < 1e-6,
+            "counter-clockwise {counter}, clockwise {clockwise}"
+        );
+    }
+}
+
+#[test]
 fn broken_video_names_the_file() {
     if !ffmpeg_available() {
         println!("skipped: ffmpeg not installed (apt-get install ffmpeg)");
