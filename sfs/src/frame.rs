@@ -1,9 +1,10 @@
 //! Frames in: luminance images from a folder, a single image or a video file.
 //!
-//! Folders are read in natural order of file name (`f2.png` before `f10.png`), hidden files
-//! (names starting with `.`, e.g. the `._f1.png` that macOS leaves on other disks) left out; PNG and JPEG
-//! files are decoded with the `image` crate. Video files are decoded by the system `ffmpeg`
-//! (`ffprobe` for the size, the display rotation and the transfer curve, then raw 8-bit gray frames piped from
+//! Folders are read in natural order of file name (`f2.png` before `f10.png`), without hidden
+//! files (names starting with `.`, e.g. the `._f1.png` that macOS leaves on other disks); PNG
+//! and JPEG files are decoded with the `image` crate, turned upright by their EXIF orientation.
+//! Video files are decoded by the system `ffmpeg` (`ffprobe` for the size, the display
+//! rotation and the transfer curve, then raw 8-bit gray frames piped from
 //! `ffmpeg -v error -nostdin -i IN -f rawvideo -pix_fmt gray -`), so nothing is linked.
 //!
 //! Every frame is decoded to **linear radiance** with the input's transfer curve (sRGB for
