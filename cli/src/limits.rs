@@ -41,6 +41,10 @@ pub const MAX_LOWPASS_PX: f32 = 100.0;
 /// Largest number of guiding iterations per frame (the paper uses 20).
 pub const MAX_ITERATIONS_PER_FRAME: usize = 1000;
 
+/// Largest number of guiding iterations of one kept frame (`--stride` times the iterations
+/// of a video frame).
+pub const MAX_ITERATIONS_PER_KEPT_FRAME: usize = 100_000;
+
 /// Longest settling time before guidance (simulated seconds; settling ends after 0.5–3 s).
 pub const MAX_SETTLE_TIME: f32 = 60.0;
 

@@ -152,7 +152,8 @@ struct CommonArgs {
     /// TOML file with any of the parameters below (flags win).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Frames per second of the video [default: 25].
+    /// Frames per second of the video, before --stride [default: a video file's own rate,
+    /// else 25].
     #[arg(long, allow_negative_numbers = true)]
     fps: Option<f32>,
     /// Domain width of a frame in metres [default: 1.0].
@@ -242,7 +243,10 @@ impl CommonArgs {
         macro_rules! set {
             ($($field:ident),*) => { $( if let Some(v) = self.$field { c.$field = v; } )* };
         }
-        set!(fps, width, depth, stride);
+        set!(width, depth, stride);
+        if self.fps.is_some() {
+            c.fps = self.fps;
+        }
         if self.light.is_some() {
             c.light = self.light;
         }

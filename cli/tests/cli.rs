@@ -728,3 +728,71 @@ fn the_mass_conserving_velocity_is_recorded_and_carries_no_pattern_speed() {
     assert!(mean_vx[1].abs() < 0.3 * mean_vx[0], "{mean_vx:?}");
     assert_eq!(mean_vx[2], mean_vx[0], "auto ran the flow");
 }
+
+#[test]
+fn the_frame_rate_is_the_videos_own_and_a_stride_keeps_the_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    let rates = |dir: &Path| {
+        let m = RunManifest::read(dir).unwrap();
+        let p = &m.parameters;
+        (
+            p["config"]["fps"].as_f64().unwrap(),
+            p["run"]["fps"].as_f64().unwrap(),
+            p["run"]["iterations_per_frame"].as_u64().unwrap(),
+        )
+    };
+    // Frames carry no rate: the default, and with a stride the kept frames are 2/25 s apart,
+    // each guided through two frames' iterations.
+    let a = tmp.path().join("a");
+    let (ok, text) = fluidrec(&[
+        "targets",
+        s(&frames),
+        "--out",
+        s(&a),
+        "--config",
+        s(&config),
+        "--stride",
+        "2",
+    ]);
+    assert!(ok, "{text}");
+    assert_eq!(rates(&a), (25.0, 12.5, 8));
+
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-framerate", "30", "-i"])
+        .arg(frames.join("f%d.png"))
+        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
+        .arg(tmp.path().join("clip.mp4"))
+        .status();
+    if !status.as_ref().is_ok_and(|s| s.success()) {
+        // `.ci/run` installs ffmpeg; elsewhere say so loudly instead of passing quietly.
+        assert!(
+            std::env::var("FLUIDREC_REQUIRE_FFMPEG").is_err(),
+            "FLUIDREC_REQUIRE_FFMPEG is set but ffmpeg failed: {status:?}"
+        );
+        eprintln!("SKIPPED: the video half of this test needs ffmpeg ({status:?})");
+        return;
+    }
+    let clip = tmp.path().join("clip.mp4");
+    let b = tmp.path().join("b");
+    let (ok, text) = fluidrec(&["targets", s(&clip), "--out", s(&b), "--config", s(&config)]);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("frame rate 30.000 fps, the video's own"),
+        "{text}"
+    );
+    assert_eq!(rates(&b), (30.0, 30.0, 4));
+    let c = tmp.path().join("c");
+    let (ok, text) = fluidrec(&[
+        "targets",
+        s(&clip),
+        "--out",
+        s(&c),
+        "--config",
+        s(&config),
+        "--fps",
+        "50",
+    ]);
+    assert!(ok && !text.contains("the video's own"), "{text}");
+    assert_eq!(rates(&c), (50.0, 50.0, 4));
+}

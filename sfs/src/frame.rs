@@ -483,6 +483,7 @@ struct VideoPipe {
     stdout: ChildStdout,
     width: usize,
     height: usize,
+    frame_rate: Option<f64>,
     buf: Vec<u8>,
 }
 
@@ -565,6 +566,15 @@ impl FrameReader {
     /// Frame size `(width, height)` once known (videos: at once; folders: after the first frame).
     pub fn size(&self) -> Option<(usize, usize)> {
         self.size
+    }
+
+    /// A video file's own frame rate (frames per second, before any selection step), when
+    /// `ffprobe` reports one; `None` for images, which carry none.
+    pub fn frame_rate(&self) -> Option<f64> {
+        match &self.kind {
+            ReaderKind::Video(pipe) => pipe.frame_rate,
+            ReaderKind::Files(_) => None,
+        }
     }
 
     fn check_size(&mut self, label: PathBuf, frame: &Frame) -> Result<(), FrameError> {
@@ -673,7 +683,7 @@ pub fn probe_video_size(path: &Path) -> Result<(usize, usize), FrameError> {
 }
 
 /// What `ffprobe` says about the first video stream.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct VideoProbe {
     /// Frame width in pixels.
     pub width: usize,
@@ -681,6 +691,18 @@ pub struct VideoProbe {
     pub height: usize,
     /// The stream's `color_trc` (transfer characteristics), when `ffprobe` reports one.
     pub color_trc: Option<String>,
+    /// Frames per second (`avg_frame_rate`, else `r_frame_rate`), when `ffprobe` reports a
+    /// finite positive one.
+    pub frame_rate: Option<f64>,
+}
+
+/// The own frame rate of `path` when it is a video file (by its extension) and `ffprobe`
+/// reports a finite positive one; `None` for folders and images, which carry none.
+pub fn video_frame_rate(path: &Path) -> Result<Option<f64>, FrameError> {
+    if path.is_dir() || !is_video(path) {
+        return Ok(None);
+    }
+    Ok(probe_video(path)?.frame_rate)
 }
 
 /// Size and transfer characteristics of the first video stream, from `ffprobe`.
@@ -688,13 +710,14 @@ pub fn probe_video(path: &Path) -> Result<VideoProbe, FrameError> {
     probe_video_with("ffprobe", path)
 }
 
-/// Parse `ffprobe -show_entries stream=width,height,color_trc:stream_tags=rotate:
-/// stream_side_data=rotation -of default=nw=1` output. The size is the frames' as `ffmpeg`
+/// Parse `ffprobe -show_entries stream=width,height,color_trc,avg_frame_rate,r_frame_rate:
+/// stream_tags=rotate:stream_side_data=rotation -of default=nw=1` output. The size is the frames' as `ffmpeg`
 /// delivers them: a phone video filmed upright stores its frames on their side with a
 /// rotation of ±90°, which `ffmpeg` applies (autorotate) while `ffprobe` reports the stored
 /// width and height.
 fn parse_probe(text: &str) -> Option<VideoProbe> {
     let (mut width, mut height, mut trc, mut rotation) = (None, None, None, None);
+    let (mut average_rate, mut base_rate) = (None, None);
     for line in text.lines() {
         let Some((key, value)) = line.trim().split_once('=') else {
             continue;
@@ -706,6 +729,8 @@ fn parse_probe(text: &str) -> Option<VideoProbe> {
             "color_trc" if trc.is_none() => {
                 trc = Some(value.to_string()).filter(|v| !v.is_empty() && v != "unknown");
             }
+            "avg_frame_rate" if average_rate.is_none() => average_rate = parse_rate(value),
+            "r_frame_rate" if base_rate.is_none() => base_rate = parse_rate(value),
             // The display matrix (side data) wins over the older `rotate` tag.
             "rotation" => rotation = value.parse::<f64>().ok().or(rotation),
             "TAG:rotate" if rotation.is_none() => rotation = value.parse::<f64>().ok(),
@@ -721,7 +746,17 @@ fn parse_probe(text: &str) -> Option<VideoProbe> {
         width,
         height,
         color_trc: trc,
+        frame_rate: average_rate.or(base_rate),
     })
+}
+
+/// A rate as `ffprobe` writes it (`30000/1001`, `25/1`, `0/0` for unknown, or a decimal).
+fn parse_rate(value: &str) -> Option<f64> {
+    let rate = match value.split_once('/') {
+        Some((num, den)) => num.trim().parse::<f64>().ok()? / den.trim().parse::<f64>().ok()?,
+        None => value.parse::<f64>().ok()?,
+    };
+    (rate.is_finite() && rate > 0.0).then_some(rate)
 }
 
 fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError> {
@@ -732,7 +767,8 @@ fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError
             "-select_streams",
             "v:0",
             "-show_entries",
-            "stream=width,height,color_trc:stream_tags=rotate:stream_side_data=rotation",
+            "stream=width,height,color_trc,avg_frame_rate,r_frame_rate:stream_tags=rotate:\
+             stream_side_data=rotation",
             "-of",
             "default=nw=1",
         ])
@@ -766,6 +802,7 @@ impl VideoPipe {
             width,
             height,
             color_trc,
+            frame_rate,
         } = probe_video(path)?;
         if width < MIN_FRAME_SIZE || height < MIN_FRAME_SIZE {
             return Err(FrameError::TooSmall {
@@ -796,6 +833,7 @@ impl VideoPipe {
                 stdout,
                 width,
                 height,
+                frame_rate,
                 buf: vec![0; width * height],
             },
             color_trc,
@@ -1009,6 +1047,15 @@ mod tests {
         assert_eq!((p.width, p.height), (1080, 1920));
         let p = parse_probe("width=1920\nheight=1080\nrotation=180\n").unwrap();
         assert_eq!((p.width, p.height), (1920, 1080));
+        // Rates: the average wins; unknown (0/0) and nonsense give none.
+        let p = parse_probe("width=8\nheight=8\nr_frame_rate=60/1\navg_frame_rate=30000/1001\n");
+        assert!((p.unwrap().frame_rate.unwrap() - 29.97).abs() < 0.01);
+        let p = parse_probe("width=8\nheight=8\nr_frame_rate=25/1\navg_frame_rate=0/0\n");
+        assert_eq!(p.unwrap().frame_rate, Some(25.0));
+        for bad in ["0/0", "1/0", "-5/1", "abc", "inf"] {
+            let p = parse_probe(&format!("width=8\nheight=8\navg_frame_rate={bad}\n"));
+            assert_eq!(p.unwrap().frame_rate, None, "{bad}");
+        }
     }
 
     #[test]

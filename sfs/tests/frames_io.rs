@@ -133,6 +133,8 @@ fn error_paths_name_the_problem() {
     assert!(e.to_string().contains("keeps no frame"), "{e}");
 }
 
+/// Whether ffmpeg and ffprobe run; without them a video test prints SKIPPED, or fails when
+/// `FLUIDREC_REQUIRE_FFMPEG=1` (as `.ci/run` sets).
 fn ffmpeg_available() -> bool {
     let ok = |p: &str| {
         Command::new(p)
@@ -140,13 +142,20 @@ fn ffmpeg_available() -> bool {
             .output()
             .is_ok_and(|o| o.status.success())
     };
-    ok("ffmpeg") && ok("ffprobe")
+    let available = ok("ffmpeg") && ok("ffprobe");
+    if !available {
+        assert!(
+            std::env::var("FLUIDREC_REQUIRE_FFMPEG").is_err(),
+            "FLUIDREC_REQUIRE_FFMPEG is set but ffmpeg or ffprobe does not run"
+        );
+        println!("SKIPPED: ffmpeg not installed (apt-get install ffmpeg)");
+    }
+    available
 }
 
 #[test]
 fn video_frames_come_through_ffmpeg() {
     if !ffmpeg_available() {
-        println!("skipped: ffmpeg not installed (apt-get install ffmpeg)");
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -194,7 +203,6 @@ fn video_frames_come_through_ffmpeg() {
 #[test]
 fn a_phone_video_filmed_upright_comes_out_upright() {
     if !ffmpeg_available() {
-        println!("skipped: ffmpeg not installed (apt-get install ffmpeg)");
         return;
     }
     // A phone stores a portrait video's frames on their side with a ±90° display rotation,
@@ -255,7 +263,6 @@ fn a_phone_video_filmed_upright_comes_out_upright() {
 #[test]
 fn broken_video_names_the_file() {
     if !ffmpeg_available() {
-        println!("skipped: ffmpeg not installed (apt-get install ffmpeg)");
         return;
     }
     let dir = tempfile::tempdir().unwrap();

@@ -55,7 +55,7 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
         }
     }
     let config = ReconstructConfig {
-        fps: video.fps,
+        fps: Some(video.fps),
         width: video.width,
         depth: video.depth,
         spacing: args.spacing,

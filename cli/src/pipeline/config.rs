@@ -2,9 +2,9 @@
 //! resolution into the library parameter structs.
 
 use crate::limits::{
-    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_LOWPASS_PX,
-    MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate, check_length, check_range, check_threads,
-    read_text_capped,
+    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_ITERATIONS_PER_KEPT_FRAME,
+    MAX_LOWPASS_PX, MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate, check_length, check_range,
+    check_threads, read_text_capped,
 };
 use anyhow::{Context, Result, ensure};
 use guiding::{RunParams, Scene, target_sites};
@@ -40,13 +40,17 @@ impl Solver {
     }
 }
 
+/// The frame rate when neither `--fps` nor the input (a video file's own rate) gives one.
+pub const DEFAULT_FPS: f32 = 25.0;
+
 /// Every parameter of a reconstruction. The defaults are the paper's; a `--config` TOML file
 /// sets any of them by name, and command-line flags win over the file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ReconstructConfig {
-    /// Frames per second of the video. Default 25.
-    pub fps: f32,
+    /// Frames per second of the video, before `stride`. Default: a video file's own rate
+    /// (`ffprobe`'s `avg_frame_rate`), else [`DEFAULT_FPS`].
+    pub fps: Option<f32>,
     /// Domain width of a frame (m). Default 1.0.
     pub width: f32,
     /// Still-water depth (m). Default 0.1.
@@ -115,7 +119,9 @@ pub struct ReconstructConfig {
     pub max_particles: usize,
     /// Longest settling time before guidance (simulated seconds). Default 3.
     pub settle_max_time: f32,
-    /// Guiding iterations per video frame. Default 20 (paper §7.4).
+    /// Guiding iterations per video frame. Default 20 (paper §7.4): 0.002 s at 25 fps. A frame
+    /// kept by `stride` N is guided through N times as many, so the iteration's length
+    /// `1 / (fps · iterations_per_frame)` does not depend on the stride.
     pub iterations_per_frame: usize,
     /// Time constant (s) of the far-field flow the open sides' absorbing layer relaxes to
     /// ([`guiding::RunParams::far_field_time`]); 0 = each frame's mean target velocity.
@@ -137,7 +143,7 @@ pub struct ReconstructConfig {
 impl Default for ReconstructConfig {
     fn default() -> Self {
         Self {
-            fps: 25.0,
+            fps: None,
             width: 1.0,
             depth: 0.1,
             light: None,
@@ -222,6 +228,17 @@ impl ReconstructConfig {
         }
     }
 
+    /// Frames per second of the video: [`Self::fps`] or [`DEFAULT_FPS`].
+    pub fn fps(&self) -> f32 {
+        self.fps.unwrap_or(DEFAULT_FPS)
+    }
+
+    /// The rate of the frames the run keeps: `fps / stride` (their time step is what the
+    /// optical flow, the height rate and the guided run measure over).
+    pub fn kept_frame_rate(&self) -> f32 {
+        self.fps() / self.stride.max(1) as f32
+    }
+
     /// The transfer curve choice of [`Self::transfer`].
     pub fn transfer_choice(&self) -> Result<TransferChoice> {
         self.transfer
@@ -237,7 +254,9 @@ impl ReconstructConfig {
             ensure!(v.is_finite() && v > 0.0, "{name} must be > 0 (got {v})");
             Ok(())
         };
-        check_range("--fps", self.fps, FPS_RANGE)?;
+        if let Some(fps) = self.fps {
+            check_range("--fps", fps, FPS_RANGE)?;
+        }
         check_length("--width", self.width)?;
         check_length("--depth", self.depth)?;
         if let Some(n) = self.detail {
@@ -282,6 +301,16 @@ impl ReconstructConfig {
             self.lowpass_sigma_px
         );
         ensure!(self.stride >= 1, "--stride must be at least 1");
+        // A kept frame gets `stride` times the iterations of a video frame (see
+        // `iterations_per_frame`).
+        ensure!(
+            self.stride.saturating_mul(self.iterations_per_frame) <= MAX_ITERATIONS_PER_KEPT_FRAME,
+            "--stride {} with {} guiding iterations per video frame makes {} iterations per kept \
+             frame, more than {MAX_ITERATIONS_PER_KEPT_FRAME}",
+            self.stride,
+            self.iterations_per_frame,
+            self.stride.saturating_mul(self.iterations_per_frame)
+        );
         check_range(
             "settle_max_time",
             self.settle_max_time,
@@ -328,8 +357,10 @@ impl ReconstructConfig {
             depth: self.depth,
         };
         let mut params = RunParams::for_scene(&scene, d);
-        params.fps = self.fps;
-        params.iterations_per_frame = self.iterations_per_frame;
+        // The guided run sees the kept frames: `stride` video frames apart, each guided through
+        // `stride` video frames' worth of iterations, so an iteration keeps its length.
+        params.fps = self.kept_frame_rate();
+        params.iterations_per_frame = self.iterations_per_frame * self.stride;
         params.settle_max_time = self.settle_max_time;
         params.far_field_time = self.far_field_time;
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);

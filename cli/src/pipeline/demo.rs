@@ -66,7 +66,7 @@ pub fn demo(
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<(RunManifest, DemoAccuracy)> {
     let config = ReconstructConfig {
-        fps: video.fps,
+        fps: Some(video.fps),
         width: video.width,
         depth: video.depth,
         ..config.clone()

@@ -165,7 +165,7 @@ impl FrameStream<'_> {
             .context("optical flow")?
             .iter()
             .map(|f| {
-                let vel = f.to_domain_velocity(self.config.width, self.config.fps)?;
+                let vel = f.to_domain_velocity(self.config.width, self.config.kept_frame_rate())?;
                 Ok((
                     Grid2::new(cols, rows, dx, vel.vx)?,
                     Grid2::new(cols, rows, dx, vel.vy)?,
@@ -215,7 +215,7 @@ impl FrameStream<'_> {
                     guiding::choose_velocity_source(
                         self.config.velocity,
                         &heights,
-                        1.0 / self.config.fps,
+                        1.0 / self.config.kept_frame_rate(),
                         self.config.depth,
                     )
                     .context("velocity source")?,
@@ -242,7 +242,7 @@ impl FrameStream<'_> {
         let (u, v) = match source {
             guiding::VelocitySource::MassConserving if moving => {
                 let h = &current.height;
-                let dt = 1.0 / self.config.fps;
+                let dt = 1.0 / self.config.kept_frame_rate();
                 let rate = guiding::height_rate(
                     self.previous.as_ref().unwrap_or(h),
                     h,
@@ -269,7 +269,7 @@ impl FrameStream<'_> {
             next.map(|w| &w.height),
             u,
             v,
-            1.0 / self.config.fps,
+            1.0 / self.config.kept_frame_rate(),
         )?;
         self.previous = Some(current.height);
         self.previous_velocity = current.velocity;

@@ -117,6 +117,34 @@ fn run_source(
     stop: Stop,
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
+    // The frame rate is fixed here, so that run.json records the one used: `--fps`, else a
+    // video file's own, else the default.
+    let resolved = ReconstructConfig {
+        fps: Some(match (config.fps, source) {
+            (Some(fps), _) => fps,
+            (None, FrameSource::Input(path)) => match sfs::video_frame_rate(path)
+                .with_context(|| format!("cannot read the frame rate of {}", path.display()))?
+            {
+                Some(rate) => {
+                    let fps = rate as f32;
+                    ensure!(
+                        crate::limits::FPS_RANGE.contains(&fps),
+                        "{} reports {rate} frames per second, outside {:?}: give --fps",
+                        path.display(),
+                        crate::limits::FPS_RANGE
+                    );
+                    progress(Progress::Note(format!(
+                        "frame rate {fps:.3} fps, the video's own (--fps sets another)"
+                    )));
+                    fps
+                }
+                None => config.fps(),
+            },
+            (None, FrameSource::Memory(_)) => config.fps(),
+        }),
+        ..config.clone()
+    };
+    let config = &resolved;
     config.validate()?;
     let inputs: Vec<&Path> = match source {
         FrameSource::Input(path) => Some(path),

@@ -72,7 +72,7 @@ pub fn reconstruct(
 ) -> Result<Recon> {
     let dir = out_root.join(format!("{}_{}", gt.name, spec.stem));
     let config = ReconstructConfig {
-        fps: gt.fps,
+        fps: Some(gt.fps),
         width: gt.width,
         depth: gt.depth,
         light: spec.light_known.then(|| gt.light.direction()),
