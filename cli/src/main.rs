@@ -223,7 +223,7 @@ struct CommonArgs {
     #[arg(long, allow_negative_numbers = true)]
     lowpass: Option<f32>,
     /// Transfer curve of the frames: auto (from the file; untagged 8-bit is sRGB), srgb,
-    /// bt709, linear or gamma=G [default: auto].
+    /// bt709, hlg, linear or gamma=G [default: auto].
     #[arg(long, value_name = "CURVE")]
     transfer: Option<String>,
     /// Worker threads (all cores by default; results do not depend on it).

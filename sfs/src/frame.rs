@@ -324,13 +324,19 @@ pub fn save_png_encoded(
         Some(Transfer::Srgb) => enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual),
         Some(Transfer::Linear) => enc.set_source_gamma(png::ScaledFloat::from_scaled(100_000)),
         Some(Transfer::Gamma(g)) => enc.set_source_gamma(png::ScaledFloat::new(1.0 / g)),
-        Some(Transfer::Bt709) | None => {}
+        Some(Transfer::Bt709 | Transfer::Hlg) | None => {}
     }
     let mut writer = enc.write_header().map_err(|e| bad(e.to_string()))?;
-    if tag == Some(Transfer::Bt709) {
-        // cICP: BT.709 primaries, BT.709 transfer, RGB matrix, full range.
+    // cICP: BT.709 primaries with the BT.709 transfer (1), or BT.2020 with HLG (18); RGB
+    // matrix, full range.
+    let cicp = match tag {
+        Some(Transfer::Bt709) => Some([1, 1, 0, 1]),
+        Some(Transfer::Hlg) => Some([9, 18, 0, 1]),
+        _ => None,
+    };
+    if let Some(cicp) = cicp {
         writer
-            .write_chunk(png::chunk::ChunkType(*b"cICP"), &[1, 1, 0, 1])
+            .write_chunk(png::chunk::ChunkType(*b"cICP"), &cicp)
             .map_err(|e| bad(e.to_string()))?;
     }
     writer
@@ -689,7 +695,8 @@ pub struct VideoProbe {
     pub width: usize,
     /// Frame height in pixels.
     pub height: usize,
-    /// The stream's `color_trc` (transfer characteristics), when `ffprobe` reports one.
+    /// The stream's transfer characteristics (`color_transfer` in `ffprobe`'s output, the
+    /// `color_trc` of ffmpeg's API, e.g. `bt709`), when it reports a known one.
     pub color_trc: Option<String>,
     /// Frames per second (`avg_frame_rate`, else `r_frame_rate`), when `ffprobe` reports a
     /// finite positive one.
@@ -710,7 +717,7 @@ pub fn probe_video(path: &Path) -> Result<VideoProbe, FrameError> {
     probe_video_with("ffprobe", path)
 }
 
-/// Parse `ffprobe -show_entries stream=width,height,color_trc,avg_frame_rate,r_frame_rate:
+/// Parse `ffprobe -show_entries stream=width,height,color_transfer,avg_frame_rate,r_frame_rate:
 /// stream_tags=rotate:stream_side_data=rotation -of default=nw=1` output. The size is the frames' as `ffmpeg`
 /// delivers them: a phone video filmed upright stores its frames on their side with a
 /// rotation of ±90°, which `ffmpeg` applies (autorotate) while `ffprobe` reports the stored
@@ -726,7 +733,8 @@ fn parse_probe(text: &str) -> Option<VideoProbe> {
         match key.trim() {
             "width" if width.is_none() => width = value.parse::<usize>().ok(),
             "height" if height.is_none() => height = value.parse::<usize>().ok(),
-            "color_trc" if trc.is_none() => {
+            // ffprobe names the field `color_transfer`; asking for `color_trc` prints nothing.
+            "color_transfer" | "color_trc" if trc.is_none() => {
                 trc = Some(value.to_string()).filter(|v| !v.is_empty() && v != "unknown");
             }
             "avg_frame_rate" if average_rate.is_none() => average_rate = parse_rate(value),
@@ -767,7 +775,7 @@ fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError
             "-select_streams",
             "v:0",
             "-show_entries",
-            "stream=width,height,color_trc,avg_frame_rate,r_frame_rate:stream_tags=rotate:\
+            "stream=width,height,color_transfer,avg_frame_rate,r_frame_rate:stream_tags=rotate:\
              stream_side_data=rotation",
             "-of",
             "default=nw=1",
@@ -1034,10 +1042,10 @@ mod tests {
 
     #[test]
     fn probe_output_is_parsed() {
-        let p = parse_probe("width=640\nheight=480\ncolor_trc=bt709\n").unwrap();
+        let p = parse_probe("width=640\nheight=480\ncolor_transfer=bt709\n").unwrap();
         assert_eq!((p.width, p.height), (640, 480));
         assert_eq!(p.color_trc.as_deref(), Some("bt709"));
-        let p = parse_probe("width=64\nheight=48\ncolor_trc=unknown\n").unwrap();
+        let p = parse_probe("width=64\nheight=48\ncolor_transfer=unknown\n").unwrap();
         assert_eq!(p.color_trc, None);
         assert!(parse_probe("height=48\n").is_none());
         // A stored-sideways phone video: ffmpeg delivers it turned, so the size swaps.

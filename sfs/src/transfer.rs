@@ -16,8 +16,10 @@
 //!   the file is sRGB, whatever its bit depth (16-bit files are linear only when a chunk says
 //!   so).
 //! - JPEG: sRGB.
-//! - Video: the stream's `color_trc` from `ffprobe` (`bt709` and the curves equal to it,
-//!   `iec61966-2-1`, `linear`, `gamma22`, `gamma28`); unknown or missing → sRGB.
+//! - Video: the stream's transfer characteristics from `ffprobe` (`color_transfer`: `bt709`
+//!   and the curves equal to it, `iec61966-2-1`, `linear`, `gamma22`, `gamma28`, and
+//!   `arib-std-b67`, the HLG of phones' HDR video); unknown or missing → sRGB, and PQ
+//!   (`smpte2084`, display-referred HDR10) → sRGB with a reason that says to convert it.
 
 use std::fmt;
 use std::path::Path;
@@ -36,7 +38,18 @@ pub enum Transfer {
     Linear,
     /// A pure power curve `L = V^g` (`g` = 2.2 for a `gAMA` chunk of 1/2.2).
     Gamma(f32),
+    /// Hybrid log-gamma (ITU-R BT.2100, ARIB STD-B67; the HDR video of recent phones): the
+    /// inverse of the OETF `V = √(3L)` for `L ≤ 1/12`, else `a ln(12L − b) + c`. HLG is
+    /// scene-referred, so this gives the scene's relative light, which is what shading needs.
+    Hlg,
 }
+
+/// BT.2100 HLG `a`.
+const HLG_A: f32 = 0.178_832_77;
+/// BT.2100 HLG `b = 1 − 4a`.
+const HLG_B: f32 = 0.284_668_92;
+/// BT.2100 HLG `c = 0.5 − a ln(4a)`.
+const HLG_C: f32 = 0.559_910_73;
 
 /// BT.709 α (the exact value that makes the two pieces meet with equal slope).
 const BT709_ALPHA: f32 = 1.099_296_8;
@@ -64,6 +77,13 @@ impl Transfer {
             }
             Self::Linear => v,
             Self::Gamma(g) => v.powf(g),
+            Self::Hlg => {
+                if v <= 0.5 {
+                    v * v / 3.0
+                } else {
+                    (((v - HLG_C) / HLG_A).exp() + HLG_B) / 12.0
+                }
+            }
         }
     }
 
@@ -88,6 +108,13 @@ impl Transfer {
             }
             Self::Linear => l,
             Self::Gamma(g) => l.powf(1.0 / g),
+            Self::Hlg => {
+                if l <= 1.0 / 12.0 {
+                    (3.0 * l).sqrt()
+                } else {
+                    HLG_A * (12.0 * l - HLG_B).ln() + HLG_C
+                }
+            }
         }
     }
 
@@ -114,6 +141,7 @@ impl fmt::Display for Transfer {
             Self::Bt709 => write!(f, "bt709"),
             Self::Linear => write!(f, "linear"),
             Self::Gamma(g) => write!(f, "gamma={g}"),
+            Self::Hlg => write!(f, "hlg"),
         }
     }
 }
@@ -137,10 +165,10 @@ impl fmt::Display for TransferChoice {
     }
 }
 
-/// A `--transfer` value that is not `auto`, `srgb`, `bt709`, `linear` or `gamma=G`.
+/// A `--transfer` value that is not `auto`, `srgb`, `bt709`, `hlg`, `linear` or `gamma=G`.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "unknown transfer curve {0:?}: expected auto, srgb, bt709, linear or gamma=G \
+    "unknown transfer curve {0:?}: expected auto, srgb, bt709, hlg, linear or gamma=G \
      with G in [0.2, 5] (e.g. gamma=2.2)"
 )]
 pub struct ParseTransferError(pub String);
@@ -154,6 +182,7 @@ impl FromStr for TransferChoice {
             "auto" => return Ok(Self::Auto),
             "srgb" | "iec61966-2-1" => Transfer::Srgb,
             "bt709" | "rec709" => Transfer::Bt709,
+            "hlg" | "arib-std-b67" => Transfer::Hlg,
             "linear" => Transfer::Linear,
             other => {
                 let g = other
@@ -230,6 +259,7 @@ fn h273_transfer(code: u8) -> Option<Transfer> {
         5 => Some(Transfer::Gamma(2.8)),
         8 => Some(Transfer::Linear),
         13 => Some(Transfer::Srgb),
+        18 => Some(Transfer::Hlg),
         _ => None,
     }
 }
@@ -427,6 +457,7 @@ pub fn transfer_from_color_trc(color_trc: Option<&str>) -> TransferDecision {
         }
         Some("iec61966-2-1" | "iec61966_2_1") => Some(Transfer::Srgb),
         Some("linear") => Some(Transfer::Linear),
+        Some("arib-std-b67") => Some(Transfer::Hlg),
         Some("gamma22" | "bt470m") => Some(Transfer::Gamma(2.2)),
         Some("gamma28") => Some(Transfer::Gamma(2.8)),
         _ => None,
@@ -440,10 +471,18 @@ pub fn transfer_from_color_trc(color_trc: Option<&str>) -> TransferDecision {
         (_, name) => TransferDecision::new(
             Transfer::Srgb,
             TransferSource::Default,
-            format!(
-                "video stream color_trc {}: sRGB assumed",
-                name.unwrap_or_else(|| "missing".to_string())
-            ),
+            match name.as_deref() {
+                // Display-referred absolute luminance: no scene-relative decode exists without
+                // the grading, so say what to do instead of guessing quietly.
+                Some("smpte2084") => "video stream color_trc smpte2084 (PQ, HDR10) is not \
+                                      decoded: sRGB assumed; convert the video to SDR or give \
+                                      --transfer"
+                    .to_string(),
+                _ => format!(
+                    "video stream color_trc {}: sRGB assumed",
+                    name.unwrap_or_else(|| "missing".to_string())
+                ),
+            },
         ),
     }
 }
@@ -452,12 +491,13 @@ pub fn transfer_from_color_trc(color_trc: Option<&str>) -> TransferDecision {
 mod tests {
     use super::*;
 
-    const CURVES: [Transfer; 5] = [
+    const CURVES: [Transfer; 6] = [
         Transfer::Srgb,
         Transfer::Bt709,
         Transfer::Linear,
         Transfer::Gamma(2.2),
         Transfer::Gamma(1.8),
+        Transfer::Hlg,
     ];
 
     #[test]
@@ -481,12 +521,16 @@ mod tests {
         for (t, b) in [
             (Transfer::Srgb, 0.04045f32),
             (Transfer::Bt709, 4.5 * BT709_BETA),
+            (Transfer::Hlg, 0.5),
         ] {
             assert!((t.decode(b - e) - t.decode(b + e)).abs() < 1e-5, "{t}");
         }
         // Reference values: sRGB 0.5 → 0.214041, BT.709 0.5 → 0.259719.
         assert!((Transfer::Srgb.decode(0.5) - 0.214_041).abs() < 1e-5);
         assert!((Transfer::Bt709.decode(0.5) - 0.259_719).abs() < 1e-5);
+        // HLG: V = 0.5 is L = 1/12 (BT.2100), and 75 % HLG (V = 0.75) is L ≈ 0.2647.
+        assert!((Transfer::Hlg.decode(0.5) - 1.0 / 12.0).abs() < 1e-7);
+        assert!((Transfer::Hlg.decode(0.75) - 0.264_7).abs() < 1e-3);
     }
 
     #[test]
@@ -529,7 +573,17 @@ mod tests {
             transfer_from_color_trc(Some("linear")).transfer,
             Transfer::Linear
         );
-        for unknown in [Some("unknown"), Some("arib-std-b67"), None] {
+        assert_eq!(
+            transfer_from_color_trc(Some("arib-std-b67")).transfer,
+            Transfer::Hlg
+        );
+        let pq = transfer_from_color_trc(Some("smpte2084"));
+        assert!(
+            pq.reason.contains("PQ") && pq.reason.contains("--transfer"),
+            "{}",
+            pq.reason
+        );
+        for unknown in [Some("unknown"), Some("smpte2084"), None] {
             let d = transfer_from_color_trc(unknown);
             assert_eq!(
                 (d.transfer, d.source),

@@ -128,6 +128,7 @@ fn saved_pngs_round_trip_with_every_tag() {
         Transfer::Bt709,
         Transfer::Linear,
         Transfer::Gamma(2.2),
+        Transfer::Hlg,
     ] {
         let path = dir.path().join(format!("{t}.png").replace('=', "_"));
         sfs::save_png_with(&f, &path, t).unwrap();

@@ -5,6 +5,7 @@ use std::path::Path;
 use std::process::Command;
 
 use image::{GrayImage, Luma, Rgb, RgbImage};
+use sfs::transfer::TransferSource;
 use sfs::{FrameError, FrameSelection, Transfer, TransferChoice, load_frames, load_frames_with};
 
 /// Load with the stored values taken as linear (the codes themselves).
@@ -256,6 +257,51 @@ fn a_phone_video_filmed_upright_comes_out_upright() {
         assert!(
             counter < 1e-6,
             "counter-clockwise {counter}, clockwise {clockwise}"
+        );
+    }
+}
+
+#[test]
+fn a_video_is_decoded_with_the_transfer_its_stream_declares() {
+    if !ffmpeg_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let encode = |name: &str, args: &[&str]| {
+        let path = dir.path().join(name);
+        let status = Command::new("ffmpeg")
+            .args(["-v", "error", "-nostdin", "-f", "lavfi", "-i"])
+            .args(["testsrc=size=64x48:rate=10", "-t", "0.3", "-c:v", "libx264"])
+            .args(args)
+            .arg(&path)
+            .status()
+            .unwrap();
+        assert!(status.success(), "{name}");
+        path
+    };
+    let sdr = encode("sdr.mp4", &["-pix_fmt", "yuv420p", "-color_trc", "bt709"]);
+    let hlg = encode(
+        "hlg.mp4",
+        &[
+            "-pix_fmt",
+            "yuv420p10le",
+            "-x264-params",
+            "transfer=arib-std-b67:colorprim=bt2020:colormatrix=bt2020nc",
+        ],
+    );
+    let untagged = encode("untagged.mp4", &["-pix_fmt", "yuv420p"]);
+    for (path, curve, source) in [
+        (&sdr, Transfer::Bt709, TransferSource::Metadata),
+        (&hlg, Transfer::Hlg, TransferSource::Metadata),
+        (&untagged, Transfer::Srgb, TransferSource::Default),
+    ] {
+        let reader = sfs::FrameReader::open(path, &FrameSelection::default()).unwrap();
+        let d = reader.transfer();
+        assert_eq!(
+            (d.transfer, d.source),
+            (curve, source),
+            "{}: {d:?}",
+            path.display()
         );
     }
 }
