@@ -49,7 +49,7 @@ const HLG_A: f32 = 0.178_832_77;
 /// BT.2100 HLG `b = 1 − 4a`.
 const HLG_B: f32 = 0.284_668_92;
 /// BT.2100 HLG `c = 0.5 − a ln(4a)`.
-const HLG_C: f32 = 0.559_910_73;
+const HLG_C: f32 = 0.559_910_7;
 
 /// BT.709 α (the exact value that makes the two pieces meet with equal slope).
 const BT709_ALPHA: f32 = 1.099_296_8;
