@@ -71,6 +71,6 @@ mod visual;
 
 pub use error::FlowError;
 pub use hs::{flow_sequence, horn_schunck, horn_schunck_with_initial};
-pub use params::{HornSchunckParams, MIN_LEVEL_SIZE};
+pub use params::{COARSEST_LEVEL_SIZE, HornSchunckParams, MIN_LEVEL_SIZE};
 pub use types::{DomainVelocity, Flow, Image};
 pub use visual::{flow_to_rgb, write_flow_png};

@@ -5,6 +5,10 @@ use crate::FlowError;
 /// The smallest width and height, in pixels, that any pyramid level may have.
 pub const MIN_LEVEL_SIZE: usize = 8;
 
+/// The smaller side, in pixels, that [`HornSchunckParams::for_size`] keeps the coarsest level
+/// of large frames at (CIF's 288 rows halved three times: 36).
+pub const COARSEST_LEVEL_SIZE: usize = 32;
+
 /// Parameters of [`horn_schunck`](crate::horn_schunck).
 ///
 /// The defaults reach an average endpoint error below 0.02 px on textured 352×288 frames
@@ -64,12 +68,18 @@ impl Default for HornSchunckParams {
 }
 
 impl HornSchunckParams {
-    /// The defaults for `cols × rows` frames: as many pyramid levels, up to the default 4, as
-    /// keep the coarsest level (halved per level) at [`MIN_LEVEL_SIZE`] pixels or more, and
-    /// serial sweeps, so that many frame pairs can run side by side ([`crate::flow_sequence`]).
+    /// The defaults for `cols × rows` frames: as many pyramid levels (halving the size each)
+    /// as keep the coarsest at [`MIN_LEVEL_SIZE`] pixels or more, up to the default 4, and
+    /// beyond 4 while the coarsest keeps [`COARSEST_LEVEL_SIZE`] pixels (the size CIF frames
+    /// reach with 4): a finer camera sees the same motion as more pixels per frame, and each
+    /// level doubles the displacement the pyramid can follow. Serial sweeps, so that many
+    /// frame pairs can run side by side ([`crate::flow_sequence`]).
     pub fn for_size(cols: usize, rows: usize) -> Self {
+        let side = cols.min(rows);
         let mut levels = 1;
-        while levels < 4 && cols.min(rows) >> levels >= MIN_LEVEL_SIZE {
+        while side >> levels >= MIN_LEVEL_SIZE
+            && (levels < 4 || side >> levels >= COARSEST_LEVEL_SIZE)
+        {
             levels += 1;
         }
         Self {

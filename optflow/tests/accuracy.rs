@@ -3,7 +3,7 @@
 
 use optflow::{Flow, HornSchunckParams, horn_schunck};
 
-use crate::synthetic::{CIF, Motion, default_texture, pair};
+use crate::synthetic::{CIF, Motion, Texture, default_texture, pair};
 
 const BORDER: usize = 16;
 
@@ -144,4 +144,22 @@ fn standard_normal(rng: &mut impl rand::Rng) -> f32 {
     let a: f64 = rng.random::<f64>().max(1e-12);
     let b: f64 = rng.random::<f64>();
     ((-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()) as f32
+}
+
+#[test]
+fn a_finer_camera_sees_the_same_motion_with_more_levels() {
+    // The CIF scene filmed at twice the resolution: the texture twice as coarse in pixels and
+    // a 10 px motion at CIF now 20 px. `for_size` gives such frames the levels that bring the
+    // coarsest one to the size the CIF frames reach with 4.
+    let size = (2 * CIF.0, 2 * CIF.1);
+    let texture = Texture::smoothed_noise(4, 5.0, 300);
+    let params = HornSchunckParams::for_size(size.0, size.1);
+    assert_eq!(params.levels, 5);
+    assert_eq!(HornSchunckParams::for_size(CIF.0, CIF.1).levels, 4);
+    for (dx, dy) in [(20.0, 0.0), (-12.0, 16.0)] {
+        let (a, b, truth) = pair(&texture, Motion::translation(dx, dy), size);
+        let flow = horn_schunck(&a, &b, &params).unwrap();
+        let e = flow.average_endpoint_error(&truth, 2 * BORDER).unwrap();
+        assert!(e <= 0.12, "shift ({dx}, {dy}) on {size:?}: EPE {e} px");
+    }
 }
