@@ -31,11 +31,15 @@ pub enum Progress<'a> {
     Note(String),
 }
 
-/// A stage timer that also reports progress.
+/// A stage timer that also reports progress. The times are disjoint: a [`Stages::timed`]
+/// section inside a stage (the streamed SfS and optical flow while the guided run reads on)
+/// counts for its own name only, so the times add up to the run's.
 pub(crate) struct Stages<'p, 'a> {
     progress: &'p mut (dyn FnMut(Progress<'a>) + Send),
     pub(crate) timings: BTreeMap<String, f64>,
     current: Option<(String, Instant)>,
+    /// Seconds of `timed` sections inside the current stage.
+    nested: f64,
 }
 
 impl<'p, 'a> Stages<'p, 'a> {
@@ -44,6 +48,7 @@ impl<'p, 'a> Stages<'p, 'a> {
             progress,
             timings: BTreeMap::new(),
             current: None,
+            nested: 0.0,
         }
     }
 
@@ -67,14 +72,18 @@ impl<'p, 'a> Stages<'p, 'a> {
     pub(crate) fn timed<T>(&mut self, name: &str, f: impl FnOnce() -> T) -> T {
         let start = Instant::now();
         let out = f();
-        *self.timings.entry(name.to_string()).or_default() += start.elapsed().as_secs_f64();
+        let seconds = start.elapsed().as_secs_f64();
+        *self.timings.entry(name.to_string()).or_default() += seconds;
+        self.nested += seconds;
         out
     }
 
     pub(crate) fn end(&mut self) {
         if let Some((name, start)) = self.current.take() {
-            *self.timings.entry(name).or_default() += start.elapsed().as_secs_f64();
+            let own = (start.elapsed().as_secs_f64() - self.nested).max(0.0);
+            *self.timings.entry(name).or_default() += own;
         }
+        self.nested = 0.0;
     }
 
     pub(crate) fn finish(mut self) -> BTreeMap<String, f64> {
@@ -202,5 +211,30 @@ fn with_tracking(record: FrameRecord, tracking: Option<guiding::Tracking>) -> Fr
         tracking_amplitude_ratio: tracking.map(|t| t.amplitude_ratio),
         tracking_error: tracking.map(|t| t.error),
         ..record
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nested_sections_count_once_so_the_times_add_up_to_the_run() {
+        let mut sink = |_: Progress<'_>| {};
+        let start = Instant::now();
+        let mut stages = Stages::new(&mut sink);
+        stages.begin("guide", 1);
+        stages.timed("shape from shading", || {
+            std::thread::sleep(std::time::Duration::from_millis(30))
+        });
+        stages.begin("previews", 1);
+        let timings = stages.finish();
+        let wall = start.elapsed().as_secs_f64();
+        let sum: f64 = timings.values().sum();
+        assert!(timings["shape from shading"] >= 0.03, "{timings:?}");
+        // Counting the section inside "guide" as well would make the sum exceed the wall time
+        // by its 30 ms.
+        assert!(sum <= wall, "{timings:?} add up to {sum} s in {wall} s");
+        assert!(timings["guide"] >= 0.0 && timings["previews"] >= 0.0);
     }
 }
