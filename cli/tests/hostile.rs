@@ -372,6 +372,8 @@ fn absurd_parameters_are_refused_with_their_name() {
         ("--fps", "1e30", "fps"),
         ("--fps", "1e-30", "fps"),
         ("--fps", "inf", "fps"),
+        ("--stride", "18446744073709551615", "stride"),
+        ("--stride", "0", "stride"),
         ("--lowpass", "1e9", "lowpass"),
         ("--threads", "10000", "threads"),
         ("--threads", "0", "threads"),

@@ -301,16 +301,6 @@ impl ReconstructConfig {
             self.lowpass_sigma_px
         );
         ensure!(self.stride >= 1, "--stride must be at least 1");
-        // A kept frame gets `stride` times the iterations of a video frame (see
-        // `iterations_per_frame`).
-        ensure!(
-            self.stride.saturating_mul(self.iterations_per_frame) <= MAX_ITERATIONS_PER_KEPT_FRAME,
-            "--stride {} with {} guiding iterations per video frame makes {} iterations per kept \
-             frame, more than {MAX_ITERATIONS_PER_KEPT_FRAME}",
-            self.stride,
-            self.iterations_per_frame,
-            self.stride.saturating_mul(self.iterations_per_frame)
-        );
         check_range(
             "settle_max_time",
             self.settle_max_time,
@@ -322,6 +312,16 @@ impl ReconstructConfig {
             (1..=MAX_ITERATIONS_PER_FRAME).contains(&self.iterations_per_frame),
             "iterations_per_frame = {} is outside 1..={MAX_ITERATIONS_PER_FRAME}",
             self.iterations_per_frame
+        );
+        // A kept frame gets `stride` times the iterations of a video frame (see
+        // `iterations_per_frame`).
+        ensure!(
+            self.stride.saturating_mul(self.iterations_per_frame) <= MAX_ITERATIONS_PER_KEPT_FRAME,
+            "--stride {} with {} guiding iterations per video frame makes {} iterations per kept \
+             frame, more than {MAX_ITERATIONS_PER_KEPT_FRAME}",
+            self.stride,
+            self.iterations_per_frame,
+            self.stride.saturating_mul(self.iterations_per_frame)
         );
         if let Some(end) = self.end {
             ensure!(end > self.start, "--frames {}..{end} is empty", self.start);
