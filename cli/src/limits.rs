@@ -41,6 +41,9 @@ pub const MAX_LOWPASS_PX: f32 = 100.0;
 /// Largest number of guiding iterations per frame (the paper uses 20).
 pub const MAX_ITERATIONS_PER_FRAME: usize = 1000;
 
+/// Largest `--downscale` factor (a 4K frame at 16 is 240 × 135 pixels).
+pub const MAX_DOWNSCALE: usize = 16;
+
 /// Largest number of guiding iterations of one kept frame (`--stride` times the iterations
 /// of a video frame).
 pub const MAX_ITERATIONS_PER_KEPT_FRAME: usize = 100_000;

@@ -189,6 +189,11 @@ struct CommonArgs {
     /// Keep every N-th frame [default: 1].
     #[arg(long)]
     stride: Option<usize>,
+    /// Average N×N pixel blocks of every frame before anything else (linear light), e.g. 2
+    /// for 1080p or 4 for 4K video: shape from shading's memory and time grow with the pixel
+    /// count, while the fluid carries ~48 particles across [default: 1].
+    #[arg(long, value_name = "N")]
+    downscale: Option<usize>,
     /// Fluid particle spacing in metres [default: min(width/48, depth/5)].
     #[arg(long, allow_negative_numbers = true, conflicts_with = "detail")]
     spacing: Option<f32>,
@@ -243,7 +248,7 @@ impl CommonArgs {
         macro_rules! set {
             ($($field:ident),*) => { $( if let Some(v) = self.$field { c.$field = v; } )* };
         }
-        set!(width, depth, stride);
+        set!(width, depth, stride, downscale);
         if self.fps.is_some() {
             c.fps = self.fps;
         }

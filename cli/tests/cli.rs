@@ -796,3 +796,27 @@ fn the_frame_rate_is_the_videos_own_and_a_stride_keeps_the_time() {
     assert!(ok && !text.contains("the video's own"), "{text}");
     assert_eq!(rates(&c), (50.0, 50.0, 4));
 }
+
+#[test]
+fn downscaling_averages_the_frames_before_anything_else() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    let out = tmp.path().join("half");
+    let (ok, text) = fluidrec(&[
+        "targets",
+        s(&frames),
+        "--out",
+        s(&out),
+        "--config",
+        s(&config),
+        "--downscale",
+        "2",
+    ]);
+    assert!(ok, "{text}");
+    let m = RunManifest::read(&out).unwrap();
+    let v = video();
+    assert_eq!((m.input.cols, m.input.rows), (v.cols / 2, v.rows / 2));
+    let (rows, cols, _) = read_npy_f32(&out.join("heights/0000.npy")).unwrap();
+    assert_eq!((rows, cols), (v.rows / 2, v.cols / 2));
+    assert_eq!(m.parameters["config"]["downscale"], 2);
+}

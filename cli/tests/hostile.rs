@@ -374,6 +374,8 @@ fn absurd_parameters_are_refused_with_their_name() {
         ("--fps", "inf", "fps"),
         ("--stride", "18446744073709551615", "stride"),
         ("--stride", "0", "stride"),
+        ("--downscale", "0", "downscale"),
+        ("--downscale", "17", "downscale"),
         ("--lowpass", "1e9", "lowpass"),
         ("--threads", "10000", "threads"),
         ("--threads", "0", "threads"),

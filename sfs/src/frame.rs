@@ -88,6 +88,26 @@ impl Frame {
     pub fn is_consistent(&self) -> bool {
         self.data.len() == self.width * self.height
     }
+
+    /// The frame averaged over `factor × factor` pixel blocks: the mean radiance of each block,
+    /// i.e. what a camera with `factor` times coarser pixels would record. Columns and rows
+    /// beyond the last whole block are left out; a factor of 0 or 1 gives a copy.
+    pub fn downscaled(&self, factor: usize) -> Frame {
+        let n = factor.max(1);
+        if n == 1 || !self.is_consistent() {
+            return self.clone();
+        }
+        let (w, h) = (self.width / n, self.height / n);
+        let scale = 1.0 / (n * n) as f32;
+        Frame::from_fn(w, h, |col, row| {
+            let mut sum = 0.0;
+            for r in row * n..(row + 1) * n {
+                let line = &self.data[r * self.width + col * n..r * self.width + (col + 1) * n];
+                sum += line.iter().sum::<f32>();
+            }
+            sum * scale
+        })
+    }
 }
 
 /// Which frames of a sequence to keep: indices `start, start + step, …` below `end`.
@@ -1006,6 +1026,20 @@ mod tests {
         .unwrap();
         let frame = load_image(&path).unwrap();
         assert_eq!((frame.width, frame.height), (40, 30));
+    }
+
+    #[test]
+    fn downscaling_averages_whole_blocks() {
+        let f = Frame::from_fn(5, 4, |c, r| (c + 10 * r) as f32);
+        let d = f.downscaled(2);
+        assert_eq!((d.width, d.height), (2, 2));
+        // Block (0, 0) holds 0, 1, 10, 11; column 4 is beyond the last whole block.
+        assert_eq!(d.data, vec![5.5, 7.5, 25.5, 27.5]);
+        assert_eq!(f.downscaled(1), f);
+        assert_eq!(f.downscaled(0), f);
+        // The mean radiance of whole blocks is kept.
+        let even = Frame::from_fn(8, 6, |c, r| ((c * 7 + r * 3) % 5) as f32);
+        assert!((even.downscaled(2).mean() - even.mean()).abs() < 1e-6);
     }
 
     #[test]

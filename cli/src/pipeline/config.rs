@@ -2,9 +2,9 @@
 //! resolution into the library parameter structs.
 
 use crate::limits::{
-    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_ITERATIONS_PER_KEPT_FRAME,
-    MAX_LOWPASS_PX, MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate, check_length, check_range,
-    check_threads, read_text_capped,
+    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_DOWNSCALE, MAX_ITERATIONS_PER_FRAME,
+    MAX_ITERATIONS_PER_KEPT_FRAME, MAX_LOWPASS_PX, MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate,
+    check_length, check_range, check_threads, read_text_capped,
 };
 use anyhow::{Context, Result, ensure};
 use guiding::{RunParams, Scene, target_sites};
@@ -81,6 +81,10 @@ pub struct ReconstructConfig {
     pub end: Option<usize>,
     /// Keep every `stride`-th frame. Default 1.
     pub stride: usize,
+    /// Average `downscale × downscale` pixel blocks of every frame (in linear radiance) before
+    /// anything else, for frames much finer than the fluid can carry (shape from shading's
+    /// memory and time grow with the pixel count). Default 1 (full size).
+    pub downscale: usize,
     /// Fluid particle spacing (m); default `min(width / 48, depth / 5)` (see [`default_spacing`]).
     pub spacing: Option<f32>,
     /// Particles across the frame width instead of a spacing: the spacing is then
@@ -155,6 +159,7 @@ impl Default for ReconstructConfig {
             start: 0,
             end: None,
             stride: 1,
+            downscale: 1,
             spacing: None,
             detail: None,
             method: Method::Multilayer,
@@ -301,6 +306,11 @@ impl ReconstructConfig {
             self.lowpass_sigma_px
         );
         ensure!(self.stride >= 1, "--stride must be at least 1");
+        ensure!(
+            (1..=MAX_DOWNSCALE).contains(&self.downscale),
+            "--downscale {} is outside 1..={MAX_DOWNSCALE}",
+            self.downscale
+        );
         check_range(
             "settle_max_time",
             self.settle_max_time,

@@ -22,6 +22,25 @@ use std::path::Path;
 /// over a window, and memory does not grow with the number of frames.
 pub const WINDOW: usize = 16;
 
+/// `frame` averaged over `n × n` blocks (`--downscale`), refused when that leaves it smaller
+/// than the solvers take.
+fn downscaled(frame: Frame, n: usize) -> Result<Frame> {
+    if n <= 1 {
+        return Ok(frame);
+    }
+    let small = frame.downscaled(n);
+    ensure!(
+        small.width >= sfs::frame::MIN_FRAME_SIZE && small.height >= sfs::frame::MIN_FRAME_SIZE,
+        "--downscale {n} leaves {}×{} of {}×{} frames, fewer than {min}×{min} pixels",
+        small.width,
+        small.height,
+        frame.width,
+        frame.height,
+        min = sfs::frame::MIN_FRAME_SIZE
+    );
+    Ok(small)
+}
+
 /// One pass over a run's frames.
 type FramePass<'s> = Box<dyn Iterator<Item = Result<Frame>> + 's>;
 
@@ -59,13 +78,20 @@ impl FrameSource<'_> {
                 let reader = FrameReader::open_with(path, &selection, config.transfer_choice()?)
                     .with_context(|| format!("cannot open input {}", path.display()))?;
                 let decision = reader.transfer().clone();
-                let pass: FramePass<'s> =
-                    Box::new(reader.map(move |f| {
-                        f.with_context(|| format!("cannot read {}", path.display()))
-                    }));
+                let n = config.downscale;
+                let pass: FramePass<'s> = Box::new(reader.map(move |f| {
+                    f.with_context(|| format!("cannot read {}", path.display()))
+                        .and_then(|f| downscaled(f, n))
+                }));
                 Ok((pass, Some(decision)))
             }
-            FrameSource::Memory(frames) => Ok((Box::new(frames.iter().cloned().map(Ok)), None)),
+            FrameSource::Memory(frames) => {
+                let n = config.downscale;
+                Ok((
+                    Box::new(frames.iter().map(move |f| downscaled(f.clone(), n))),
+                    None,
+                ))
+            }
         }
     }
 }

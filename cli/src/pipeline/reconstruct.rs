@@ -170,6 +170,11 @@ pub enum Stop {
     Fluid,
 }
 
+/// Frames of at least this many pixels get a note that `--downscale` exists (1920×1080 has
+/// 2.07M: `fluidrec targets` on 4 such frames took 22 s, 17.5 s of it shape from shading,
+/// at 2.3 GiB peak).
+const LARGE_FRAME_PIXELS: usize = 1_500_000;
+
 /// The whole pipeline into the (temporary) folder `dir`, as the paper's Fig. 1 composes it:
 /// preprocessing, the light, shape from shading, optical flow, target particles, the settled
 /// and guided fluid. Public so that `demo` and the validation can add their own files beside
@@ -194,6 +199,16 @@ pub fn reconstruct_into(
             .memory_estimate(&scene, &params, cols * rows)
             .describe(),
     );
+    if cols * rows >= LARGE_FRAME_PIXELS && config.downscale == 1 {
+        let across = (scene.width / params.sph.spacing).round();
+        stages.note(&format!(
+            "frames of {cols}×{rows}: shape from shading's memory and time grow with the pixel \
+             count, while the fluid carries {across} particles across; --downscale 2 would run \
+             at {}×{}",
+            cols / 2,
+            rows / 2
+        ));
+    }
     if stop == Stop::Fluid {
         stages.note(&work_estimate(&scene, &params, n));
     }
