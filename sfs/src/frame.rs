@@ -509,7 +509,6 @@ struct VideoPipe {
     stdout: ChildStdout,
     width: usize,
     height: usize,
-    frame_rate: Option<f64>,
     buf: Vec<u8>,
 }
 
@@ -592,15 +591,6 @@ impl FrameReader {
     /// Frame size `(width, height)` once known (videos: at once; folders: after the first frame).
     pub fn size(&self) -> Option<(usize, usize)> {
         self.size
-    }
-
-    /// A video file's own frame rate (frames per second, before any selection step), when
-    /// `ffprobe` reports one; `None` for images, which carry none.
-    pub fn frame_rate(&self) -> Option<f64> {
-        match &self.kind {
-            ReaderKind::Video(pipe) => pipe.frame_rate,
-            ReaderKind::Files(_) => None,
-        }
     }
 
     fn check_size(&mut self, label: PathBuf, frame: &Frame) -> Result<(), FrameError> {
@@ -830,7 +820,7 @@ impl VideoPipe {
             width,
             height,
             color_trc,
-            frame_rate,
+            ..
         } = probe_video(path)?;
         if width < MIN_FRAME_SIZE || height < MIN_FRAME_SIZE {
             return Err(FrameError::TooSmall {
@@ -861,7 +851,6 @@ impl VideoPipe {
                 stdout,
                 width,
                 height,
-                frame_rate,
                 buf: vec![0; width * height],
             },
             color_trc,

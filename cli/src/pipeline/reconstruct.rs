@@ -222,8 +222,7 @@ pub fn reconstruct_into(
     }
     let (estimate, notes) = (light.estimate, light.notes);
     let (arrows, light) = (light.arrows, light.light);
-    // The factorisation is shape from shading's (once per run: 26 s of a 4-frame 1920×1080
-    // run), not the light's.
+    // The factorisation is shape from shading's work (once per run), not the light's.
     let solver = stages
         .timed("shape from shading", || {
             SfsSolver::new(cols, rows, &config.sfs_params(light))
