@@ -303,7 +303,13 @@ fn a_video_is_decoded_with_the_transfer_its_stream_declares() {
             "{}: {d:?}",
             path.display()
         );
+        assert_eq!(sfs::video_frame_rate(path).unwrap(), Some(10.0));
     }
+    // Folders and images carry no rate.
+    assert_eq!(sfs::video_frame_rate(dir.path()).unwrap(), None);
+    let still = dir.path().join("still.png");
+    sfs::save_png(&sfs::Frame::filled(8, 8, 0.5), &still).unwrap();
+    assert_eq!(sfs::video_frame_rate(&still).unwrap(), None);
 }
 
 #[test]
