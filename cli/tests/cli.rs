@@ -58,6 +58,13 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `fluidrec targets INPUT --out OUT --config CONFIG EXTRA…`.
+fn targets(input: &Path, out: &Path, config: &Path, extra: &[&str]) -> (bool, String) {
+    let mut args = vec!["targets", s(input), "--out", s(out), "--config", s(config)];
+    args.extend_from_slice(extra);
+    fluidrec(&args)
+}
+
 /// No folder and no leftover temporary folder beside it.
 fn assert_nothing_written(out: &Path) {
     assert!(!out.exists(), "{} was created", out.display());
@@ -239,16 +246,7 @@ fn targets_then_simulate() {
     let tmp = tempfile::tempdir().unwrap();
     let (frames, config) = setup(tmp.path());
     let t = tmp.path().join("t");
-    let (ok, text) = fluidrec(&[
-        "targets",
-        s(&frames),
-        "--out",
-        s(&t),
-        "--config",
-        s(&config),
-        "--frames",
-        "1..4",
-    ]);
+    let (ok, text) = targets(&frames, &t, &config, &["--frames", "1..4"]);
     assert!(ok, "{text}");
     let m = RunManifest::read(&t).unwrap();
     assert_eq!((m.command.as_str(), m.frames.len()), ("targets", 3));
@@ -632,14 +630,7 @@ fn the_sun_flags_give_the_light_and_an_ambiguous_estimate_is_reported() {
     // The built-in waves are a sum of sines, symmetric in height: the tilt sign cannot be
     // told, and the run says so on stderr, in run.json and on the preview page.
     let est = tmp.path().join("estimated");
-    let (ok, text) = fluidrec(&[
-        "targets",
-        s(&frames),
-        "--out",
-        s(&est),
-        "--config",
-        s(&config),
-    ]);
+    let (ok, text) = targets(&frames, &est, &config, &[]);
     assert!(ok, "{text}");
     let l = light(&est);
     assert!(l.estimated);
@@ -745,16 +736,7 @@ fn the_frame_rate_is_the_videos_own_and_a_stride_keeps_the_time() {
     // Frames carry no rate: the default, and with a stride the kept frames are 2/25 s apart,
     // each guided through two frames' iterations.
     let a = tmp.path().join("a");
-    let (ok, text) = fluidrec(&[
-        "targets",
-        s(&frames),
-        "--out",
-        s(&a),
-        "--config",
-        s(&config),
-        "--stride",
-        "2",
-    ]);
+    let (ok, text) = targets(&frames, &a, &config, &["--stride", "2"]);
     assert!(ok, "{text}");
     assert_eq!(rates(&a), (25.0, 12.5, 8));
 
@@ -775,7 +757,7 @@ fn the_frame_rate_is_the_videos_own_and_a_stride_keeps_the_time() {
     }
     let clip = tmp.path().join("clip.mp4");
     let b = tmp.path().join("b");
-    let (ok, text) = fluidrec(&["targets", s(&clip), "--out", s(&b), "--config", s(&config)]);
+    let (ok, text) = targets(&clip, &b, &config, &[]);
     assert!(ok, "{text}");
     assert!(
         text.contains("frame rate 30.000 fps, the video's own"),
@@ -783,16 +765,7 @@ fn the_frame_rate_is_the_videos_own_and_a_stride_keeps_the_time() {
     );
     assert_eq!(rates(&b), (30.0, 30.0, 4));
     let c = tmp.path().join("c");
-    let (ok, text) = fluidrec(&[
-        "targets",
-        s(&clip),
-        "--out",
-        s(&c),
-        "--config",
-        s(&config),
-        "--fps",
-        "50",
-    ]);
+    let (ok, text) = targets(&clip, &c, &config, &["--fps", "50"]);
     assert!(ok && !text.contains("the video's own"), "{text}");
     assert_eq!(rates(&c), (50.0, 50.0, 4));
 }
@@ -802,16 +775,7 @@ fn downscaling_averages_the_frames_before_anything_else() {
     let tmp = tempfile::tempdir().unwrap();
     let (frames, config) = setup(tmp.path());
     let out = tmp.path().join("half");
-    let (ok, text) = fluidrec(&[
-        "targets",
-        s(&frames),
-        "--out",
-        s(&out),
-        "--config",
-        s(&config),
-        "--downscale",
-        "2",
-    ]);
+    let (ok, text) = targets(&frames, &out, &config, &["--downscale", "2"]);
     assert!(ok, "{text}");
     let m = RunManifest::read(&out).unwrap();
     let v = video();
