@@ -98,14 +98,14 @@ impl Frame {
             return self.clone();
         }
         let (w, h) = (self.width / n, self.height / n);
-        let scale = 1.0 / (n * n) as f32;
         Frame::from_fn(w, h, |col, row| {
             let mut sum = 0.0;
             for r in row * n..(row + 1) * n {
-                let line = &self.data[r * self.width + col * n..r * self.width + (col + 1) * n];
-                sum += line.iter().sum::<f32>();
+                for &v in &self.data[r * self.width + col * n..r * self.width + (col + 1) * n] {
+                    sum += v;
+                }
             }
-            sum * scale
+            sum / (n * n) as f32
         })
     }
 }

@@ -268,20 +268,7 @@ fn noise_sigma(f: &Frame) -> f64 {
 
 /// Block-average a frame so that it is at most `max_cols` wide.
 fn downsample(f: &Frame, max_cols: usize) -> Frame {
-    let k = f.width.div_ceil(max_cols).max(1);
-    if k == 1 {
-        return f.clone();
-    }
-    let (w, h) = (f.width / k, f.height / k);
-    Frame::from_fn(w, h, |c, r| {
-        let mut s = 0.0;
-        for dr in 0..k {
-            for dc in 0..k {
-                s += f.data[(r * k + dr) * f.width + c * k + dc];
-            }
-        }
-        s / (k * k) as f32
-    })
+    f.downscaled(f.width.div_ceil(max_cols))
 }
 
 /// Albedo-free statistics of one frame.
