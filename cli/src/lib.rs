@@ -10,8 +10,10 @@
 //!   once into the library parameters).
 //! - [`edit`]: the edit operations and their runner (the binary turns `fluidrec edit …` into
 //!   them).
+//! - [`cleanup`]: what a signal removes, and the one-message panic hook.
 //! - [`serve`]: the interactive editor's local web server (`fluidrec edit serve`).
 
+pub mod cleanup;
 pub mod edit;
 pub mod export;
 pub mod limits;

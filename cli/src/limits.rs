@@ -308,7 +308,8 @@ pub fn check_targets(targets: &TargetParticles, scene: &Scene, what: &str) -> Re
     Ok(())
 }
 
-fn count(n: u64) -> String {
+/// `n` for a message: rounded to k, M or G, and never an overflowed integer.
+pub(crate) fn count(n: u64) -> String {
     match n {
         u64::MAX => "more than 10^19".into(),
         n if n >= 1_000_000_000 => format!("{:.1}G", n as f64 / 1e9),

@@ -583,6 +583,11 @@ fn run(cli: Cli) -> Result<()> {
                     .with_context(|| format!("cannot load obstacles from {}", path.display()))?,
                 None => Vec::new(),
             };
+            for (k, o) in obstacles.iter().enumerate() {
+                if let Some(repair) = o.mesh_repair().filter(|r| !r.is_empty()) {
+                    eprintln!("note: obstacle {} (a mesh) repaired: {repair}", k + 1);
+                }
+            }
             let config = SimulateConfig {
                 obstacles,
                 depth,
@@ -600,11 +605,16 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
+    fluidrec::cleanup::install();
+    let cli = Cli::parse();
+    // A panic is a bug; the hook has printed it once. Unwinding here runs the output folders'
+    // drops, so an unfinished result is removed as on any error.
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli))) {
+        Ok(Ok(())) => ExitCode::SUCCESS,
+        Ok(Err(e)) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+        Err(_) => ExitCode::from(101),
     }
 }

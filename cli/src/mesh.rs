@@ -121,6 +121,34 @@ fn manifest_fps(manifest: &RunManifest) -> Result<f64> {
         .context("run.json records no frame rate in 0.1..=1000 (parameters.run.fps)")
 }
 
+/// The first line of every collection [`pvd_text`] writes after the XML declaration: how a
+/// `fluid.pvd` of ours is told from a file of the user's.
+const PVD_SIGNATURE: &str = "<VTKFile type=\"Collection\"";
+
+/// `fluid.pvd` is replaced only when it is absent or a collection fluidrec wrote; checked
+/// before any mesh is written, so a folder or a user's file of that name stops the command
+/// with nothing written (it once failed after writing `mesh/`).
+fn check_pvd_replaceable(pvd: &Path) -> Result<()> {
+    let Ok(meta) = std::fs::symlink_metadata(pvd) else {
+        return Ok(());
+    };
+    ensure!(
+        meta.is_file(),
+        "{} exists and is not a file; move it away, then run mesh again",
+        pvd.display()
+    );
+    let head = crate::limits::read_text_capped(pvd, 64 << 20).unwrap_or_default();
+    ensure!(
+        head.lines()
+            .nth(1)
+            .is_some_and(|l| l.starts_with(PVD_SIGNATURE)),
+        "{} exists and is not a collection fluidrec wrote, so it is not replaced; move it \
+         away, then run mesh again",
+        pvd.display()
+    );
+    Ok(())
+}
+
 /// Mesh every `fluid/NNNN.ply` of the result folder `dir` into `dir/mesh/NNNN.{obj,ply,vtu}`
 /// and `dir/mesh/particles_NNNN.vtu` (and `dir/bgeo/NNNN.bgeo`), each folder written
 /// atomically, then `dir/fluid.pvd` over the VTK files (frame k at k / fps).
@@ -155,6 +183,8 @@ pub fn mesh_folder(
     let fps = manifest_fps(&manifest)?;
     let inputs = [dir.join("fluid"), dir.join(crate::manifest::MANIFEST_FILE)];
     let inputs = [inputs[0].as_path(), inputs[1].as_path()];
+    let pvd = dir.join(PVD_FILE);
+    check_pvd_replaceable(&pvd)?;
     let mesh_dir = OutputDir::create(&dir.join("mesh"), force, &inputs)?;
     mesh_dir.mark("mesh")?;
     let bgeo_dir = if params.bgeo {
@@ -252,9 +282,12 @@ pub fn mesh_folder(
         })
         .collect();
     // Written beside run.json through a temporary name, so a reader never sees half a file.
-    let tmp = dir.join(format!(".{PVD_FILE}.partial"));
-    std::fs::write(&tmp, pvd_text(&steps)).context("cannot write fluid.pvd")?;
-    std::fs::rename(&tmp, dir.join(PVD_FILE)).context("cannot write fluid.pvd")?;
+    let tmp = dir.join(format!(".{PVD_FILE}.partial-{}", std::process::id()));
+    let written = std::fs::write(&tmp, pvd_text(&steps)).and_then(|()| std::fs::rename(&tmp, &pvd));
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("cannot write {}", pvd.display()));
+    }
     Ok(MeshSummary {
         frames: n,
         triangles,

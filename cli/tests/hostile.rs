@@ -26,14 +26,14 @@ const TIME_CAP: Duration = Duration::from_secs(90);
 
 /// How a run ended.
 #[derive(Debug)]
-struct Outcome {
-    code: Option<i32>,
-    stderr: String,
-    elapsed: Duration,
+pub(crate) struct Outcome {
+    pub(crate) code: Option<i32>,
+    pub(crate) stderr: String,
+    pub(crate) elapsed: Duration,
 }
 
 /// Run the binary under `prlimit --as` in `cwd` with a time cap.
-fn run_in(cwd: &Path, args: &[&str]) -> Outcome {
+pub(crate) fn run_in(cwd: &Path, args: &[&str]) -> Outcome {
     let start = Instant::now();
     let mut child = Command::new("prlimit")
         .arg(format!("--as={MEMORY_CAP}"))
@@ -75,7 +75,7 @@ fn run_in(cwd: &Path, args: &[&str]) -> Outcome {
 
 /// Every file under `root` except under `skip` (the run's own output), with a hash of its
 /// bytes.
-fn tree(root: &Path, skip: &[PathBuf]) -> BTreeMap<PathBuf, u64> {
+pub(crate) fn tree(root: &Path, skip: &[PathBuf]) -> BTreeMap<PathBuf, u64> {
     use std::hash::{Hash, Hasher};
     let mut out = BTreeMap::new();
     let mut stack = vec![root.to_path_buf()];
@@ -101,7 +101,7 @@ fn tree(root: &Path, skip: &[PathBuf]) -> BTreeMap<PathBuf, u64> {
 
 /// Run `args` in `world` and check the contract: no crash, a message when it fails, nothing
 /// outside `outputs` changed, within the caps. Returns the outcome.
-fn hostile(world: &Path, outputs: &[&str], args: &[&str]) -> Outcome {
+pub(crate) fn hostile(world: &Path, outputs: &[&str], args: &[&str]) -> Outcome {
     let skip: Vec<PathBuf> = outputs.iter().map(|o| world.join(o)).collect();
     let before = tree(world, &skip);
     let o = run_in(world, args);
@@ -132,7 +132,7 @@ fn hostile(world: &Path, outputs: &[&str], args: &[&str]) -> Outcome {
 }
 
 /// Like [`hostile`], and the run must fail (exit 1 or 2) with `needle` in its message.
-fn refused(world: &Path, outputs: &[&str], args: &[&str], needle: &str) {
+pub(crate) fn refused(world: &Path, outputs: &[&str], args: &[&str], needle: &str) {
     let o = hostile(world, outputs, args);
     assert!(
         matches!(o.code, Some(1 | 2)),
@@ -146,12 +146,12 @@ fn refused(world: &Path, outputs: &[&str], args: &[&str], needle: &str) {
 }
 
 /// The fixture's parameters (the light is the rendered video's) and the run length.
-const BASE_CONFIG: &str = "width = 0.3\ndepth = 0.06\nspacing = 0.02\n";
-const RUN_CONFIG: &str = "settle_max_time = 0.1\niterations_per_frame = 2\n";
+pub(crate) const BASE_CONFIG: &str = "width = 0.3\ndepth = 0.06\nspacing = 0.02\n";
+pub(crate) const RUN_CONFIG: &str = "settle_max_time = 0.1\niterations_per_frame = 2\n";
 
 /// The fixture: `frames/` (3 rendered PNGs), `scene.toml`, `targets/` (a `targets` result)
 /// and `result/` (a `reconstruct` result), made once.
-fn fixture() -> &'static Path {
+pub(crate) fn fixture() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap().keep();
@@ -197,13 +197,13 @@ fn fixture() -> &'static Path {
 }
 
 /// A fresh world with copies of the fixture's folders.
-fn world() -> tempfile::TempDir {
+pub(crate) fn world() -> tempfile::TempDir {
     let w = tempfile::tempdir().unwrap();
     copy_dir(fixture(), w.path());
     w
 }
 
-fn copy_dir(from: &Path, to: &Path) {
+pub(crate) fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
     for e in std::fs::read_dir(from).unwrap() {
         let e = e.unwrap();
@@ -216,7 +216,7 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
+pub(crate) fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     f(&mut v);
@@ -224,7 +224,7 @@ fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
 }
 
 /// A PNG whose header declares `width × height` (the IHDR chunk patched, CRC recomputed).
-fn png_declaring(width: u32, height: u32) -> Vec<u8> {
+pub(crate) fn png_declaring(width: u32, height: u32) -> Vec<u8> {
     let mut bytes = Vec::new();
     image::GrayImage::new(4, 4)
         .write_to(

@@ -5,4 +5,6 @@ mod blender;
 mod cli;
 mod edit;
 mod hostile;
+mod hostile_frames;
+mod hostile_round2;
 mod serve;

@@ -45,10 +45,15 @@ impl Default for WeightParams {
 impl WeightParams {
     fn validate(&self) -> Result<(), EditError> {
         let bad = |name, reason: String| Err(EditError::InvalidParameter { name, reason });
+        // ζ = min(D, ϖ) τ: a zero ϖ or τ makes every weight 0, and the fusion would report
+        // particles fused while changing none of them.
         if let Some(v) = self.varpi
-            && !(v.is_finite() && v >= 0.0)
+            && !(v.is_finite() && v > 0.0)
         {
-            return bad("varpi", format!("must be ≥ 0 particles (got {v})"));
+            return bad(
+                "varpi",
+                format!("must be > 0 particles (got {v}; 0 gives every particle weight 0)"),
+            );
         }
         if !(self.varpi_fraction.is_finite() && self.varpi_fraction > 0.0) {
             return bad(
@@ -57,9 +62,12 @@ impl WeightParams {
             );
         }
         if let Some(t) = self.tau
-            && !(t.is_finite() && t >= 0.0)
+            && !(t.is_finite() && t > 0.0)
         {
-            return bad("tau", format!("must be ≥ 0 (got {t})"));
+            return bad(
+                "tau",
+                format!("must be > 0 (got {t}; 0 gives every particle weight 0)"),
+            );
         }
         Ok(())
     }

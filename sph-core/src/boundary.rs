@@ -10,6 +10,7 @@
 use crate::error::{SphError, positive};
 use crate::kernels::CubicSpline;
 use crate::math::{Isometry3, Point3, Real, Vec3};
+use crate::mesh_repair::{MeshRepair, repair_mesh};
 use crate::neighbours::NeighbourGrid;
 use parry3d::shape::{Ball, Cuboid, SharedShape, TriMeshFlags};
 
@@ -161,6 +162,7 @@ pub struct Obstacle {
     surface: (Vec<Point3>, Vec<[u32; 3]>),
     aabb_min: Vec3,
     aabb_max: Vec3,
+    repair: Option<MeshRepair>,
 }
 
 impl std::fmt::Debug for Obstacle {
@@ -193,7 +195,10 @@ impl Obstacle {
         Ok(Self::from_parts(SharedShape::new(b), pose, surface))
     }
 
-    /// A closed, outward-oriented triangle mesh (e.g. loaded from an OBJ file).
+    /// A solid bounded by a triangle mesh (e.g. loaded from an OBJ file), repaired first by
+    /// [`repair_mesh`]: duplicate vertices merged, degenerate and duplicate triangles dropped,
+    /// every piece wound outwards; an open, non-manifold or flat mesh is refused with the
+    /// reason ([`Obstacle::mesh_repair`] says what was changed).
     pub fn trimesh(
         vertices: Vec<Point3>,
         indices: Vec<[u32; 3]>,
@@ -215,6 +220,7 @@ impl Obstacle {
                 vertices.len()
             )));
         }
+        let (vertices, indices, repair) = repair_mesh(&vertices, &indices)?;
         // ORIENTED computes the pseudo-normals that `contains_point` needs on a mesh; without
         // them parry never reports a point inside a TriMesh.
         let shape = SharedShape::trimesh_with_flags(
@@ -223,7 +229,14 @@ impl Obstacle {
             TriMeshFlags::ORIENTED | TriMeshFlags::MERGE_DUPLICATE_VERTICES,
         )
         .map_err(|e| SphError::InvalidMesh(format!("{e:?}")))?;
-        Ok(Self::from_parts(shape, pose, (vertices, indices)))
+        let mut obstacle = Self::from_parts(shape, pose, (vertices, indices));
+        obstacle.repair = Some(repair);
+        Ok(obstacle)
+    }
+
+    /// What [`Obstacle::trimesh`] changed in the given mesh (`None` for a box or a ball).
+    pub fn mesh_repair(&self) -> Option<&MeshRepair> {
+        self.repair.as_ref()
     }
 
     fn from_parts(
@@ -238,6 +251,7 @@ impl Obstacle {
             surface,
             aabb_min: aabb.mins.coords,
             aabb_max: aabb.maxs.coords,
+            repair: None,
         }
     }
 

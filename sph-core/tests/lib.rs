@@ -3,5 +3,6 @@
 //! Sizes depend on the build: small in debug (the default `cargo test`), larger in release.
 
 mod dfsph;
+mod meshes;
 mod momentum;
 mod scenarios;

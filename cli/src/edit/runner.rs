@@ -365,6 +365,15 @@ impl Runner {
             )
         })?;
 
+        // A fusion whose every weight is 0 (a feature area that is all edge) would copy the
+        // scene and call it edited.
+        let weighted: usize = fusion.report.iter().map(|r| r.weighted).sum();
+        ensure!(
+            weighted > 0,
+            "the fusion would change nothing: all {} particles of the fused area lie on its \
+             edge, where the weight ζ is 0 (eq. 15); pick a larger area or feature",
+            fusion.report.iter().map(|r| r.fused).sum::<usize>()
+        );
         let dir = self.staged(&op.out);
         std::fs::create_dir_all(dir.join("targets"))?;
         let particles = &scene.manifest.particles;
@@ -440,7 +449,8 @@ impl Runner {
         manifest.write(&dir)?;
         let fused: usize = fusion.report.iter().map(|r| r.fused).sum();
         Ok(format!(
-            "{} frames of {} edited ({} particles fused over {} frames) → {}",
+            "{} frames of {} edited ({} particles fused, {weighted} of them with a weight above \
+             0, over {} frames) → {}",
             fusion.report.len(),
             scene.name,
             fused,

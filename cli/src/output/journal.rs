@@ -31,14 +31,14 @@ pub(super) const TOOL: &str = "fluidrec";
 pub(super) fn exists(path: &Path) -> Result<bool> {
     match std::fs::symlink_metadata(path) {
         Ok(m) if m.file_type().is_symlink() => bail!(
-            "{} is a symbolic link: fluidrec never replaces a link (or what it points to); give \
-             --out a path that is not a link",
+            "{} is a symbolic link: fluidrec never replaces a link (or what it points to); write \
+             the results to a path that is not a link",
             path.display()
         ),
         Ok(m) if m.is_dir() => Ok(true),
         Ok(_) => bail!(
             "{} is a file, not a folder: fluidrec writes a result folder and never replaces a \
-             file; choose another --out",
+             file; choose another output folder",
             path.display()
         ),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),

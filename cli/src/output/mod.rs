@@ -62,10 +62,14 @@ const MAX_MANIFEST_BYTES: u64 = 64 << 20;
 pub struct OutputDir {
     target: PathBuf,
     parent: PathBuf,
-    name: String,
+    /// The target's name as the hidden working names use it ([`working_stem`]).
+    stem: String,
     temp: PathBuf,
     force: bool,
     committed: bool,
+    /// The partial folder's entry in [`crate::cleanup`] until the commit starts: from then on
+    /// the journal makes an interrupted commit recoverable, and the partial must stay.
+    registration: Option<crate::cleanup::Registration>,
 }
 
 impl OutputDir {
@@ -75,6 +79,11 @@ impl OutputDir {
     /// when its parent folder cannot be written. Finishes an interrupted replacement of the same
     /// target first, and removes stale partial folders of dead processes.
     pub fn create(target: &Path, force: bool, inputs: &[&Path]) -> Result<Self> {
+        // `out/.` and `out/` name the folder `out`: the path is taken by its components, so
+        // the final rename goes to the folder the user meant (a trailing `.` made it fail
+        // after the whole run).
+        let target: PathBuf = target.components().collect();
+        let target = target.as_path();
         let name = target
             .file_name()
             .filter(|n| *n != "." && *n != "..")
@@ -88,9 +97,10 @@ impl OutputDir {
         // A file or a link is refused as such, before it is resolved.
         exists(target)?;
         check_inputs(target, inputs)?;
+        let stem = working_stem(&name);
         if parent.is_dir() {
-            recover(&parent, &name)?;
-            remove_stale_partials(&parent, &name);
+            recover(&parent, &name, &stem)?;
+            remove_stale_partials(&parent, &stem);
         }
         if exists(target)? {
             if !force {
@@ -103,20 +113,22 @@ impl OutputDir {
         }
         std::fs::create_dir_all(&parent)
             .with_context(|| format!("cannot create {}", parent.display()))?;
-        let temp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+        let temp = parent.join(format!(".{stem}.partial-{}", std::process::id()));
         if temp.exists() {
             std::fs::remove_dir_all(&temp)
                 .with_context(|| format!("cannot clear {}", temp.display()))?;
         }
         std::fs::create_dir(&temp).with_context(|| format!("cannot create {}", temp.display()))?;
+        let registration = Some(crate::cleanup::register(&temp));
         write_marker(&temp.join(PARTIAL_MARKER), "partial")?;
         Ok(Self {
             target: target.to_path_buf(),
             parent,
-            name,
+            stem,
             temp,
             force,
             committed: false,
+            registration,
         })
     }
 
@@ -139,6 +151,7 @@ impl OutputDir {
     /// Move the finished results into place, replacing an old result if `force` was given,
     /// in the recoverable steps of the module docs.
     pub fn commit(mut self) -> Result<PathBuf> {
+        self.registration = None;
         crash_point("partial-written");
         let replace = exists(&self.target)?;
         if replace {
@@ -151,8 +164,8 @@ impl OutputDir {
             check_replaceable(&self.target)?;
         }
         let pid = std::process::id();
-        let old_name = replace.then(|| format!(".{}.old-{pid}", self.name));
-        let journal = self.parent.join(format!(".{}.swap-{pid}", self.name));
+        let old_name = replace.then(|| format!(".{}.old-{pid}", self.stem));
+        let journal = self.parent.join(format!(".{}.swap-{pid}", self.stem));
         let record = Journal {
             tool: TOOL.into(),
             partial: file_name(&self.temp),
@@ -204,6 +217,29 @@ impl Drop for OutputDir {
             let _ = std::fs::remove_dir_all(&self.temp);
         }
     }
+}
+
+/// The longest file name Linux file systems take (`NAME_MAX`).
+const NAME_MAX: usize = 255;
+/// The most a working name adds to its stem: `.STEM.partial-PID.tmp` with a 10-digit PID.
+const WORKING_SUFFIX: usize = ".".len() + ".partial-".len() + 10 + ".tmp".len();
+
+/// The stem of the hidden working names of a target named `name`: the name itself, or, when
+/// the name is so long that `.NAME.partial-PID` would pass [`NAME_MAX`] (a 241-byte name did),
+/// its first bytes and a hash of the whole name, so that two long names stay apart.
+fn working_stem(name: &str) -> String {
+    if name.len() + WORKING_SUFFIX <= NAME_MAX {
+        return name.to_string();
+    }
+    // FNV-1a: a fixed hash, so a later run finds the names an interrupted one left.
+    let hash = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    });
+    let mut keep = NAME_MAX - WORKING_SUFFIX - 17;
+    while !name.is_char_boundary(keep) {
+        keep -= 1;
+    }
+    format!("{}~{hash:016x}", &name[..keep])
 }
 
 /// True when `dir` is recognisably a fluidrec result: its `run.json` parses as a
@@ -260,7 +296,7 @@ fn check_replaceable(target: &Path) -> Result<()> {
     }
     bail!(
         "{} exists and is not a fluidrec result (no valid {MANIFEST_FILE} or fluidrec marker), so \
-         --force does not replace it; choose another --out, or move it away yourself",
+         --force does not replace it; choose another output folder, or move it away yourself",
         target.display()
     )
 }
@@ -285,7 +321,7 @@ fn check_inputs(target: &Path, inputs: &[&Path]) -> Result<()> {
         };
         bail!(
             "the output {} {how} the input {}: a run never writes over its inputs; choose an \
-             --out outside them",
+             output folder outside them",
             target.display(),
             input.display()
         );
@@ -352,6 +388,39 @@ mod tests {
         let mut v = entries(dir);
         v.sort();
         v
+    }
+
+    #[test]
+    fn names_up_to_the_limit_and_trailing_dots_land_where_meant() {
+        let root = tempfile::tempdir().unwrap();
+        for len in [240, 241, 255] {
+            // Multi-byte characters where the working name cuts a long one.
+            let name = format!("{}{}", "é".repeat(110), "x".repeat(len - 220));
+            assert_eq!(name.len(), len);
+            let target = root.path().join(&name);
+            let out = OutputDir::create(&target, false, &[]).unwrap();
+            assert!(file_name(out.path()).len() <= NAME_MAX);
+            std::fs::write(out.path().join("a.txt"), "x").unwrap();
+            out.mark("test").unwrap();
+            out.commit().unwrap();
+            assert!(target.join("a.txt").is_file(), "{len}");
+            // Replaced with --force: the journal and the old result fit too.
+            let out = OutputDir::create(&target, true, &[]).unwrap();
+            out.mark("test").unwrap();
+            out.commit().unwrap();
+        }
+        assert_ne!(
+            working_stem(&"a".repeat(250)),
+            working_stem(&format!("{}b", "a".repeat(249)))
+        );
+        let target = root.path().join("dotted").join(".");
+        let out = OutputDir::create(&target, false, &[]).unwrap();
+        out.mark("test").unwrap();
+        assert_eq!(out.commit().unwrap(), root.path().join("dotted"));
+        assert!(root.path().join("dotted").join(RESULT_MARKER).is_file());
+        let mut left = names(root.path());
+        left.retain(|n| n.starts_with('.'));
+        assert!(left.is_empty(), "{left:?}");
     }
 
     #[test]

@@ -29,10 +29,11 @@ pub(super) fn entries(parent: &Path) -> Vec<String> {
         .unwrap_or_default()
 }
 
-/// Finish the swaps that dead processes left half done for `parent/name`.
-pub(super) fn recover(parent: &Path, name: &str) -> Result<()> {
+/// Finish the swaps that dead processes left half done for `parent/name`, whose working names
+/// start with `.stem.`.
+pub(super) fn recover(parent: &Path, name: &str, stem: &str) -> Result<()> {
     for entry in entries(parent) {
-        let Some(pid) = pid_of(&entry, name, "swap") else {
+        let Some(pid) = pid_of(&entry, stem, "swap") else {
             continue;
         };
         if alive(pid) {
@@ -46,7 +47,7 @@ pub(super) fn recover(parent: &Path, name: &str) -> Result<()> {
             continue;
         };
         // Only names of our own making, beside the target.
-        let ours = |n: &str, kind: &str| pid_of(n, name, kind) == Some(pid);
+        let ours = |n: &str, kind: &str| pid_of(n, stem, kind) == Some(pid);
         if journal.tool != TOOL
             || !ours(&journal.partial, "partial")
             || journal.old.as_deref().is_some_and(|o| !ours(o, "old"))
@@ -95,10 +96,10 @@ pub(super) fn recover(parent: &Path, name: &str) -> Result<()> {
     Ok(())
 }
 
-/// Delete `.name.partial-PID` folders of dead processes that carry our marker.
-pub(super) fn remove_stale_partials(parent: &Path, name: &str) {
+/// Delete `.stem.partial-PID` folders of dead processes that carry our marker.
+pub(super) fn remove_stale_partials(parent: &Path, stem: &str) {
     for entry in entries(parent) {
-        let Some(pid) = pid_of(&entry, name, "partial") else {
+        let Some(pid) = pid_of(&entry, stem, "partial") else {
             continue;
         };
         let path = parent.join(&entry);

@@ -378,12 +378,13 @@ impl ReconstructConfig {
         params.guiding.layer_step = self.layer_step;
         params.sph.set_viscosity_factor(self.viscosity_factor);
         params.sph.pressure_solver = self.solver.pressure_solver();
-        // The memory check first: a spacing far too fine is above all too many particles.
-        self.check_size(&scene, &params, cols * rows)?;
+        // The pixel check first: it holds with --allow-large too, which the memory check's
+        // message offers.
         ensure!(
             d >= dx,
             "--spacing {d} is finer than a pixel ({dx}): the height field cannot guide it"
         );
+        self.check_size(&scene, &params, cols * rows)?;
         let (ni, nj) = target_sites(scene.width, scene.height, d);
         ensure!(
             ni >= 4 && nj >= 4,
@@ -416,8 +417,9 @@ impl ReconstructConfig {
         let particles = estimate.fluid_particles;
         ensure!(
             self.allow_large || particles <= self.max_particles as u64,
-            "this run would need about {particles} fluid particles ({}); the limit is {} \
+            "this run would need about {} fluid particles ({}); the limit is {} \
              (max_particles) — use a larger --spacing, or pass --allow-large",
+            crate::limits::count(particles),
             estimate.describe(),
             self.max_particles
         );

@@ -65,6 +65,15 @@ pub fn simulate(
         ..recon
     };
     if let Some(depth) = config.depth {
+        // Said here in simulate's own terms: the spacing is the targets', not a flag of this
+        // command (validate() names reconstruct's --spacing).
+        let d = source.particles.spacing;
+        ensure!(
+            depth.is_finite() && d <= 0.5 * depth,
+            "--depth {depth} holds fewer than two particle layers at the targets' spacing {d} m \
+             (give at least {} m)",
+            2.0 * d
+        );
         recon.depth = depth;
     }
     recon.allow_large |= config.allow_large;

@@ -22,7 +22,9 @@ pub use truth::{FrameError, write_ground_truth};
 
 use crate::manifest::FrameRecord;
 use anyhow::{Context, Result};
-use draw::{HOLE, gray, line_plot, map_panel, panel_scale, panels_image, png, surface_view};
+use draw::{
+    HOLE, Series, gray, line_plot, map_panel, panel_scale, panels_image, png, surface_view,
+};
 use rayon::prelude::*;
 use sfs::Frame;
 use std::path::Path;
@@ -121,6 +123,77 @@ pub fn write_previews(
     write_preview_summary(dir, frames.len(), records, stage_seconds, notes)
 }
 
+/// One per-frame plot of the preview page: its file, title, y-axis unit and series.
+struct PlotSpec<'a> {
+    file: &'static str,
+    alt: &'static str,
+    title: &'static str,
+    y_label: &'static str,
+    series: Vec<Series<'a>>,
+}
+
+/// The y-axis unit of the tracking-error plot: `run.json`'s `tracking_error` is the RMS of the
+/// level-removed fluid surface minus targets over the targets' standard deviation, and the plot
+/// shows exactly those values.
+const TRACKING_ERROR_UNIT: &str = "RMS / targets' std (as run.json)";
+
+/// The per-frame plots that `records` carry figures for (the tracking plots only when some
+/// frame has tracking figures), each series in the unit its label names.
+fn summary_plots(records: &[FrameRecord]) -> Vec<PlotSpec<'static>> {
+    let count = |v: usize| Some(v as f64);
+    let mut plots = vec![
+        PlotSpec {
+            file: "particles.png",
+            alt: "particles per frame",
+            title: "Particles per frame",
+            y_label: "particles",
+            series: vec![
+                ("fluid", per_frame(records, |r| count(r.fluid_particles))),
+                ("targets", per_frame(records, |r| count(r.target_particles))),
+            ],
+        },
+        PlotSpec {
+            file: "births.png",
+            alt: "births and deaths per frame",
+            title: "Generation and extinction per frame",
+            y_label: "particles",
+            series: vec![
+                ("born", per_frame(records, |r| count(r.born))),
+                ("died", per_frame(records, |r| count(r.died))),
+            ],
+        },
+        PlotSpec {
+            file: "time.png",
+            alt: "time per frame",
+            title: "Guided simulation time per frame",
+            y_label: "seconds",
+            series: vec![("simulate", per_frame(records, |r| Some(r.simulate_seconds)))],
+        },
+    ];
+    let correlation = per_frame(records, |r| r.tracking_correlation);
+    let ratio = per_frame(records, |r| r.tracking_amplitude_ratio);
+    if correlation.iter().chain(&ratio).any(Option::is_some) {
+        plots.push(PlotSpec {
+            file: "tracking.png",
+            alt: "tracking fidelity",
+            title: "Tracking: fluid surface vs its targets",
+            y_label: "(1 = perfect)",
+            series: vec![("correlation", correlation), ("amplitude ratio", ratio)],
+        });
+    }
+    let error = per_frame(records, |r| r.tracking_error);
+    if error.iter().any(Option::is_some) {
+        plots.push(PlotSpec {
+            file: "tracking_error.png",
+            alt: "tracking error",
+            title: "Tracking: RMS fluid surface − targets",
+            y_label: TRACKING_ERROR_UNIT,
+            series: vec![("RMS difference", error)],
+        });
+    }
+    plots
+}
+
 /// Write the plots (`particles.png`, `births.png`, `time.png`, and `tracking.png` /
 /// `tracking_error.png` when the records have tracking figures) and `index.html` of `dir/`
 /// for `frames` frames whose PNGs [`write_preview_frame`] wrote. `notes` (warnings about the
@@ -133,62 +206,17 @@ pub fn write_preview_summary(
     notes: &[String],
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let count = |v: usize| Some(v as f64);
-    line_plot(
-        &dir.join("particles.png"),
-        "Particles per frame",
-        "particles",
-        true,
-        &[
-            ("fluid", per_frame(records, |r| count(r.fluid_particles))),
-            ("targets", per_frame(records, |r| count(r.target_particles))),
-        ],
-    )?;
-    line_plot(
-        &dir.join("births.png"),
-        "Generation and extinction per frame",
-        "particles",
-        true,
-        &[
-            ("born", per_frame(records, |r| count(r.born))),
-            ("died", per_frame(records, |r| count(r.died))),
-        ],
-    )?;
-    line_plot(
-        &dir.join("time.png"),
-        "Guided simulation time per frame",
-        "seconds",
-        true,
-        &[("simulate", per_frame(records, |r| Some(r.simulate_seconds)))],
-    )?;
-    let mut plots = vec![
-        ("particles.png", "particles per frame"),
-        ("births.png", "births and deaths per frame"),
-        ("time.png", "time per frame"),
-    ];
-    let correlation = per_frame(records, |r| r.tracking_correlation);
-    let ratio = per_frame(records, |r| r.tracking_amplitude_ratio);
-    if correlation.iter().chain(&ratio).any(Option::is_some) {
+    let specs = summary_plots(records);
+    for spec in &specs {
         line_plot(
-            &dir.join("tracking.png"),
-            "Tracking: fluid surface vs its targets",
-            "(1 = perfect)",
+            &dir.join(spec.file),
+            spec.title,
+            spec.y_label,
             true,
-            &[("correlation", correlation), ("amplitude ratio", ratio)],
+            &spec.series,
         )?;
-        plots.push(("tracking.png", "tracking fidelity"));
     }
-    let error = per_frame(records, |r| r.tracking_error.map(|e| 1000.0 * e));
-    if error.iter().any(Option::is_some) {
-        line_plot(
-            &dir.join("tracking_error.png"),
-            "Tracking: RMS fluid surface − targets",
-            "mm",
-            true,
-            &[("RMS difference", error)],
-        )?;
-        plots.push(("tracking_error.png", "tracking error"));
-    }
+    let plots: Vec<(&str, &str)> = specs.iter().map(|s| (s.file, s.alt)).collect();
     let plots: String = plots
         .iter()
         .map(|(f, alt)| format!("<img src=\"{f}\" alt=\"{alt}\">\n"))
@@ -437,5 +465,36 @@ mod tests {
         // The SfS heights are 2 mm high everywhere; the surface is exact where there is fluid.
         assert!((errors[1].sfs - 0.002).abs() < 1e-5, "{:?}", errors[1]);
         assert!(errors[1].surface.unwrap() < 1e-6);
+    }
+
+    #[test]
+    fn tracking_error_is_plotted_in_run_json_unit() {
+        // run.json's tracking_error is a fraction of the targets' std; the plot shows the same
+        // numbers under a label that says so (it once showed 1000× them labelled mm).
+        let records: Vec<FrameRecord> = [0.11, 0.3, 0.2]
+            .iter()
+            .enumerate()
+            .map(|(k, &e)| FrameRecord {
+                index: k,
+                tracking_error: Some(e),
+                ..Default::default()
+            })
+            .collect();
+        let plots = summary_plots(&records);
+        let spec = plots
+            .iter()
+            .find(|p| p.file == "tracking_error.png")
+            .expect("a tracking error plot");
+        assert!(spec.y_label.contains("std"), "{}", spec.y_label);
+        assert!(!spec.y_label.contains("mm"), "{}", spec.y_label);
+        let plotted: Vec<f64> = spec.series[0].1.iter().map(|v| v.unwrap()).collect();
+        let recorded: Vec<f64> = records.iter().map(|r| r.tracking_error.unwrap()).collect();
+        assert_eq!(plotted, recorded);
+        // The JSON field the label refers to holds those values.
+        let json = serde_json::to_value(&records[1]).unwrap();
+        assert_eq!(json["tracking_error"].as_f64(), Some(0.3));
+        // No tracking figures, no tracking plots.
+        let none = summary_plots(&[FrameRecord::default()]);
+        assert!(none.iter().all(|p| !p.file.starts_with("tracking")));
     }
 }

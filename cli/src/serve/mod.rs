@@ -115,6 +115,9 @@ pub struct Server {
     stop: Arc<AtomicBool>,
     front: guard::Front,
     workers: Vec<JoinHandle<()>>,
+    /// The socket folder's entry in [`crate::cleanup`]: a Ctrl-C (which the banner tells
+    /// users to press) or a SIGTERM ends the process without dropping `_socket_dir`.
+    _socket_registration: crate::cleanup::Registration,
     /// Holds tiny_http's Unix socket (removed with it).
     _socket_dir: tempfile::TempDir,
 }
@@ -185,6 +188,7 @@ pub fn serve(config: ServeConfig) -> Result<Server> {
             SceneEntry::open(dir).with_context(|| format!("cannot open {}", dir.display()))?,
         ));
     }
+    check_out(&out, &scenes)?;
     let listener = TcpListener::bind(SocketAddr::new(config.host, config.port))
         .with_context(|| format!("cannot listen on {}:{}", config.host, config.port))?;
     let addr = listener.local_addr().context("the server has no address")?;
@@ -193,6 +197,7 @@ pub fn serve(config: ServeConfig) -> Result<Server> {
         .prefix("fluidrec-serve-")
         .tempdir()
         .context("cannot create the server's socket folder")?;
+    let socket_registration = crate::cleanup::register(socket_dir.path());
     let socket = socket_dir.path().join("http.sock");
     let http = tiny_http::Server::http_unix(&socket)
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", socket.display()))?;
@@ -233,8 +238,37 @@ pub fn serve(config: ServeConfig) -> Result<Server> {
         stop,
         front,
         workers,
+        _socket_registration: socket_registration,
         _socket_dir: socket_dir,
     })
+}
+
+/// The editor's `--out` must be a folder (or not exist yet) outside every scene: every save
+/// would otherwise fail, after the user's work, with the scene's files in its way.
+fn check_out(out: &Path, scenes: &[Arc<SceneEntry>]) -> Result<()> {
+    if let Ok(meta) = std::fs::metadata(out) {
+        ensure!(
+            meta.is_dir(),
+            "--out {} is a file, not a folder: the editor writes its new folders into --out",
+            out.display()
+        );
+    }
+    let resolved = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
+    for scene in scenes {
+        ensure!(
+            !resolved.starts_with(&scene.path),
+            "--out {} {} the scene {}: the editor never writes into a scene; choose a folder \
+             outside it",
+            out.display(),
+            if resolved == scene.path {
+                "is"
+            } else {
+                "is inside"
+            },
+            scene.path.display()
+        );
+    }
+    Ok(())
 }
 
 /// `fluidrec edit serve`: serve until interrupted, after printing the address (even with
