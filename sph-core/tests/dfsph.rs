@@ -280,7 +280,7 @@ fn serial_and_parallel_steps_are_bitwise_identical() {
 /// final positions and how many steps rebuilt the lists.
 fn churning_dam_break(params: WcsphParams, steps: usize) -> (Vec<Vec3>, usize) {
     let mut sim = dam_break(params, [5, 4, 8]);
-    let (d, h) = (params.spacing, params.support_radius);
+    let d = params.spacing;
     let mut rebuilds = 0;
     for step in 0..steps {
         // Extinction: a few particles by id. Emission: a short row above the water.
@@ -299,20 +299,7 @@ fn churning_dam_break(params: WcsphParams, steps: usize) -> (Vec<Vec3>, usize) {
         let before = sim.fluid.positions.clone();
         let info = sim.step(0.004, None).unwrap();
         rebuilds += usize::from(info.neighbours_rebuilt);
-        let (fluid, boundary) = sim.neighbour_lists();
-        let exact = sph_core::brute_force_neighbours(&before, &before, h);
-        let walls = sph_core::brute_force_neighbours(&before, &sim.boundary().positions, h);
-        for i in 0..before.len() {
-            for (list, truth, what) in [(fluid, &exact, "fluid"), (boundary, &walls, "boundary")] {
-                let row = list.neighbours(i);
-                for j in truth.neighbours(i) {
-                    assert!(
-                        row.contains(j),
-                        "step {step}: {what} pair ({i}, {j}) missing"
-                    );
-                }
-            }
-        }
+        assert_eq!(missing_pairs(&sim, &before), 0, "step {step}: pairs missing");
     }
     (sim.fluid.positions, rebuilds)
 }
@@ -359,10 +346,50 @@ fn verlet_lists_follow_generation_and_extinction() {
     }
 }
 
+/// The pairs closer than the support radius that `sim`'s lists (built or kept at the start
+/// of its last step, from `before`) miss.
+fn missing_pairs(sim: &Simulation, before: &[Vec3]) -> usize {
+    let h = sim.params().support_radius;
+    let (fluid, boundary) = sim.neighbour_lists();
+    let exact = sph_core::brute_force_neighbours(before, before, h);
+    let walls = sph_core::brute_force_neighbours(before, &sim.boundary().positions, h);
+    (0..before.len())
+        .map(|i| {
+            [(fluid, &exact), (boundary, &walls)]
+                .iter()
+                .map(|(list, truth)| {
+                    let row = list.neighbours(i);
+                    truth.neighbours(i).iter().filter(|j| !row.contains(j)).count()
+                })
+                .sum::<usize>()
+        })
+        .sum()
+}
+
+fn centre_of_mass(x: &[Vec3]) -> Vec3 {
+    x.iter().sum::<Vec3>() / x.len() as Real
+}
+
+fn kinetic_energy(v: &[Vec3]) -> Real {
+    0.5 * v.iter().map(|v| v.norm_squared()).sum::<Real>()
+}
+
 #[test]
 fn verlet_lists_do_not_change_the_physics() {
-    // Same dam break with and without a skin: the kernels vanish beyond the support radius, so
-    // only the order of the neighbour sums differs (round-off), not the forces.
+    // The same forced dam break with and without a skin, stepped side by side. The kernels
+    // vanish beyond the support radius, so a skin list that holds every pair within it sums
+    // the same forces in another order: round-off. That is the invariant, checked on every
+    // step: no pair closer than the support radius is missing from the kept lists.
+    //
+    // How far the runs then drift apart depends on the solver. WCSPH's explicit forces carry
+    // the round-off unchanged: the positions agree to ~1e-7 m. DFSPH's solves stop at a
+    // tolerance, and a round-off difference that changes one iteration count changes every
+    // later step by the order of that tolerance; the forced dam break is chaotic, so these
+    // differences grow until the particles' paths are no longer comparable (measured: a few
+    // 1e-2 m after 80 release-size steps). For DFSPH the test therefore compares the first
+    // steps, where the difference is still of the solver's tolerance, and then the flow as a
+    // whole: its centre of mass and kinetic energy, which a missing neighbour (particles
+    // overlapping by ~d, a burst of pressure) would change.
     let steps = if RELEASE { 80 } else { 30 };
     for solver in [
         PressureSolver::Wcsph,
@@ -371,24 +398,47 @@ fn verlet_lists_do_not_change_the_physics() {
         let mut params = WcsphParams::for_spacing(0.05, 0.4);
         params.pressure_solver = solver;
         params.reorder_interval = 0;
-        let plain = trajectory(params, steps);
+        let d = params.spacing;
+        let mut plain = dam_break(params, [5, 4, 8]);
         params.neighbour_skin = 0.2 * params.support_radius;
-        let verlet = trajectory(params, steps);
-        assert_eq!(plain.2, verlet.2);
-        let worst = largest_difference(&plain.0, &verlet.0);
+        let mut verlet = dam_break(params, [5, 4, 8]);
+        let ext: Vec<Vec3> = (0..plain.fluid.len())
+            .map(|i| Vec3::new(0.5 * (i % 7) as Real, 0.0, 0.1))
+            .collect();
+        let (mut rebuilds, mut early, mut worst_com, mut worst_energy) = (0, 0.0, 0.0, 0.0);
+        for step in 0..steps {
+            let before = verlet.fluid.positions.clone();
+            plain.step(0.004, Some(&ext)).unwrap();
+            let info = verlet.step(0.004, Some(&ext)).unwrap();
+            rebuilds += usize::from(info.neighbours_rebuilt);
+            assert_eq!(missing_pairs(&verlet, &before), 0, "step {step}: pairs missing");
+            assert_eq!(plain.fluid.ids, verlet.fluid.ids);
+            let (a, b) = (&plain.fluid, &verlet.fluid);
+            if step < 5 {
+                early = largest_difference(&a.positions, &b.positions).max(early);
+            }
+            worst_com = (centre_of_mass(&a.positions) - centre_of_mass(&b.positions))
+                .norm()
+                .max(worst_com);
+            let (ea, eb) = (kinetic_energy(&a.velocities), kinetic_energy(&b.velocities));
+            worst_energy = ((ea - eb).abs() / ea.max(1e-6)).max(worst_energy);
+        }
+        let worst = largest_difference(&plain.fluid.positions, &verlet.fluid.positions);
         eprintln!(
-            "{solver:?}: {} of {steps} steps rebuilt the lists, largest position difference {worst:.2e} m",
-            verlet.3
+            "{solver:?}: {rebuilds} of {steps} steps rebuilt the lists; position difference \
+             {early:.2e} m in the first 5 steps, {worst:.2e} m at the end; centre of mass \
+             within {worst_com:.2e} m, kinetic energy within {:.2} %",
+            100.0 * worst_energy
         );
-        assert!(verlet.3 < steps / 2, "rebuilt {} times", verlet.3);
-        // WCSPH: round-off only. DFSPH: the iterative solves stop at their tolerance, and a
-        // round-off difference can change an iteration count: differences of the order of the
-        // tolerance per step. A missing neighbour would let particles overlap (~ d).
-        let bound = match solver {
-            PressureSolver::Wcsph => 1e-4,
-            _ => 2e-2,
-        } * params.spacing;
-        assert!(worst < bound, "positions differ by {worst}");
+        assert!(rebuilds < steps / 2, "rebuilt {rebuilds} times");
+        match solver {
+            PressureSolver::Wcsph => assert!(worst < 1e-4 * d, "positions differ by {worst}"),
+            _ => {
+                assert!(early < 1e-3 * d, "first steps differ by {early}");
+                assert!(worst_com < 0.02 * d, "centres of mass differ by {worst_com}");
+                assert!(worst_energy < 0.05, "kinetic energies differ by {worst_energy}");
+            }
+        }
     }
 }
 
