@@ -52,10 +52,39 @@ pub fn registered() -> Vec<PathBuf> {
 }
 
 /// Remove every registered folder (what the signal handler does before it exits).
+///
+/// The other threads go on writing until the process exits, and a `create_dir_all` of a
+/// subfolder would make a removed folder again. So each folder is first moved away under a
+/// name no writer knows, as often as it reappears, and an empty file takes its place while the
+/// moved copies are deleted: a writer then fails instead of recreating it. The file goes last.
 pub fn remove_registered() {
     let folders = std::mem::take(&mut *FOLDERS.lock().unwrap_or_else(|e| e.into_inner()));
     for (_, folder) in folders {
-        let _ = std::fs::remove_dir_all(&folder);
+        let Some(name) = folder.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+            continue;
+        };
+        let mut moved = Vec::new();
+        let mut placeholder = false;
+        for attempt in 0..64 {
+            let away = folder.with_file_name(format!("{name}.interrupted-{attempt}"));
+            if std::fs::rename(&folder, &away).is_ok() {
+                moved.push(away);
+            } else if std::fs::File::create_new(&folder).is_ok() {
+                placeholder = true;
+                break;
+            } else if !folder.is_dir() {
+                break;
+            }
+        }
+        for away in moved {
+            let _ = std::fs::remove_dir_all(away);
+        }
+        if !placeholder && folder.is_dir() {
+            let _ = std::fs::remove_dir_all(&folder);
+        }
+        if placeholder {
+            let _ = std::fs::remove_file(&folder);
+        }
     }
 }
 

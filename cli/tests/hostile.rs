@@ -843,7 +843,7 @@ fn mesh_and_edit_parameters_are_bounded() {
 }
 
 /// `edit extract` of the fixture's feature into `feat/`, which must succeed.
-fn extract_feature(p: &Path) {
+pub(crate) fn extract_feature(p: &Path) {
     let o = hostile(
         p,
         &["feat"],

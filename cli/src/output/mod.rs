@@ -330,7 +330,7 @@ fn check_inputs(target: &Path, inputs: &[&Path]) -> Result<()> {
 }
 
 /// `path` with its longest existing prefix canonicalised (the rest appended as it is).
-fn canonical(path: &Path) -> Result<PathBuf> {
+pub(crate) fn canonical(path: &Path) -> Result<PathBuf> {
     let abs = std::path::absolute(path)?;
     let mut rest = Vec::new();
     let mut head = abs.as_path();

@@ -253,7 +253,7 @@ fn check_out(out: &Path, scenes: &[Arc<SceneEntry>]) -> Result<()> {
             out.display()
         );
     }
-    let resolved = std::fs::canonicalize(out).unwrap_or_else(|_| out.to_path_buf());
+    let resolved = crate::output::canonical(out).unwrap_or_else(|_| out.to_path_buf());
     for scene in scenes {
         ensure!(
             !resolved.starts_with(&scene.path),
