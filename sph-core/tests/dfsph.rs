@@ -299,7 +299,11 @@ fn churning_dam_break(params: WcsphParams, steps: usize) -> (Vec<Vec3>, usize) {
         let before = sim.fluid.positions.clone();
         let info = sim.step(0.004, None).unwrap();
         rebuilds += usize::from(info.neighbours_rebuilt);
-        assert_eq!(missing_pairs(&sim, &before), 0, "step {step}: pairs missing");
+        assert_eq!(
+            missing_pairs(&sim, &before),
+            0,
+            "step {step}: pairs missing"
+        );
     }
     (sim.fluid.positions, rebuilds)
 }
@@ -359,7 +363,11 @@ fn missing_pairs(sim: &Simulation, before: &[Vec3]) -> usize {
                 .iter()
                 .map(|(list, truth)| {
                     let row = list.neighbours(i);
-                    truth.neighbours(i).iter().filter(|j| !row.contains(j)).count()
+                    truth
+                        .neighbours(i)
+                        .iter()
+                        .filter(|j| !row.contains(j))
+                        .count()
                 })
                 .sum::<usize>()
         })
@@ -411,7 +419,11 @@ fn verlet_lists_do_not_change_the_physics() {
             plain.step(0.004, Some(&ext)).unwrap();
             let info = verlet.step(0.004, Some(&ext)).unwrap();
             rebuilds += usize::from(info.neighbours_rebuilt);
-            assert_eq!(missing_pairs(&verlet, &before), 0, "step {step}: pairs missing");
+            assert_eq!(
+                missing_pairs(&verlet, &before),
+                0,
+                "step {step}: pairs missing"
+            );
             assert_eq!(plain.fluid.ids, verlet.fluid.ids);
             let (a, b) = (&plain.fluid, &verlet.fluid);
             if step < 5 {
@@ -435,8 +447,14 @@ fn verlet_lists_do_not_change_the_physics() {
             PressureSolver::Wcsph => assert!(worst < 1e-4 * d, "positions differ by {worst}"),
             _ => {
                 assert!(early < 1e-3 * d, "first steps differ by {early}");
-                assert!(worst_com < 0.02 * d, "centres of mass differ by {worst_com}");
-                assert!(worst_energy < 0.05, "kinetic energies differ by {worst_energy}");
+                assert!(
+                    worst_com < 0.02 * d,
+                    "centres of mass differ by {worst_com}"
+                );
+                assert!(
+                    worst_energy < 0.05,
+                    "kinetic energies differ by {worst_energy}"
+                );
             }
         }
     }
