@@ -2,10 +2,17 @@
 //!
 //! Folders are read in natural order of file name (`f2.png` before `f10.png`), without hidden
 //! files (names starting with `.`, e.g. the `._f1.png` that macOS leaves on other disks); PNG
-//! and JPEG files are decoded with the `image` crate, turned upright by their EXIF orientation.
+//! and JPEG files are decoded with the `image` crate, turned upright by their EXIF orientation,
+//! after their header's declared size is checked against [`IMAGE_DECODE_LIMIT`].
 //! Video files are decoded by the system `ffmpeg` (`ffprobe` for the size, the display
 //! rotation and the transfer curve, then raw 8-bit gray frames piped from
-//! `ffmpeg -v error -nostdin -i IN -f rawvideo -pix_fmt gray -`), so nothing is linked.
+//! `ffmpeg -v error -nostdin -i IN -fps_mode passthrough -f rawvideo -pix_fmt gray -`), so
+//! nothing is linked. `passthrough` hands on each decoded frame once: ffmpeg's default for raw
+//! output would pad a variable-rate video to a constant rate with copies. Such a video is
+//! refused before it is decoded, from its packets' timestamps ([`check_video_timing`]).
+//!
+//! What the input is (folder, image, video; FIFOs and devices refused unopened) and which files
+//! of a folder are frames is [`crate::input`]'s.
 //!
 //! Every frame is decoded to **linear radiance** with the input's transfer curve (sRGB for
 //! plain PNG/JPEG, what the PNG chunks or the video's `color_trc` say otherwise; see
@@ -19,6 +26,7 @@ use std::io::{self, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
 
+use crate::input::InputKind;
 use crate::transfer::{
     Transfer, TransferChoice, TransferDecision, detect_jpeg, detect_png, transfer_from_color_trc,
 };
@@ -221,6 +229,62 @@ pub enum FrameError {
         /// What ffmpeg said.
         reason: String,
     },
+    /// An input that is neither a regular file nor a folder (see [`crate::input`]), refused
+    /// before it is opened.
+    #[error(
+        "{} is a {kind}, not a regular file or folder: frames are read only from files and \
+         folders (opening a {kind} may wait forever or never end)",
+        path.display()
+    )]
+    SpecialFile {
+        /// The input.
+        path: PathBuf,
+        /// Its kind, e.g. `named pipe (FIFO)`.
+        kind: &'static str,
+    },
+    /// An image whose header declares more pixels than can be decoded.
+    #[error(
+        "cannot read frame {}: it declares {width}×{height} pixels ({}), {} to decode, more \
+         than the decoder's limit of {} MiB: the file is damaged (a corrupt header) or too \
+         large; scale it down before reading it",
+        path.display(),
+        pixel_count(*width, *height),
+        byte_count(*bytes),
+        IMAGE_DECODE_LIMIT >> 20
+    )]
+    ImageTooLarge {
+        /// The image file.
+        path: PathBuf,
+        /// Width its header declares.
+        width: u32,
+        /// Height its header declares.
+        height: u32,
+        /// Bytes its decoded pixels would take.
+        bytes: u64,
+    },
+    /// A video whose frames are not equally spaced in time.
+    #[error(
+        "video {} has a variable frame rate: its {} frame intervals range from {:.1} to \
+         {:.1} ms (median {:.1} ms; {} of them differ from it by more than {:.0} % plus one \
+         time-base tick), but the reconstruction needs equally spaced frames. Convert it to a \
+         constant rate first, e.g. `ffmpeg -i {} -fps_mode cfr -r {} constant.mp4` (older \
+         ffmpeg: `-vsync cfr`), then pass constant.mp4",
+        path.display(),
+        timing.intervals,
+        timing.min * 1e3,
+        timing.max * 1e3,
+        timing.median * 1e3,
+        timing.irregular,
+        FRAME_INTERVAL_TOLERANCE * 100.0,
+        path.display(),
+        timing.suggested_rate()
+    )]
+    VariableFrameRate {
+        /// The video file.
+        path: PathBuf,
+        /// The measured intervals.
+        timing: FrameTiming,
+    },
     /// The selection keeps no frame of a non-empty sequence.
     #[error("the frame selection (start {start}, end {end:?}, step {step}) keeps no frame of {}", path.display())]
     NothingSelected {
@@ -238,6 +302,34 @@ pub enum FrameError {
 /// Smallest width and height of a frame accepted by the loaders (the solver needs a few pixels
 /// in each direction to form gradients).
 pub const MIN_FRAME_SIZE: usize = 3;
+
+/// Most bytes an image's decoded pixels may take: the `image` crate's default limit
+/// (`image::Limits::default().max_alloc`), 512 MiB, a 180-megapixel RGB or 512-megapixel gray
+/// 8-bit image. Checked against the size the header declares before anything is allocated.
+pub const IMAGE_DECODE_LIMIT: u64 = 512 << 20;
+
+/// `w × h` as a message gives it: `10.0 Gpx`, `12.3 Mpx`, `4.8 kpx` or `12 px`.
+fn pixel_count(w: u32, h: u32) -> String {
+    let n = f64::from(w) * f64::from(h);
+    match n {
+        n if n >= 1e9 => format!("{:.1} Gpx", n / 1e9),
+        n if n >= 1e6 => format!("{:.1} Mpx", n / 1e6),
+        n if n >= 1e3 => format!("{:.1} kpx", n / 1e3),
+        n => format!("{n} px"),
+    }
+}
+
+/// A byte count as a message gives it: `9.3 GiB`, `12.0 MiB`, `512 bytes`.
+fn byte_count(b: u64) -> String {
+    let b = b as f64;
+    if b >= f64::from(1u32 << 30) {
+        format!("{:.1} GiB", b / f64::from(1u32 << 30))
+    } else if b >= f64::from(1u32 << 20) {
+        format!("{:.1} MiB", b / f64::from(1u32 << 20))
+    } else {
+        format!("{b} bytes")
+    }
+}
 
 /// Compare two strings in natural order: runs of ASCII digits compare by value.
 pub fn natural_cmp(a: &str, b: &str) -> Ordering {
@@ -276,18 +368,10 @@ fn trim_zeros(d: &[u8]) -> &[u8] {
     &d[k..]
 }
 
-fn extension_of(path: &Path) -> Option<String> {
+pub(crate) fn extension_of(path: &Path) -> Option<String> {
     path.extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase)
-}
-
-fn is_image(path: &Path) -> bool {
-    extension_of(path).is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.as_str()))
-}
-
-fn is_video(path: &Path) -> bool {
-    extension_of(path).is_some_and(|e| VIDEO_EXTENSIONS.contains(&e.as_str()))
 }
 
 /// Write a linear frame as an 8-bit grayscale PNG (values clamped to `[0, 1]`) tagged linear
@@ -367,6 +451,7 @@ pub fn save_png_encoded(
 
 /// The transfer curve of an image file for `choice` (detected from the file for `Auto`).
 pub fn image_transfer(path: &Path, choice: TransferChoice) -> Result<TransferDecision, FrameError> {
+    crate::input::check_regular_file(path)?;
     match choice {
         TransferChoice::Fixed(t) => Ok(TransferDecision::given(t)),
         TransferChoice::Auto => {
@@ -385,14 +470,50 @@ pub fn image_transfer(path: &Path, choice: TransferChoice) -> Result<TransferDec
 /// Decode an image the way a viewer shows it: a camera held on its side stores the sensor's
 /// pixels and an EXIF orientation tag, so the pixels are turned by the tag (the light's
 /// direction and the frame's x/y are given in the picture as seen).
-fn decode_upright(path: &Path) -> image::ImageResult<image::DynamicImage> {
+///
+/// The header is read first: a header may claim any size (a damaged PNG declaring
+/// 100000×100000 pixels), so that size is checked against [`IMAGE_DECODE_LIMIT`] before any
+/// pixel is allocated, and every later failure names it, since a file that decodes short of
+/// its declared size is damaged.
+fn decode_upright(path: &Path) -> Result<image::DynamicImage, FrameError> {
     use image::ImageDecoder;
-    let mut decoder = image::ImageReader::open(path)?.into_decoder()?;
-    // `ImageReader::decode` makes this check itself; `from_decoder` does not, and a header
-    // may claim any size.
-    image::Limits::default().reserve(decoder.total_bytes())?;
-    let orientation = decoder.orientation()?;
-    let mut img = image::DynamicImage::from_decoder(decoder)?;
+    crate::input::check_regular_file(path)?;
+    let unreadable = |reason: String| FrameError::Unreadable {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let header = |e: image::ImageError| {
+        unreadable(format!(
+            "{e} (its header cannot be read: the file is damaged or not a PNG/JPEG image)"
+        ))
+    };
+    // The content decides the format (a JPEG saved as `.png` still reads); the extension is
+    // the fallback.
+    let mut decoder = image::ImageReader::open(path)
+        .map_err(|e| unreadable(e.to_string()))?
+        .with_guessed_format()
+        .map_err(|e| unreadable(e.to_string()))?
+        .into_decoder()
+        .map_err(header)?;
+    let (width, height) = decoder.dimensions();
+    let bytes = decoder.total_bytes();
+    // `ImageReader::decode` makes this check itself; `from_decoder` does not.
+    if bytes > IMAGE_DECODE_LIMIT {
+        return Err(FrameError::ImageTooLarge {
+            path: path.to_path_buf(),
+            width,
+            height,
+            bytes,
+        });
+    }
+    let declared = |e: image::ImageError| {
+        unreadable(format!(
+            "{e} (it declares {width}×{height} pixels, {}: the file is damaged or truncated)",
+            pixel_count(width, height)
+        ))
+    };
+    let orientation = decoder.orientation().map_err(declared)?;
+    let mut img = image::DynamicImage::from_decoder(decoder).map_err(declared)?;
     img.apply_orientation(orientation);
     Ok(img)
 }
@@ -406,13 +527,7 @@ pub fn load_image(path: &Path) -> Result<Frame, FrameError> {
 /// Decode one PNG/JPEG file to a luminance frame, decoding the stored values with `transfer`
 /// (per channel for colour images, then `Y = 0.2126 R + 0.7152 G + 0.0722 B`).
 pub fn load_image_with(path: &Path, transfer: Transfer) -> Result<Frame, FrameError> {
-    if !path.exists() {
-        return Err(FrameError::NotFound(path.to_path_buf()));
-    }
-    let img = decode_upright(path).map_err(|e| FrameError::Unreadable {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+    let img = decode_upright(path)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let data = if img.color().has_color() {
         img.to_rgb32f()
@@ -450,41 +565,12 @@ fn check_min_size(path: &Path, frame: &Frame) -> Result<(), FrameError> {
     Ok(())
 }
 
-/// The images of a folder (PNG/JPEG, not recursing), sorted in natural order of file name.
+/// The images of a folder (PNG/JPEG, not recursing), sorted in natural order of file name:
+/// the frames of [`crate::input::scan_folder`], which also tells what it left out.
 /// Hidden files (names starting with `.`) are not frames: macOS writes a `._name` resource
 /// file beside every file it copies to a foreign disk, with the same extension.
 pub fn list_folder_images(dir: &Path) -> Result<Vec<PathBuf>, FrameError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| FrameError::Unreadable {
-        path: dir.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    let mut files = Vec::new();
-    for entry in entries {
-        let entry = entry.map_err(|e| FrameError::Unreadable {
-            path: dir.to_path_buf(),
-            reason: e.to_string(),
-        })?;
-        let path = entry.path();
-        let hidden = entry.file_name().to_string_lossy().starts_with('.');
-        if !hidden && path.is_file() && is_image(&path) {
-            files.push(path);
-        }
-    }
-    if files.is_empty() {
-        return Err(FrameError::EmptyFolder(dir.to_path_buf()));
-    }
-    files.sort_by(|a, b| {
-        let na = a
-            .file_name()
-            .map(|n| n.to_string_lossy())
-            .unwrap_or_default();
-        let nb = b
-            .file_name()
-            .map(|n| n.to_string_lossy())
-            .unwrap_or_default();
-        natural_cmp(&na, &nb)
-    });
-    Ok(files)
+    crate::input::scan_folder(dir).map(|listing| listing.frames)
 }
 
 /// A streaming source of frames: yields one selected frame at a time, so long videos need not
@@ -547,26 +633,25 @@ impl FrameReader {
         selection: &FrameSelection,
         transfer: TransferChoice,
     ) -> Result<Self, FrameError> {
-        if !path.exists() {
-            return Err(FrameError::NotFound(path.to_path_buf()));
-        }
-        let (kind, decision) = if path.is_dir() || is_image(path) {
-            let files = if path.is_dir() {
-                list_folder_images(path)?
-            } else {
-                vec![path.to_path_buf()]
-            };
-            let decision = image_transfer(&files[0], transfer)?;
-            (ReaderKind::Files(files), decision)
-        } else if is_video(path) {
-            let (pipe, trc) = VideoPipe::spawn(path)?;
-            let decision = match transfer {
-                TransferChoice::Fixed(t) => TransferDecision::given(t),
-                TransferChoice::Auto => transfer_from_color_trc(trc.as_deref()),
-            };
-            (ReaderKind::Video(pipe), decision)
-        } else {
-            return Err(FrameError::UnsupportedFile(path.to_path_buf()));
+        // By metadata first: a FIFO or device given as the input is refused unopened.
+        let (kind, decision) = match crate::input::input_kind(path)? {
+            InputKind::Folder | InputKind::Image => {
+                let files = if path.is_dir() {
+                    list_folder_images(path)?
+                } else {
+                    vec![path.to_path_buf()]
+                };
+                let decision = image_transfer(&files[0], transfer)?;
+                (ReaderKind::Files(files), decision)
+            }
+            InputKind::Video => {
+                let (pipe, trc) = VideoPipe::spawn(path)?;
+                let decision = match transfer {
+                    TransferChoice::Fixed(t) => TransferDecision::given(t),
+                    TransferChoice::Auto => transfer_from_color_trc(trc.as_deref()),
+                };
+                (ReaderKind::Video(pipe), decision)
+            }
         };
         let size = match &kind {
             ReaderKind::Video(v) => Some((v.width, v.height)),
@@ -693,6 +778,41 @@ fn run_program(program: &str, path: &Path) -> Result<Command, FrameError> {
     }
 }
 
+/// The first line of `ffmpeg -version` (e.g. `ffmpeg version 5.1.9-0+deb12u1 …`).
+fn ffmpeg_version(path: &Path) -> Result<String, FrameError> {
+    let out = run_program("ffmpeg", path)?
+        .arg("-version")
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| FrameError::Video {
+            path: path.to_path_buf(),
+            reason: format!("cannot run ffmpeg: {e}"),
+        })?;
+    Ok(String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .to_string())
+}
+
+/// The options that make `ffmpeg` hand on every decoded frame once, as it is. Without them the
+/// raw-video output runs at a constant rate (the stream's `r_frame_rate`), padding a
+/// variable-rate video with copies: an 8-frame video with irregular timestamps came out as 98
+/// frames. `-fps_mode` arrived in ffmpeg 5.0 (and `-vsync` is deprecated since 5.1); older
+/// versions take `-vsync passthrough`. A version that does not parse (a git build, `N-…`) is
+/// taken as new.
+fn passthrough_args(version_line: &str) -> [&'static str; 2] {
+    let major = version_line
+        .strip_prefix("ffmpeg version ")
+        .map(|v| v.trim_start_matches(['n', 'N']))
+        .and_then(|v| v.split(['.', '-', ' ']).next())
+        .and_then(|m| m.parse::<u32>().ok());
+    match major {
+        Some(m) if m < 5 => ["-vsync", "passthrough"],
+        _ => ["-fps_mode", "passthrough"],
+    }
+}
+
 /// Size `(width, height)` of the first video stream, from `ffprobe`.
 pub fn probe_video_size(path: &Path) -> Result<(usize, usize), FrameError> {
     probe_video_with("ffprobe", path).map(|p| (p.width, p.height))
@@ -715,11 +835,170 @@ pub struct VideoProbe {
 
 /// The own frame rate of `path` when it is a video file (by its extension) and `ffprobe`
 /// reports a finite positive one; `None` for folders and images, which carry none.
+///
+/// A video's frame timestamps are checked on the way ([`check_video_timing`]): a
+/// variable-frame-rate video has no rate of its own to report (its `avg_frame_rate` is a mean
+/// over unequal intervals) and is refused with [`FrameError::VariableFrameRate`]. A special file
+/// is refused unopened ([`FrameError::SpecialFile`]).
 pub fn video_frame_rate(path: &Path) -> Result<Option<f64>, FrameError> {
-    if path.is_dir() || !is_video(path) {
+    if crate::input::input_kind(path)? != InputKind::Video {
         return Ok(None);
     }
+    check_video_timing(path)?;
     Ok(probe_video(path)?.frame_rate)
+}
+
+/// How far a frame interval may lie from the video's median interval before the video counts
+/// as variable-rate: 10 %, plus one tick of the stream's time base. A constant-rate stream
+/// varies only by the rounding of its timestamps to the time base (29.97 fps in Matroska's
+/// 1 ms base alternates 33 and 34 ms intervals, 3 % apart; 240 fps alternates 4 and 5 ms,
+/// which the tick covers), while variable-rate footage (phones, screen recordings) changes
+/// its interval by a dropped or held frame at least, a whole interval (100 %). In between, a
+/// pair of frames taken 10 % further apart than assumed has its optical-flow velocities 10 %
+/// off; that is the largest error accepted without a word.
+pub const FRAME_INTERVAL_TOLERANCE: f64 = 0.10;
+
+/// The intervals between a video's frame timestamps ([`video_timing`]), in seconds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameTiming {
+    /// Number of intervals (timestamps − 1).
+    pub intervals: usize,
+    /// Shortest interval.
+    pub min: f64,
+    /// Longest interval.
+    pub max: f64,
+    /// Median interval.
+    pub median: f64,
+    /// One tick of the stream's time base (the timestamps' resolution).
+    pub tick: f64,
+    /// Intervals further than [`FRAME_INTERVAL_TOLERANCE`] × median + one tick from the
+    /// median.
+    pub irregular: usize,
+}
+
+impl FrameTiming {
+    /// The intervals of sorted-or-not timestamps `stamps` (in ticks of `tick` seconds); `None`
+    /// with fewer than two intervals, which cannot be irregular.
+    pub fn from_timestamps(stamps: &[i64], tick: f64) -> Option<Self> {
+        let mut sorted = stamps.to_vec();
+        sorted.sort_unstable();
+        let mut intervals: Vec<f64> = sorted
+            .windows(2)
+            .map(|w| (w[1] - w[0]) as f64 * tick)
+            .collect();
+        if intervals.len() < 2 || !tick.is_finite() || tick <= 0.0 {
+            return None;
+        }
+        intervals.sort_by(f64::total_cmp);
+        let n = intervals.len();
+        let median = if n % 2 == 1 {
+            intervals[n / 2]
+        } else {
+            0.5 * (intervals[n / 2 - 1] + intervals[n / 2])
+        };
+        let allowed = FRAME_INTERVAL_TOLERANCE * median + tick;
+        Some(Self {
+            intervals: n,
+            min: intervals[0],
+            max: intervals[n - 1],
+            median,
+            tick,
+            irregular: intervals
+                .iter()
+                .filter(|&&d| (d - median).abs() > allowed)
+                .count(),
+        })
+    }
+
+    /// Whether every interval lies within the tolerance of the median.
+    pub fn is_regular(&self) -> bool {
+        self.irregular == 0
+    }
+
+    /// A constant rate to convert to: the median interval's, in whole frames per second.
+    pub fn suggested_rate(&self) -> u32 {
+        if self.median > 0.0 {
+            (1.0 / self.median).round().clamp(1.0, 1000.0) as u32
+        } else {
+            25
+        }
+    }
+}
+
+/// The frame timestamps of a video's first stream, from its packets (`ffprobe -show_entries
+/// packet=pts,dts,flags`: the container's index, nothing decoded): presentation times, else
+/// decode times, without packets flagged to be discarded. `None` when the stream reports too few
+/// timestamps to judge (or no time base).
+pub fn video_timing(path: &Path) -> Result<Option<FrameTiming>, FrameError> {
+    crate::input::check_regular_file(path)?;
+    let out = run_program("ffprobe", path)?
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "stream=time_base:packet=pts,dts,flags",
+            "-of",
+            "compact",
+        ])
+        .arg(path)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| FrameError::Video {
+            path: path.to_path_buf(),
+            reason: format!("cannot run ffprobe: {e}"),
+        })?;
+    if !out.status.success() {
+        return Err(FrameError::Video {
+            path: path.to_path_buf(),
+            reason: String::from_utf8_lossy(&out.stderr).trim().to_string(),
+        });
+    }
+    let (stamps, tick) = parse_packet_times(&String::from_utf8_lossy(&out.stdout));
+    Ok(tick.and_then(|tick| FrameTiming::from_timestamps(&stamps, tick)))
+}
+
+/// [`video_timing`], refusing a video whose intervals are irregular
+/// ([`FrameError::VariableFrameRate`]).
+pub fn check_video_timing(path: &Path) -> Result<Option<FrameTiming>, FrameError> {
+    match video_timing(path)? {
+        Some(timing) if !timing.is_regular() => Err(FrameError::VariableFrameRate {
+            path: path.to_path_buf(),
+            timing,
+        }),
+        timing => Ok(timing),
+    }
+}
+
+/// The packet timestamps (ticks) and the time base (seconds per tick) of `ffprobe -of compact`
+/// output: `packet|pts=0|dts=-2048|flags=K_` lines and a `stream|time_base=1/12800` line.
+fn parse_packet_times(text: &str) -> (Vec<i64>, Option<f64>) {
+    let (mut stamps, mut tick) = (Vec::new(), None);
+    for line in text.lines() {
+        let mut fields = line.trim().split('|');
+        let section = fields.next().unwrap_or_default();
+        let (mut pts, mut dts, mut discard) = (None, None, false);
+        for field in fields {
+            let Some((key, value)) = field.split_once('=') else {
+                continue;
+            };
+            match key {
+                "pts" => pts = value.parse::<i64>().ok(),
+                "dts" => dts = value.parse::<i64>().ok(),
+                "flags" => discard = value.contains('D'),
+                "time_base" if section == "stream" && tick.is_none() => tick = parse_rate(value),
+                _ => {}
+            }
+        }
+        if section == "packet"
+            && !discard
+            && let Some(t) = pts.or(dts)
+        {
+            stamps.push(t);
+        }
+    }
+    (stamps, tick)
 }
 
 /// Size and transfer characteristics of the first video stream, from `ffprobe`.
@@ -816,6 +1095,9 @@ fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError
 impl VideoPipe {
     /// Start ffmpeg; also returns the stream's `color_trc`.
     fn spawn(path: &Path) -> Result<(Self, Option<String>), FrameError> {
+        crate::input::check_regular_file(path)?;
+        // Before any decoding: a variable-rate video is refused, not padded.
+        check_video_timing(path)?;
         let VideoProbe {
             width,
             height,
@@ -829,9 +1111,11 @@ impl VideoPipe {
                 height,
             });
         }
+        let passthrough = passthrough_args(&ffmpeg_version(path)?);
         let mut child = run_program("ffmpeg", path)?
             .args(["-v", "error", "-nostdin", "-i"])
             .arg(path)
+            .args(passthrough)
             .args(["-f", "rawvideo", "-pix_fmt", "gray", "-"])
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -1087,6 +1371,85 @@ mod tests {
             let p = parse_probe(&format!("width=8\nheight=8\navg_frame_rate={bad}\n"));
             assert_eq!(p.unwrap().frame_rate, None, "{bad}");
         }
+    }
+
+    #[test]
+    fn packet_timestamps_are_parsed_and_judged() {
+        // ffprobe's output for a 25 fps mp4 with B-frames (decode order, pts out of order).
+        let text = "packet|pts=0|dts=-1024|flags=K_\npacket|pts=2048|dts=-512|flags=__\n\
+                    packet|pts=1024|dts=0|flags=__\npacket|pts=512|dts=512|flags=__\n\
+                    packet|pts=1536|dts=1024|flags=__\nstream|time_base=1/12800\n";
+        let (stamps, tick) = parse_packet_times(text);
+        assert_eq!(stamps, [0, 2048, 1024, 512, 1536]);
+        assert_eq!(tick, Some(1.0 / 12800.0));
+        let t = FrameTiming::from_timestamps(&stamps, tick.unwrap()).unwrap();
+        assert!(t.is_regular() && (t.median - 0.04).abs() < 1e-12, "{t:?}");
+        assert_eq!(t.suggested_rate(), 25);
+        // Discarded packets and missing timestamps are left out; dts stands in for pts.
+        let (stamps, _) = parse_packet_times(
+            "packet|pts=-512|dts=-512|flags=KD\npacket|pts=N/A|dts=7|flags=__\n\
+             packet|pts=N/A|dts=N/A|flags=__\n",
+        );
+        assert_eq!(stamps, [7]);
+        // 29.97 fps in a 1 ms base alternates 33 and 34 ms: regular.
+        let ms: Vec<i64> = (0..100)
+            .map(|k| (k as f64 * 1001.0 / 30.0).round() as i64)
+            .collect();
+        assert!(
+            FrameTiming::from_timestamps(&ms, 1e-3)
+                .unwrap()
+                .is_regular()
+        );
+        // 240 fps in a 1 ms base: 4 and 5 ms, within one tick.
+        let fast: Vec<i64> = (0..100).map(|k| (k as f64 / 0.24).round() as i64).collect();
+        assert!(
+            FrameTiming::from_timestamps(&fast, 1e-3)
+                .unwrap()
+                .is_regular()
+        );
+        // One dropped frame at 25 fps: one 80 ms interval among 40 ms ones.
+        let mut dropped: Vec<i64> = (0..50).map(|k| k * 40).collect();
+        dropped.remove(20);
+        let t = FrameTiming::from_timestamps(&dropped, 1e-3).unwrap();
+        assert_eq!((t.irregular, t.max), (1, 0.08));
+        // 12 % off the median is irregular, 8 % is not.
+        for (off, regular) in [(112, false), (108, true)] {
+            let stamps = [0, 1000, 2000, 3000, 3000 + off * 10, 4000 + off * 10];
+            let t = FrameTiming::from_timestamps(&stamps, 1e-4).unwrap();
+            assert_eq!(t.is_regular(), regular, "{off}: {t:?}");
+        }
+        // Too few timestamps to judge.
+        assert!(FrameTiming::from_timestamps(&[0, 40], 1e-3).is_none());
+        assert!(FrameTiming::from_timestamps(&[0, 40, 80], 0.0).is_none());
+    }
+
+    #[test]
+    fn ffmpeg_versions_pick_the_passthrough_option() {
+        let new = ["-fps_mode", "passthrough"];
+        let old = ["-vsync", "passthrough"];
+        for (line, args) in [
+            (
+                "ffmpeg version 5.1.9-0+deb12u1 Copyright (c) 2000-2026",
+                new,
+            ),
+            ("ffmpeg version 7.1.1-1+b1 Copyright", new),
+            ("ffmpeg version 4.4.2-0ubuntu0.22.04.1 Copyright", old),
+            ("ffmpeg version n4.3.1 Copyright", old),
+            ("ffmpeg version N-112233-gabcdef Copyright", new),
+            ("", new),
+        ] {
+            assert_eq!(passthrough_args(line), args, "{line}");
+        }
+    }
+
+    #[test]
+    fn sizes_in_messages() {
+        assert_eq!(pixel_count(100_000, 100_000), "10.0 Gpx");
+        assert_eq!(pixel_count(4000, 3000), "12.0 Mpx");
+        assert_eq!(pixel_count(40, 32), "1.3 kpx");
+        assert_eq!(pixel_count(3, 3), "9 px");
+        assert_eq!(byte_count(10_000_000_000), "9.3 GiB");
+        assert_eq!(byte_count(512), "512 bytes");
     }
 
     #[test]

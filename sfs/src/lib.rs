@@ -3,7 +3,8 @@
 //! Entry points, in pipeline order:
 //! - [`load_frames`] / [`FrameReader`]: luminance frames from a folder (natural file order), a
 //!   single PNG/JPEG image, or a video decoded by the system `ffmpeg`, with a
-//!   [`FrameSelection`] of range and stride.
+//!   [`FrameSelection`] of range and stride. [`input_kind`] and [`scan_folder`] tell what an
+//!   input is before anything is opened, and which files of a folder are frames.
 //! - [`preprocess()`] with [`PreprocessParams`]: illumination correction of one frame (the
 //!   default degree-2 polynomial division, the paper's adaptive 2D gamma, or a local-mean
 //!   division), after [`preprocess::despeckle`] has replaced isolated outliers (specks, glints)
@@ -95,6 +96,7 @@
 pub mod camera;
 pub mod frame;
 pub mod height;
+pub mod input;
 pub mod light;
 pub mod metrics;
 pub mod npy;
@@ -110,6 +112,7 @@ pub use frame::{
     save_png, save_png_encoded, save_png_with, video_frame_rate,
 };
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
+pub use input::{FolderListing, InputKind, input_kind, scan_folder};
 pub use light::{
     AMBIGUITY_THRESHOLD, LightEstimate, ShadingEstimate, TiltSign, estimate_light,
     estimate_light_frames, estimate_shading,

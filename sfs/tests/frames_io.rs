@@ -343,3 +343,265 @@ fn saved_frames_read_back_in_order() {
         }
     }
 }
+
+/// Run ffmpeg with `args` after `-v error -nostdin -y`, asserting success.
+fn ffmpeg(args: &[&str]) {
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-y"])
+        .args(args)
+        .status()
+        .unwrap();
+    assert!(status.success(), "ffmpeg {args:?}");
+}
+
+/// The 8-bit gray bytes ffmpeg's default command (no `-fps_mode`) gives for `path`: what the
+/// reader delivered before it passed every frame through.
+fn default_ffmpeg_gray(path: &Path) -> Vec<u8> {
+    let out = Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-i"])
+        .arg(path)
+        .args(["-f", "rawvideo", "-pix_fmt", "gray", "-"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    out.stdout
+}
+
+#[test]
+fn a_variable_rate_video_is_refused_with_its_intervals() {
+    if !ffmpeg_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let clip = dir.path().join("vfr.mp4");
+    // 8 frames at t ≈ (k + k²/2) / 25 s (the muxer rounds them: intervals of 40 to 280 ms,
+    // avg rate ≈ 3 fps); ffmpeg's default raw output pads them to 25 fps with copies.
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc=size=64x48:rate=25",
+        "-frames:v",
+        "8",
+        "-vf",
+        "setpts='(N+N*N*0.5)/25/TB'",
+        "-fps_mode",
+        "passthrough",
+        "-pix_fmt",
+        "yuv420p",
+        clip.to_str().unwrap(),
+    ]);
+    assert!(
+        default_ffmpeg_gray(&clip).len() > 8 * 64 * 48,
+        "ffmpeg pads by default"
+    );
+    let timing = sfs::frame::video_timing(&clip).unwrap().unwrap();
+    assert_eq!(timing.intervals, 7);
+    assert!(!timing.is_regular(), "{timing:?}");
+    assert!(timing.min < 0.05 && timing.max > 0.25, "{timing:?}");
+    for e in [
+        load_frames(&clip, &FrameSelection::default()).unwrap_err(),
+        sfs::video_frame_rate(&clip).unwrap_err(),
+    ] {
+        let msg = e.to_string();
+        assert!(matches!(e, FrameError::VariableFrameRate { .. }), "{msg}");
+        assert!(
+            msg.contains("vfr.mp4")
+                && msg.contains("variable frame rate")
+                && msg.contains(&format!(
+                    "range from {:.1} to {:.1} ms",
+                    timing.min * 1e3,
+                    timing.max * 1e3
+                ))
+                && msg.contains("-fps_mode cfr -r"),
+            "{msg}"
+        );
+    }
+}
+
+#[test]
+fn constant_rate_videos_read_the_same_frames_as_before() {
+    if !ffmpeg_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Containers with different time bases: mp4 (1/12800 at 25 fps, B-frames), Matroska
+    // (1 ms: 29.97 fps alternates 33 and 34 ms), GIF (10 ms), AVI (one frame per tick).
+    for (name, rate) in [
+        ("c.mp4", "25"),
+        ("c.mkv", "30000/1001"),
+        ("c.gif", "10"),
+        ("c.avi", "24"),
+    ] {
+        let clip = dir.path().join(name);
+        ffmpeg(&[
+            "-f",
+            "lavfi",
+            "-i",
+            &format!("testsrc=size=32x24:rate={rate}"),
+            "-frames:v",
+            "30",
+            "-pix_fmt",
+            if name.ends_with("gif") {
+                "rgb8"
+            } else {
+                "yuv420p"
+            },
+            clip.to_str().unwrap(),
+        ]);
+        let timing = sfs::frame::video_timing(&clip).unwrap().unwrap();
+        assert!(timing.is_regular(), "{name}: {timing:?}");
+        let frames = load_codes(&clip, &FrameSelection::default());
+        let before = default_ffmpeg_gray(&clip);
+        assert_eq!(frames.len(), 30, "{name}");
+        assert_eq!(frames.len() * 32 * 24, before.len(), "{name}");
+        let codes: Vec<u8> = frames
+            .iter()
+            .flat_map(|f| f.data.iter().map(|&v| (v * 255.0).round() as u8))
+            .collect();
+        assert_eq!(codes, before, "{name}");
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn special_files_given_as_input_are_refused_unopened() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["lone.png", "lone.mp4"] {
+        let fifo = dir.path().join(name);
+        if !Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .is_ok_and(|s| s.success())
+        {
+            println!("SKIPPED: mkfifo did not run");
+            return;
+        }
+        // Each would block forever if it opened the FIFO (no writer ever comes).
+        let e = load_frames(&fifo, &FrameSelection::default()).unwrap_err();
+        assert!(matches!(e, FrameError::SpecialFile { .. }), "{e}");
+        assert!(
+            e.to_string().contains(name) && e.to_string().contains("named pipe (FIFO)"),
+            "{e}"
+        );
+        for e in [
+            sfs::load_image(&fifo).map(|_| ()).unwrap_err(),
+            sfs::video_frame_rate(&fifo).map(|_| ()).unwrap_err(),
+            sfs::frame::video_timing(&fifo).map(|_| ()).unwrap_err(),
+            sfs::frame::image_transfer(&fifo, TransferChoice::Auto)
+                .map(|_| ())
+                .unwrap_err(),
+        ] {
+            assert!(matches!(e, FrameError::SpecialFile { .. }), "{e}");
+        }
+    }
+    let e = load_frames(Path::new("/dev/zero"), &FrameSelection::default()).unwrap_err();
+    assert!(e.to_string().contains("character device"), "{e}");
+}
+
+#[test]
+fn an_image_header_declaring_a_huge_size_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    // A valid 4×4 PNG with its IHDR patched to 100000×100000, CRC recomputed.
+    let mut bytes = Vec::new();
+    GrayImage::new(4, 4)
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .unwrap();
+    let patch = |bytes: &mut Vec<u8>, w: u32, h: u32| {
+        bytes[16..20].copy_from_slice(&w.to_be_bytes());
+        bytes[20..24].copy_from_slice(&h.to_be_bytes());
+        let crc = png_crc(&bytes[12..29]);
+        bytes[29..33].copy_from_slice(&crc.to_be_bytes());
+    };
+    let big = dir.path().join("big.png");
+    patch(&mut bytes, 100_000, 100_000);
+    std::fs::write(&big, &bytes).unwrap();
+    let e = load_frames(&big, &FrameSelection::default()).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, FrameError::ImageTooLarge { .. }), "{msg}");
+    assert!(
+        msg.contains("big.png")
+            && msg.contains("declares 100000×100000 pixels (10.0 Gpx)")
+            && msg.contains("damaged")
+            && msg.contains("too large"),
+        "{msg}"
+    );
+    // Within the limit but its data is that of 4×4: damaged, with the declared size.
+    let short = dir.path().join("short.png");
+    patch(&mut bytes, 2000, 1500);
+    std::fs::write(&short, &bytes).unwrap();
+    let e = load_frames(&short, &FrameSelection::default()).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("short.png")
+            && msg.contains("declares 2000×1500 pixels, 3.0 Mpx")
+            && msg.contains("damaged or truncated"),
+        "{msg}"
+    );
+    // In a folder the same: the frame is named.
+    let folder = dir.path().join("frames");
+    std::fs::create_dir(&folder).unwrap();
+    write_gray(&folder.join("f0.png"), 8, 6, 10);
+    std::fs::copy(&big, folder.join("f1.png")).unwrap();
+    let e = load_frames(&folder, &FrameSelection::default()).unwrap_err();
+    assert!(
+        e.to_string().contains("f1.png") && e.to_string().contains("10.0 Gpx"),
+        "{e}"
+    );
+}
+
+/// The CRC-32 of a PNG chunk (type and data).
+fn png_crc(data: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in data {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+#[test]
+fn a_folder_reports_skipped_files_and_numbering_gaps() {
+    let dir = tempfile::tempdir().unwrap();
+    for (k, name) in ["0000.png", "0001.jpg", "0002.bmp", "0003.tif", "0004.png"]
+        .iter()
+        .enumerate()
+    {
+        let path = dir.path().join(name);
+        if name.ends_with("png") || name.ends_with("jpg") {
+            write_gray(&path, 8, 6, 10 * k as u8 + 10);
+        } else {
+            // Never decoded (this build of `image` has no BMP or TIFF decoder).
+            std::fs::write(&path, b"BM or II*: not read").unwrap();
+        }
+    }
+    let listing = sfs::scan_folder(dir.path()).unwrap();
+    let names: Vec<String> = listing
+        .frames
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["0000.png", "0001.jpg", "0004.png"]);
+    assert_eq!(listing.skipped.len(), 2);
+    assert_eq!(listing.gaps.len(), 1);
+    assert_eq!(listing.gaps[0].missing, 2);
+    let warnings = listing.warnings().join("\n");
+    assert!(
+        warnings.contains("2 files of")
+            && warnings.contains("0002.bmp (BMP is not read)")
+            && warnings.contains("0003.tif (TIFF is not read)")
+            && warnings.contains("from 0001.jpg to 0004.png (2 missing)"),
+        "{warnings}"
+    );
+    // The reader reads exactly the listed frames.
+    assert_eq!(load_codes(dir.path(), &FrameSelection::default()).len(), 3);
+}
