@@ -328,6 +328,45 @@ fn commands_refuse_what_would_fail_later_and_name_only_their_own_flags() {
         assert!(o.stderr.contains("finer than a pixel"), "{}", o.stderr);
         assert!(!o.stderr.contains("18446744073709551615"), "{}", o.stderr);
     }
+    // Frame selections are checked against the frames there are (3 in the fixture): a stride
+    // longer than the input kept one frame and guided it through the stride's time.
+    for (flag, value, needle) in [
+        ("--stride", "8", "a stride of 8"),
+        ("--stride", "3", "a stride of 3"),
+        ("--frames", "0..50", "ends at frame 50"),
+        ("--frames", "7..", "keeps no frame"),
+    ] {
+        refused(
+            p,
+            &["out"],
+            &[
+                "reconstruct",
+                "frames",
+                "--out",
+                "out",
+                "--config",
+                "scene.toml",
+                flag,
+                value,
+            ],
+            needle,
+        );
+    }
+    refused(
+        p,
+        &["out"],
+        &[
+            "reconstruct",
+            "frames/f0.png",
+            "--out",
+            "out",
+            "--config",
+            "scene.toml",
+            "--stride",
+            "2",
+        ],
+        "numbered 0 to 0 (1 in all)",
+    );
     // A fuse whose weights are all zero is refused instead of reporting particles fused.
     extract_feature(p);
     for (flag, needle) in [("--tau", "tau"), ("--varpi", "varpi")] {

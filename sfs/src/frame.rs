@@ -152,6 +152,32 @@ impl FrameSelection {
     pub fn is_past_end(&self, index: usize) -> bool {
         self.end.is_some_and(|e| index >= e)
     }
+
+    /// Check the selection against an input of `frames` frames: the start must be one of
+    /// them, the end at most one past the last, and a stride above 1 must keep a second
+    /// frame. A stride longer than the input kept one frame and guided it through the
+    /// stride's frames of time (a 1-frame input at stride 8000 asked for 20 000 SPH steps).
+    pub fn check(&self, frames: usize) -> Result<(), FrameError> {
+        let bad = |reason: String| Err(FrameError::Selection { frames, reason });
+        let step = self.step.max(1);
+        let end = self.end.unwrap_or(frames);
+        if self.start >= frames {
+            return bad(format!(
+                "the selection keeps no frame (no frames from frame {} on)",
+                self.start
+            ));
+        }
+        if end > frames {
+            return bad(format!("the selection ends at frame {end} (exclusive)"));
+        }
+        if step > 1 && self.start + step >= end {
+            return bad(format!(
+                "a stride of {step} from frame {} keeps only that one frame before frame {end}",
+                self.start
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Why frames could not be read.
@@ -161,6 +187,17 @@ pub enum FrameError {
     /// The input path does not exist.
     #[error("input path {} does not exist", .0.display())]
     NotFound(PathBuf),
+    /// A frame selection (`start`, `end`, `step`) that does not fit the input's frames.
+    #[error(
+        "{reason}, but the input's frames are numbered 0 to {} ({frames} in all)",
+        .frames.saturating_sub(1)
+    )]
+    Selection {
+        /// Frames of the input.
+        frames: usize,
+        /// What does not fit.
+        reason: String,
+    },
     /// A folder without any PNG/JPEG image.
     #[error("folder {} holds no PNG or JPEG image (extensions png, jpg, jpeg)", .0.display())]
     EmptyFolder(PathBuf),
@@ -641,11 +678,17 @@ impl FrameReader {
                 } else {
                     vec![path.to_path_buf()]
                 };
+                selection.check(files.len())?;
                 let decision = image_transfer(&files[0], transfer)?;
                 (ReaderKind::Files(files), decision)
             }
             InputKind::Video => {
-                let (pipe, trc) = VideoPipe::spawn(path)?;
+                let (pipe, trc, timing) = VideoPipe::spawn(path)?;
+                // The packet count of the timing probe is the frame count (a video of fewer
+                // than three frames is not timed, and not checked).
+                if let Some(t) = timing {
+                    selection.check(t.intervals + 1)?;
+                }
                 let decision = match transfer {
                     TransferChoice::Fixed(t) => TransferDecision::given(t),
                     TransferChoice::Auto => transfer_from_color_trc(trc.as_deref()),
@@ -1094,10 +1137,10 @@ fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError
 
 impl VideoPipe {
     /// Start ffmpeg; also returns the stream's `color_trc`.
-    fn spawn(path: &Path) -> Result<(Self, Option<String>), FrameError> {
+    fn spawn(path: &Path) -> Result<(Self, Option<String>, Option<FrameTiming>), FrameError> {
         crate::input::check_regular_file(path)?;
         // Before any decoding: a variable-rate video is refused, not padded.
-        check_video_timing(path)?;
+        let timing = check_video_timing(path)?;
         let VideoProbe {
             width,
             height,
@@ -1138,6 +1181,7 @@ impl VideoPipe {
                 buf: vec![0; width * height],
             },
             color_trc,
+            timing,
         ))
     }
 

@@ -81,6 +81,19 @@ proptest! {
         let expected = i >= start && i < start + len && (i - start) % st == 0;
         prop_assert_eq!(s.contains(i), expected);
     }
+
+    /// A selection fits an input of `frames` frames when it starts on one, ends within them,
+    /// and a stride above 1 keeps at least two.
+    #[test]
+    fn selection_check_matches_the_frames_it_keeps(start in 0usize..12, len in 1usize..20, open in any::<bool>(), step in 0usize..6, frames in 1usize..25) {
+        let end = (!open).then_some(start + len);
+        let s = FrameSelection { start, end, step };
+        let kept = (0..frames.max(start + len)).filter(|&i| s.contains(i)).count();
+        let fits = start < frames
+            && end.is_none_or(|e| e <= frames)
+            && (step <= 1 || (0..frames).filter(|&i| s.contains(i)).count() >= 2);
+        prop_assert_eq!(s.check(frames).is_ok(), fits, "kept {}", kept);
+    }
 }
 
 #[test]
