@@ -278,7 +278,11 @@ fn bad_inputs_are_refused_with_a_message_and_leave_nothing() {
         (vec![s(&mixed)], "b.png"),
         (vec![s(&frames), "--spacing", "-0.1"], "spacing"),
         (vec![s(&frames), "--light", "0.3,0.2,-0.9"], "points down"),
-        (vec![s(&frames), "--spacing", "0.0005"], "particles"),
+        // Finer than a pixel is said first: the memory check's --allow-large cannot help it.
+        (
+            vec![s(&frames), "--spacing", "0.0005"],
+            "finer than a pixel",
+        ),
         (vec![s(&frames), "--fps", "0"], "fps"),
         (vec![s(&frames), "--transfer", "gamma=9"], "transfer"),
         (vec![s(&frames), "--frames", "4..2"], "empty"),

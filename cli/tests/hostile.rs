@@ -398,7 +398,9 @@ fn absurd_parameters_are_refused_with_their_name() {
         args.extend([flag, value]);
         refused(p, &["out"], &args, needle);
     }
-    // The estimate is shown (on stderr) before the run, and refuses what cannot fit.
+    // The estimate is shown (on stderr) before the run, and refuses what cannot fit: a
+    // spacing of about a pixel (0.008 m) over 1000 m of depth is ~2·10^8 particles. (A spacing
+    // finer than a pixel is refused as such first.)
     refused(
         p,
         &["out"],
@@ -410,9 +412,9 @@ fn absurd_parameters_are_refused_with_their_name() {
             "--config",
             "scene.toml",
             "--spacing",
-            "0.0005",
+            "0.008",
             "--depth",
-            "1",
+            "1000",
         ],
         "estimate",
     );

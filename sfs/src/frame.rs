@@ -170,7 +170,7 @@ impl FrameSelection {
         if end > frames {
             return bad(format!("the selection ends at frame {end} (exclusive)"));
         }
-        if step > 1 && self.start + step >= end {
+        if step > 1 && self.start.saturating_add(step) >= end {
             return bad(format!(
                 "a stride of {step} from frame {} keeps only that one frame before frame {end}",
                 self.start
