@@ -661,8 +661,10 @@ fn an_edited_scene_runs_through_simulate_and_the_fluid_follows_it() {
     let root = tempfile::tempdir().unwrap();
     let path = |n: &str| root.path().join(n);
     let arg = |n: &str| path(n).display().to_string();
-    // Debug builds run a coarser, shorter version (the settling dominates: ~1/d⁴).
-    let release = !cfg!(debug_assertions);
+    // Debug builds run a coarser, shorter version (the settling dominates: ~1/d⁴), unless
+    // FLUIDREC_RELEASE_SIZES is set: CI runs the release size in the dev profile that way,
+    // instead of building the whole binary a second time in release.
+    let release = !cfg!(debug_assertions) || std::env::var_os("FLUIDREC_RELEASE_SIZES").is_some();
     let (d, amp, frames) = if release {
         (0.02, 0.04, 12)
     } else {
