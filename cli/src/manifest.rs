@@ -146,6 +146,11 @@ pub struct FrameRecord {
     /// RMS of the level-removed fluid surface minus targets over the targets' std.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracking_error: Option<f64>,
+    /// The file the frame was read from, relative to the input folder (a single image: its
+    /// name). Absent for a video's frames, for frames made in memory, and in results written
+    /// before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_file: Option<String>,
 }
 
 impl FrameRecord {

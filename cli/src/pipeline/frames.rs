@@ -96,6 +96,66 @@ impl FrameSource<'_> {
     }
 }
 
+/// What the run reads of its input besides the pixels: the frame files in reading order (after
+/// range and stride) and the warnings about the input the user must read.
+#[derive(Debug, Default)]
+pub(super) struct InputListing {
+    /// The file each frame is read from, relative to the input folder (a single image: its
+    /// name; a video or frames in memory: none).
+    pub(super) files: Vec<String>,
+    /// Files of the folder not read as frames, gaps and repeats in the frame numbers
+    /// ([`sfs::FolderListing::warnings`]).
+    pub(super) warnings: Vec<String>,
+}
+
+impl FrameSource<'_> {
+    /// The input's [`InputListing`]. A special file given as the input is refused here, before
+    /// anything opens it.
+    pub(super) fn listing(&self, config: &ReconstructConfig) -> Result<InputListing> {
+        let FrameSource::Input(path) = *self else {
+            return Ok(InputListing::default());
+        };
+        let kind = sfs::input_kind(path)
+            .with_context(|| format!("cannot open input {}", path.display()))?;
+        let selection = FrameSelection {
+            start: config.start,
+            end: config.end,
+            step: config.stride,
+        };
+        let name = |p: &Path| {
+            p.file_name().map_or_else(
+                || p.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            )
+        };
+        Ok(match kind {
+            sfs::InputKind::Folder => {
+                let folder = sfs::scan_folder(path)
+                    .with_context(|| format!("cannot open input {}", path.display()))?;
+                InputListing {
+                    files: folder
+                        .frames
+                        .iter()
+                        .enumerate()
+                        .filter(|&(k, _)| selection.contains(k))
+                        .map(|(_, p)| name(p))
+                        .collect(),
+                    warnings: folder.warnings(),
+                }
+            }
+            sfs::InputKind::Image => InputListing {
+                files: selection
+                    .contains(0)
+                    .then(|| name(path))
+                    .into_iter()
+                    .collect(),
+                warnings: Vec::new(),
+            },
+            sfs::InputKind::Video => InputListing::default(),
+        })
+    }
+}
+
 /// A frame of the main pass: the input frame, its SfS heights and the velocity of its flow
 /// pair (known once the next frame is read).
 pub(super) struct WindowFrame {

@@ -118,13 +118,18 @@ fn run_source(
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
     // The frame rate is fixed here, so that run.json records the one used: `--fps`, else a
-    // video file's own, else the default.
+    // video file's own, else the default. The input is checked here too, before the output
+    // folder exists: a FIFO or device refused unopened, a variable-rate video refused from its
+    // timestamps (also with `--fps`: its frames are unequally spaced whatever the rate).
+    let own_rate = match source {
+        FrameSource::Input(path) => sfs::video_frame_rate(path)
+            .with_context(|| format!("cannot open input {}", path.display()))?,
+        FrameSource::Memory(_) => None,
+    };
     let resolved = ReconstructConfig {
         fps: Some(match (config.fps, source) {
             (Some(fps), _) => fps,
-            (None, FrameSource::Input(path)) => match sfs::video_frame_rate(path)
-                .with_context(|| format!("cannot read the frame rate of {}", path.display()))?
-            {
+            (None, FrameSource::Input(path)) => match own_rate {
                 Some(rate) => {
                     let fps = rate as f32;
                     ensure!(
@@ -189,6 +194,11 @@ pub fn reconstruct_into(
 ) -> Result<RunManifest> {
     config.validate()?;
     let mut stages = Stages::new(progress);
+    // The folder's unread files and numbering gaps, on stderr and the preview page.
+    let listing = source.listing(config)?;
+    for warning in &listing.warnings {
+        stages.note(warning);
+    }
     stages.begin("read", 0);
     let (mean, n, transfer) = mean_frame(source, config, &mut stages)?;
     let (cols, rows) = (mean.width, mean.height);
@@ -295,7 +305,7 @@ pub fn reconstruct_into(
     for kind in &kinds[1..] {
         std::fs::create_dir_all(dir.join(kind))?;
     }
-    let records = guide_frames(
+    let mut records = guide_frames(
         &mut frames,
         next,
         &mut run,
@@ -304,12 +314,20 @@ pub fn reconstruct_into(
         stop,
         &arrows,
     )?;
+    // Which file each frame came from (run.json), so that a gap or a skipped file can be
+    // traced to the output frames it touched.
+    if listing.files.len() == records.len() {
+        for (record, file) in records.iter_mut().zip(listing.files) {
+            record.input_file = Some(file);
+        }
+    }
     ensure!(
         records.len() == n,
         "the input gave {} frames on the main pass but {n} on the first",
         records.len()
     );
-    let timings = finish_with_previews(stages, config.previews, dir, n, &records, &notes)?;
+    let page_notes: Vec<String> = listing.warnings.iter().chain(&notes).cloned().collect();
+    let timings = finish_with_previews(stages, config.previews, dir, n, &records, &page_notes)?;
 
     let manifest = RunSummary {
         name,
