@@ -10,7 +10,7 @@
 use crate::error::{SphError, positive};
 use crate::kernels::CubicSpline;
 use crate::math::{Isometry3, Point3, Real, Vec3};
-use crate::mesh_repair::{MeshRepair, repair_mesh};
+use crate::mesh_repair::{MeshRepair, RepairedMesh, repair_mesh};
 use crate::neighbours::NeighbourGrid;
 use parry3d::shape::{Ball, Cuboid, SharedShape, TriMeshFlags};
 
@@ -220,7 +220,11 @@ impl Obstacle {
                 vertices.len()
             )));
         }
-        let (vertices, indices, repair) = repair_mesh(&vertices, &indices)?;
+        let RepairedMesh {
+            vertices,
+            indices,
+            repair,
+        } = repair_mesh(&vertices, &indices)?;
         // ORIENTED computes the pseudo-normals that `contains_point` needs on a mesh; without
         // them parry never reports a point inside a TriMesh.
         let shape = SharedShape::trimesh_with_flags(

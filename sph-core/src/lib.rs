@@ -58,7 +58,7 @@ pub use dfsph::{DfsphParams, PressureSolver};
 pub use error::SphError;
 pub use kernels::{CubicSpline, Kernels, Spiky, ViscosityLaplacian};
 pub use math::{Isometry3, Point3, Real, Vec3};
-pub use mesh_repair::{MeshRepair, repair_mesh};
+pub use mesh_repair::{MeshRepair, RepairedMesh, repair_mesh};
 pub use neighbours::{NeighbourGrid, NeighbourList, brute_force_neighbours};
 pub use particles::{FluidParticles, lattice_block};
 pub use wcsph::{PressureForm, Simulation, StepInfo, WcsphParams};

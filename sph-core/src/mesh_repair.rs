@@ -57,12 +57,20 @@ impl std::fmt::Display for MeshRepair {
     }
 }
 
+/// A mesh made fit for an obstacle by [`repair_mesh`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RepairedMesh {
+    /// The vertices, identical ones merged.
+    pub vertices: Vec<Point3>,
+    /// The triangles, wound outwards.
+    pub indices: Vec<[u32; 3]>,
+    /// What was changed.
+    pub repair: MeshRepair,
+}
+
 /// A closed, outward-wound version of the mesh `(vertices, indices)`, and what was changed.
 /// The vertices are assumed finite and the indices in range (checked by the caller).
-pub fn repair_mesh(
-    vertices: &[Point3],
-    indices: &[[u32; 3]],
-) -> Result<(Vec<Point3>, Vec<[u32; 3]>, MeshRepair), SphError> {
+pub fn repair_mesh(vertices: &[Point3], indices: &[[u32; 3]]) -> Result<RepairedMesh, SphError> {
     let invalid = |why: String| SphError::InvalidMesh(why);
     let mut report = MeshRepair::default();
 
@@ -193,7 +201,11 @@ pub fn repair_mesh(
             report.flipped_triangles += 1;
         }
     }
-    Ok((merged, tris, report))
+    Ok(RepairedMesh {
+        vertices: merged,
+        indices: tris,
+        repair: report,
+    })
 }
 
 /// True when the triangle `t` of `vertices` has no area at `f32` precision (its three corners
@@ -205,7 +217,8 @@ fn area_is_zero(vertices: &[Point3], t: [u32; 3]) -> bool {
         .norm_squared()
         .max((c - b).norm_squared())
         .max((a - c).norm_squared());
-    !(cross > 1e-6 * longest)
+    // Written so that a NaN area counts as zero.
+    cross.partial_cmp(&(1e-6 * longest)) != Some(std::cmp::Ordering::Greater)
 }
 
 #[cfg(test)]
@@ -236,23 +249,23 @@ mod tests {
     #[test]
     fn an_outward_tetrahedron_is_used_as_given() {
         let (v, t) = tetra();
-        let (v2, t2, report) = repair_mesh(&v, &t).unwrap();
-        assert!(report.is_empty(), "{report}");
-        assert_eq!((v2, t2), (v, t));
+        let m = repair_mesh(&v, &t).unwrap();
+        assert!(m.repair.is_empty(), "{}", m.repair);
+        assert_eq!((m.vertices, m.indices), (v, t));
     }
 
     #[test]
     fn inward_and_mixed_windings_are_made_outward() {
         let (v, t) = tetra();
         let inward: Vec<[u32; 3]> = t.iter().map(|&[a, b, c]| [a, c, b]).collect();
-        let (v2, t2, report) = repair_mesh(&v, &inward).unwrap();
-        assert_eq!(report.flipped_triangles, 4);
-        assert!((signed_volume(&v2, &t2) - 1.0 / 6.0).abs() < 1e-9);
+        let m = repair_mesh(&v, &inward).unwrap();
+        assert_eq!(m.repair.flipped_triangles, 4);
+        assert!((signed_volume(&m.vertices, &m.indices) - 1.0 / 6.0).abs() < 1e-9);
         let mut mixed = t.clone();
         mixed[2] = [0, 2, 3];
-        let (v3, t3, report) = repair_mesh(&v, &mixed).unwrap();
-        assert_eq!(report.flipped_triangles, 1);
-        assert!((signed_volume(&v3, &t3) - 1.0 / 6.0).abs() < 1e-9);
+        let m = repair_mesh(&v, &mixed).unwrap();
+        assert_eq!(m.repair.flipped_triangles, 1);
+        assert!((signed_volume(&m.vertices, &m.indices) - 1.0 / 6.0).abs() < 1e-9);
     }
 
     #[test]
@@ -265,11 +278,11 @@ mod tests {
         t.push([1, 2, 4]);
         t.push([2, 2, 0]);
         t.push([1, 5, 2]);
-        let (_, t2, report) = repair_mesh(&v, &t).unwrap();
-        assert_eq!(report.merged_vertices, 1);
-        assert_eq!(report.duplicate_triangles, 1);
-        assert_eq!(report.degenerate_triangles, 2);
-        assert_eq!(t2.len(), 4);
+        let m = repair_mesh(&v, &t).unwrap();
+        assert_eq!(m.repair.merged_vertices, 1);
+        assert_eq!(m.repair.duplicate_triangles, 1);
+        assert_eq!(m.repair.degenerate_triangles, 2);
+        assert_eq!(m.indices.len(), 4);
     }
 
     #[test]
