@@ -466,6 +466,25 @@ fn constant_rate_videos_read_the_same_frames_as_before() {
 #[cfg(unix)]
 #[test]
 fn special_files_given_as_input_are_refused_unopened() {
+    // Opening a FIFO blocks until a writer comes (none does): a regression fails here after
+    // 30 s instead of hanging the test run.
+    let (done, finished) = std::sync::mpsc::channel();
+    let check = std::thread::spawn(move || {
+        refuse_special_files();
+        let _ = done.send(());
+    });
+    if let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
+        finished.recv_timeout(std::time::Duration::from_secs(30))
+    {
+        panic!("a loader opened a FIFO and blocked");
+    }
+    if let Err(panic) = check.join() {
+        std::panic::resume_unwind(panic);
+    }
+}
+
+#[cfg(unix)]
+fn refuse_special_files() {
     let dir = tempfile::tempdir().unwrap();
     for name in ["lone.png", "lone.mp4"] {
         let fifo = dir.path().join(name);
