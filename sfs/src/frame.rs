@@ -974,24 +974,12 @@ impl FrameTiming {
 /// timestamps to judge (or no time base).
 pub fn video_timing(path: &Path) -> Result<Option<FrameTiming>, FrameError> {
     crate::input::check_regular_file(path)?;
-    let out = run_program("ffprobe", path)?
-        .args([
-            "-v",
-            "error",
-            "-select_streams",
-            "v:0",
-            "-show_entries",
-            "stream=time_base:packet=pts,dts,flags",
-            "-of",
-            "compact",
-        ])
-        .arg(path)
-        .stdin(Stdio::null())
-        .output()
-        .map_err(|e| FrameError::Video {
-            path: path.to_path_buf(),
-            reason: format!("cannot run ffprobe: {e}"),
-        })?;
+    let out = probe_first_video_stream(
+        "ffprobe",
+        path,
+        "stream=time_base:packet=pts,dts,flags",
+        "compact",
+    )?;
     if !out.status.success() {
         return Err(FrameError::Video {
             path: path.to_path_buf(),
@@ -1099,26 +1087,41 @@ fn parse_rate(value: &str) -> Option<f64> {
     (rate.is_finite() && rate > 0.0).then_some(rate)
 }
 
-fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError> {
-    let out = run_program(program, path)?
+/// `program` (ffprobe) asked for `entries` of the first video stream of `path`, printed in
+/// the writer `format`; its whole output, whatever its exit status.
+fn probe_first_video_stream(
+    program: &str,
+    path: &Path,
+    entries: &str,
+    format: &str,
+) -> Result<std::process::Output, FrameError> {
+    run_program(program, path)?
         .args([
             "-v",
             "error",
             "-select_streams",
             "v:0",
             "-show_entries",
-            "stream=width,height,color_transfer,avg_frame_rate,r_frame_rate:stream_tags=rotate:\
-             stream_side_data=rotation",
-            "-of",
-            "default=nw=1",
+            entries,
         ])
+        .args(["-of", format])
         .arg(path)
         .stdin(Stdio::null())
         .output()
         .map_err(|e| FrameError::Video {
             path: path.to_path_buf(),
-            reason: format!("cannot run ffprobe: {e}"),
-        })?;
+            reason: format!("cannot run {program}: {e}"),
+        })
+}
+
+fn probe_video_with(program: &str, path: &Path) -> Result<VideoProbe, FrameError> {
+    let out = probe_first_video_stream(
+        program,
+        path,
+        "stream=width,height,color_transfer,avg_frame_rate,r_frame_rate:stream_tags=rotate:\
+         stream_side_data=rotation",
+        "default=nw=1",
+    )?;
     match parse_probe(&String::from_utf8_lossy(&out.stdout)) {
         Some(probe) if out.status.success() => Ok(probe),
         _ => {
