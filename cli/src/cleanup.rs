@@ -88,6 +88,20 @@ pub fn remove_registered() {
     }
 }
 
+/// The environment variable that makes the binary panic in every job of a parallel loop at
+/// its start, for testing that a panic prints one message (as [`crate::output::CRASH_VAR`]
+/// tests the recovery of an interrupted commit).
+pub const PANIC_VAR: &str = "FLUIDREC_PANIC_IN_WORKERS";
+
+/// Panic in each of 64 parallel jobs (what [`PANIC_VAR`] asks for).
+pub fn panic_in_every_worker() {
+    use rayon::prelude::*;
+    (0..64).into_par_iter().for_each(|k| {
+        std::thread::sleep(std::time::Duration::from_millis(1));
+        panic!("{PANIC_VAR}: job {k}");
+    });
+}
+
 /// Install the signal handler and the panic hook (once, from `main`).
 pub fn install() {
     // A second installation (a test calling it twice) is harmless: keep the first.

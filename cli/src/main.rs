@@ -607,6 +607,9 @@ fn run(cli: Cli) -> Result<()> {
 fn main() -> ExitCode {
     fluidrec::cleanup::install();
     let cli = Cli::parse();
+    if std::env::var_os(fluidrec::cleanup::PANIC_VAR).is_some() {
+        fluidrec::cleanup::panic_in_every_worker();
+    }
     // A panic is a bug; the hook has printed it once. Unwinding here runs the output folders'
     // drops, so an unfinished result is removed as on any error.
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli))) {

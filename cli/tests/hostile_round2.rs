@@ -111,6 +111,22 @@ proptest! {
 }
 
 #[test]
+fn a_panic_in_parallel_jobs_prints_one_message() {
+    let w = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_fluidrec"))
+        .args(["demo", "--out", "never"])
+        .current_dir(w.path())
+        .env("FLUIDREC_PANIC_IN_WORKERS", "1")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(101), "{stderr}");
+    assert_eq!(stderr.matches("internal error").count(), 1, "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
 fn output_paths_are_normalised_and_long_names_fit() {
     let w = world();
     let p = w.path();

@@ -1143,8 +1143,14 @@ fn the_cli_prints_its_address_and_serves() {
         .parse()
         .unwrap();
     let r = get(addr, "/api/scenes");
-    child.kill().unwrap();
-    child.wait().unwrap();
+    // SIGTERM, as `kill` sends it: the server removes its socket folder on the way out (a
+    // SIGKILL would leave it in the temporary folder).
+    let killed = std::process::Command::new("kill")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    assert_eq!(child.wait().unwrap().code(), Some(130));
     assert_eq!(r.status, 200);
     assert_eq!(r.json()["scenes"][0]["sites"], json!([10, 10]));
     assert!(!root.path().join("out").exists());
