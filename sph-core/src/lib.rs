@@ -14,7 +14,8 @@
 //!   same particles, and triangle meshes, as ParaView `.vtu` files and `.pvd` collections.
 //! - [`Domain`], [`Obstacle`]: floor at `z = 0`, optional side walls, parry3d obstacles, all
 //!   sampled with Akinci boundary particles; [`obstacle_spec`]: obstacles as data (box, ball,
-//!   OBJ mesh with the `obj` feature).
+//!   OBJ mesh with the `obj` feature); [`repair_mesh`]: a triangle mesh as people have it made
+//!   closed and outward-wound, or refused with the reason.
 //! - [`Simulation`], [`WcsphParams`]: Tait EOS, eqs. 8–10, CFL step, symplectic Euler.
 //! - [`dfsph`]: the divergence-free SPH pressure solver (Bender & Koschier), chosen with
 //!   [`WcsphParams::pressure_solver`] = [`PressureSolver::Dfsph`]; same boundaries, same
