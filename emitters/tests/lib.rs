@@ -3,10 +3,15 @@
 use emitters::{EmitterParams, Emitters};
 use sph_core::{NeighbourGrid, Real, Simulation, Vec3, WcsphParams};
 
-const RELEASE: bool = !cfg!(debug_assertions);
+/// The release-size scenarios: in release builds, and in any build with
+/// `FLUIDREC_RELEASE_SIZES` set (CI runs them so in the dev profile, where this crate is
+/// optimised like a release build).
+fn release() -> bool {
+    !cfg!(debug_assertions) || std::env::var_os("FLUIDREC_RELEASE_SIZES").is_some()
+}
 
 fn scene(spacing: Real) -> (Simulation, Emitters) {
-    let size = if RELEASE { [0.6, 0.4] } else { [0.3, 0.2] };
+    let size = if release() { [0.6, 0.4] } else { [0.3, 0.2] };
     let p = EmitterParams::for_region([0.0, 0.0], size, 0.08, spacing);
     let e = Emitters::new(p).unwrap();
     let sph = WcsphParams::for_spacing(spacing, 0.08);

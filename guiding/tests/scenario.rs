@@ -1,7 +1,12 @@
 use guiding::{Grid2, GuidedRun, GuidingParams, RunParams, Scene, SurfaceFrame, vertical_velocity};
 use sph_core::{DfsphParams, PressureSolver, Real};
 
-const RELEASE: bool = !cfg!(debug_assertions);
+/// The release-size scenarios: in release builds, and in any build with
+/// `FLUIDREC_RELEASE_SIZES` set (CI runs them so in the dev profile, where this crate is
+/// optimised like a release build).
+fn release() -> bool {
+    !cfg!(debug_assertions) || std::env::var_os("FLUIDREC_RELEASE_SIZES").is_some()
+}
 
 /// The first frame whose surface the wave scenario measures.
 const MEASURED_FROM: usize = 10;
@@ -68,7 +73,7 @@ fn mean_over_fluid(run: &GuidedRun, f: impl Fn(f64) -> f64) -> f64 {
 
 fn run(params: GuidingParams, seconds: Real, solver: PressureSolver) -> Outcome {
     let spacing = 0.02;
-    let (w, h) = if RELEASE { (0.8, 0.48) } else { (0.48, 0.32) };
+    let (w, h) = if release() { (0.8, 0.48) } else { (0.48, 0.32) };
     let scene = Scene {
         width: w,
         height: h,
@@ -224,7 +229,7 @@ struct BallDrop {
 fn ball_drop(params: GuidingParams, seconds: Real) -> BallDrop {
     let d = 0.02;
     let scene = Scene {
-        width: if RELEASE { 0.6 } else { 0.4 },
+        width: if release() { 0.6 } else { 0.4 },
         height: 0.24,
         depth: 0.1,
     };
@@ -285,7 +290,7 @@ fn ball_drop(params: GuidingParams, seconds: Real) -> BallDrop {
 
 #[test]
 fn a_dropped_ball_is_carried_away_by_the_multilayer_model_and_stays_in_the_baseline() {
-    let seconds = if RELEASE { 3.0 } else { 2.0 };
+    let seconds = if release() { 3.0 } else { 2.0 };
     let ours = ball_drop(GuidingParams::default(), seconds);
     let nie = ball_drop(GuidingParams::nie2019(0.0), seconds);
     eprintln!(

@@ -9,7 +9,12 @@ use sph_core::{
     SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
 };
 
-const RELEASE: bool = !cfg!(debug_assertions);
+/// The release-size scenarios: in release builds, and in any build with
+/// `FLUIDREC_RELEASE_SIZES` set (CI runs them so in the dev profile, where this crate is
+/// optimised like a release build).
+fn release() -> bool {
+    !cfg!(debug_assertions) || std::env::var_os("FLUIDREC_RELEASE_SIZES").is_some()
+}
 
 fn dfsph(mut params: WcsphParams) -> WcsphParams {
     params.pressure_solver = PressureSolver::Dfsph(DfsphParams::default());
@@ -57,7 +62,7 @@ fn dam_break(params: WcsphParams, block: [usize; 3]) -> Simulation {
 
 #[test]
 fn dfsph_tank_settles_at_rest_density_with_large_steps() {
-    let (n, layers) = if RELEASE { (20, 20) } else { (10, 12) };
+    let (n, layers) = if release() { (20, 20) } else { (10, 12) };
     let spacing = 0.05;
     let depth = layers as Real * spacing;
     let params = dfsph(WcsphParams::for_spacing(spacing, depth));
@@ -182,7 +187,7 @@ fn a_tiny_step_does_not_kick_a_settled_tank() {
 #[test]
 fn dfsph_dam_break_stays_in_the_box_and_loses_energy() {
     let spacing = 0.05;
-    let (block, t_end) = if RELEASE {
+    let (block, t_end) = if release() {
         ([10, 10, 20], 1.5)
     } else {
         ([6, 6, 12], 0.8)
@@ -248,7 +253,7 @@ fn trajectory(params: WcsphParams, steps: usize) -> (Vec<Vec3>, Vec<Vec3>, Vec<u
 
 #[test]
 fn serial_and_parallel_steps_are_bitwise_identical() {
-    let steps = if RELEASE { 60 } else { 25 };
+    let steps = if release() { 60 } else { 25 };
     for (solver, skin) in [
         (PressureSolver::Dfsph(DfsphParams::default()), 0.0),
         (PressureSolver::Dfsph(DfsphParams::default()), 0.01),
@@ -318,7 +323,7 @@ fn largest_difference(a: &[Vec3], b: &[Vec3]) -> Real {
 
 #[test]
 fn verlet_lists_follow_generation_and_extinction() {
-    let steps = if RELEASE { 60 } else { 24 };
+    let steps = if release() { 60 } else { 24 };
     for solver in [
         PressureSolver::Wcsph,
         PressureSolver::Dfsph(DfsphParams::default()),
@@ -398,7 +403,7 @@ fn verlet_lists_do_not_change_the_physics() {
     // steps, where the difference is still of the solver's tolerance, and then the flow as a
     // whole: its centre of mass and kinetic energy, which a missing neighbour (particles
     // overlapping by ~d, a burst of pressure) would change.
-    let steps = if RELEASE { 80 } else { 30 };
+    let steps = if release() { 80 } else { 30 };
     for solver in [
         PressureSolver::Wcsph,
         PressureSolver::Dfsph(DfsphParams::default()),

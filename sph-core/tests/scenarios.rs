@@ -2,7 +2,12 @@ use sph_core::{
     Domain, Isometry3, Obstacle, Real, SideWalls, Simulation, Vec3, WcsphParams, lattice_block,
 };
 
-const RELEASE: bool = !cfg!(debug_assertions);
+/// The release-size scenarios: in release builds, and in any build with
+/// `FLUIDREC_RELEASE_SIZES` set (CI runs them so in the dev profile, where this crate is
+/// optimised like a release build).
+fn release() -> bool {
+    !cfg!(debug_assertions) || std::env::var_os("FLUIDREC_RELEASE_SIZES").is_some()
+}
 
 /// A closed tank filled with a lattice block, `n × n × layers` particles.
 fn tank(n: usize, layers: usize, spacing: Real) -> Simulation {
@@ -24,7 +29,7 @@ fn tank(n: usize, layers: usize, spacing: Real) -> Simulation {
 
 #[test]
 fn hydrostatic_tank_settles_at_rest_density() {
-    let (n, layers) = if RELEASE { (20, 20) } else { (10, 12) };
+    let (n, layers) = if release() { (20, 20) } else { (10, 12) };
     let spacing = 0.05;
     let mut sim = tank(n, layers, spacing);
     let depth = layers as Real * spacing;
@@ -135,7 +140,7 @@ fn hydrostatic_tank_settles_at_rest_density() {
 #[test]
 fn dam_break_stays_in_the_box_and_loses_energy() {
     let spacing = 0.05;
-    let (block, length, t_end) = if RELEASE {
+    let (block, length, t_end) = if release() {
         ([10, 10, 20], 1.0, 1.5)
     } else {
         ([6, 6, 12], 0.6, 0.8)
@@ -193,7 +198,7 @@ fn fluid_does_not_enter_obstacles() {
     )
     .unwrap();
     let mut sim = Simulation::new(params, domain, vec![ball, cube]).unwrap();
-    let block = if RELEASE { [16, 16, 8] } else { [12, 12, 6] };
+    let block = if release() { [16, 16, 8] } else { [12, 12, 6] };
     for p in lattice_block(Vec3::new(0.0, 0.0, 0.5), block, spacing) {
         sim.add_particle(p, Vec3::zeros()).unwrap();
     }
