@@ -163,11 +163,7 @@ fn output_paths_are_normalised_and_long_names_fit() {
         assert_eq!(o.code, Some(0), "{len}: {}", o.stderr);
         assert!(p.join(&name).join("run.json").is_file());
     }
-    let hidden: Vec<String> = std::fs::read_dir(p)
-        .unwrap()
-        .filter_map(|e| e.ok()?.file_name().into_string().ok())
-        .filter(|n| n.starts_with('.'))
-        .collect();
+    let hidden = hidden_entries(p);
     assert!(hidden.is_empty(), "{hidden:?}");
 }
 
