@@ -108,7 +108,7 @@ pub use targets::{
 };
 pub use velocity::{
     AUTO_DISPERSION_MISFIT, MISFIT_MIN_WAVELENGTH_PX, VelocitySource, WaveVelocity,
-    choose_velocity_source, height_rate,
+    choose_velocity_source, dispersion_omega, height_rate,
 };
 
 pub use tracking::{Tracking, tracking_fidelity};

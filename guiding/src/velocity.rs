@@ -74,6 +74,21 @@ pub fn choose_velocity_source(
     Ok((source, Some(ratio)))
 }
 
+/// The angular frequency `ω` (rad/s) of linear gravity waves of wavenumber `k` (rad/m) over
+/// still water `depth` (m) deep: the finite-depth dispersion relation `ω² = g k tanh(k D)`,
+/// with `g` = [`sph_core::math::GRAVITY`]. 0 for `k = 0`; deep water (`k D ≫ 1`) gives
+/// `ω² ≈ g k`, shallow water (`k D ≪ 1`) `ω ≈ k √(g D)`.
+///
+/// ```
+/// let (k, depth) = (std::f64::consts::TAU / 0.2, 0.1); // 20 cm waves over 10 cm of water
+/// let omega = guiding::dispersion_omega(k, depth);
+/// assert!((omega * omega - 9.81 * k * (k * depth).tanh()).abs() < 1e-4);
+/// assert_eq!(guiding::dispersion_omega(0.0, depth), 0.0);
+/// ```
+pub fn dispersion_omega(k: f64, depth: f64) -> f64 {
+    (f64::from(sph_core::math::GRAVITY) * (k * (k * depth).tanh())).sqrt()
+}
+
 /// Shortest wavelength (px) [`WaveVelocity::dispersion_misfit`] looks at: shorter modes of SfS
 /// heights are mostly noise.
 pub const MISFIT_MIN_WAVELENGTH_PX: f64 = 8.0;
@@ -135,7 +150,7 @@ impl WaveVelocity {
                 let k = std::f64::consts::PI
                     * ((p as f64 / lx).powi(2) + (q as f64 / ly).powi(2)).sqrt();
                 let k_tanh = k * (k * depth).tanh();
-                omega.push((f64::from(sph_core::math::GRAVITY) * k_tanh).sqrt());
+                omega.push(dispersion_omega(k, depth));
                 resolved.push(k > 0.0 && k <= k_max);
                 gain.push(if p == 0 && q == 0 { 0.0 } else { norm / k_tanh });
             }
@@ -308,10 +323,8 @@ mod tests {
     use super::*;
     use std::f32::consts::PI;
 
-    const G: f32 = sph_core::math::GRAVITY;
-
     fn omega(k: f32, depth: f32) -> f32 {
-        (G * k * (k * depth).tanh()).sqrt()
+        dispersion_omega(k.into(), depth.into()) as f32
     }
 
     #[test]

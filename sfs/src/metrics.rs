@@ -34,18 +34,55 @@ pub struct DepthError {
     pub count: usize,
 }
 
+/// The sums behind [`depth_error`], in `f64`: of the difference `a − b` (taken in `f32`) and
+/// of its square, over the pixels where `keep` holds and both fields are finite.
+///
+/// ```
+/// let d = sfs::metrics::DifferenceSums::new(&[1.0, 2.0, f32::NAN], &[0.5, 2.5, 1.0], |_| true);
+/// assert_eq!((d.sum, d.sum_sq, d.count), (0.0, 0.5, 2));
+/// assert_eq!(d.rms(), 0.5);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DifferenceSums {
+    /// `Σ (a − b)`.
+    pub sum: f64,
+    /// `Σ (a − b)²`.
+    pub sum_sq: f64,
+    /// Pixels that counted.
+    pub count: usize,
+}
+
+impl DifferenceSums {
+    /// The sums of `a − b` over the pixels where `keep` holds and both are finite.
+    pub fn new(a: &[f32], b: &[f32], keep: impl Fn(usize) -> bool) -> Self {
+        let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
+        for (i, (&x, &y)) in a.iter().zip(b).enumerate() {
+            if keep(i) && x.is_finite() && y.is_finite() {
+                let d = (x - y) as f64;
+                s += d;
+                s2 += d * d;
+                n += 1;
+            }
+        }
+        Self {
+            sum: s,
+            sum_sq: s2,
+            count: n,
+        }
+    }
+
+    /// Root mean square of the difference in `f64` ([`DepthError::raw`] before its rounding
+    /// to `f32`); NaN when no pixel counted.
+    pub fn rms(&self) -> f64 {
+        (self.sum_sq / self.count as f64).sqrt()
+    }
+}
+
 /// The depth error of `b` against `a` over the pixels where `keep` holds and both are
 /// finite (NaN fields and a zero count when there is none).
 pub fn depth_error(a: &[f32], b: &[f32], keep: impl Fn(usize) -> bool) -> DepthError {
-    let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
-    for (i, (&x, &y)) in a.iter().zip(b).enumerate() {
-        if keep(i) && x.is_finite() && y.is_finite() {
-            let d = (x - y) as f64;
-            s += d;
-            s2 += d * d;
-            n += 1;
-        }
-    }
+    let sums = DifferenceSums::new(a, b, keep);
+    let (s, s2, n) = (sums.sum, sums.sum_sq, sums.count);
     if n == 0 {
         return DepthError {
             raw: f32::NAN,
@@ -55,7 +92,7 @@ pub fn depth_error(a: &[f32], b: &[f32], keep: impl Fn(usize) -> bool) -> DepthE
         };
     }
     let mean = s / n as f64;
-    let raw = (s2 / n as f64).sqrt();
+    let raw = sums.rms();
     let shape = (s2 / n as f64 - mean * mean).max(0.0).sqrt();
     DepthError {
         raw: raw as f32,
@@ -65,10 +102,16 @@ pub fn depth_error(a: &[f32], b: &[f32], keep: impl Fn(usize) -> bool) -> DepthE
     }
 }
 
-/// Mean and standard deviation of the finite values.
+/// Mean and standard deviation of the finite values (NaN for none).
 pub fn mean_std(v: &[f32]) -> (f32, f32) {
+    mean_std_of(v.iter().copied())
+}
+
+/// [`mean_std`] of the finite values an iterator yields, in its order: e.g. every frame of a
+/// sequence pooled, `mean_std_of(frames.iter().flat_map(|f| f.data.iter().copied()))`.
+pub fn mean_std_of(values: impl IntoIterator<Item = f32>) -> (f32, f32) {
     let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
-    for &x in v.iter().filter(|x| x.is_finite()) {
+    for x in values.into_iter().filter(|x| x.is_finite()) {
         s += x as f64;
         s2 += (x as f64).powi(2);
         n += 1;

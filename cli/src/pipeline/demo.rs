@@ -15,19 +15,14 @@ use sfs::npy::write_npy_f32;
 use sfs::{Frame, HeightField};
 use std::path::Path;
 
-/// The root-mean-square difference of two grids over the cells where both are finite, and
-/// the number of cells where `b` is not finite.
+/// The root-mean-square difference of two grids over the cells where both are finite (0
+/// when there is none; [`sfs::metrics::DifferenceSums`], the sums of
+/// [`sfs::metrics::depth_error`], in `f64`), and the number of cells where `b` is not finite.
 pub fn rmse_finite(a: &[f32], b: &[f32]) -> (f64, usize) {
-    let (mut sum, mut n, mut missing) = (0.0f64, 0usize, 0usize);
-    for (x, y) in a.iter().zip(b) {
-        if x.is_finite() && y.is_finite() {
-            sum += ((x - y) as f64).powi(2);
-            n += 1;
-        } else if !y.is_finite() {
-            missing += 1;
-        }
-    }
-    ((sum / n.max(1) as f64).sqrt(), missing)
+    let sums = sfs::metrics::DifferenceSums::new(a, b, |_| true);
+    let missing = a.iter().zip(b).filter(|(_, y)| !y.is_finite()).count();
+    let rms = if sums.count == 0 { 0.0 } else { sums.rms() };
+    (rms, missing)
 }
 
 /// How well the demo recovered its own synthetic water (RMS over all frames).

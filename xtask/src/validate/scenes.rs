@@ -50,16 +50,8 @@ impl GroundTruth {
 
     /// Standard deviation of the heights over all frames (the wave's σ).
     pub fn wave_std(&self) -> f32 {
-        let (mut s, mut s2, mut n) = (0.0f64, 0.0f64, 0usize);
-        for h in &self.heights {
-            for &z in &h.data {
-                s += z as f64;
-                s2 += (z as f64).powi(2);
-                n += 1;
-            }
-        }
-        let m = s / n as f64;
-        (s2 / n as f64 - m * m).max(0.0).sqrt() as f32
+        let all = self.heights.iter().flat_map(|h| h.data.iter().copied());
+        sfs::metrics::mean_std_of(all).1
     }
 }
 
@@ -341,6 +333,17 @@ pub struct SloshOptions {
     pub shake: f32,
 }
 
+/// Angular frequency (rad/s) of a tank's first sloshing mode along a side `l` long (m) over
+/// water `depth` deep (m): the dispersion relation `ω² = g k tanh(k H)` at `k = π / l`.
+///
+/// In `f32` on purpose: [`guiding::dispersion_omega`] (`f64`) differs in the last bit at the
+/// validation's tank sizes, and the shaking frequency feeds the SPH ground truth, which would
+/// then no longer be the recorded one.
+pub(crate) fn sloshing_omega(l: f32, depth: f32) -> f32 {
+    let k = std::f32::consts::PI / l;
+    (sph_core::math::GRAVITY * k * (k * depth).tanh()).sqrt()
+}
+
 /// The sloshing tank: WCSPH water in a closed tank, shaken sideways (a uniform horizontal
 /// body force, which is what shaking the tank is in the tank's frame) at the frequencies of
 /// its first sloshing modes along x and y. The recorded window is the tank's centre, a margin
@@ -376,12 +379,7 @@ pub fn sloshing_tank(
     let mass = params.particle_mass() as f64;
     let energy = 0.5 * mass * (0.002f64).powi(2);
     sim.settle(0.6, 0.005, 5.0, energy)?;
-    // First sloshing modes: ω² = g k tanh(k H), k = π / L.
-    let omega = |l: f32| {
-        let k = std::f32::consts::PI / l;
-        (sph_core::math::GRAVITY * k * (k * o.depth).tanh()).sqrt()
-    };
-    let (wx, wy) = (omega(lx), omega(ly));
+    let (wx, wy) = (sloshing_omega(lx, o.depth), sloshing_omega(ly, o.depth));
     let start = sim.time();
     let mut external = Vec::new();
     let mut advance_to = |sim: &mut Simulation, end: f64| -> Result<()> {

@@ -111,7 +111,7 @@ impl Sea {
             TAU / f64::from(o.wavelengths.0),
         );
         let depth = f64::from(o.depth);
-        let omega = |k: f64| (G * k * (k * depth).tanh()).sqrt();
+        let omega = |k: f64| guiding::dispersion_omega(k, depth);
         let wp = omega(TAU / f64::from(o.peak_wavelength));
         let wind = f64::from(o.wind_deg).to_radians();
         let mut rng = super::scenes::SplitMix::new(o.seed);
