@@ -18,7 +18,10 @@ const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 pub(super) const HOLE: Rgb<u8> = Rgb([60, 60, 60]);
 pub(super) const BACKGROUND: Rgb<u8> = Rgb([255, 255, 255]);
 
-pub(super) fn register_font() {
+/// Register the embedded DejaVu Sans as plotters' `"sans-serif"` (normal style), once per
+/// process: call it before drawing text with plotters (the previews do, so do `xtask
+/// validate`'s plots). No system font is needed.
+pub fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The font is embedded and valid; a failure here would be a build defect.

@@ -17,7 +17,8 @@ mod draw;
 mod style;
 mod truth;
 
-pub use style::{LightArrow, PreviewStyle};
+pub use draw::register_font;
+pub use style::{LightArrow, PreviewStyle, diverging};
 pub use truth::{FrameError, write_ground_truth};
 
 use crate::manifest::FrameRecord;

@@ -125,8 +125,11 @@ impl PreviewStyle {
     }
 }
 
-/// Blue (low) → white (0) → red (high) for `t` in [−1, 1] (ColorBrewer RdBu).
-pub(super) fn diverging(t: f32) -> Rgb<u8> {
+/// The diverging colour map of the previews (and of `xtask validate`'s heat maps): blue
+/// (low) → white (0) → red (high) for `t` in [−1, 1], clamped outside, linear between five
+/// ColorBrewer RdBu stops. `t` must be finite (callers draw missing values in a colour of
+/// their own).
+pub fn diverging(t: f32) -> Rgb<u8> {
     const STOPS: [[f32; 3]; 5] = [
         [33.0, 102.0, 172.0],
         [103.0, 169.0, 207.0],

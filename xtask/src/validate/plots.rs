@@ -1,22 +1,12 @@
 //! PNG plots with plotters: drawn into an RGB buffer (`BitMapBackend::with_buffer`), encoded
-//! with the workspace's `image` crate; text through ab_glyph with an embedded DejaVu Sans.
+//! with the workspace's `image` crate; text through ab_glyph with the previews' embedded
+//! DejaVu Sans ([`fluidrec::preview::register_font`]), heat maps in the previews' diverging
+//! colour map ([`fluidrec::preview::diverging`]).
 
 use anyhow::{Context, Result, anyhow};
+use fluidrec::preview::{diverging, register_font};
 use plotters::prelude::*;
-use plotters::style::{FontStyle, register_font};
 use std::path::Path;
-use std::sync::Once;
-
-/// DejaVu Sans (its licence is beside it in cli/assets/).
-const FONT: &[u8] = include_bytes!("../../../cli/assets/DejaVuSans.ttf");
-
-fn init_font() {
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        // A bad embedded font is a build defect; the plots then fail with plotters' error.
-        let _ = register_font("sans-serif", FontStyle::Normal, FONT);
-    });
-}
 
 /// One line of a chart.
 #[derive(Debug, Clone)]
@@ -53,7 +43,7 @@ pub fn line_chart(
     y_label: &str,
     series: &[Series],
 ) -> Result<()> {
-    init_font();
+    register_font();
     let (w, h) = (900u32, 480u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     let finite = series
@@ -136,30 +126,18 @@ pub struct Panel {
     pub title: String,
     /// Values (NaN drawn grey).
     pub data: Vec<f32>,
-    /// Colour range ±`range` (diverging blue–white–red).
+    /// Colour range ±`range` (the previews' diverging blue–white–red map).
     pub range: f32,
 }
 
-fn diverging(v: f32) -> RGBColor {
+/// The colour of a heat-map value `v` (in units of the panel's range): the previews'
+/// diverging map, grey for NaN.
+fn heat_colour(v: f32) -> RGBColor {
     if !v.is_finite() {
         return RGBColor(150, 150, 150);
     }
-    let t = v.clamp(-1.0, 1.0);
-    let lerp = |a: f32, b: f32, s: f32| (a + (b - a) * s).round() as u8;
-    if t >= 0.0 {
-        RGBColor(
-            lerp(255.0, 180.0, t),
-            lerp(255.0, 20.0, t),
-            lerp(255.0, 30.0, t),
-        )
-    } else {
-        let s = -t;
-        RGBColor(
-            lerp(255.0, 25.0, s),
-            lerp(255.0, 70.0, s),
-            lerp(255.0, 190.0, s),
-        )
-    }
+    let image::Rgb([r, g, b]) = diverging(v);
+    RGBColor(r, g, b)
 }
 
 /// Heat maps side by side (like the paper's Fig. 7, third column: the residual depth from a
@@ -171,7 +149,7 @@ pub fn heat_panels(
     cols: usize,
     rows: usize,
 ) -> Result<()> {
-    init_font();
+    register_font();
     let scale = (360 / cols.max(1)).clamp(1, 4) as u32;
     let (pw, ph) = (cols as u32 * scale + 20, rows as u32 * scale + 50);
     let (w, h) = (pw * panels.len().max(1) as u32, ph + 40);
@@ -193,7 +171,7 @@ pub fn heat_panels(
             let range = if p.range > 0.0 { p.range } else { 1.0 };
             for r in 0..rows {
                 for c in 0..cols {
-                    let colour = diverging(p.data[r * cols + c] / range);
+                    let colour = heat_colour(p.data[r * cols + c] / range);
                     let (x, y) = (
                         10 + (c as u32 * scale) as i32,
                         25 + (r as u32 * scale) as i32,
