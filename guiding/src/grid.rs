@@ -46,6 +46,32 @@ impl Grid2 {
         })
     }
 
+    /// The `(u, v)` grids of a horizontal velocity field from its x and y components,
+    /// row-major with row 0 at the top and y up the image, in domain units per second: the
+    /// form of the optical flow's `optflow::DomainVelocity` (`vx`, `vy`), which
+    /// [`surface_frames`](crate::surface_frames) takes one pair per frame pair of.
+    ///
+    /// ```
+    /// let (u, v) = guiding::Grid2::velocity_pair(2, 1, 0.1, vec![0.5, 0.5], vec![0.0, -0.1])?;
+    /// assert_eq!((u.get(1, 0), v.get(1, 0)), (0.5, -0.1));
+    /// # Ok::<(), guiding::GuidingError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`Grid2::new`], for either component.
+    pub fn velocity_pair(
+        cols: usize,
+        rows: usize,
+        dx: Real,
+        vx: Vec<Real>,
+        vy: Vec<Real>,
+    ) -> Result<(Self, Self), GuidingError> {
+        Ok((
+            Self::new(cols, rows, dx, vx)?,
+            Self::new(cols, rows, dx, vy)?,
+        ))
+    }
+
     /// A grid with `f(x, y)` at every pixel centre.
     pub fn from_fn(
         cols: usize,

@@ -109,10 +109,7 @@ pub fn surface_frames(gt: &GroundTruth, run_dir: &Path) -> Result<Vec<SurfaceFra
         .iter()
         .map(|f| {
             let vel = f.to_domain_velocity(gt.width, gt.fps)?;
-            Ok((
-                Grid2::new(cols, rows, dx, vel.vx)?,
-                Grid2::new(cols, rows, dx, vel.vy)?,
-            ))
+            Ok(Grid2::velocity_pair(cols, rows, dx, vel.vx, vel.vy)?)
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(guiding::surface_frames(
