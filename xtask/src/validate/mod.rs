@@ -183,6 +183,18 @@ impl Sizes {
             }
         }
     }
+
+    /// The analytic scene's frames: [`WIDTH`] wide over [`DEPTH`], `frames` at 25 fps.
+    fn footage(&self) -> scenes::Footage {
+        scenes::Footage {
+            width: WIDTH,
+            depth: DEPTH,
+            cols: self.cols,
+            rows: self.rows,
+            frames: self.frames,
+            fps: 25.0,
+        }
+    }
 }
 
 /// Domain width of the analytic scene (m).
@@ -306,16 +318,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         Baselines::Sweep
     };
     // 1. The analytic scene.
-    let analytic = scenes::analytic(
-        "analytic",
-        WIDTH,
-        DEPTH,
-        sizes.cols,
-        sizes.rows,
-        sizes.frames,
-        25.0,
-        &Degradation::default(),
-    );
+    let analytic = scenes::analytic("analytic", &sizes.footage(), &Degradation::default());
     if args.wants("analytic") {
         let runs = run_scene(
             &analytic,
@@ -351,16 +354,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     }
 
     if !args.quick && args.wants("degraded") {
-        let degraded = scenes::analytic(
-            "degraded",
-            WIDTH,
-            DEPTH,
-            sizes.cols,
-            sizes.rows,
-            sizes.frames,
-            25.0,
-            &DEGRADATION,
-        );
+        let degraded = scenes::analytic("degraded", &sizes.footage(), &DEGRADATION);
         let runs = run_scene(
             &degraded,
             &specs(true, sweep, true),
@@ -398,12 +392,11 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         let slosh = scenes::sloshing_tank(
             "sloshing",
             &scenes::SloshOptions {
-                width: 0.48,
-                depth: DEPTH,
-                cols: sizes.cols,
-                rows: sizes.rows,
-                frames: sizes.sph_frames,
-                fps: 25.0,
+                footage: scenes::Footage {
+                    width: 0.48,
+                    frames: sizes.sph_frames,
+                    ..sizes.footage()
+                },
                 spacing: 0.0125,
                 spin_up: 1.2,
                 shake: 0.6,

@@ -55,6 +55,23 @@ impl GroundTruth {
     }
 }
 
+/// The frames a synthetic ground truth records: footprint, still depth, size and rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Footage {
+    /// Frame width (m).
+    pub width: f32,
+    /// Still depth (m): the mean of every ground-truth height field.
+    pub depth: f32,
+    /// Frame size in pixels: columns.
+    pub cols: usize,
+    /// Rows.
+    pub rows: usize,
+    /// Frames recorded.
+    pub frames: usize,
+    /// Frames per second.
+    pub fps: f32,
+}
+
 /// Image defects added after rendering.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Degradation {
@@ -209,24 +226,22 @@ pub fn camera_like_with(
     }
 }
 
-/// The analytic scene: a frame `width` wide (m) over water `depth` deep, `cols × rows`
-/// pixels, `frames` frames at `fps`, light slant 45° from the right (tilt 0°), albedo 0.8.
+/// The analytic scene on `footage` (a frame `width` wide over water `depth` deep), light slant
+/// 45° from the right (tilt 0°), albedo 0.8.
 ///
 /// The surface is a 12 mm sine of wavelength 0.32 m travelling along +x at 0.16 m/s, a 6 mm
 /// sine of wavelength 0.21 m travelling at 60° to it, and a 15 mm Gaussian mound (σ = 5 cm)
 /// drifting at (0.10, 0.05) m/s; the mean is held at `depth` (volume conserved). Wavelengths
 /// are ≥ 10 particle spacings at the reconstruction's 2 cm spacing, slopes ≤ 0.5.
-#[allow(clippy::too_many_arguments)] // plain scene sizes, one call site per scene
-pub fn analytic(
-    name: &str,
-    width: f32,
-    depth: f32,
-    cols: usize,
-    rows: usize,
-    frames: usize,
-    fps: f32,
-    degradation: &Degradation,
-) -> GroundTruth {
+pub fn analytic(name: &str, footage: &Footage, degradation: &Degradation) -> GroundTruth {
+    let Footage {
+        width,
+        depth,
+        cols,
+        rows,
+        frames,
+        fps,
+    } = *footage;
     let tau = std::f32::consts::TAU;
     let (k1, k2) = (tau / 0.32, tau / 0.21);
     let dir2 = 60f32.to_radians();
@@ -313,18 +328,9 @@ fn degradation_note(d: &Degradation) -> String {
 /// Options of the sloshing-tank ground truth.
 #[derive(Debug, Clone, Copy)]
 pub struct SloshOptions {
-    /// Frame width (m); the tank is `margin` wider on every side.
-    pub width: f32,
-    /// Still depth (m).
-    pub depth: f32,
-    /// Frame size in pixels.
-    pub cols: usize,
-    /// Rows.
-    pub rows: usize,
-    /// Frames recorded.
-    pub frames: usize,
-    /// Frames per second.
-    pub fps: f32,
+    /// The recorded frames (the tank's central window: the tank is a margin wider than the
+    /// frame on every side).
+    pub footage: Footage,
     /// SPH particle spacing of the ground truth (m).
     pub spacing: f32,
     /// Simulated time of shaking before the first recorded frame (s).
@@ -355,17 +361,17 @@ pub fn sloshing_tank(
 ) -> Result<GroundTruth> {
     let d = o.spacing;
     let margin = 3.0 * d;
-    let frame_h = o.width * o.rows as f32 / o.cols as f32;
-    let (lx, ly) = (o.width + 2.0 * margin, frame_h + 2.0 * margin);
+    let frame_h = o.footage.width * o.footage.rows as f32 / o.footage.cols as f32;
+    let (lx, ly) = (o.footage.width + 2.0 * margin, frame_h + 2.0 * margin);
     let (nx, ny) = ((lx / d).round() as usize, (ly / d).round() as usize);
     let (lx, ly) = (nx as f32 * d, ny as f32 * d);
-    let offset = Vec3::new(0.5 * (lx - o.width), 0.5 * (ly - frame_h), 0.0);
-    let nz = (o.depth / d).round() as usize;
-    let mut params = WcsphParams::for_spacing(d, 1.5 * o.depth);
+    let offset = Vec3::new(0.5 * (lx - o.footage.width), 0.5 * (ly - frame_h), 0.0);
+    let nz = (o.footage.depth / d).round() as usize;
+    let mut params = WcsphParams::for_spacing(d, 1.5 * o.footage.depth);
     params.parallel = true;
     let domain = Domain::new(
         Vec3::zeros(),
-        Vec3::new(lx, ly, 3.0 * o.depth),
+        Vec3::new(lx, ly, 3.0 * o.footage.depth),
         SideWalls::CLOSED,
     )?;
     let mut sim = Simulation::new(params, domain, vec![])?;
@@ -379,7 +385,10 @@ pub fn sloshing_tank(
     let mass = params.particle_mass() as f64;
     let energy = 0.5 * mass * (0.002f64).powi(2);
     sim.settle(0.6, 0.005, 5.0, energy)?;
-    let (wx, wy) = (sloshing_omega(lx, o.depth), sloshing_omega(ly, o.depth));
+    let (wx, wy) = (
+        sloshing_omega(lx, o.footage.depth),
+        sloshing_omega(ly, o.footage.depth),
+    );
     let start = sim.time();
     let mut external = Vec::new();
     let mut advance_to = |sim: &mut Simulation, end: f64| -> Result<()> {
@@ -400,14 +409,14 @@ pub fn sloshing_tank(
         Ok(())
     };
     advance_to(&mut sim, start + o.spin_up as f64)?;
-    let dx = o.width / o.cols as f32;
+    let dx = o.footage.width / o.footage.cols as f32;
     let light = Light::new(45.0, 0.0);
     let albedo = 0.8;
     let sigma_px = d / dx;
-    let mut heights = Vec::with_capacity(o.frames);
-    let mut frames = Vec::with_capacity(o.frames);
-    for f in 0..o.frames {
-        let end = start + o.spin_up as f64 + f as f64 / o.fps as f64;
+    let mut heights = Vec::with_capacity(o.footage.frames);
+    let mut frames = Vec::with_capacity(o.footage.frames);
+    for f in 0..o.footage.frames {
+        let end = start + o.spin_up as f64 + f as f64 / o.footage.fps as f64;
         advance_to(&mut sim, end)?;
         let mut window = FluidParticles::new();
         for (p, rho) in sim.fluid.positions.iter().zip(&sim.fluid.densities) {
@@ -420,8 +429,8 @@ pub fn sloshing_tank(
             params.particle_mass(),
             params.support_radius,
             d,
-            o.cols,
-            o.rows,
+            o.footage.cols,
+            o.footage.rows,
             dx,
             true,
         );
@@ -432,19 +441,23 @@ pub fn sloshing_tank(
                 .map(|z| if z.is_finite() { *z } else { mean })
                 .collect()
         };
-        let smooth = sfs::metrics::blur_grid(&filled, o.cols, o.rows, sigma_px);
+        let smooth = sfs::metrics::blur_grid(&filled, o.footage.cols, o.footage.rows, sigma_px);
         let mut h = HeightField {
-            cols: o.cols,
-            rows: o.rows,
+            cols: o.footage.cols,
+            rows: o.footage.rows,
             dx,
             data: smooth,
         };
         let m = h.mean();
-        h.data.iter_mut().for_each(|z| *z += o.depth - m);
+        h.data.iter_mut().for_each(|z| *z += o.footage.depth - m);
         frames.push(sfs::render_lambertian(&h, &light, albedo));
         heights.push(h);
         if f % 10 == 9 {
-            progress(&format!("sloshing tank: frame {}/{}", f + 1, o.frames));
+            progress(&format!(
+                "sloshing tank: frame {}/{}",
+                f + 1,
+                o.footage.frames
+            ));
         }
     }
     Ok(GroundTruth {
@@ -460,16 +473,16 @@ pub fn sloshing_tank(
             wy / std::f32::consts::TAU,
             o.shake,
             o.spin_up,
-            o.width,
+            o.footage.width,
             frame_h,
-            o.depth,
-            o.cols,
-            o.rows,
-            o.frames
+            o.footage.depth,
+            o.footage.cols,
+            o.footage.rows,
+            o.footage.frames
         ),
-        width: o.width,
-        depth: o.depth,
-        fps: o.fps,
+        width: o.footage.width,
+        depth: o.footage.depth,
+        fps: o.footage.fps,
         light,
         albedo,
         heights,

@@ -9,7 +9,7 @@
 //! error sits on the components running near perpendicular to the light's azimuth, which a
 //! single light barely observes.
 
-use super::scenes::GroundTruth;
+use super::scenes::{Footage, GroundTruth};
 use sfs::{Frame, HeightField, Light};
 use std::f64::consts::TAU;
 
@@ -19,18 +19,8 @@ const G: f64 = sph_core::math::GRAVITY as f64;
 /// Options of the random sea.
 #[derive(Debug, Clone, Copy)]
 pub struct SeaOptions {
-    /// Frame width (m).
-    pub width: f32,
-    /// Still depth H (m) of the dispersion relation and the mean of every height field.
-    pub depth: f32,
-    /// Frame size in pixels.
-    pub cols: usize,
-    /// Rows.
-    pub rows: usize,
-    /// Frames recorded.
-    pub frames: usize,
-    /// Frames per second.
-    pub fps: f32,
+    /// The recorded frames; their still depth is the H of the dispersion relation.
+    pub footage: Footage,
     /// Peak wavelength of the Pierson–Moskowitz spectrum (m).
     pub peak_wavelength: f32,
     /// Shortest and longest wavelength kept (m).
@@ -55,12 +45,14 @@ impl SeaOptions {
     /// 32°: a good part of the energy runs near perpendicular to the light's azimuth.
     pub fn validation(cols: usize, rows: usize, frames: usize) -> Self {
         Self {
-            width: 1.0,
-            depth: 0.1,
-            cols,
-            rows,
-            frames,
-            fps: 25.0,
+            footage: Footage {
+                width: 1.0,
+                depth: 0.1,
+                cols,
+                rows,
+                frames,
+                fps: 25.0,
+            },
             peak_wavelength: 0.2,
             wavelengths: (0.05, 0.4),
             height_std: 0.005,
@@ -103,14 +95,14 @@ pub struct Sea {
 impl Sea {
     /// Sample the spectrum on the frame's Fourier grid.
     pub fn new(o: &SeaOptions) -> Self {
-        let dx = f64::from(o.width) / o.cols as f64;
-        let (w, h) = (f64::from(o.width), dx * o.rows as f64);
+        let dx = f64::from(o.footage.width) / o.footage.cols as f64;
+        let (w, h) = (f64::from(o.footage.width), dx * o.footage.rows as f64);
         let (dkx, dky) = (TAU / w, TAU / h);
         let (kmin, kmax) = (
             TAU / f64::from(o.wavelengths.1),
             TAU / f64::from(o.wavelengths.0),
         );
-        let depth = f64::from(o.depth);
+        let depth = f64::from(o.footage.depth);
         let omega = |k: f64| guiding::dispersion_omega(k, depth);
         let wp = omega(TAU / f64::from(o.peak_wavelength));
         let wind = f64::from(o.wind_deg).to_radians();
@@ -160,8 +152,8 @@ impl Sea {
         // a grid vector are not orthogonal, so measure the first frame instead).
         let mut sea = Self {
             modes,
-            cols: o.cols,
-            rows: o.rows,
+            cols: o.footage.cols,
+            rows: o.footage.rows,
         };
         let std = std_of(&sea.heights(0.0, 0.0));
         let k = f64::from(o.height_std) / std.max(1e-12);
@@ -293,16 +285,16 @@ pub fn render(height: &HeightField, light: &Light, albedo: f32) -> Frame {
 /// The random sea as a ground-truth video, and its components.
 pub fn random_sea(name: &str, o: &SeaOptions) -> (GroundTruth, Sea) {
     let sea = Sea::new(o);
-    let dx = o.width / o.cols as f32;
-    let mut heights = Vec::with_capacity(o.frames);
-    let mut frames = Vec::with_capacity(o.frames);
-    for f in 0..o.frames {
-        let t = f64::from(f as f32 / o.fps);
+    let dx = o.footage.width / o.footage.cols as f32;
+    let mut heights = Vec::with_capacity(o.footage.frames);
+    let mut frames = Vec::with_capacity(o.footage.frames);
+    for f in 0..o.footage.frames {
+        let t = f64::from(f as f32 / o.footage.fps);
         let h = HeightField {
-            cols: o.cols,
-            rows: o.rows,
+            cols: o.footage.cols,
+            rows: o.footage.rows,
             dx,
-            data: sea.heights(t, f64::from(o.depth)),
+            data: sea.heights(t, f64::from(o.footage.depth)),
         };
         frames.push(render(&h, &o.light, o.albedo));
         heights.push(h);
@@ -322,20 +314,20 @@ pub fn random_sea(name: &str, o: &SeaOptions) -> (GroundTruth, Sea) {
             2.0 * o.spreading,
             o.wind_deg,
             sea.modes.len(),
-            o.depth,
+            o.footage.depth,
             o.height_std,
-            o.cols,
-            o.rows,
-            o.frames,
-            o.fps,
-            o.width,
+            o.footage.cols,
+            o.footage.rows,
+            o.footage.frames,
+            o.footage.fps,
+            o.footage.width,
             o.light.slant_deg,
             o.light.tilt_deg,
             o.albedo
         ),
-        width: o.width,
-        depth: o.depth,
-        fps: o.fps,
+        width: o.footage.width,
+        depth: o.footage.depth,
+        fps: o.footage.fps,
         light: o.light,
         albedo: o.albedo,
         heights,
@@ -399,10 +391,7 @@ mod tests {
     use super::*;
 
     fn small() -> SeaOptions {
-        SeaOptions {
-            frames: 2,
-            ..SeaOptions::validation(64, 48, 2)
-        }
+        SeaOptions::validation(64, 48, 2)
     }
 
     #[test]
