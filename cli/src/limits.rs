@@ -19,27 +19,15 @@ pub const MAX_TEXT_FILE: u64 = 1 << 20;
 /// Largest `run.json` read (16 MiB: a record per frame is ~400 bytes, so ~40 000 frames).
 pub const MAX_MANIFEST_FILE: u64 = 16 << 20;
 
-/// Frame rates accepted (frames per second). Below 0.1 fps a frame lasts more than 10 s of
-/// simulated time (`--fps 1e-30` made one frame last for ever); above 1000 fps each frame is
-/// shorter than one SPH step.
-pub const FPS_RANGE: RangeInclusive<f32> = 0.1..=1000.0;
+// The physical ranges have their home in the library whose concept they are; the CLI checks
+// them again only to name its own flags in the message.
+pub use guiding::{FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME};
+pub use sfs::{ALBEDO_RANGE, AMBIENT_RANGE, MAX_LOWPASS_PX};
 
 /// Particles across the frame (`--detail`): fewer than 4 cannot carry a wave; above 2000 the
 /// particle count (≥ 2000² × 5 layers) is beyond any memory this tool is run in, and the
 /// memory estimate refuses it anyway.
 pub const DETAIL_RANGE: RangeInclusive<f32> = 4.0..=2000.0;
-
-/// Surface albedos accepted: the reflectance ρ of `I = a + ρ·(n·l)` with linear intensities
-/// in 0..1 is at most 1; below 0.01 the surface is black and shape from shading amplifies
-/// noise into heights of kilometres (`--albedo 1e-30` gave 1e30 m).
-pub const ALBEDO_RANGE: RangeInclusive<f32> = 0.01..=1.0;
-
-/// Largest Gaussian low-pass σ in pixels: its kernel has 6σ + 1 taps, and beyond 100 px the
-/// frame is flat anyway (`--lowpass 1e9` overflowed the filter's kernel size).
-pub const MAX_LOWPASS_PX: f32 = 100.0;
-
-/// Largest number of guiding iterations per frame (the paper uses 20).
-pub const MAX_ITERATIONS_PER_FRAME: usize = 1000;
 
 /// Largest `--downscale` factor (a 4K frame at 16 is 240 × 135 pixels).
 pub const MAX_DOWNSCALE: usize = 16;
@@ -47,13 +35,6 @@ pub const MAX_DOWNSCALE: usize = 16;
 /// Largest number of guiding iterations of one kept frame (`--stride` times the iterations
 /// of a video frame).
 pub const MAX_ITERATIONS_PER_KEPT_FRAME: usize = 100_000;
-
-/// Longest settling time before guidance (simulated seconds; settling ends after 0.5–3 s).
-pub const MAX_SETTLE_TIME: f32 = 60.0;
-
-/// Largest domain length (width, depth, obstacle extent) in metres. The method reconstructs
-/// water seen by a camera, a tank to a harbour basin; beyond 10 km a value is a typo.
-pub const MAX_LENGTH: f32 = 1.0e4;
 
 /// Bytes per fluid particle of a guided run (state, neighbour lists, guiding workspace and
 /// the target particles), measured from the resident size of runs at two sizes.
@@ -234,28 +215,12 @@ impl MemoryEstimate {
     }
 }
 
-/// Refuse shape-from-shading heights far from the still depth: waves taller than the frame
-/// is wide come from a wrong light or albedo, not from water.
-pub fn check_heights(heights: &[f32], depth: f32, width: f32) -> Result<()> {
-    if heights.iter().any(|h| !h.is_finite()) {
-        bail!(
-            "shape from shading gave non-finite heights: check --light and --albedo (or let \
-             them be estimated)"
-        );
-    }
-    let limit = width.max(depth) * 2.0;
-    let (lo, hi) = heights
-        .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &h| {
-            (lo.min(h), hi.max(h))
-        });
-    ensure!(
-        heights.is_empty() || ((lo - depth).abs() <= limit && (hi - depth).abs() <= limit),
-        "shape from shading gave heights from {lo:.3e} to {hi:.3e} m for a still depth of \
-         {depth} m and a {width} m wide frame: check --light and --albedo (or let them be \
-         estimated)"
-    );
-    Ok(())
+/// Refuse shape-from-shading heights no water has
+/// ([`sfs::HeightField::check_plausible`]), with the flags that fix it.
+pub fn check_heights(heights: &sfs::HeightField, depth: f32) -> Result<()> {
+    heights
+        .check_plausible(depth)
+        .map_err(|e| anyhow::anyhow!("{e}: check --light and --albedo (or let them be estimated)"))
 }
 
 /// Refuse the first of `positions` outside the box `lo..=hi` (a NaN is outside too); `what`
@@ -279,33 +244,12 @@ pub fn check_inside(positions: &[Vec3], lo: [f32; 3], hi: [f32; 3], what: &str) 
     Ok(())
 }
 
-/// Refuse target particles far outside the scene (farther than its largest size): the
-/// guidance would pull the fluid there (coordinates of ±1e38 overflowed the neighbour grid),
-/// and targets faster than 100 m/s. `what` names the file.
+/// Refuse target particles the guidance must not follow
+/// ([`guiding::TargetParticles::check_in_scene`]); `what` names the file.
 pub fn check_targets(targets: &TargetParticles, scene: &Scene, what: &str) -> Result<()> {
-    let margin = scene.width.max(scene.height).max(scene.depth);
-    check_inside(
-        &targets.positions,
-        [-margin; 3],
-        [
-            scene.width + margin,
-            scene.height + margin,
-            scene.depth + margin,
-        ],
-        what,
-    )?;
-    let vmax = 100.0;
-    if let Some(i) = targets
-        .velocities
-        .iter()
-        .position(|v| !v.norm().is_finite() || v.norm() > vmax)
-    {
-        bail!(
-            "{what}: target particle {i} moves at {:.3e} m/s (more than {vmax} m/s)",
-            targets.velocities[i].norm()
-        );
-    }
-    Ok(())
+    targets
+        .check_in_scene(scene)
+        .with_context(|| what.to_string())
 }
 
 /// `n` for a message: rounded to k, M or G, and never an overflowed integer.
@@ -379,8 +323,14 @@ mod tests {
         assert!(check_range("--fps", 25.0, FPS_RANGE).is_ok());
         assert!(check_length("--depth", 1e9).is_err());
         assert!(check_length("--depth", 0.1).is_ok());
-        assert!(check_heights(&[0.1, 0.12], 0.1, 1.0).is_ok());
-        assert!(check_heights(&[0.1, 1e30], 0.1, 1.0).is_err());
-        assert!(check_heights(&[f32::NAN], 0.1, 1.0).is_err());
+        let field = |data: Vec<f32>| sfs::HeightField {
+            cols: data.len(),
+            rows: 1,
+            dx: 1.0 / data.len() as f32,
+            data,
+        };
+        assert!(check_heights(&field(vec![0.1, 0.12]), 0.1).is_ok());
+        assert!(check_heights(&field(vec![0.1, 1e30]), 0.1).is_err());
+        assert!(check_heights(&field(vec![f32::NAN]), 0.1).is_err());
     }
 }

@@ -184,13 +184,16 @@ fn interrupt(
     tmp: &Path,
     ready: impl Fn() -> bool,
     signal: &str,
-) -> Option<i32> {
+) -> (Option<i32>, String) {
+    // The child's stderr goes to a file outside `cwd` (whose entries the tests list), so that a
+    // failure shows what the run said.
+    let log = tempfile::NamedTempFile::new().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_fluidrec"))
         .args(args)
         .current_dir(cwd)
         .env("TMPDIR", tmp)
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(log.reopen().unwrap())
         .spawn()
         .unwrap();
     let start = Instant::now();
@@ -211,7 +214,10 @@ fn interrupt(
         .unwrap();
     assert!(sent.success());
     let status = child.wait().unwrap();
-    status.code()
+    (
+        status.code(),
+        std::fs::read_to_string(log.path()).unwrap_or_default(),
+    )
 }
 
 #[test]
@@ -230,7 +236,7 @@ fn signals_remove_partial_results_and_the_servers_socket_folder() {
     )
     .unwrap();
     for signal in ["-TERM", "-INT"] {
-        let code = interrupt(
+        let (code, stderr) = interrupt(
             p,
             &[
                 "reconstruct",
@@ -250,7 +256,7 @@ fn signals_remove_partial_results_and_the_servers_socket_folder() {
             },
             signal,
         );
-        assert_eq!(code, Some(130), "{signal}");
+        assert_eq!(code, Some(130), "{signal}; stderr: {stderr}");
         assert!(
             hidden_entries(p).is_empty(),
             "{signal}: {:?}",
@@ -259,7 +265,7 @@ fn signals_remove_partial_results_and_the_servers_socket_folder() {
         assert!(!p.join("sig").exists());
     }
     // The editor server: its socket folder lives under TMPDIR while it runs.
-    let code = interrupt(
+    let (code, stderr) = interrupt(
         p,
         &["edit", "serve", "--port", "0", "--out", "edits", "result"],
         &tmp,
@@ -270,7 +276,7 @@ fn signals_remove_partial_results_and_the_servers_socket_folder() {
         },
         "-INT",
     );
-    assert_eq!(code, Some(130));
+    assert_eq!(code, Some(130), "stderr: {stderr}");
     let left: Vec<_> = std::fs::read_dir(&tmp).unwrap().collect();
     assert!(left.is_empty(), "{left:?}");
 }

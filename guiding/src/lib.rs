@@ -98,13 +98,13 @@ pub use forces::{
 pub use frames::{surface_frame, surface_frames, velocity_pair_of};
 pub use grid::Grid2;
 pub use run::{
-    FrameReport, GuidedRun, RunParams, Scene, SettleReport, SurfaceFrame, far_field_update, guide,
-    hydrostatic_column,
+    FPS_RANGE, FrameReport, GuidedRun, MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME,
+    RunParams, Scene, SettleReport, SurfaceFrame, far_field_update, guide, hydrostatic_column,
 };
 pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{
-    TargetParticles, amend_velocities, multilayer, surface_targets, target_layers, target_sites,
-    vertical_velocity,
+    MAX_TARGET_SPEED, TargetParticles, amend_velocities, multilayer, surface_targets,
+    target_layers, target_sites, vertical_velocity,
 };
 pub use velocity::{
     AUTO_DISPERSION_MISFIT, MISFIT_MIN_WAVELENGTH_PX, VelocitySource, WaveVelocity,
@@ -127,6 +127,10 @@ pub enum GuidingError {
         /// Why.
         reason: String,
     },
+    /// Target particles the guidance must not follow
+    /// ([`TargetParticles::check_in_scene`]).
+    #[error("invalid target particles: {0}")]
+    InvalidTargets(String),
     /// Grids of the wrong size or an empty grid.
     #[error("invalid grid: {0}")]
     InvalidGrid(String),

@@ -11,6 +11,23 @@ use sph_core::{
     Domain, FluidParticles, Obstacle, PressureSolver, Real, SideWalls, Simulation, Vec3,
     WcsphParams, lattice_block,
 };
+use std::ops::RangeInclusive;
+
+/// Frame rates a run accepts (frames per second). Below 0.1 fps a frame lasts more than 10 s
+/// of simulated time (fps = 1e-30 made one frame last for ever); above 1000 fps each frame is
+/// shorter than one SPH step.
+pub const FPS_RANGE: RangeInclusive<Real> = 0.1..=1000.0;
+
+/// Largest number of guiding iterations per frame (the paper uses 20).
+pub const MAX_ITERATIONS_PER_FRAME: usize = 1000;
+
+/// Longest settling or far-field time (simulated seconds; settling ends after 0.5–3 s).
+pub const MAX_SETTLE_TIME: Real = 60.0;
+
+/// Largest scene length (width, height, depth, obstacle extent) in metres. The method
+/// reconstructs water seen by a camera, a tank to a harbour basin; beyond 10 km a value is a
+/// typo.
+pub const MAX_LENGTH: Real = 1.0e4;
 
 /// The reconstructed scene: the frame's footprint and the still-water depth.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,6 +38,25 @@ pub struct Scene {
     pub height: Real,
     /// Still-water depth (m).
     pub depth: Real,
+}
+
+impl Scene {
+    /// Check every length: finite, positive and at most [`MAX_LENGTH`].
+    pub fn validate(&self) -> Result<(), GuidingError> {
+        for (name, v) in [
+            ("width", self.width),
+            ("height", self.height),
+            ("depth", self.depth),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= MAX_LENGTH) {
+                return Err(GuidingError::InvalidParameter {
+                    name,
+                    reason: format!("{v} m must be > 0 and at most {MAX_LENGTH} m"),
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Parameters of a guided run. `RunParams::for_scene` gives the paper's schedule.
@@ -131,23 +167,43 @@ impl RunParams {
                 reason: reason.into(),
             })
         };
-        if !(self.fps.is_finite() && self.fps > 0.0) {
-            return bad("fps", "must be > 0");
+        if !FPS_RANGE.contains(&self.fps) {
+            return bad(
+                "fps",
+                &format!(
+                    "{} is outside {}..={} frames per second",
+                    self.fps,
+                    FPS_RANGE.start(),
+                    FPS_RANGE.end()
+                ),
+            );
         }
-        if self.iterations_per_frame == 0 {
-            return bad("iterations_per_frame", "must be at least 1");
+        if !(1..=MAX_ITERATIONS_PER_FRAME).contains(&self.iterations_per_frame) {
+            return bad(
+                "iterations_per_frame",
+                &format!(
+                    "{} is outside 1..={MAX_ITERATIONS_PER_FRAME}",
+                    self.iterations_per_frame
+                ),
+            );
         }
         if !(self.settle_dt.is_finite() && self.settle_dt > 0.0) {
             return bad("settle_dt", "must be > 0");
         }
-        if !(self.settle_max_time.is_finite()
+        if !(self.settle_max_time <= MAX_SETTLE_TIME
             && self.settle_max_time >= self.settle_min_time
             && self.settle_min_time >= 0.0)
         {
-            return bad("settle_max_time", "must be >= settle_min_time >= 0");
+            return bad(
+                "settle_max_time",
+                &format!("must be in settle_min_time..={MAX_SETTLE_TIME} s, settle_min_time >= 0"),
+            );
         }
-        if !(self.far_field_time.is_finite() && self.far_field_time >= 0.0) {
-            return bad("far_field_time", "must be finite and >= 0");
+        if !(0.0..=MAX_SETTLE_TIME).contains(&self.far_field_time) {
+            return bad(
+                "far_field_time",
+                &format!("{} is outside 0..={MAX_SETTLE_TIME} s", self.far_field_time),
+            );
         }
         if !(self.start_time.is_finite() && self.start_time >= 0.0) {
             return bad("start_time", "must be finite and >= 0");
@@ -306,6 +362,7 @@ impl GuidedRun {
         obstacles: Vec<Obstacle>,
     ) -> Result<Self, GuidingError> {
         params.validate()?;
+        scene.validate()?;
         let d = params.sph.spacing;
         for (name, v) in [
             ("width", scene.width),

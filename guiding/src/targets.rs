@@ -4,6 +4,10 @@ use crate::{Grid2, GuidingError};
 use sph_core::ply::PlyError;
 use sph_core::{Real, Vec3};
 
+/// Fastest target particle accepted (m/s): water filmed by a camera, a breaking wave or a
+/// waterfall, moves at a few m/s; 100 m/s is a damaged file or a units error.
+pub const MAX_TARGET_SPEED: Real = 100.0;
+
 /// Target particles of one frame. Ids are stable across frames: `layer · sites + site`, with
 /// `site = j · ni + i` the grid site at `x = (i + ½) d`, `y = (j + ½) d`.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -27,6 +31,52 @@ impl TargetParticles {
     /// True when there are none.
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
+    }
+
+    /// Refuse targets the guidance must not follow: a position farther outside `scene` than
+    /// its largest size (a NaN too; the guidance would pull the fluid there, and coordinates
+    /// of ±1e38 overflowed the neighbour grid), a speed above [`MAX_TARGET_SPEED`] or not
+    /// finite, or columns of different lengths.
+    pub fn check_in_scene(&self, scene: &crate::Scene) -> Result<(), GuidingError> {
+        let n = self.len();
+        if self.velocities.len() != n || self.ids.len() != n || self.layers.len() != n {
+            return Err(GuidingError::InvalidTargets(format!(
+                "{n} positions but {} velocities, {} ids and {} layers",
+                self.velocities.len(),
+                self.ids.len(),
+                self.layers.len()
+            )));
+        }
+        let margin = scene.width.max(scene.height).max(scene.depth);
+        let lo = [-margin; 3];
+        let hi = [
+            scene.width + margin,
+            scene.height + margin,
+            scene.depth + margin,
+        ];
+        if let Some((i, p)) = self
+            .positions
+            .iter()
+            .enumerate()
+            .find(|(_, p)| (0..3).any(|a| !(lo[a]..=hi[a]).contains(&p[a])))
+        {
+            return Err(GuidingError::InvalidTargets(format!(
+                "target particle {i} at ({}, {}, {}) is far outside the scene ({lo:?} to {hi:?} \
+                 m)",
+                p.x, p.y, p.z
+            )));
+        }
+        if let Some(i) = self
+            .velocities
+            .iter()
+            .position(|v| !(v.norm().is_finite() && v.norm() <= MAX_TARGET_SPEED))
+        {
+            return Err(GuidingError::InvalidTargets(format!(
+                "target particle {i} moves at {:.3e} m/s (more than {MAX_TARGET_SPEED} m/s)",
+                self.velocities[i].norm()
+            )));
+        }
+        Ok(())
     }
 
     /// The surface layer only (λ = 0).

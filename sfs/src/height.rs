@@ -100,6 +100,33 @@ pub struct HeightField {
 }
 
 impl HeightField {
+    /// Refuse heights no water has: not finite, or farther from the still `depth` than twice
+    /// the larger of the frame's width (`cols · dx`) and the depth. Waves taller than the
+    /// frame is wide come from a wrong light or albedo, not from water.
+    pub fn check_plausible(&self, depth: f32) -> Result<(), crate::SfsError> {
+        let width = self.cols as f32 * self.dx;
+        if self.data.iter().any(|h| !h.is_finite()) {
+            return Err(crate::SfsError::ImplausibleHeights(
+                "some heights are not finite".into(),
+            ));
+        }
+        let limit = width.max(depth) * 2.0;
+        let (lo, hi) = self
+            .data
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &h| {
+                (lo.min(h), hi.max(h))
+            });
+        if self.data.is_empty() || ((lo - depth).abs() <= limit && (hi - depth).abs() <= limit) {
+            Ok(())
+        } else {
+            Err(crate::SfsError::ImplausibleHeights(format!(
+                "heights from {lo:.3e} to {hi:.3e} m for a still depth of {depth} m and a \
+                 {width} m wide frame"
+            )))
+        }
+    }
+
     /// A height field whose value at the centre `(x, y)` of each pixel is `f(x, y)`.
     pub fn from_fn(cols: usize, rows: usize, dx: f32, mut f: impl FnMut(f32, f32) -> f32) -> Self {
         let mut data = Vec::with_capacity(cols * rows);

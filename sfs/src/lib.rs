@@ -118,9 +118,12 @@ pub use light::{
     estimate_light_frames, estimate_shading,
 };
 pub use preprocess::{
-    IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
-    polynomial_illumination, preprocess,
+    IlluminationCorrection, MAX_BLUR_SIGMA_PX, MAX_LOWPASS_PX, MAX_POLYNOMIAL_DEGREE,
+    PreprocessParams, divide_illumination, illumination_variation, polynomial_illumination,
+    preprocess,
 };
 pub use sequence::{MeanFrame, SequencePreprocessor, estimate_light_sequence, light_sample_step};
-pub use solver::{SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace};
+pub use solver::{
+    ALBEDO_RANGE, AMBIENT_RANGE, SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace,
+};
 pub use transfer::{Transfer, TransferChoice, TransferDecision, TransferSource};

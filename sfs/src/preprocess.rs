@@ -22,6 +22,7 @@
 use image::{ImageBuffer, Luma};
 
 use crate::frame::Frame;
+use crate::solver::SfsError;
 
 /// Which illumination correction [`preprocess`] applies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -84,7 +85,56 @@ impl Default for PreprocessParams {
     }
 }
 
+/// Largest Gaussian low-pass σ in pixels: its kernel has 6σ + 1 taps, and beyond 100 px the
+/// low-pass removes the waves themselves (`lowpass 1e9` overflowed the filter's kernel size).
+pub const MAX_LOWPASS_PX: f32 = 100.0;
+
+/// Largest σ (px) of any blur in preprocessing (the illumination scales, the local mean):
+/// [`gaussian_blur`] caps σ here, where a frame of up to ~3000 px is already flattened to
+/// its large-scale trend.
+pub const MAX_BLUR_SIGMA_PX: f32 = 1000.0;
+
+/// Largest degree of the illumination polynomial: a degree-`n` fit in two variables has
+/// `(n + 1)(n + 2)/2` terms, and beyond 8 it follows the waves rather than the light.
+pub const MAX_POLYNOMIAL_DEGREE: usize = 8;
+
 impl PreprocessParams {
+    /// Check every field: σ values finite and within [`MAX_LOWPASS_PX`] (the low-pass) or
+    /// [`MAX_BLUR_SIGMA_PX`] (the illumination scales), the threshold finite and ≥ 0, the
+    /// polynomial degree at most [`MAX_POLYNOMIAL_DEGREE`].
+    pub fn validate(&self) -> Result<(), SfsError> {
+        let bad = |m: String| Err(SfsError::InvalidParams(m));
+        if !(0.0..=MAX_LOWPASS_PX).contains(&self.lowpass_sigma_px) {
+            return bad(format!(
+                "low-pass σ {} px is outside 0..={MAX_LOWPASS_PX} px",
+                self.lowpass_sigma_px
+            ));
+        }
+        if let Some(s) = self
+            .gamma_scales_px
+            .iter()
+            .chain([&self.local_mean_sigma_px])
+            .find(|s| !(s.is_finite() && **s > 0.0 && **s <= MAX_BLUR_SIGMA_PX))
+        {
+            return bad(format!(
+                "illumination scale σ {s} px is outside (0, {MAX_BLUR_SIGMA_PX}] px"
+            ));
+        }
+        if !(self.illumination_threshold.is_finite() && self.illumination_threshold >= 0.0) {
+            return bad(format!(
+                "illumination threshold {} must be finite and >= 0",
+                self.illumination_threshold
+            ));
+        }
+        if self.polynomial_degree > MAX_POLYNOMIAL_DEGREE {
+            return bad(format!(
+                "illumination polynomial degree {} is above {MAX_POLYNOMIAL_DEGREE}",
+                self.polynomial_degree
+            ));
+        }
+        Ok(())
+    }
+
     /// No preprocessing at all (identity).
     pub fn none() -> Self {
         Self {
@@ -204,11 +254,13 @@ fn box_mean_5x5(frame: &Frame) -> Vec<f32> {
 }
 
 /// Gaussian blur of a frame with `imageproc` (σ in px, borders padded by continuity).
-/// `sigma <= 0` returns a copy.
+/// `sigma <= 0` (or NaN) returns a copy; σ above [`MAX_BLUR_SIGMA_PX`] (infinity too) is
+/// taken as that, so that the kernel (6σ + 1 taps) stays allocatable.
 pub fn gaussian_blur(frame: &Frame, sigma: f32) -> Frame {
     if sigma.is_nan() || sigma <= 0.0 || frame.width == 0 || frame.height == 0 {
         return frame.clone();
     }
+    let sigma = sigma.min(MAX_BLUR_SIGMA_PX);
     let Some(img) = ImageBuffer::<Luma<f32>, Vec<f32>>::from_raw(
         frame.width as u32,
         frame.height as u32,
@@ -457,6 +509,51 @@ pub fn preprocess(frame: &Frame, params: &PreprocessParams) -> Frame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_blur_wider_than_any_frame_is_capped_and_stays_in_range() {
+        let f = Frame {
+            width: 12,
+            height: 9,
+            data: (0..108).map(|k| (k % 7) as f32 * 0.1 + 0.2).collect(),
+        };
+        let (lo, hi) = (0.2, 0.8);
+        for sigma in [1e9f32, f32::INFINITY] {
+            let b = gaussian_blur(&f, sigma);
+            assert_eq!(
+                b.data,
+                gaussian_blur(&f, MAX_BLUR_SIGMA_PX).data,
+                "σ {sigma}"
+            );
+            assert!(
+                b.data
+                    .iter()
+                    .all(|v| v.is_finite() && (lo - 1e-4..=hi + 1e-4).contains(v))
+            );
+        }
+    }
+
+    proptest::proptest! {
+        /// The guard refuses exactly the values outside the documented ranges.
+        #[test]
+        fn preprocess_params_are_refused_outside_their_ranges(
+            lowpass in -10.0f32..300.0,
+            scale in -10.0f32..3000.0,
+            degree in 0usize..20,
+        ) {
+            let p = PreprocessParams {
+                lowpass_sigma_px: lowpass,
+                local_mean_sigma_px: scale,
+                polynomial_degree: degree,
+                ..PreprocessParams::default()
+            };
+            let ok = (0.0..=MAX_LOWPASS_PX).contains(&lowpass)
+                && scale > 0.0
+                && scale <= MAX_BLUR_SIGMA_PX
+                && degree <= MAX_POLYNOMIAL_DEGREE;
+            proptest::prop_assert_eq!(p.validate().is_ok(), ok);
+        }
+    }
 
     fn ramp(w: usize, h: usize) -> Frame {
         Frame::from_fn(w, h, |c, _| 0.2 + 0.6 * c as f32 / (w - 1) as f32)

@@ -50,9 +50,19 @@ use faer::{MatMut, Side};
 
 use crate::frame::Frame;
 use crate::height::{HeightField, Light};
+use std::ops::RangeInclusive;
 
 /// Regularisation that makes the normal matrix definite (the constant mode has eigenvalue ε).
 const EPSILON: f64 = 1e-8;
+
+/// Surface albedos accepted: the reflectance ρ of `I = a + ρ·(n·l)` with linear intensities
+/// in 0..1 is at most 1; below 0.01 the surface is black and shape from shading amplifies
+/// noise into heights of kilometres (albedo 1e-30 gave 1e30 m).
+pub const ALBEDO_RANGE: RangeInclusive<f32> = 0.01..=1.0;
+
+/// Ambient radiances accepted, in linear image units (0..1): at 0.9 and above the sky leaves
+/// no shading to read.
+pub const AMBIENT_RANGE: RangeInclusive<f32> = 0.0..=0.9;
 
 /// Shape-from-shading parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -169,6 +179,10 @@ pub enum SfsError {
     /// The frame has no usable brightness (all black, or not finite).
     #[error("frame cannot be solved: {0}")]
     BadFrame(String),
+    /// The heights are not water's ([`crate::HeightField::check_plausible`]): the light or
+    /// the albedo is wrong.
+    #[error("shape from shading gave {0}: the light or the albedo is wrong")]
+    ImplausibleHeights(String),
     /// The sparse factorisation failed.
     #[error("sparse Cholesky factorisation failed: {0}")]
     Factorisation(String),
@@ -744,13 +758,22 @@ fn validate(p: &SfsParams) -> Result<(), SfsError> {
     if !p.depth.is_finite() {
         return bad(format!("depth {} is not finite", p.depth));
     }
-    if !(p.ambient.is_finite() && p.ambient >= 0.0) {
-        return bad(format!("ambient {} must be zero or positive", p.ambient));
+    if !AMBIENT_RANGE.contains(&p.ambient) {
+        return bad(format!(
+            "ambient {} is outside {}..={}",
+            p.ambient,
+            AMBIENT_RANGE.start(),
+            AMBIENT_RANGE.end()
+        ));
     }
     if let Some(a) = p.albedo
-        && !(a.is_finite() && a > 0.0)
+        && !ALBEDO_RANGE.contains(&a)
     {
-        return bad(format!("albedo {a} must be positive"));
+        return bad(format!(
+            "albedo {a} is outside {}..={}",
+            ALBEDO_RANGE.start(),
+            ALBEDO_RANGE.end()
+        ));
     }
     Ok(())
 }

@@ -305,6 +305,11 @@ impl ReconstructConfig {
             "--lowpass {} px is outside 0..={MAX_LOWPASS_PX} px",
             self.lowpass_sigma_px
         );
+        // The libraries' own guards (one home for each range); the checks above only name the
+        // flags.
+        self.preprocess_params()
+            .validate()
+            .context("preprocessing parameters")?;
         ensure!(self.stride >= 1, "--stride must be at least 1");
         ensure!(
             (1..=MAX_DOWNSCALE).contains(&self.downscale),

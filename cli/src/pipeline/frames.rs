@@ -232,7 +232,7 @@ impl FrameStream<'_> {
             })
             .collect();
         for (k, h) in heights.iter().enumerate() {
-            crate::limits::check_heights(&h.data, self.config.depth, self.config.width)
+            crate::limits::check_heights(h, self.config.depth)
                 .with_context(|| format!("frame {}", self.next_index + k))?;
         }
         write_grids(self.dir, "heights", self.next_index, (cols, rows), &heights)?;
