@@ -665,11 +665,14 @@ fn an_edited_scene_runs_through_simulate_and_the_fluid_follows_it() {
     // FLUIDREC_RELEASE_SIZES is set: CI runs the release size in the dev profile that way,
     // instead of building the whole binary a second time in release.
     let release = !cfg!(debug_assertions) || std::env::var_os("FLUIDREC_RELEASE_SIZES").is_some();
-    let (d, amp, frames) = if release {
-        (0.02, 0.04, 12)
-    } else {
-        (0.025, 0.04, 12)
-    };
+    let d = if release { 0.02 } else { 0.025 };
+    let frames = 12;
+    // The hill's height follows what the paper's position pull can hold up at this spacing:
+    // it acts on the surface layer, about h = 2d thick, with a gain ∝ h, so the relief it
+    // holds against gravity goes like d² (guiding::GuidingParams::position_gain). Measured:
+    // 4 cm at d = 0.025 m (RMSE/σ 0.270) and 2.5 cm at d = 0.02 m (0.262) hold, 3 cm at
+    // d = 0.02 m sags to 1.3 cm (ARCHITECTURE.md, "Position force and spacing").
+    let amp = 0.04 * (d / 0.025f32).powi(2);
     let ni = (W / d).round() as usize;
     let hill = move |_: usize, x: f32, y: f32| {
         DEPTH + amp * (-((x - 0.08).powi(2) + (y - 0.1).powi(2)) / 0.003).exp()

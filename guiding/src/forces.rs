@@ -10,7 +10,8 @@
 //!   particle volume `d³` (`d` = particle spacing = h/2): `Ŵ = d³ W` is the *coverage* a target
 //!   lends a point, about 1 summed over a full lattice.
 //! - The results are accelerations (m/s²), independent of the particle mass:
-//!   `a_X(i) = (w_a h) · (h / Δt_ref²) · Σ_g α_g · unit(X_g − X_i) · Ŵ_gi` and
+//!   `a_X(i) = (w_a h) · (h / Δt_ref²) · Σ_g α_g · unit(X_g − X_i) · Ŵ_gi` (the gain
+//!   [`GuidingParams::position_gain`]) and
 //!   `a_V(i) = (w_V h) / Δt_ref · Σ_g (V_g − V_i) · Ŵ_gi`,
 //!   with `Δt_ref` = 0.002 s, the paper's guiding time step. So `w_a h = 0.018` means "pull by
 //!   1.8 % of a smoothing radius per reference step² per unit coverage" and `w_V h = 0.005`
@@ -163,6 +164,20 @@ impl GuidingParams {
         }
         Ok(())
     }
+
+    /// `k_X` of the module docs (m/s² per unit coverage) for a run of support radius `h`:
+    /// `(w_a h) · h / Δt_ref²`. The relief the surface layer holds up against gravity goes
+    /// like `k_X · h / g`, so like `h²`; a pull that holds the same relief at every spacing
+    /// also pins the surface particles harder against a current (ARCHITECTURE.md, "Position
+    /// force and spacing").
+    pub fn position_gain(&self, support_radius: Real) -> Real {
+        self.position_weight * support_radius / (self.reference_step * self.reference_step)
+    }
+
+    /// `k_V` of the module docs (1/s per unit coverage): `(w_V h) / Δt_ref`.
+    pub fn velocity_gain(&self) -> Real {
+        self.velocity_weight / self.reference_step
+    }
 }
 
 /// The coverage factor `α_g = 1 − min(1, Σ_i (m/ρ_i) W(X_gi))` of every target.
@@ -229,8 +244,8 @@ pub fn guiding_accelerations(
     let kernel = CubicSpline::new(h);
     let mass = sph.particle_mass();
     let volume = sph.spacing.powi(3);
-    let k_x = params.position_weight * h / (params.reference_step * params.reference_step);
-    let k_v = params.velocity_weight / params.reference_step;
+    let k_x = params.position_gain(h);
+    let k_v = params.velocity_gain();
     let vertical_only = matches!(params.model, GuidingModel::Nie2019 { .. });
     let fx_all = params.fx_layers == FxLayers::All;
 
@@ -445,8 +460,9 @@ mod tests {
             let grid = NeighbourGrid::build(&f.positions, h, false).unwrap();
             let alpha = coverage_factors(&t.positions, &grid, &f, sph.particle_mass(), &kernel, false);
             let volume = sph.spacing.powi(3);
-            let k_x = params.position_weight * h / (params.reference_step * params.reference_step);
-            let k_v = params.velocity_weight / params.reference_step;
+            // The convention of the module docs, written out.
+            let k_x = params.position_weight * h / (0.002 * 0.002);
+            let k_v = params.velocity_weight / 0.002;
             for ((xi, vi), got) in f.positions.iter().zip(&f.velocities).zip(&out) {
                 let (mut fx, mut fv, mut scale) = (Vec3::zeros(), Vec3::zeros(), 0.0);
                 for (((xg, vg), &layer), &alpha_g) in t.positions.iter().zip(&t.velocities).zip(&t.layers).zip(&alpha) {
