@@ -41,7 +41,7 @@
 //! The whole method with the stage crates alone (`sfs` and `optflow` beside this one); a
 //! tiny synthetic video stands in for a camera's frames.
 //! ```
-//! use guiding::{Grid2, GuidedRun, RunParams, Scene, surface_frames};
+//! use guiding::{Grid2, GuidedRun, RunParams, Scene, VelocitySource, surface_frames};
 //! use sfs::{PreprocessParams, SequencePreprocessor, SfsParams, SfsSolver};
 //! use sfs::synthetic::SyntheticVideo;
 //! type AnyError = Box<dyn std::error::Error>;
@@ -68,7 +68,8 @@
 //!     Ok((Grid2::new(cols, rows, dx, v.vx)?, Grid2::new(cols, rows, dx, v.vy)?))
 //! }).collect::<Result<Vec<_>, AnyError>>()?;
 //! // 4. Targets with 3D velocities, the multilayer model pulling a WCSPH fluid through them.
-//! let inputs = surface_frames(&heights, &velocities, 1.0 / video.fps)?;
+//! let inputs = surface_frames(&heights, &velocities, 1.0 / video.fps, VelocitySource::Auto,
+//!                             video.depth)?;
 //! let scene = Scene { width: video.width, height: rows as f32 * dx, depth: video.depth };
 //! let mut params = RunParams::for_scene(&scene, 0.02);
 //! params.iterations_per_frame = 2;
@@ -95,7 +96,7 @@ pub use forces::{
     FxLayers, GuidingModel, GuidingParams, GuidingWorkspace, LayerStep, coverage_factors,
     guiding_accelerations,
 };
-pub use frames::{surface_frame, surface_frames, velocity_pair_of};
+pub use frames::{AUTO_FRAMES, SurfaceStream, surface_frame, surface_frames, velocity_pair_of};
 pub use grid::Grid2;
 pub use run::{
     FPS_RANGE, FrameReport, GuidedRun, MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME,

@@ -21,6 +21,9 @@ use std::path::Path;
 /// Frames the main pass holds at once (preprocessed, heights, flow): the parallel stages run
 /// over a window, and memory does not grow with the number of frames.
 pub const WINDOW: usize = 16;
+// The surface stream decides `auto` on its first AUTO_FRAMES frames: the first window must
+// hold them (or the whole input) for the first frame to come out.
+const _: () = assert!(WINDOW >= guiding::AUTO_FRAMES);
 
 /// `frame` averaged over `n × n` blocks (`--downscale`), refused when that leaves it smaller
 /// than the solvers take.
@@ -156,13 +159,11 @@ impl FrameSource<'_> {
     }
 }
 
-/// A frame of the main pass: the input frame, its SfS heights and the velocity of its flow
-/// pair (known once the next frame is read).
+/// A frame of the main pass: the input frame and its preprocessed image (for the flow to the
+/// next window); its heights and flow are in [`FrameStream::surfaces`].
 pub(super) struct WindowFrame {
     input: Frame,
     image: Image,
-    height: Grid2,
-    velocity: Option<(Grid2, Grid2)>,
 }
 
 /// The main pass: frames in, a window at a time through preprocessing, SfS and optical flow;
@@ -177,18 +178,11 @@ pub(super) struct FrameStream<'a> {
     pub(super) n: usize,
     pub(super) next_index: usize,
     pub(super) window: VecDeque<WindowFrame>,
-    /// The height of the frame before the window's first (for its `w`).
-    pub(super) previous: Option<Grid2>,
-    /// That frame's flow velocity (the last frame keeps it).
-    pub(super) previous_velocity: Option<(Grid2, Grid2)>,
+    /// The window's heights and flows in, the guiding input out: the library's velocity rule
+    /// ([`guiding::SurfaceStream`]).
+    pub(super) surfaces: guiding::SurfaceStream,
     /// Frames handed out so far.
     pub(super) emitted: usize,
-    /// The wave-velocity transform of `velocity = mass-conserving` (planned at the first
-    /// frame).
-    pub(super) wave_velocity: Option<guiding::WaveVelocity>,
-    /// The source `velocity` stands for in this run, and the dispersion misfit `auto` chose it
-    /// by (decided on the first window).
-    pub(super) velocity_choice: Option<(guiding::VelocitySource, Option<f64>)>,
     pub(super) albedo_sum: f32,
 }
 
@@ -196,12 +190,25 @@ impl FrameStream<'_> {
     /// Read and process frames until the window holds [`WINDOW`] (or the video ends).
     pub(super) fn fill(&mut self, stages: &mut Stages<'_, '_>) -> Result<()> {
         let mut inputs = Vec::new();
+        let mut ended = false;
         while self.window.len() + inputs.len() < WINDOW {
             match self.source.next() {
                 Some(frame) => inputs.push(frame?),
-                None => break,
+                None => {
+                    ended = true;
+                    break;
+                }
             }
         }
+        self.push_window(stages, inputs)?;
+        if ended {
+            self.surfaces.finish();
+        }
+        Ok(())
+    }
+
+    /// Preprocess, solve and flow `inputs` and add them to the window and the surface stream.
+    fn push_window(&mut self, stages: &mut Stages<'_, '_>, inputs: Vec<Frame>) -> Result<()> {
         if inputs.is_empty() {
             return Ok(());
         }
@@ -243,6 +250,7 @@ impl FrameStream<'_> {
             .context("optical flow input")?;
         // The pairs of this window, and the pair from the last frame held to the first new one.
         let held = self.window.back().map(|w| w.image.clone());
+        let held_exists = held.is_some();
         let with_held: Vec<Image> = held.into_iter().chain(images.iter().cloned()).collect();
         let flows = stages.timed("optical flow", || {
             optflow::flow_sequence(&with_held, &self.flow)
@@ -252,25 +260,28 @@ impl FrameStream<'_> {
             .iter()
             .map(|f| {
                 let vel = f.to_domain_velocity(self.config.width, self.config.kept_frame_rate())?;
-                Ok((
-                    Grid2::new(cols, rows, dx, vel.vx)?,
-                    Grid2::new(cols, rows, dx, vel.vy)?,
-                ))
+                Ok(Grid2::velocity_pair(cols, rows, dx, vel.vx, vel.vy)?)
             })
             .collect::<Result<Vec<_>>>()
             .context("optical flow")?
             .into_iter();
-        if let Some(last) = self.window.back_mut() {
-            last.velocity = velocities.next();
-        }
+        // The flow into each new frame: from the held frame for the first (none at the very
+        // start), then from its predecessor in this window.
         self.next_index += inputs.len();
-        for ((input, height), image) in inputs.into_iter().zip(heights).zip(images.drain(..)) {
-            self.window.push_back(WindowFrame {
-                input,
-                image,
-                height: Grid2::new(cols, rows, dx, height.data)?,
-                velocity: velocities.next(),
-            });
+        for (i, ((input, height), image)) in inputs
+            .into_iter()
+            .zip(heights)
+            .zip(images.drain(..))
+            .enumerate()
+        {
+            let flow = if held_exists || i > 0 {
+                velocities.next()
+            } else {
+                None
+            };
+            self.surfaces
+                .push(Grid2::new(cols, rows, dx, height.data)?, flow)?;
+            self.window.push_back(WindowFrame { input, image });
         }
         Ok(())
     }
@@ -278,9 +289,9 @@ impl FrameStream<'_> {
     /// A sample of the heights of the frames in the window (the previews' colour scale).
     pub(super) fn height_sample(&self) -> Vec<f32> {
         let sampled: Vec<f32> = self
-            .window
-            .iter()
-            .flat_map(|w| w.height.data.iter().step_by(7).copied())
+            .surfaces
+            .pending_heights()
+            .flat_map(|h| h.data.iter().step_by(7).copied())
             .collect();
         sampled
     }
@@ -293,72 +304,15 @@ impl FrameStream<'_> {
         if self.window.len() < 2 {
             self.fill(stages)?;
         }
-        let (source, _) = *match &mut self.velocity_choice {
-            Some(choice) => choice,
-            empty => {
-                let heights: Vec<&Grid2> = self.window.iter().map(|w| &w.height).collect();
-                empty.insert(
-                    guiding::choose_velocity_source(
-                        self.config.velocity,
-                        &heights,
-                        1.0 / self.config.kept_frame_rate(),
-                        self.config.depth,
-                    )
-                    .context("velocity source")?,
-                )
-            }
-        };
-        let Some(current) = self.window.pop_front() else {
+        let Some(frame) = self.surfaces.next_frame().context("velocity source")? else {
             return Ok(None);
         };
+        let current = self
+            .window
+            .pop_front()
+            .context("the frame window and the surface stream disagree")?;
         let k = self.emitted;
         self.emitted += 1;
-        let next = self.window.front();
-        // The last frame keeps the previous pair's velocity; a single frame has none.
-        let (u, v) = match (&current.velocity, &self.previous_velocity) {
-            (Some(vel), _) | (None, Some(vel)) => vel.clone(),
-            (None, None) => {
-                let h = &current.height;
-                let zero = Grid2::constant(h.cols, h.rows, h.dx, 0.0);
-                (zero.clone(), zero)
-            }
-        };
-        // A single frame has no height change and keeps its zero velocity.
-        let moving = self.previous.is_some() || next.is_some();
-        let (u, v) = match source {
-            guiding::VelocitySource::MassConserving if moving => {
-                let h = &current.height;
-                let dt = 1.0 / self.config.kept_frame_rate();
-                let rate = guiding::height_rate(
-                    self.previous.as_ref().unwrap_or(h),
-                    h,
-                    next.map(|w| &w.height).unwrap_or(h),
-                    if self.previous.is_some() { dt } else { 0.0 },
-                    if next.is_some() { dt } else { 0.0 },
-                )?;
-                let wave = match &mut self.wave_velocity {
-                    Some(w) => w,
-                    empty => empty.insert(guiding::WaveVelocity::new(
-                        h.cols,
-                        h.rows,
-                        h.dx,
-                        self.config.depth,
-                    )?),
-                };
-                wave.surface_velocity(&rate)?
-            }
-            _ => (u, v),
-        };
-        let frame = guiding::surface_frame(
-            self.previous.as_ref(),
-            &current.height,
-            next.map(|w| &w.height),
-            u,
-            v,
-            1.0 / self.config.kept_frame_rate(),
-        )?;
-        self.previous = Some(current.height);
-        self.previous_velocity = current.velocity;
         Ok(Some((k, current.input, frame)))
     }
 }

@@ -250,16 +250,18 @@ pub fn reconstruct_into(
         n,
         next_index: 0,
         window: VecDeque::new(),
-        previous: None,
-        previous_velocity: None,
+        surfaces: guiding::SurfaceStream::new(
+            config.velocity,
+            config.depth,
+            1.0 / config.kept_frame_rate(),
+        )
+        .context("guiding input")?,
         emitted: 0,
-        wave_velocity: None,
-        velocity_choice: None,
         albedo_sum: 0.0,
     };
     frames.fill(&mut stages)?;
     let next = frames.next_frame(&mut stages)?;
-    let velocity = frames.velocity_choice;
+    let velocity = frames.surfaces.velocity_choice();
     if let Some((used, Some(misfit))) = velocity {
         let (relation, how) = if misfit < guiding::AUTO_DISPERSION_MISFIT {
             ("below", "as")

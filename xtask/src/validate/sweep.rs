@@ -112,10 +112,13 @@ pub fn surface_frames(gt: &GroundTruth, run_dir: &Path) -> Result<Vec<SurfaceFra
             Ok(Grid2::velocity_pair(cols, rows, dx, vel.vx, vel.vy)?)
         })
         .collect::<Result<Vec<_>>>()?;
+    // The sweep varies one parameter at a time on the paper's velocity, the flow.
     Ok(guiding::surface_frames(
         &heights,
         &velocities,
         1.0 / gt.fps,
+        guiding::VelocitySource::Flow,
+        gt.depth,
     )?)
 }
 
