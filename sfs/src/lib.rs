@@ -122,7 +122,9 @@ pub use preprocess::{
     PreprocessParams, divide_illumination, illumination_variation, polynomial_illumination,
     preprocess,
 };
-pub use sequence::{MeanFrame, SequencePreprocessor, estimate_light_sequence, light_sample_step};
+pub use sequence::{
+    LightSample, MeanFrame, SequencePreprocessor, estimate_light_sequence, light_sample_step,
+};
 pub use solver::{
     ALBEDO_RANGE, AMBIENT_RANGE, SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace,
 };

@@ -128,12 +128,70 @@ pub fn light_sample_step(n: usize) -> usize {
 /// The light direction and albedo of a video from its preprocessed frames: the pooled
 /// estimate of [`estimate_light_frames`] over the frames [`light_sample_step`] picks.
 pub fn estimate_light_sequence(frames: &[Frame]) -> Result<LightEstimate, SfsError> {
-    let sample: Vec<Frame> = frames
-        .iter()
-        .step_by(light_sample_step(frames.len()))
-        .cloned()
-        .collect();
-    estimate_light_frames(&sample)
+    let mut sample = LightSample::new(frames.len());
+    for frame in frames {
+        sample.offer(frame, None);
+    }
+    sample.estimate()
+}
+
+/// [`estimate_light_sequence`] streamed: the frames of an `n`-frame video are offered in order
+/// and only those [`light_sample_step`] picks are kept (preprocessed), so a long video is
+/// never held in memory. `fluidrec reconstruct`'s light pass.
+///
+/// ```
+/// use sfs::{Frame, LightSample};
+/// let mut sample = LightSample::new(100);
+/// for k in 0..100 {
+///     sample.offer(&Frame::filled(8, 8, 0.5 + 0.001 * k as f32), None);
+/// }
+/// assert_eq!(sample.len(), 25); // every 4th frame of 100
+/// ```
+#[derive(Debug, Clone)]
+pub struct LightSample {
+    step: usize,
+    offered: usize,
+    frames: Vec<Frame>,
+}
+
+impl LightSample {
+    /// A sample of an `n`-frame video.
+    pub fn new(n: usize) -> Self {
+        Self {
+            step: light_sample_step(n),
+            offered: 0,
+            frames: Vec::new(),
+        }
+    }
+
+    /// Offer the video's next frame, raw; `preprocessor` (when given) is applied to the frames
+    /// kept. Returns whether it was kept.
+    pub fn offer(&mut self, frame: &Frame, preprocessor: Option<&SequencePreprocessor>) -> bool {
+        let keep = self.offered.is_multiple_of(self.step);
+        self.offered += 1;
+        if keep {
+            self.frames.push(match preprocessor {
+                Some(p) => p.apply(frame),
+                None => frame.clone(),
+            });
+        }
+        keep
+    }
+
+    /// Frames kept so far.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// True when no frame has been kept.
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// The pooled estimate over the kept frames ([`estimate_light_frames`]).
+    pub fn estimate(&self) -> Result<LightEstimate, SfsError> {
+        estimate_light_frames(&self.frames)
+    }
 }
 
 #[cfg(test)]

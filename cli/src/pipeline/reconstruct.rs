@@ -568,15 +568,12 @@ fn estimate_light(
     preprocessor: &SequencePreprocessor,
     n: usize,
 ) -> Result<sfs::LightEstimate> {
-    let step = sfs::light_sample_step(n);
-    let mut sample = Vec::new();
-    for (k, frame) in source.frames(config)?.enumerate() {
-        let frame = frame?;
-        if k % step == 0 {
-            sample.push(preprocessor.apply(&frame));
-        }
+    let mut sample = sfs::LightSample::new(n);
+    for frame in source.frames(config)? {
+        sample.offer(&frame?, Some(preprocessor));
     }
-    sfs::estimate_light_frames(&sample)
+    sample
+        .estimate()
         .context("cannot estimate the light from the frames (pass --sun-azimuth/--sun-elevation)")
 }
 
