@@ -124,7 +124,7 @@ pub struct FrameFusion {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fusion {
     /// Every scene frame's surface layer (edited where the feature lay, else copied); rebuild
-    /// the lower layers with [`guiding::multilayer`].
+    /// the lower layers with [`Fusion::frame_targets`].
     pub frames: Vec<TargetParticles>,
     /// One entry per edited frame.
     pub report: Vec<FrameFusion>,

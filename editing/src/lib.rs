@@ -3,7 +3,7 @@
 //! A fluid is edited by deforming its target particles: pick a feature from the top view,
 //! extract it as its own target sequence, and fuse it into the surface layer of another (or
 //! the same) scene with the dynamic weight of eqs. 12–15. The lower target layers are then
-//! rebuilt with [`guiding::multilayer`] and the guided simulation makes the edited fluid.
+//! rebuilt ([`Fusion::frame_targets`]) and the guided simulation makes the edited fluid.
 //!
 //! The crate works on [`TargetParticles`] surface layers (λ = 0) on the fluid lattice (site
 //! `(i, j)` at `x = (i + ½) d`, `y = (j + ½) d`, as [`guiding::surface_targets`] makes them);
@@ -20,6 +20,9 @@
 //!   range looped or clamped), `H = H_M (1 − ζ) + H_S ζ` (eq. 12) with the dynamic weight
 //!   [`dynamic_weight`] `ζ = min(D, ϖ) τ` (eqs. 13–15). Positions (x, y) and ids of `M` never
 //!   change; `ζ = 0` on the edge of `M`, so the fusion is seamless.
+//! - The edited scene ([`Fusion::check_weighted`], [`Fusion::frame_targets`],
+//!   [`TargetLayout`]): a fusion whose every ζ is 0 is refused; each edited frame's target
+//!   layers are rebuilt below its fused surface layer as the scene's guiding model lays them.
 //!
 //! # Example: move a bump
 //! ```
@@ -57,6 +60,7 @@
 mod extract;
 mod fuse;
 mod lattice;
+mod layers;
 mod select;
 #[cfg(test)]
 mod strategies;
@@ -64,6 +68,7 @@ mod weight;
 
 pub use extract::{ExtractParams, Feature, extract, selection_anchor};
 pub use fuse::{FrameFusion, FrameRange, FuseParams, Fusion, Placement, Timing, fuse};
+pub use layers::TargetLayout;
 pub use select::{
     IdBuffer, NO_ID, Region, SelectParams, Selection, View, select, select_click, select_height,
     select_polygon, surface_bounds,
@@ -138,6 +143,16 @@ pub enum EditError {
         feature: Real,
         /// The scene's spacing.
         scene: Real,
+    },
+    /// Every weight ζ of a fusion is 0: the fused area lies on its own edge, so the fusion
+    /// would change nothing ([`Fusion::check_weighted`]).
+    #[error(
+        "the fusion would change nothing: all {fused} particles of the fused area lie on its \
+         edge, where the weight ζ is 0 (eq. 15); pick a larger area or feature"
+    )]
+    NothingWeighted {
+        /// Particles of the fused area (over all edited frames).
+        fused: usize,
     },
 }
 

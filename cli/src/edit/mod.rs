@@ -9,7 +9,8 @@
 //! - `fuse` lays a feature onto an area M of a scene with the dynamic weight (eqs. 12–15) and
 //!   writes an edited *scene* folder: `run.json` (the source's, with the edit appended to its
 //!   `parameters.edits`) and `targets/NNNN.ply` with every layer rebuilt by
-//!   [`guiding::target_layers`] with the scene's recorded spacing and support radius, so
+//!   [`editing::Fusion::frame_targets`] in the layout of the scene's recorded model, spacing and
+//!   layer step ([`editing::TargetLayout`]; a fusion whose every weight is 0 is refused), so
 //!   `fluidrec simulate --targets DIR` runs on it.
 //! - `serve` opens the interactive editor ([`crate::serve`]): a local page doing the above
 //!   with live feedback, which logs its operations and writes them as a batch file.

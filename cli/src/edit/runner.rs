@@ -364,35 +364,20 @@ impl Runner {
                 scene.name
             )
         })?;
-
-        // A fusion whose every weight is 0 (a feature area that is all edge) would copy the
-        // scene and call it edited.
+        fusion.check_weighted()?;
         let weighted: usize = fusion.report.iter().map(|r| r.weighted).sum();
-        ensure!(
-            weighted > 0,
-            "the fusion would change nothing: all {} particles of the fused area lie on its \
-             edge, where the weight ζ is 0 (eq. 15); pick a larger area or feature",
-            fusion.report.iter().map(|r| r.fused).sum::<usize>()
-        );
         let dir = self.staged(&op.out);
         std::fs::create_dir_all(dir.join("targets"))?;
         let particles = &scene.manifest.particles;
-        let single_layer = scene.manifest.particles.method == "nie2019";
-        let edited: HashMap<usize, &editing::FrameFusion> =
-            fusion.report.iter().map(|r| (r.scene_frame, r)).collect();
+        let layout = editing::TargetLayout::for_model_name(
+            &particles.method,
+            particles.spacing,
+            particles.layer_step(),
+        );
         let mut manifest = scene.manifest.clone();
         for (k, record) in manifest.frames.iter_mut().enumerate() {
             let path = frame_path(&dir, "targets", record.index, "ply");
-            let count = if edited.contains_key(&k) {
-                let targets = if single_layer {
-                    fusion.frames[k].clone()
-                } else {
-                    guiding::target_layers(
-                        &fusion.frames[k],
-                        particles.spacing,
-                        particles.layer_step(),
-                    )
-                };
+            let count = if let Some(targets) = fusion.frame_targets(k, &layout) {
                 targets.write_ply(&path)?;
                 targets.len()
             } else {

@@ -35,7 +35,9 @@ pub struct SimulateConfig {
 
 /// Target particles of the result folder `targets_dir` (from `reconstruct`, `targets` or an
 /// edit) → guided fluid in `out`. The targets are shifted by the difference between the new
-/// settled level and the recorded `ΔH`, so they sit where they did relative to the water.
+/// settled level and the recorded `ΔH`, so they sit where they did relative to the water, and
+/// those inside obstacles are dropped (the rules of [`guiding::delta_h_shift`],
+/// [`guiding::drop_inside_obstacles`] and [`guiding::check_depth_layers`]).
 pub fn simulate(
     targets_dir: &Path,
     config: &SimulateConfig,
@@ -68,12 +70,13 @@ pub fn simulate(
         // Said here in simulate's own terms: the spacing is the targets', not a flag of this
         // command (validate() names reconstruct's --spacing).
         let d = source.particles.spacing;
-        ensure!(
-            depth.is_finite() && d <= 0.5 * depth,
-            "--depth {depth} holds fewer than two particle layers at the targets' spacing {d} m \
-             (give at least {} m)",
-            2.0 * d
-        );
+        guiding::check_depth_layers(depth, d).map_err(|_| {
+            anyhow::anyhow!(
+                "--depth {depth} holds fewer than two particle layers at the targets' spacing \
+                 {d} m (give at least {} m)",
+                2.0 * d
+            )
+        })?;
         recon.depth = depth;
     }
     recon.allow_large |= config.allow_large;
@@ -120,36 +123,26 @@ fn simulate_into(
     let mut run = GuidedRun::with_obstacles(scene, params, config.obstacles.clone())
         .context("cannot set up the fluid")?;
     // Frame k's targets, checked, moved by `shift` and without those inside an obstacle
-    // (they cannot be reached; dropping them keeps the fluid from being pulled into the solid).
+    // (guiding::drop_inside_obstacles).
     let frame_targets = |k: usize, shift: f32| -> Result<TargetParticles> {
         let path = frame_path(targets_dir, "targets", k, "ply");
         let mut targets = TargetParticles::read_ply(&path)?;
         crate::limits::check_targets(&targets, &scene, &path.display().to_string())?;
-        for p in &mut targets.positions {
-            p.z += shift;
-        }
-        if !config.obstacles.is_empty() {
-            let positions = &targets.positions;
-            targets =
-                targets.select(|k| !config.obstacles.iter().any(|o| o.contains(&positions[k])));
-            ensure!(
-                !targets.positions.is_empty(),
-                "the obstacles cover every target particle of frame {k}: there is no water to \
-                 guide"
-            );
-        }
-        Ok(targets)
+        targets.shift_vertically(shift);
+        guiding::drop_inside_obstacles(targets, &config.obstacles)
+            .with_context(|| format!("frame {k} ({})", path.display()))
     };
     // The fluid starts in the first frame's shape (see `reconstruct`); its ΔH is the new
     // still level, and every frame's targets move by its difference to the recorded one.
-    let first = frame_targets(0, run.still_level() - source.particles.delta_h)?;
+    let recorded = source.particles.delta_h;
+    let first = frame_targets(0, guiding::delta_h_shift(run.still_level(), recorded))?;
     let settled = run.settle_into_targets(&first).context("settling failed")?;
     ensure!(
         !run.fluid().is_empty(),
         "no fluid is left after settling: the obstacles fill the domain"
     );
     stages.advance(1);
-    let shift = settled.delta_h - source.particles.delta_h;
+    let shift = guiding::delta_h_shift(settled.delta_h, recorded);
 
     stages.begin("guide", n);
     for kind in ["fluid", "surface", "targets"] {
