@@ -3,6 +3,7 @@
 
 mod blender;
 mod cli;
+mod crate_examples;
 mod edit;
 mod hostile;
 mod hostile_frames;

@@ -65,7 +65,7 @@
 //! let flows = optflow::flow_sequence(&images, &optflow::HornSchunckParams::for_size(cols, rows))?;
 //! let velocities = flows.iter().map(|f| {
 //!     let v = f.to_domain_velocity(video.width, video.fps)?;
-//!     Ok((Grid2::new(cols, rows, dx, v.vx)?, Grid2::new(cols, rows, dx, v.vy)?))
+//!     Ok(Grid2::velocity_pair(cols, rows, dx, v.vx, v.vy)?)
 //! }).collect::<Result<Vec<_>, AnyError>>()?;
 //! // 4. Targets with 3D velocities, the multilayer model pulling a WCSPH fluid through them.
 //! let inputs = surface_frames(&heights, &velocities, 1.0 / video.fps, VelocitySource::Auto,
@@ -86,6 +86,7 @@
 pub mod forces;
 mod frames;
 mod grid;
+mod resimulate;
 mod run;
 mod surface;
 mod targets;
@@ -98,9 +99,11 @@ pub use forces::{
 };
 pub use frames::{AUTO_FRAMES, SurfaceStream, surface_frame, surface_frames, velocity_pair_of};
 pub use grid::Grid2;
+pub use resimulate::{check_depth_layers, delta_h_shift, drop_inside_obstacles};
 pub use run::{
     FPS_RANGE, FrameReport, GuidedRun, MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME,
-    RunParams, Scene, SettleReport, SurfaceFrame, far_field_update, guide, hydrostatic_column,
+    RunParams, Scene, SettleReport, SurfaceFrame, default_spacing, far_field_update, guide,
+    hydrostatic_column,
 };
 pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{
@@ -113,6 +116,9 @@ pub use velocity::{
 };
 
 pub use tracking::{Tracking, tracking_fidelity};
+
+/// The SPH crate the guided runs are made of (their parameters are its types).
+pub use sph_core;
 
 use sph_core::SphError;
 

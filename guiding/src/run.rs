@@ -29,6 +29,13 @@ pub const MAX_SETTLE_TIME: Real = 60.0;
 /// typo.
 pub const MAX_LENGTH: Real = 1.0e4;
 
+/// The default particle spacing of a scene `width` wide over water `depth` deep: 48 particles
+/// across the frame, at least 5 over the depth. Measured (`cargo xtask bench pipeline`): the
+/// guided run dominates the cost and grows with `1 / d⁴` (particles × CFL steps).
+pub fn default_spacing(width: Real, depth: Real) -> Real {
+    (width / 48.0).min(depth / 5.0)
+}
+
 /// The reconstructed scene: the frame's footprint and the still-water depth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scene {

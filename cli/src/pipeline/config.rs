@@ -184,12 +184,8 @@ impl Default for ReconstructConfig {
     }
 }
 
-/// The default particle spacing: 48 particles across the frame, at least 5 over the depth.
-/// Measured (`cargo xtask bench pipeline`): the guided run dominates the cost and grows with
-/// `1 / d⁴` (particles × CFL steps).
-pub fn default_spacing(width: f32, depth: f32) -> f32 {
-    (width / 48.0).min(depth / 5.0)
-}
+/// The default particle spacing (the library's rule, [`guiding::default_spacing`]).
+pub use guiding::default_spacing;
 
 impl ReconstructConfig {
     /// Load a TOML file of parameters (unknown keys are errors).

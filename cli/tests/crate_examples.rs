@@ -1,0 +1,84 @@
+//! The stage crates alone give what the binary gives (issue 30): guiding's example `targets`
+//! (built with these tests as `crate_targets`) against `fluidrec targets` on the same frames,
+//! byte for byte.
+
+use sfs::synthetic::SyntheticVideo;
+use std::path::Path;
+use std::process::Command;
+
+/// Every file under `a/kind` and `b/kind`: the same names and the same bytes.
+fn assert_same_files(a: &Path, b: &Path, kind: &str, count: usize) {
+    let names = |dir: &Path| {
+        let mut n: Vec<_> = std::fs::read_dir(dir.join(kind))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        n.sort();
+        n
+    };
+    let (na, nb) = (names(a), names(b));
+    assert_eq!(na, nb, "{kind}/ holds different files");
+    assert_eq!(na.len(), count, "{kind}/ holds {} files", na.len());
+    for name in &na {
+        let (fa, fb) = (a.join(kind).join(name), b.join(kind).join(name));
+        assert!(
+            std::fs::read(&fa).unwrap() == std::fs::read(&fb).unwrap(),
+            "{} and {} differ",
+            fa.display(),
+            fb.display()
+        );
+    }
+}
+
+#[test]
+fn the_guiding_example_reproduces_fluidrec_targets_byte_for_byte() {
+    let bin = Path::new(env!("CARGO_BIN_EXE_fluidrec"));
+    let example = bin
+        .parent()
+        .unwrap()
+        .join("examples")
+        .join(format!("crate_targets{}", std::env::consts::EXE_SUFFIX));
+    // `cargo test` builds the package's examples unless a target filter (`--test lib`) is
+    // given; a binary older than its source would compare yesterday's example.
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../guiding/examples/targets.rs");
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    assert!(
+        example.exists() && modified(&example) >= modified(&source),
+        "{} is missing or older than {}: `cargo test -p fluidrec` (no --test filter) builds it",
+        example.display(),
+        source.display()
+    );
+    let root = tempfile::tempdir().unwrap();
+    let frames = root.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    // More frames than the pipeline's window (16), so that the window's seam is crossed.
+    let video = SyntheticVideo {
+        cols: 64,
+        rows: 48,
+        frames: 20,
+        ..SyntheticVideo::default()
+    };
+    for k in 0..video.frames {
+        sfs::save_png(&video.frame(k), &frames.join(format!("{k:04}.png"))).unwrap();
+    }
+    let l = video.light.direction();
+    let light = format!("{},{},{}", l[0], l[1], l[2]);
+    let (cli, lib) = (root.path().join("cli"), root.path().join("lib"));
+    let status = Command::new(bin)
+        .arg("targets")
+        .arg(&frames)
+        .args(["--light", &light, "--no-previews", "--quiet", "--out"])
+        .arg(&cli)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let status = Command::new(&example)
+        .arg(&frames)
+        .arg(&lib)
+        .arg(&light)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert_same_files(&cli, &lib, "heights", video.frames);
+    assert_same_files(&cli, &lib, "targets", video.frames);
+}
