@@ -171,6 +171,16 @@ fn summary_plots(records: &[FrameRecord]) -> Vec<PlotSpec<'static>> {
             series: vec![("simulate", per_frame(records, |r| Some(r.simulate_seconds)))],
         },
     ];
+    // The SPH steps each frame took (run.json's `steps`), when the fluid was guided at all.
+    if records.iter().any(|r| r.steps > 0) {
+        plots.push(PlotSpec {
+            file: "steps.png",
+            alt: "SPH steps per frame",
+            title: "SPH steps per video frame",
+            y_label: "steps",
+            series: vec![("steps", per_frame(records, |r| count(r.steps)))],
+        });
+    }
     let correlation = per_frame(records, |r| r.tracking_correlation);
     let ratio = per_frame(records, |r| r.tracking_amplitude_ratio);
     if correlation.iter().chain(&ratio).any(Option::is_some) {
@@ -195,8 +205,8 @@ fn summary_plots(records: &[FrameRecord]) -> Vec<PlotSpec<'static>> {
     plots
 }
 
-/// Write the plots (`particles.png`, `births.png`, `time.png`, and `tracking.png` /
-/// `tracking_error.png` when the records have tracking figures) and `index.html` of `dir/`
+/// Write the plots (`particles.png`, `births.png`, `time.png`, `steps.png` when the fluid was
+/// guided, and `tracking.png` / `tracking_error.png` when the records have tracking figures) and `index.html` of `dir/`
 /// for `frames` frames whose PNGs [`write_preview_frame`] wrote. `notes` (warnings about the
 /// run, e.g. an ambiguous light) are shown at the top of the page.
 pub fn write_preview_summary(
@@ -497,5 +507,30 @@ mod tests {
         // No tracking figures, no tracking plots.
         let none = summary_plots(&[FrameRecord::default()]);
         assert!(none.iter().all(|p| !p.file.starts_with("tracking")));
+    }
+
+    #[test]
+    fn steps_per_frame_are_plotted_as_run_json_records_them() {
+        let records: Vec<FrameRecord> = [20, 23, 19]
+            .iter()
+            .enumerate()
+            .map(|(k, &steps)| FrameRecord {
+                index: k,
+                steps,
+                ..Default::default()
+            })
+            .collect();
+        let plots = summary_plots(&records);
+        let spec = plots
+            .iter()
+            .find(|p| p.file == "steps.png")
+            .expect("a steps plot");
+        let plotted: Vec<f64> = spec.series[0].1.iter().map(|v| v.unwrap()).collect();
+        assert_eq!(plotted, [20.0, 23.0, 19.0]);
+        let json = serde_json::to_value(&records[1]).unwrap();
+        assert_eq!(json["steps"].as_u64(), Some(23));
+        // A targets-only run guides nothing: no steps plot.
+        let none = summary_plots(&[FrameRecord::default()]);
+        assert!(none.iter().all(|p| p.file != "steps.png"));
     }
 }
