@@ -32,7 +32,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         depth,
     };
     let mut params = RunParams::for_scene(&scene, guiding::default_spacing(width, depth));
-    params.sph.pressure_solver = guiding::sph_core::PressureSolver::Dfsph(Default::default());
     params.start_time = 0.0;
     let mut run = GuidedRun::new(scene, params)?;
     let mut stream = SurfaceStream::new(VelocitySource::Auto, depth, 1.0 / fps)?;

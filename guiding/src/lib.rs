@@ -1,7 +1,7 @@
 //! `guiding`: target particles and the adaptive multilayer external-force guiding model
 //! (paper §4, §5.2), with the single-layer model of Nie et al. 2019 as a baseline.
 //!
-//! It sits on `sph-core` (the WCSPH solver) and `emitters` (generation and extinction) and
+//! It sits on `sph-core` (the SPH solvers) and `emitters` (generation and extinction) and
 //! takes its inputs as plain grids ([`Grid2`]): it knows nothing of images or the CLI.
 //!
 //! - [`vertical_velocity`], [`amend_velocities`]: the 3D surface velocity (SfS + optical
@@ -67,7 +67,7 @@
 //!     let v = f.to_domain_velocity(video.width, video.fps)?;
 //!     Ok(Grid2::velocity_pair(cols, rows, dx, v.vx, v.vy)?)
 //! }).collect::<Result<Vec<_>, AnyError>>()?;
-//! // 4. Targets with 3D velocities, the multilayer model pulling a WCSPH fluid through them.
+//! // 4. Targets with 3D velocities, the multilayer model pulling a DFSPH fluid through them.
 //! let inputs = surface_frames(&heights, &velocities, 1.0 / video.fps, VelocitySource::Auto,
 //!                             video.depth)?;
 //! let scene = Scene { width: video.width, height: rows as f32 * dx, depth: video.depth };

@@ -136,6 +136,10 @@ impl RunParams {
     /// The paper's schedule for a scene at particle spacing `spacing`.
     pub fn for_scene(scene: &Scene, spacing: Real) -> Self {
         let mut sph = WcsphParams::for_spacing(spacing, scene.depth);
+        // DFSPH, the pipeline's solver since 2026-12-17: equal or better fidelity than the
+        // paper's WCSPH on the validation scenes at about a third of the guided time
+        // (ARCHITECTURE.md, "Pressure solver of the guided run").
+        sph.pressure_solver = PressureSolver::Dfsph(sph_core::DfsphParams::default());
         // Twice sph-core's artificial viscosity (μ = ρ₀ α c d / 10 with α = 0.2): the guided
         // surface tracks its targets better with it, measured in ARCHITECTURE.md ("Viscosity").
         sph.set_viscosity_factor(0.2);
@@ -941,10 +945,9 @@ mod tests {
             depth: 0.1,
         };
         let mut params = RunParams::for_scene(&scene, 0.02);
-        assert_eq!(params.estimate_steps_per_frame(), 80);
-        params.sph.pressure_solver = PressureSolver::Dfsph(sph_core::DfsphParams::default());
         assert_eq!(params.estimate_steps_per_frame(), 20);
         params.sph.pressure_solver = PressureSolver::Wcsph;
+        assert_eq!(params.estimate_steps_per_frame(), 80);
         params.fps = 1e-30;
         assert_eq!(params.estimate_steps_per_frame(), u64::MAX);
     }

@@ -533,6 +533,7 @@ mod tests {
         assert_eq!(defaults.sph.viscosity, library.sph.viscosity);
         assert_eq!(defaults.far_field_time, library.far_field_time);
         assert_eq!(defaults.guiding.layer_step, library.guiding.layer_step);
+        assert_eq!(defaults.sph.pressure_solver, library.sph.pressure_solver);
         assert!(toml::from_str::<ReconstructConfig>("layer_step = \"h\"\n").is_err());
         for bad in [-1.0, f32::NAN, 1e6] {
             let e = ReconstructConfig {
