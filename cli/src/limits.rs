@@ -227,11 +227,7 @@ pub fn check_heights(heights: &sfs::HeightField, depth: f32) -> Result<()> {
 /// names the file. The box is the domain widened by a margin: a particle there is a damaged
 /// or foreign file, and the neighbour grid or the mesher would span it.
 pub fn check_inside(positions: &[Vec3], lo: [f32; 3], hi: [f32; 3], what: &str) -> Result<()> {
-    if let Some((i, p)) = positions
-        .iter()
-        .enumerate()
-        .find(|(_, p)| (0..3).any(|a| !(lo[a]..=hi[a]).contains(&p[a])))
-    {
+    if let Some((i, p)) = guiding::first_outside(positions, lo, hi) {
         bail!(
             "{what}: particle {i} at ({}, {}, {}) is far outside the domain ({:?} to {:?} m)",
             p.x,

@@ -170,15 +170,10 @@ fn check_spacing(spacing: Real) -> Result<(), EditError> {
 
 /// Check that the arrays of a frame agree and that positions and velocities are finite.
 fn check_frame(frame: &TargetParticles, what: &str) -> Result<(), EditError> {
+    frame
+        .check_lengths()
+        .map_err(|e| EditError::InvalidInput(format!("{what}: {e}")))?;
     let n = frame.positions.len();
-    if frame.velocities.len() != n || frame.ids.len() != n || frame.layers.len() != n {
-        return Err(EditError::InvalidInput(format!(
-            "{what}: particle arrays of different lengths ({n} positions, {} velocities, {} ids, {} layers)",
-            frame.velocities.len(),
-            frame.ids.len(),
-            frame.layers.len()
-        )));
-    }
     if let Some(k) = (0..n).find(|&k| {
         frame.positions[k].iter().any(|c| !c.is_finite())
             || frame.velocities[k].iter().any(|c| !c.is_finite())

@@ -107,8 +107,8 @@ pub use run::{
 };
 pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{
-    MAX_TARGET_SPEED, TargetParticles, amend_velocities, multilayer, surface_targets,
-    target_layers, target_sites, vertical_velocity,
+    MAX_TARGET_SPEED, TargetParticles, amend_velocities, first_outside, multilayer,
+    surface_targets, target_layers, target_sites, vertical_velocity,
 };
 pub use velocity::{
     AUTO_DISPERSION_MISFIT, MISFIT_MIN_WAVELENGTH_PX, VelocitySource, WaveVelocity,

@@ -8,6 +8,15 @@ use sph_core::{Real, Vec3};
 /// waterfall, moves at a few m/s; 100 m/s is a damaged file or a units error.
 pub const MAX_TARGET_SPEED: Real = 100.0;
 
+/// The first of `positions` outside the box `lo..=hi` (a NaN is outside too), with its index.
+pub fn first_outside(positions: &[Vec3], lo: [Real; 3], hi: [Real; 3]) -> Option<(usize, Vec3)> {
+    positions
+        .iter()
+        .enumerate()
+        .find(|(_, p)| (0..3).any(|a| !(lo[a]..=hi[a]).contains(&p[a])))
+        .map(|(i, p)| (i, *p))
+}
+
 /// Target particles of one frame. Ids are stable across frames: `layer · sites + site`, with
 /// `site = j · ni + i` the grid site at `x = (i + ½) d`, `y = (j + ½) d`.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -38,15 +47,7 @@ impl TargetParticles {
     /// of ±1e38 overflowed the neighbour grid), a speed above [`MAX_TARGET_SPEED`] or not
     /// finite, or columns of different lengths.
     pub fn check_in_scene(&self, scene: &crate::Scene) -> Result<(), GuidingError> {
-        let n = self.len();
-        if self.velocities.len() != n || self.ids.len() != n || self.layers.len() != n {
-            return Err(GuidingError::InvalidTargets(format!(
-                "{n} positions but {} velocities, {} ids and {} layers",
-                self.velocities.len(),
-                self.ids.len(),
-                self.layers.len()
-            )));
-        }
+        self.check_lengths()?;
         let margin = scene.width.max(scene.height).max(scene.depth);
         let lo = [-margin; 3];
         let hi = [
@@ -54,29 +55,40 @@ impl TargetParticles {
             scene.height + margin,
             scene.depth + margin,
         ];
-        if let Some((i, p)) = self
-            .positions
-            .iter()
-            .enumerate()
-            .find(|(_, p)| (0..3).any(|a| !(lo[a]..=hi[a]).contains(&p[a])))
-        {
+        if let Some((i, p)) = first_outside(&self.positions, lo, hi) {
             return Err(GuidingError::InvalidTargets(format!(
                 "target particle {i} at ({}, {}, {}) is far outside the scene ({lo:?} to {hi:?} \
                  m)",
                 p.x, p.y, p.z
             )));
         }
-        if let Some(i) = self
+        if let Some((i, speed)) = self
             .velocities
             .iter()
-            .position(|v| !(v.norm().is_finite() && v.norm() <= MAX_TARGET_SPEED))
+            .map(|v| v.norm())
+            .enumerate()
+            .find(|(_, speed)| !(speed.is_finite() && *speed <= MAX_TARGET_SPEED))
         {
             return Err(GuidingError::InvalidTargets(format!(
-                "target particle {i} moves at {:.3e} m/s (more than {MAX_TARGET_SPEED} m/s)",
-                self.velocities[i].norm()
+                "target particle {i} moves at {speed:.3e} m/s (more than {MAX_TARGET_SPEED} m/s)"
             )));
         }
         Ok(())
+    }
+
+    /// Refuse columns (positions, velocities, ids, layers) of different lengths.
+    pub fn check_lengths(&self) -> Result<(), GuidingError> {
+        let n = self.len();
+        if self.velocities.len() == n && self.ids.len() == n && self.layers.len() == n {
+            return Ok(());
+        }
+        Err(GuidingError::InvalidTargets(format!(
+            "particle arrays of different lengths ({n} positions, {} velocities, {} ids, {} \
+             layers)",
+            self.velocities.len(),
+            self.ids.len(),
+            self.layers.len()
+        )))
     }
 
     /// The surface layer only (λ = 0).
