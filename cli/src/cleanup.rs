@@ -15,6 +15,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// Set by the signal handler before it removes anything: the run's own error (a write into a
+/// folder the handler just removed) must then not decide the exit status.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
 /// The folders to remove on a signal, each with its registration number.
 static FOLDERS: Mutex<Vec<(u64, PathBuf)>> = Mutex::new(Vec::new());
 static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
@@ -106,13 +110,14 @@ pub fn panic_in_every_worker() {
 pub fn install() {
     // A second installation (a test calling it twice) is harmless: keep the first.
     let _ = ctrlc::set_handler(|| {
+        INTERRUPTED.store(true, Ordering::SeqCst);
         remove_registered();
         eprintln!("interrupted: unfinished results removed");
         std::process::exit(130);
     });
     static PANICKED: AtomicBool = AtomicBool::new(false);
     std::panic::set_hook(Box::new(|info| {
-        if PANICKED.swap(true, Ordering::SeqCst) {
+        if PANICKED.swap(true, Ordering::SeqCst) || INTERRUPTED.load(Ordering::SeqCst) {
             return;
         }
         let what = info
@@ -130,6 +135,17 @@ pub fn install() {
              caused it): {what}{at}"
         );
     }));
+}
+
+/// When a signal has arrived, wait for its handler to exit with status 130 instead of
+/// returning: the run's own ending (often an error from writing into a folder the handler has
+/// just removed) would otherwise race it to the exit status and print a misleading message.
+pub fn wait_if_interrupted() {
+    if INTERRUPTED.load(Ordering::SeqCst) {
+        loop {
+            std::thread::park();
+        }
+    }
 }
 
 #[cfg(test)]

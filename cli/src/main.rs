@@ -612,7 +612,9 @@ fn main() -> ExitCode {
     }
     // A panic is a bug; the hook has printed it once. Unwinding here runs the output folders'
     // drops, so an unfinished result is removed as on any error.
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli))) {
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(cli)));
+    fluidrec::cleanup::wait_if_interrupted();
+    match outcome {
         Ok(Ok(())) => ExitCode::SUCCESS,
         Ok(Err(e)) => {
             eprintln!("error: {e:#}");

@@ -118,8 +118,9 @@ impl OutputDir {
             std::fs::remove_dir_all(&temp)
                 .with_context(|| format!("cannot clear {}", temp.display()))?;
         }
-        std::fs::create_dir(&temp).with_context(|| format!("cannot create {}", temp.display()))?;
+        // Registered before it exists, so that a signal between the two cannot leave it behind.
         let registration = Some(crate::cleanup::register(&temp));
+        std::fs::create_dir(&temp).with_context(|| format!("cannot create {}", temp.display()))?;
         write_marker(&temp.join(PARTIAL_MARKER), "partial")?;
         Ok(Self {
             target: target.to_path_buf(),
