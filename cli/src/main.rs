@@ -208,6 +208,19 @@ struct CommonArgs {
     /// Pressure solver of the guided fluid: dfsph, or wcsph (the paper's) [default: dfsph].
     #[arg(long, value_enum)]
     solver: Option<fluidrec::pipeline::Solver>,
+    /// Longest SPH step of the guided fluid in seconds; steps are otherwise as long as the
+    /// flow's CFL condition allows [default: 0.01].
+    #[arg(
+        long,
+        value_name = "S",
+        allow_negative_numbers = true,
+        conflicts_with = "iterations_per_frame"
+    )]
+    max_step: Option<f32>,
+    /// The paper's fixed schedule instead of adaptive steps: N guiding iterations per video
+    /// frame (the paper's 20 is 0.002 s at 25 fps).
+    #[arg(long, value_name = "N")]
+    iterations_per_frame: Option<usize>,
     /// The targets' horizontal velocity: flow (the optical flow, the paper's),
     /// mass-conserving (the linear-wave potential flow of the height change: the water's
     /// orbital velocity under waves, blind to a uniform current) or auto (mass-conserving
@@ -305,6 +318,13 @@ impl CommonArgs {
         }
         if let Some(solver) = self.solver {
             c.solver = solver;
+        }
+        if let Some(max_step) = self.max_step {
+            c.max_step = max_step;
+            c.iterations_per_frame = None;
+        }
+        if self.iterations_per_frame.is_some() {
+            c.iterations_per_frame = self.iterations_per_frame;
         }
         match self.velocity {
             Some(VelocityArg::Flow) => c.velocity = guiding::VelocitySource::Flow,

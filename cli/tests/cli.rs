@@ -734,7 +734,9 @@ fn the_frame_rate_is_the_videos_own_and_a_stride_keeps_the_time() {
         (
             p["config"]["fps"].as_f64().unwrap(),
             p["run"]["fps"].as_f64().unwrap(),
-            p["run"]["iterations_per_frame"].as_u64().unwrap(),
+            p["run"]["schedule"]["fixed"]["iterations_per_frame"]
+                .as_u64()
+                .unwrap(),
         )
     };
     // Frames carry no rate: the default, and with a stride the kept frames are 2/25 s apart,

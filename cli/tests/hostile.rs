@@ -374,6 +374,8 @@ fn absurd_parameters_are_refused_with_their_name() {
         ("--fps", "inf", "fps"),
         ("--stride", "18446744073709551615", "stride"),
         ("--stride", "0", "stride"),
+        ("--max-step", "0", "max_step"),
+        ("--max-step", "NaN", "max_step"),
         ("--downscale", "0", "downscale"),
         ("--downscale", "17", "downscale"),
         ("--lowpass", "1e9", "lowpass"),
@@ -432,6 +434,9 @@ fn configs_are_read_with_a_size_cap() {
         ("depth = \"deep\"\n", "invalid"),
         ("settle_max_time = 1e30\n", "settle_max_time"),
         ("iterations_per_frame = 100000000\n", "iterations_per_frame"),
+        ("iterations_per_frame = 0\n", "iterations_per_frame"),
+        ("max_step = 5\n", "max_step"),
+        ("max_step = -0.01\n", "max_step"),
         (
             "max_particles = 18446744073709551615\nspacing = 0.0001\n",
             "error",

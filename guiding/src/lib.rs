@@ -23,7 +23,6 @@
 //! let mut params = RunParams::for_scene(&scene, 0.02);
 //! params.settle_max_time = 0.2;
 //! params.settle_min_time = 0.1;
-//! params.iterations_per_frame = 2;
 //! let mut run = GuidedRun::new(scene, params)?;
 //! let settled = run.settle()?;
 //! assert!(settled.delta_h > 0.0);
@@ -71,8 +70,7 @@
 //! let inputs = surface_frames(&heights, &velocities, 1.0 / video.fps, VelocitySource::Auto,
 //!                             video.depth)?;
 //! let scene = Scene { width: video.width, height: rows as f32 * dx, depth: video.depth };
-//! let mut params = RunParams::for_scene(&scene, 0.02);
-//! params.iterations_per_frame = 2;
+//! let params = RunParams::for_scene(&scene, 0.02);
 //! let mut run = GuidedRun::new(scene, params)?;
 //! run.settle_into(&inputs[0])?;
 //! for input in &inputs {
@@ -102,8 +100,8 @@ pub use grid::Grid2;
 pub use resimulate::{check_depth_layers, delta_h_shift, drop_inside_obstacles};
 pub use run::{
     FPS_RANGE, FrameReport, GuidedRun, MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME,
-    RunParams, Scene, SettleReport, SurfaceFrame, default_spacing, far_field_update, guide,
-    hydrostatic_column,
+    MAX_STEP_RANGE, RunParams, Scene, SettleReport, StepSchedule, SurfaceFrame, default_spacing,
+    far_field_update, guide, hydrostatic_column,
 };
 pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{

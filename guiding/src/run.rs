@@ -21,6 +21,78 @@ pub const FPS_RANGE: RangeInclusive<Real> = 0.1..=1000.0;
 /// Largest number of guiding iterations per frame (the paper uses 20).
 pub const MAX_ITERATIONS_PER_FRAME: usize = 1000;
 
+/// Range of [`StepSchedule::Adaptive`]'s `max_step` (s): below 0.1 ms a run of seconds of
+/// video takes tens of thousands of steps per second; above 0.1 s a step spans several frames
+/// of any video.
+pub const MAX_STEP_RANGE: RangeInclusive<Real> = 1.0e-4..=0.1;
+
+/// How the guided run divides a video frame into SPH steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
+pub enum StepSchedule {
+    /// Steps as long as the solver's CFL condition allows (for DFSPH the flow's,
+    /// [`sph_core::dfsph::cfl_step`]; for WCSPH the speed of sound's), at most `max_step`
+    /// seconds, a frame split evenly; the guiding accelerations are recomputed for every step.
+    /// The default, `max_step` measured in ARCHITECTURE.md ("Guiding in physical time").
+    Adaptive {
+        /// The longest step (s).
+        max_step: Real,
+    },
+    /// The paper's schedule (§7.4): `iterations_per_frame` guiding iterations of
+    /// `1 / (fps · iterations_per_frame)` each (20, i.e. 0.002 s at 25 fps), each made of
+    /// CFL-limited SPH steps with the accelerations of the iteration's start.
+    Fixed {
+        /// Guiding iterations per video frame.
+        iterations_per_frame: usize,
+    },
+}
+
+impl StepSchedule {
+    /// The default: adaptive steps of at most this long (s).
+    pub const DEFAULT_MAX_STEP: Real = 0.01;
+
+    /// The paper's fixed schedule: 20 iterations per frame.
+    pub const PAPER: Self = Self::Fixed {
+        iterations_per_frame: 20,
+    };
+
+    /// Check the schedule's number.
+    pub fn validate(&self) -> Result<(), GuidingError> {
+        match *self {
+            Self::Adaptive { max_step } if !MAX_STEP_RANGE.contains(&max_step) => {
+                Err(GuidingError::InvalidParameter {
+                    name: "max_step",
+                    reason: format!(
+                        "{max_step} s is outside {}..={} s",
+                        MAX_STEP_RANGE.start(),
+                        MAX_STEP_RANGE.end()
+                    ),
+                })
+            }
+            Self::Fixed {
+                iterations_per_frame,
+            } if !(1..=MAX_ITERATIONS_PER_FRAME).contains(&iterations_per_frame) => {
+                Err(GuidingError::InvalidParameter {
+                    name: "iterations_per_frame",
+                    reason: format!(
+                        "{iterations_per_frame} is outside 1..={MAX_ITERATIONS_PER_FRAME}"
+                    ),
+                })
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+impl Default for StepSchedule {
+    fn default() -> Self {
+        Self::Adaptive {
+            max_step: Self::DEFAULT_MAX_STEP,
+        }
+    }
+}
+
 /// Longest settling or far-field time (simulated seconds; settling ends after 0.5–3 s).
 pub const MAX_SETTLE_TIME: Real = 60.0;
 
@@ -76,8 +148,9 @@ pub struct RunParams {
     pub guiding: GuidingParams,
     /// Video frame rate (frames per second). Default 25.
     pub fps: Real,
-    /// Guiding iterations per frame. Default 20 (paper §7.4).
-    pub iterations_per_frame: usize,
+    /// How a frame is divided into SPH steps. Default [`StepSchedule::default`] (adaptive);
+    /// [`StepSchedule::PAPER`] is the paper's 20 iterations per frame.
+    pub schedule: StepSchedule,
     /// Largest SPH step while settling (s). Default 0.01 (paper §7.4).
     pub settle_dt: Real,
     /// Velocity damping while settling (1/s). Default 5.
@@ -88,7 +161,7 @@ pub struct RunParams {
     pub settle_min_time: Real,
     /// …and at the latest after this much (s). Default 3.
     pub settle_max_time: Real,
-    /// Emission period of the generators (s). Default: every guiding iteration (0.002 s), so
+    /// Emission period of the generators (s). Default 0.002 s: in practice after every step, so
     /// the generator strips stay full while the open sides drain.
     pub emitter_period: Real,
     /// Thickness of the generator strips, in particle spacings. Default 3.
@@ -107,8 +180,8 @@ pub struct RunParams {
     /// relax to the far-field flow by `−k(s) (v − v_far)` with `k = sponge_rate · s²`, `s`
     /// their distance outside the central region over the extinction distance, and `v_far` the
     /// mean horizontal velocity of the frame's surface targets (0 while settling). 0 switches
-    /// it off. Default 500 (capped
-    /// at half the inverse CFL step, so the explicit damping stays stable). Measured with the
+    /// it off. Default 500 (integrated exactly over each step, so any step length is
+    /// stable). Measured with the
     /// `wave_follow` example (d = 0.02, depth 0.1, 2 cm travelling wave): without it the open
     /// sides drain the settled level to 0.072 m (ΔH) and 190 particles per frame are born and
     /// killed; with 500 ΔH is 0.092 m, the guided surface's mean is 0.101 m (the still depth),
@@ -148,7 +221,7 @@ impl RunParams {
             sph,
             guiding: GuidingParams::default(),
             fps: 25.0,
-            iterations_per_frame: 20,
+            schedule: StepSchedule::default(),
             settle_dt: 0.01,
             settle_damping: 5.0,
             // ½ m v² with v = 1 % of the shallow-water wave speed.
@@ -189,15 +262,7 @@ impl RunParams {
                 ),
             );
         }
-        if !(1..=MAX_ITERATIONS_PER_FRAME).contains(&self.iterations_per_frame) {
-            return bad(
-                "iterations_per_frame",
-                &format!(
-                    "{} is outside 1..={MAX_ITERATIONS_PER_FRAME}",
-                    self.iterations_per_frame
-                ),
-            );
-        }
+        self.schedule.validate()?;
         if !(self.settle_dt.is_finite() && self.settle_dt > 0.0) {
             return bad("settle_dt", "must be > 0");
         }
@@ -245,20 +310,28 @@ impl RunParams {
     }
 
     /// About how many SPH steps one video frame takes, for the work estimate shown before a
-    /// run: `iterations_per_frame` guiding iterations, each split into CFL-limited steps of at
-    /// most `cfl · d / c` for WCSPH (the still-water speed of sound; moving water takes a few
-    /// more), one step for DFSPH (limited by the flow speed, not the sound). 80 for the
-    /// defaults at d = 0.02 m, depth 0.1 m. Saturates instead of overflowing.
+    /// run: the frame (or, with the fixed schedule, each guiding iteration) split into steps of
+    /// at most `cfl · d / c` for WCSPH (the still-water speed of sound; moving water takes a
+    /// few more), and for DFSPH into steps of the schedule's length (the flow's CFL step is
+    /// longer at the speeds of water waves). 4 for the defaults at 25 fps; 80 for WCSPH with
+    /// the paper's schedule at d = 0.02 m, depth 0.1 m. Saturates instead of overflowing.
     pub fn estimate_steps_per_frame(&self) -> u64 {
-        let iteration = f64::from(self.iteration_dt());
-        let per_iteration = match self.sph.pressure_solver {
-            PressureSolver::Dfsph(_) => 1.0,
-            _ => {
-                let cfl_dt = f64::from(self.sph.cfl * self.sph.spacing / self.sph.speed_of_sound);
-                (iteration / cfl_dt).ceil().max(1.0)
-            }
+        let (interval, intervals) = match self.schedule {
+            StepSchedule::Adaptive { max_step } => (f64::from(max_step), 1.0),
+            StepSchedule::Fixed {
+                iterations_per_frame,
+            } => (f64::from(self.iteration_dt()), iterations_per_frame as f64),
         };
-        let steps = per_iteration * self.iterations_per_frame as f64;
+        let frame = f64::from(1.0 / self.fps);
+        let per_interval = |dt: f64, length: f64| (length / dt - 1e-9).ceil().max(1.0);
+        let step = match self.sph.pressure_solver {
+            PressureSolver::Dfsph(_) => interval,
+            _ => f64::from(self.sph.cfl * self.sph.spacing / self.sph.speed_of_sound).min(interval),
+        };
+        let steps = match self.schedule {
+            StepSchedule::Adaptive { .. } => per_interval(step, frame),
+            StepSchedule::Fixed { .. } => per_interval(step, interval) * intervals,
+        };
         if steps.is_finite() && steps < u64::MAX as f64 {
             steps as u64
         } else {
@@ -274,9 +347,16 @@ impl RunParams {
             .length(self.sph.spacing, self.sph.support_radius)
     }
 
-    /// The guiding iteration length `1 / (fps · iterations_per_frame)` (0.002 s by default).
+    /// The length of a guiding interval, within which the guiding accelerations are held: the
+    /// fixed schedule's iteration `1 / (fps · iterations_per_frame)` (0.002 s for the paper's),
+    /// the adaptive schedule's `max_step`.
     pub fn iteration_dt(&self) -> Real {
-        1.0 / (self.fps * self.iterations_per_frame as Real)
+        match self.schedule {
+            StepSchedule::Adaptive { max_step } => max_step,
+            StepSchedule::Fixed {
+                iterations_per_frame,
+            } => 1.0 / (self.fps * iterations_per_frame as Real),
+        }
     }
 }
 
@@ -506,15 +586,16 @@ impl GuidedRun {
         self.params.sponge_rate > 0.0 && self.emitters.is_some()
     }
 
-    /// Add the absorbing layer's `−k(s) (v − v_far)` to `self.external` (one entry per
-    /// particle): outside the central region the water relaxes to the far-field flow, so the
-    /// layer absorbs the drainage of a still scene and lets a current pass.
-    fn add_sponge_to_external(&mut self) {
+    /// Add the absorbing layer's relaxation toward the far-field flow to `self.external` (one
+    /// entry per particle) for a step of at most `max_dt`: outside the central region the
+    /// water relaxes to the far-field flow, so the layer absorbs the drainage of a still scene
+    /// and lets a current pass. The rate `k = sponge_rate · s²` is integrated exactly over
+    /// `max_dt`, `a = −(1 − e^{−k Δt}) (v − v_far) / Δt`, so that no step length makes it
+    /// overshoot (explicitly, `k Δt > 2` would: 500/s at 0.004 s).
+    fn add_sponge_to_external(&mut self, max_dt: Real) {
         let Some(em) = &self.emitters else { return };
         let ep = *em.params();
-        let sph = &self.params.sph;
-        let cfl_step = sph.cfl * sph.spacing / sph.speed_of_sound;
-        let rate = self.params.sponge_rate.min(0.5 / cfl_step);
+        let rate = self.params.sponge_rate;
         let far = self.far_velocity.unwrap_or_else(Vec3::zeros);
         for ((a, x), v) in self
             .external
@@ -524,7 +605,7 @@ impl GuidedRun {
         {
             let s = (ep.distance_outside(x) / ep.extinction_distance).min(1.0);
             if s > 0.0 {
-                *a -= rate * s * s * (v - far);
+                *a -= (1.0 - (-rate * s * s * max_dt).exp()) / max_dt * (v - far);
             }
         }
     }
@@ -566,7 +647,7 @@ impl GuidedRun {
             if self.sponge_active() {
                 self.external.clear();
                 self.external.resize(self.sim.fluid.len(), Vec3::zeros());
-                self.add_sponge_to_external();
+                self.add_sponge_to_external(p.settle_dt);
                 let ext = std::mem::take(&mut self.external);
                 self.sim.step(p.settle_dt, Some(&ext))?;
                 self.external = ext;
@@ -735,9 +816,44 @@ impl GuidedRun {
         }
     }
 
-    /// Guide the fluid through one video frame with `targets`: `iterations_per_frame`
-    /// iterations of [`RunParams::iteration_dt`], each made of CFL-limited SPH steps with the
-    /// guiding accelerations of the iteration's start, then generation and extinction.
+    /// The guiding accelerations of `targets` on the fluid as it is now, into `self.external`.
+    fn update_guiding(&mut self, targets: &TargetParticles) -> Result<(), GuidingError> {
+        guiding_accelerations(
+            &self.sim.fluid,
+            targets,
+            &self.params.sph,
+            &self.params.guiding,
+            &mut self.workspace,
+            &mut self.external,
+        )
+    }
+
+    /// One SPH step of at most `max_dt` with the held guiding accelerations plus the
+    /// absorbing layer's, which follows the current velocities.
+    fn guided_step(&mut self, max_dt: Real, report: &mut FrameReport) -> Result<(), GuidingError> {
+        let info = if self.sponge_active() {
+            let mut total = self.external.clone();
+            std::mem::swap(&mut total, &mut self.external);
+            self.add_sponge_to_external(max_dt);
+            std::mem::swap(&mut total, &mut self.external);
+            self.sim.step(max_dt, Some(&total))?
+        } else {
+            self.sim.step(max_dt, Some(&self.external))?
+        };
+        report.steps += 1;
+        report.density_iterations += u64::from(info.density_solve.iterations);
+        report.divergence_iterations += u64::from(info.divergence_solve.iterations);
+        report.neighbour_rebuilds += u64::from(info.neighbours_rebuilt);
+        if info.reordered {
+            let order = self.sim.last_reorder();
+            self.external = order.iter().map(|&i| self.external[i as usize]).collect();
+        }
+        Ok(())
+    }
+
+    /// Guide the fluid through one video frame with `targets`, in the steps of
+    /// [`RunParams::schedule`], with generation and extinction after every step (adaptive) or
+    /// guiding iteration (fixed).
     pub fn advance_frame(
         &mut self,
         targets: &TargetParticles,
@@ -768,43 +884,36 @@ impl GuidedRun {
             p.fps,
             p.far_field_time,
         ));
-        for _ in 0..p.iterations_per_frame {
-            guiding_accelerations(
-                &self.sim.fluid,
-                targets,
-                &p.sph,
-                &p.guiding,
-                &mut self.workspace,
-                &mut self.external,
-            )?;
-            let end = self.sim.time() + p.iteration_dt() as f64;
-            let sponge = self.sponge_active();
-            let mut total = Vec::new();
-            while self.sim.time() < end - 1e-9 {
-                let remaining = (end - self.sim.time()) as Real;
-                let info = if sponge {
-                    // The guiding part is held over the iteration; the absorbing part follows
-                    // the current velocities every step.
-                    total.clone_from(&self.external);
-                    std::mem::swap(&mut total, &mut self.external);
-                    self.add_sponge_to_external();
-                    std::mem::swap(&mut total, &mut self.external);
-                    self.sim.step(remaining, Some(&total))?
-                } else {
-                    self.sim.step(remaining, Some(&self.external))?
-                };
-                report.steps += 1;
-                report.density_iterations += u64::from(info.density_solve.iterations);
-                report.divergence_iterations += u64::from(info.divergence_solve.iterations);
-                report.neighbour_rebuilds += u64::from(info.neighbours_rebuilt);
-                if info.reordered {
-                    let order = self.sim.last_reorder();
-                    self.external = order.iter().map(|&i| self.external[i as usize]).collect();
+        match p.schedule {
+            StepSchedule::Fixed {
+                iterations_per_frame,
+            } => {
+                for _ in 0..iterations_per_frame {
+                    self.update_guiding(targets)?;
+                    let end = self.sim.time() + p.iteration_dt() as f64;
+                    while self.sim.time() < end - 1e-9 {
+                        let remaining = (end - self.sim.time()) as Real;
+                        self.guided_step(remaining, &mut report)?;
+                    }
+                    let (born, died) = self.emit_and_extinguish()?;
+                    report.born += born;
+                    report.died += died;
                 }
             }
-            let (born, died) = self.emit_and_extinguish()?;
-            report.born += born;
-            report.died += died;
+            StepSchedule::Adaptive { max_step } => {
+                let end = self.sim.time() + 1.0 / f64::from(p.fps);
+                while self.sim.time() < end - 1e-9 {
+                    // What is left of the frame in equal steps of at most `max_step`, so the
+                    // frame does not end on a sliver (the solver may still shorten a step).
+                    let remaining = end - self.sim.time();
+                    let left = (remaining / f64::from(max_step) - 1e-6).ceil().max(1.0);
+                    self.update_guiding(targets)?;
+                    self.guided_step((remaining / left) as Real, &mut report)?;
+                    let (born, died) = self.emit_and_extinguish()?;
+                    report.born += born;
+                    report.died += died;
+                }
+            }
         }
         let (level, _) = self.central_state();
         self.control_level(level, p.level_gain)?;
@@ -945,9 +1054,16 @@ mod tests {
             depth: 0.1,
         };
         let mut params = RunParams::for_scene(&scene, 0.02);
+        // DFSPH, adaptive: 0.04 s frames in steps of at most 0.01 s.
+        assert_eq!(params.estimate_steps_per_frame(), 4);
+        params.schedule = StepSchedule::PAPER;
         assert_eq!(params.estimate_steps_per_frame(), 20);
+        // WCSPH: the sound's step, 0.4 · 0.02 / 14.0 m/s = 0.57 ms, 4 per 2 ms iteration…
         params.sph.pressure_solver = PressureSolver::Wcsph;
         assert_eq!(params.estimate_steps_per_frame(), 80);
+        // …and 71 per 40 ms frame.
+        params.schedule = StepSchedule::default();
+        assert_eq!(params.estimate_steps_per_frame(), 71);
         params.fps = 1e-30;
         assert_eq!(params.estimate_steps_per_frame(), u64::MAX);
     }

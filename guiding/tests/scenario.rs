@@ -1,4 +1,7 @@
-use guiding::{Grid2, GuidedRun, GuidingParams, RunParams, Scene, SurfaceFrame, vertical_velocity};
+use guiding::{
+    Grid2, GuidedRun, GuidingParams, RunParams, Scene, StepSchedule, SurfaceFrame,
+    vertical_velocity,
+};
 use sph_core::{DfsphParams, PressureSolver, Real};
 
 /// The release-size scenarios: in release builds, and in any build with
@@ -61,6 +64,8 @@ struct Outcome {
     density_error: f64,
     /// Mean |ρ/ρ₀ − 1| (deficit at the free surface included), for comparison.
     density_deviation: f64,
+    /// SPH steps per guided frame.
+    steps_per_frame: f64,
 }
 
 /// Guide for `seconds` and measure the surface of the frames from the tenth on against the
@@ -71,7 +76,12 @@ fn mean_over_fluid(run: &GuidedRun, f: impl Fn(f64) -> f64) -> f64 {
     rho.iter().map(|&r| f(r as f64 / rho0 - 1.0)).sum::<f64>() / rho.len() as f64
 }
 
-fn run(params: GuidingParams, seconds: Real, solver: PressureSolver) -> Outcome {
+fn run(
+    params: GuidingParams,
+    seconds: Real,
+    solver: PressureSolver,
+    schedule: StepSchedule,
+) -> Outcome {
     let spacing = 0.02;
     let (w, h) = if release() { (0.8, 0.48) } else { (0.48, 0.32) };
     let scene = Scene {
@@ -90,6 +100,7 @@ fn run(params: GuidingParams, seconds: Real, solver: PressureSolver) -> Outcome 
     let mut rp = RunParams::for_scene(&scene, spacing);
     rp.guiding = params;
     rp.sph.pressure_solver = solver;
+    rp.schedule = schedule;
     let mut run = GuidedRun::new(scene, rp).unwrap();
     // As the pipeline starts: in the first frame's shape (the baseline settles flat).
     let settled = run
@@ -99,11 +110,12 @@ fn run(params: GuidingParams, seconds: Real, solver: PressureSolver) -> Outcome 
     let border = (2.0 * spacing / dx) as usize;
     let (mut sq, mut var, mut offset_sum, mut holes, mut samples, mut frames_measured) =
         (0.0f64, 0.0f64, 0.0f64, 0, 0, 0);
+    let mut steps = 0;
     for f in 0..frames {
         let t = f as Real / rp.fps;
         let frame = wave.frame(cols, rows, dx, t, rp.fps);
         let targets = run.targets(&frame).unwrap();
-        run.advance_frame(&targets).unwrap();
+        steps += run.advance_frame(&targets).unwrap().steps;
         if f >= MEASURED_FROM {
             let surf = run.surface_map(cols, rows, dx);
             let mean_h = frame.height.mean();
@@ -139,11 +151,13 @@ fn run(params: GuidingParams, seconds: Real, solver: PressureSolver) -> Outcome 
         samples,
         density_error: mean_over_fluid(&run, |e| e.max(0.0)),
         density_deviation: mean_over_fluid(&run, f64::abs),
+        steps_per_frame: steps as f64 / frames as f64,
     };
     eprintln!(
-        "{:?}, {}: ΔH {:.4}, {} particles; shape RMSE / σ = {:.3}, level offset {:.4} m, holes {} of {}, mean compression {:.2} %, mean |ρ/ρ₀ − 1| {:.2} %",
+        "{:?}, {}, {schedule:?} ({:.1} steps per frame): ΔH {:.4}, {} particles; shape RMSE / σ = {:.3}, level offset {:.4} m, holes {} of {}, mean compression {:.2} %, mean |ρ/ρ₀ − 1| {:.2} %",
         params.model,
         solver_name(solver),
+        out.steps_per_frame,
         settled.delta_h,
         run.fluid().len(),
         out.shape_rmse_over_std,
@@ -165,23 +179,58 @@ fn solver_name(solver: PressureSolver) -> &'static str {
 
 #[test]
 fn multilayer_follows_a_travelling_wave_with_fewer_holes_than_the_baseline() {
-    follows_a_travelling_wave(PressureSolver::Wcsph);
+    // The paper's solver with the paper's schedule.
+    follows_a_travelling_wave(PressureSolver::Wcsph, StepSchedule::PAPER);
 }
 
-/// The pipeline's default solver.
+/// The pipeline's default solver and schedule.
 #[test]
 fn multilayer_follows_a_travelling_wave_with_dfsph() {
-    follows_a_travelling_wave(PressureSolver::Dfsph(DfsphParams::default()));
+    follows_a_travelling_wave(
+        PressureSolver::Dfsph(DfsphParams::default()),
+        StepSchedule::default(),
+    );
 }
 
-fn follows_a_travelling_wave(solver: PressureSolver) {
+/// Guiding in physical time: the forces are accelerations, so the paper's 20 iterations per
+/// frame and the adaptive steps pull the fluid alike; the adaptive run takes a fifth of the
+/// steps (the flow's CFL step at these speeds is longer than the 0.01 s cap).
+#[test]
+fn the_adaptive_steps_follow_the_wave_as_the_papers_schedule_does_in_a_fifth_of_the_steps() {
+    let dfsph = PressureSolver::Dfsph(DfsphParams::default());
+    let paper = run(GuidingParams::default(), 1.2, dfsph, StepSchedule::PAPER);
+    let adaptive = run(
+        GuidingParams::default(),
+        1.2,
+        dfsph,
+        StepSchedule::default(),
+    );
+    assert!(paper.steps_per_frame >= 20.0, "{}", paper.steps_per_frame);
+    assert!(
+        adaptive.steps_per_frame <= 0.25 * paper.steps_per_frame,
+        "{} against {}",
+        adaptive.steps_per_frame,
+        paper.steps_per_frame
+    );
+    // The same surface within what chaotic reorderings move it (not an equality of two runs).
+    assert!(
+        adaptive.shape_rmse_over_std <= paper.shape_rmse_over_std + 0.05,
+        "{} against {}",
+        adaptive.shape_rmse_over_std,
+        paper.shape_rmse_over_std
+    );
+    assert!(adaptive.offset.abs() < 0.02 && adaptive.density_error < 0.01);
+    assert!(adaptive.holes <= paper.holes + paper.samples / 100);
+}
+
+fn follows_a_travelling_wave(solver: PressureSolver, schedule: StepSchedule) {
     // The shaped start leaves no warm-up to wait out: frames 10–29 are measured. (The last
     // five alone were a chaotic single sample: changing only the summation order of the
     // coverage factors moved their RMSE / σ between 0.15 and 0.30.)
     let seconds = 1.2;
     let spacing = 0.02;
-    let ours = run(GuidingParams::default(), seconds, solver);
-    let nie = run(GuidingParams::nie2019(0.0), seconds, solver);
+    let ours = run(GuidingParams::default(), seconds, solver, schedule);
+    let nie = run(GuidingParams::nie2019(0.0), seconds, solver, schedule);
     assert!(
         ours.shape_rmse_over_std <= 0.35,
         "multilayer surface RMSE / σ = {}",

@@ -10,7 +10,9 @@
 //! 2. divergence-free solve: Jacobi iterations on `κ^v_i = (Dρ_i/Dt / ρ₀) α_i / Δt` until the
 //!    mean compression rate is below [`DfsphParams::max_divergence_error`] per step;
 //! 3. non-pressure accelerations (viscosity, boundary friction, gravity, the caller's external
-//!    acceleration), `Δt = min(max_dt, cfl · d / v_max, 0.25 √(d / a_max))`, predicted velocity;
+//!    acceleration), `Δt = min(max_dt, Δt_cfl)` with `(v_max + a_max Δt_cfl) Δt_cfl = cfl · d`
+//!    ([`cfl_step`]: no particle moves more than `cfl · d` at the speed the step ends with),
+//!    predicted velocity;
 //! 4. constant-density solve: Jacobi iterations on `κ_i = (ρ*_i / ρ₀ − 1) α_i / Δt²` until the
 //!    mean predicted compression is below [`DfsphParams::max_density_error`];
 //! 5. positions from the corrected velocities (symplectic Euler).
@@ -543,6 +545,25 @@ pub(crate) fn density_solve(
     report
 }
 
+/// The longest DFSPH step `Δt` with `(v_max + a_max Δt) Δt ≤ reach`, `reach = cfl · d`: no
+/// particle moves more than `reach` in a step at the speed it has at the step's end (the
+/// predicted-velocity CFL condition of SPlisHSPlasH's DFSPH). Infinite for still water without
+/// forces.
+///
+/// It replaced `min(cfl · d / v_max, 0.25 √(d / a_max))` (2026-12-18): that acceleration
+/// criterion, an explicit solver's, held still water under gravity alone to 0.011 s at
+/// d = 0.02 m and the guided fluid to about 0.003 s, while the implicit pressure solve needs
+/// only the displacement bound (ARCHITECTURE.md, "Guiding in physical time").
+pub fn cfl_step(v_max: Real, a_max: Real, reach: Real) -> Real {
+    // The positive root of a Δt² + v Δt − reach = 0, in the form without cancellation.
+    let root = (v_max * v_max + 4.0 * a_max * reach).sqrt();
+    if v_max + root > 0.0 {
+        2.0 * reach / (v_max + root)
+    } else {
+        Real::INFINITY
+    }
+}
+
 /// Which pressure solver a [`crate::Simulation`] steps with.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
@@ -554,7 +575,39 @@ pub enum PressureSolver {
     #[default]
     Wcsph,
     /// Divergence-free SPH (this module): implicit pressure, the step limited by the particle
-    /// speed (`cfl · d / v_max`) and the caller's `max_dt`. The Tait fields of
+    /// speed ([`cfl_step`]) and the caller's `max_dt`. The Tait fields of
     /// [`crate::WcsphParams`] (`speed_of_sound`, `gamma`, `pressure_form`) are not used.
     Dfsph(DfsphParams),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The step meets the displacement bound with equality, and neither a faster nor a
+        /// more accelerated fluid gets a longer one.
+        #[test]
+        fn the_cfl_step_moves_no_particle_beyond_its_reach(
+            v in 0.0f32..20.0, a in 0.0f32..2000.0, reach in 1e-4f32..0.1,
+        ) {
+            prop_assume!(v > 1e-3 || a > 1e-3);
+            let dt = cfl_step(v, a, reach);
+            prop_assert!(dt > 0.0 && dt.is_finite());
+            let moved = (v + a * dt) * dt;
+            prop_assert!((moved - reach).abs() <= 1e-3 * reach, "{moved} vs {reach}");
+            prop_assert!(cfl_step(v * 1.5 + 0.01, a, reach) <= dt);
+            prop_assert!(cfl_step(v, a * 1.5 + 0.01, reach) <= dt);
+        }
+    }
+
+    #[test]
+    fn still_water_under_gravity_takes_the_free_fall_step() {
+        // v = 0: a Δt² = cfl d, so Δt = √(cfl d / g) (0.029 s at d = 0.02, cfl 0.4).
+        let dt = cfl_step(0.0, 9.81, 0.4 * 0.02);
+        assert!((dt - (0.008f32 / 9.81).sqrt()).abs() < 1e-6);
+        assert_eq!(cfl_step(0.0, 0.0, 0.008), Real::INFINITY);
+        assert!((cfl_step(2.0, 0.0, 0.008) - 0.004).abs() < 1e-7);
+    }
 }

@@ -801,13 +801,7 @@ impl Simulation {
             &mut self.accelerations,
         );
         let (v_max, a_max) = max_speed_and_acceleration(&fluid.velocities, &self.accelerations);
-        let mut natural = Real::INFINITY;
-        if v_max > 0.0 {
-            natural = natural.min(p.cfl * p.spacing / v_max);
-        }
-        if a_max > 0.0 {
-            natural = natural.min(0.25 * (p.spacing / a_max).sqrt());
-        }
+        let natural = dfsph::cfl_step(v_max, a_max, p.cfl * p.spacing);
         let dt = max_dt.min(natural);
         // A step shorter than both the CFL step and the previous one (a caller's remainder)
         // removes only its share of the present density error: over 10 µs the whole of it

@@ -2,9 +2,9 @@
 //! resolution into the library parameter structs.
 
 use crate::limits::{
-    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_DOWNSCALE, MAX_ITERATIONS_PER_FRAME,
-    MAX_ITERATIONS_PER_KEPT_FRAME, MAX_LOWPASS_PX, MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate,
-    check_length, check_range, check_threads, read_text_capped,
+    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_DOWNSCALE, MAX_ITERATIONS_PER_KEPT_FRAME,
+    MAX_LOWPASS_PX, MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate, check_length, check_range,
+    check_threads, read_text_capped,
 };
 use anyhow::{Context, Result, ensure};
 use guiding::{RunParams, Scene, target_sites};
@@ -123,10 +123,14 @@ pub struct ReconstructConfig {
     pub max_particles: usize,
     /// Longest settling time before guidance (simulated seconds). Default 3.
     pub settle_max_time: f32,
-    /// Guiding iterations per video frame. Default 20 (paper §7.4): 0.002 s at 25 fps. A frame
-    /// kept by `stride` N is guided through N times as many, so the iteration's length
-    /// `1 / (fps · iterations_per_frame)` does not depend on the stride.
-    pub iterations_per_frame: usize,
+    /// Longest SPH step of the guided run (s); steps are otherwise as long as the flow's CFL
+    /// condition allows ([`guiding::StepSchedule::Adaptive`]). Default 0.01 s.
+    pub max_step: f32,
+    /// The paper's fixed schedule instead (§7.4): this many guiding iterations per video
+    /// frame (the paper's 20 is 0.002 s at 25 fps). A frame kept by `stride` N is guided
+    /// through N times as many, so the iteration's length `1 / (fps · iterations_per_frame)`
+    /// does not depend on the stride. Default: absent (adaptive steps).
+    pub iterations_per_frame: Option<usize>,
     /// Time constant (s) of the far-field flow the open sides' absorbing layer relaxes to
     /// ([`guiding::RunParams::far_field_time`]); 0 = each frame's mean target velocity.
     /// Default 0.25 s.
@@ -174,7 +178,8 @@ impl Default for ReconstructConfig {
             previews: true,
             max_particles: 5_000_000,
             settle_max_time: 3.0,
-            iterations_per_frame: 20,
+            max_step: guiding::StepSchedule::DEFAULT_MAX_STEP,
+            iterations_per_frame: None,
             // RunParams::for_scene's (measured there).
             far_field_time: 0.25,
             transfer: "auto".into(),
@@ -232,6 +237,19 @@ impl ReconstructConfig {
     /// Frames per second of the video: [`Self::fps`] or [`DEFAULT_FPS`].
     pub fn fps(&self) -> f32 {
         self.fps.unwrap_or(DEFAULT_FPS)
+    }
+
+    /// The guided run's step schedule of one video frame: [`Self::iterations_per_frame`] when
+    /// given, else adaptive steps of at most [`Self::max_step`].
+    pub fn schedule(&self) -> guiding::StepSchedule {
+        match self.iterations_per_frame {
+            Some(iterations_per_frame) => guiding::StepSchedule::Fixed {
+                iterations_per_frame,
+            },
+            None => guiding::StepSchedule::Adaptive {
+                max_step: self.max_step,
+            },
+        }
     }
 
     /// The rate of the frames the run keeps: `fps / stride` (their time step is what the
@@ -319,21 +337,20 @@ impl ReconstructConfig {
         )?;
         check_range("far_field_time", self.far_field_time, 0.0..=MAX_SETTLE_TIME)?;
         check_range("viscosity_factor", self.viscosity_factor, 0.0..=10.0)?;
-        ensure!(
-            (1..=MAX_ITERATIONS_PER_FRAME).contains(&self.iterations_per_frame),
-            "iterations_per_frame = {} is outside 1..={MAX_ITERATIONS_PER_FRAME}",
-            self.iterations_per_frame
-        );
+        self.schedule()
+            .validate()
+            .context("the guided run's step schedule")?;
         // A kept frame gets `stride` times the iterations of a video frame (see
         // `iterations_per_frame`).
-        ensure!(
-            self.stride.saturating_mul(self.iterations_per_frame) <= MAX_ITERATIONS_PER_KEPT_FRAME,
-            "--stride {} with {} guiding iterations per video frame makes {} iterations per kept \
-             frame, more than {MAX_ITERATIONS_PER_KEPT_FRAME}",
-            self.stride,
-            self.iterations_per_frame,
-            self.stride.saturating_mul(self.iterations_per_frame)
-        );
+        if let Some(n) = self.iterations_per_frame {
+            ensure!(
+                self.stride.saturating_mul(n) <= MAX_ITERATIONS_PER_KEPT_FRAME,
+                "--stride {} with {n} guiding iterations per video frame makes {} iterations per \
+                 kept frame, more than {MAX_ITERATIONS_PER_KEPT_FRAME}",
+                self.stride,
+                self.stride.saturating_mul(n)
+            );
+        }
         if let Some(end) = self.end {
             ensure!(end > self.start, "--frames {}..{end} is empty", self.start);
         }
@@ -371,7 +388,14 @@ impl ReconstructConfig {
         // The guided run sees the kept frames: `stride` video frames apart, each guided through
         // `stride` video frames' worth of iterations, so an iteration keeps its length.
         params.fps = self.kept_frame_rate();
-        params.iterations_per_frame = self.iterations_per_frame * self.stride;
+        params.schedule = match self.schedule() {
+            guiding::StepSchedule::Fixed {
+                iterations_per_frame,
+            } => guiding::StepSchedule::Fixed {
+                iterations_per_frame: iterations_per_frame * self.stride,
+            },
+            adaptive => adaptive,
+        };
         params.settle_max_time = self.settle_max_time;
         params.far_field_time = self.far_field_time;
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);

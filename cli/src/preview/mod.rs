@@ -70,24 +70,36 @@ impl PreviewFrame {
                 if z.is_finite() { style.colour(z) } else { HOLE }
             })
         };
-        let mut panels = vec![
-            ("input", map_panel(cols, rows, s, |c, r| gray(frame, c, r))),
-            ("shape from shading", map(heights)),
-        ];
-        if let Some(surf) = surface {
-            panels.push(("fluid surface (grey: no fluid)", map(surf)));
-        }
-        let maps = panels_image(
-            &panels,
-            1000.0 * style.span,
-            // The mean itself is printed on the 3D view; a longer label is cut at the bar.
-            "height − mean (mm)",
-            &style.arrows,
-        )?;
-        let view = surface_view(cols, rows, surface.unwrap_or(heights), style)?;
+        let maps = || -> Result<Vec<u8>> {
+            let mut panels = vec![
+                ("input", map_panel(cols, rows, s, |c, r| gray(frame, c, r))),
+                ("shape from shading", map(heights)),
+            ];
+            if let Some(surf) = surface {
+                panels.push(("fluid surface (grey: no fluid)", map(surf)));
+            }
+            png(&panels_image(
+                &panels,
+                1000.0 * style.span,
+                // The mean itself is printed on the 3D view; a longer label is cut at the bar.
+                "height − mean (mm)",
+                &style.arrows,
+            )?)
+        };
+        let view = || {
+            png(&surface_view(
+                cols,
+                rows,
+                surface.unwrap_or(heights),
+                style,
+            )?)
+        };
+        // The two images are drawn serially each; side by side they take one core each (the
+        // previews were a quarter of a guided frame's time with 4 SPH steps per frame).
+        let (maps, view) = rayon::join(maps, view);
         Ok(Self {
-            maps: png(&maps)?,
-            view: png(&view)?,
+            maps: maps?,
+            view: view?,
         })
     }
 }

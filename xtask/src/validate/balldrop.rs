@@ -79,8 +79,13 @@ pub fn run(o: &BallDropOptions, model: &str, guiding: GuidingParams) -> Result<B
     let mut params = RunParams::for_scene(&scene, o.spacing);
     params.guiding = guiding;
     params.sph.pressure_solver = o.run.solver.pressure_solver();
-    if let Some(n) = o.run.iterations_per_frame {
-        params.iterations_per_frame = n;
+    if let Some(max_step) = o.run.max_step {
+        params.schedule = guiding::StepSchedule::Adaptive { max_step };
+    }
+    if let Some(iterations_per_frame) = o.run.iterations_per_frame {
+        params.schedule = guiding::StepSchedule::Fixed {
+            iterations_per_frame,
+        };
     }
     if let Some(t) = o.run.far_field_time {
         params.far_field_time = t;

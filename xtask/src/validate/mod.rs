@@ -104,10 +104,13 @@ pub struct Args {
     /// The viscosity factor α of μ = ρ₀ α c d / 10 (default: the pipeline's).
     #[arg(long, value_name = "ALPHA")]
     pub viscosity_factor: Option<f32>,
-    /// Guiding iterations per video frame (default: the pipeline's, 20, i.e. 0.002 s at 25
-    /// fps).
+    /// The paper's fixed schedule: N guiding iterations per video frame (20 is the paper's,
+    /// 0.002 s at 25 fps; default: the pipeline's adaptive steps).
     #[arg(long, value_name = "N")]
     pub iterations_per_frame: Option<usize>,
+    /// Longest guided SPH step (s) of the adaptive schedule (default: the pipeline's).
+    #[arg(long, value_name = "S")]
+    pub max_step: Option<f32>,
     /// The targets' horizontal velocity: `flow` (the optical flow, the paper's),
     /// `mass-conserving` (the linear-wave potential flow of the height change) or `auto` (the
     /// pipeline's default: the second when the first frames move as linear waves over still
@@ -132,6 +135,7 @@ impl Args {
             far_field_time: self.far_field_time,
             viscosity_factor: self.viscosity_factor,
             iterations_per_frame: self.iterations_per_frame,
+            max_step: self.max_step,
             velocity: match self.velocity.as_str() {
                 "mass-conserving" => guiding::VelocitySource::MassConserving,
                 "auto" => guiding::VelocitySource::Auto,

@@ -57,6 +57,8 @@ pub struct RunOptions {
     pub viscosity_factor: Option<f32>,
     /// Guiding iterations per frame (`None` = the default).
     pub iterations_per_frame: Option<usize>,
+    /// Longest guided SPH step (s), when not the pipeline's.
+    pub max_step: Option<f32>,
     /// The targets' horizontal velocity.
     pub velocity: guiding::VelocitySource,
 }
@@ -93,9 +95,10 @@ pub fn reconstruct(
         viscosity_factor: opts
             .viscosity_factor
             .unwrap_or(ReconstructConfig::default().viscosity_factor),
-        iterations_per_frame: opts
-            .iterations_per_frame
-            .unwrap_or(ReconstructConfig::default().iterations_per_frame),
+        iterations_per_frame: opts.iterations_per_frame,
+        max_step: opts
+            .max_step
+            .unwrap_or(ReconstructConfig::default().max_step),
         ..ReconstructConfig::default()
     };
     log(&format!(
