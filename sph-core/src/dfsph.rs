@@ -51,6 +51,15 @@ pub struct DfsphParams {
     pub max_iterations: u32,
     /// Run the divergence-free solve (Bender & Koschier's second solver). Default true.
     pub divergence_solve: bool,
+    /// Warm start of the constant-density solve: this fraction of each particle's pressure
+    /// of the previous step (kept in [`crate::FluidParticles::pressures`], so it follows
+    /// reordering, generation and extinction) is applied before the first iteration, and the
+    /// iterations correct what remains (Bender & Koschier 2017). Default 0, a cold start:
+    /// measured on the guided run at 0.01 s steps (ARCHITECTURE.md, "Guiding in physical
+    /// time"), 0.5 cut the density iterations from 6.0 to 5.0 per step and a reconstruct's
+    /// time by 6 %, while 0.9 blew a settling tank up (the solve only removes compression, so
+    /// an over-pushed particle is never pulled back).
+    pub warm_start: Real,
     /// Particles with fewer neighbours (fluid + boundary, within the support radius) are left
     /// out of the divergence-free solve: at the free surface the summed density change rate
     /// is not a compression. Default 20 (SPlisHSPlasH's 3D value).
@@ -66,6 +75,7 @@ impl Default for DfsphParams {
             max_iterations: 100,
             divergence_solve: true,
             min_divergence_neighbours: 20,
+            warm_start: 0.0,
         }
     }
 }
@@ -75,6 +85,13 @@ impl DfsphParams {
     pub fn validate(&self) -> Result<(), SphError> {
         positive("max_density_error", self.max_density_error)?;
         positive("max_divergence_error", self.max_divergence_error)?;
+        if !(0.0..=1.0).contains(&self.warm_start) {
+            return Err(SphError::InvalidParameter {
+                name: "warm_start",
+                value: self.warm_start,
+                reason: "must be in 0..=1",
+            });
+        }
         if self.max_iterations == 0 || self.min_iterations > self.max_iterations {
             return Err(SphError::InvalidParameter {
                 name: "max_iterations",
@@ -494,7 +511,8 @@ pub(crate) fn divergence_solve(
 /// The density error already present is removed at the rate of a step of `correction_time`
 /// (≥ `dt`; equal to it except for a step much shorter than the usual ones), the compression
 /// the velocities would add within `dt` in full. Leaves the accumulated stiffness in
-/// `work.kappa_total`.
+/// `work.kappa_total`. A warm start in `work.kappa` (stiffness values, 0 for none) is applied
+/// first and counted in the total.
 #[allow(clippy::too_many_arguments)] // one solve over the step's buffers
 pub(crate) fn density_solve(
     g: &DfsphGeometry<'_>,
@@ -510,7 +528,11 @@ pub(crate) fn density_solve(
     let inv_rho0 = 1.0 / rest_density;
     let inv_dt2 = 1.0 / (dt * dt);
     let share = dt / correction_time.max(dt);
-    work.kappa_total.iter_mut().for_each(|k| *k = 0.0);
+    work.kappa_total.clone_from(&work.kappa);
+    if work.kappa.iter().any(|&k| k != 0.0) {
+        pressure_accelerations(g, &work.gradients, &work.kappa, &mut work.pressure_acc);
+        kick(velocities, &work.pressure_acc, dt, g.parallel);
+    }
     divergences(g, &work.gradients, velocities, &mut work.divergence);
     let mut report = SolveReport::default();
     loop {
@@ -600,6 +622,18 @@ mod tests {
             prop_assert!(cfl_step(v * 1.5 + 0.01, a, reach) <= dt);
             prop_assert!(cfl_step(v, a * 1.5 + 0.01, reach) <= dt);
         }
+    }
+
+    #[test]
+    fn a_warm_start_is_a_share_of_the_last_pressure() {
+        for bad in [-0.1, 1.5, Real::NAN] {
+            let p = DfsphParams {
+                warm_start: bad,
+                ..DfsphParams::default()
+            };
+            assert!(p.validate().is_err(), "{bad}");
+        }
+        assert_eq!(DfsphParams::default().warm_start, 0.0);
     }
 
     #[test]

@@ -833,6 +833,16 @@ impl Simulation {
                 .zip(self.accelerations.iter())
                 .for_each(kick);
         }
+        // The warm start: a share of the previous step's pressure, κ = p ρ₀ / ρ².
+        let warm = d.warm_start * p.rest_density;
+        for ((k, &pr), &rho) in work
+            .kappa
+            .iter_mut()
+            .zip(&fluid.pressures)
+            .zip(&fluid.densities)
+        {
+            *k = warm * pr / (rho * rho);
+        }
         let density = dfsph::density_solve(
             &g,
             d,
