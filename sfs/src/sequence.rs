@@ -10,12 +10,79 @@
 //! by frame ([`SequencePreprocessor::apply`]), so a long video never has to be held in memory.
 
 use crate::frame::Frame;
+use crate::height::HeightField;
 use crate::light::{LightEstimate, estimate_light_frames};
 use crate::preprocess::{
     IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
     polynomial_illumination, preprocess,
 };
 use crate::solver::SfsError;
+
+/// The plane of a sequence's time-mean heights, for removing a static tilt.
+///
+/// Water cannot hold a tilt: over seconds of video its mean surface is level, while each
+/// frame's own plane may be a real long wave. Shape from shading, though, turns any bias of the
+/// mean intensity (the `1/√(1 + p² + q²)` darkening of a rough surface that a linear model
+/// misses, the smoothness term's shrinking of the slopes, a given albedo a little off) into a
+/// frame-wide ramp along the light's tilt that stays the same in every frame. Its plane is that
+/// of the time-mean heights, which is the mean of the frames' planes (the fit is linear), so
+/// only two numbers per frame are kept. Measured with `cargo run -p sfs --release --example
+/// static_tilt` (three travelling waves of 0.13–0.35 m across a 1 m, 176×144 frame, 12 frames
+/// at 25 fps, Lambertian, light and albedo given): the time-mean plane carries 0.10σ (light
+/// slant 45°) to 0.36σ (slant 20°) of the waves against the truth's 0.002σ, the boundary rows
+/// do not cause it (0.100σ fitted inside a 10 px border), and the full Gauss–Newton model makes
+/// it larger (0.75σ); removing the time-mean's plane takes the error from 0.276 to 0.255σ and
+/// from 0.518 to 0.375σ, where removing each frame's own plane gives 0.260 and 0.379σ.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TimeMeanPlane {
+    sum: [f64; 2],
+    frames: usize,
+    size: Option<(usize, usize)>,
+}
+
+impl TimeMeanPlane {
+    /// Add a frame's heights to the mean. Heights of another grid size than the first are
+    /// refused.
+    pub fn add(&mut self, heights: &HeightField) -> Result<(), SfsError> {
+        let (width, height) = (heights.cols, heights.rows);
+        let (cols, rows) = *self.size.get_or_insert((width, height));
+        if (cols, rows) != (width, height) {
+            return Err(SfsError::FrameSize {
+                width,
+                height,
+                cols,
+                rows,
+            });
+        }
+        let [a, b] = heights.plane_slopes();
+        if a.is_finite() && b.is_finite() {
+            self.sum[0] += a;
+            self.sum[1] += b;
+            self.frames += 1;
+        }
+        Ok(())
+    }
+
+    /// Frames added.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// The time-mean plane's slopes (height per pixel along columns and rows), zero before any
+    /// frame.
+    pub fn slopes(&self) -> [f64; 2] {
+        if self.frames == 0 {
+            return [0.0; 2];
+        }
+        let n = self.frames as f64;
+        [self.sum[0] / n, self.sum[1] / n]
+    }
+
+    /// Remove the time-mean plane from `heights` (their mean is kept).
+    pub fn level(&self, heights: &mut HeightField) {
+        heights.subtract_plane(self.slopes());
+    }
+}
 
 /// The pixel-wise running mean of equally sized frames (one pass, `f64` sums).
 #[derive(Debug, Clone, Default)]
@@ -197,6 +264,58 @@ impl LightSample {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// A static tilt under travelling waves is found and removed; the waves, whose own
+        /// planes average out over whole periods, stay, and so does the mean.
+        #[test]
+        fn the_time_mean_plane_is_the_static_tilt(
+            a in -0.01f64..0.01, b in -0.01f64..0.01, k in 0.2f64..0.8, phase in 0.0f64..6.3,
+        ) {
+            let (cols, rows, frames) = (24, 16, 8);
+            let field = |t: usize, tilt: bool| {
+                HeightField::from_fn(cols, rows, 1.0, |x, y| {
+                    let (c, r) = (x as f64 - 0.5, rows as f64 - 0.5 - y as f64);
+                    let wave = 0.05 * (k * c + phase + std::f64::consts::TAU * t as f64
+                        / frames as f64).sin();
+                    let plane = if tilt {
+                        a * (c - 11.5) + b * (r - 7.5)
+                    } else {
+                        0.0
+                    };
+                    (1.0 + wave + plane) as f32
+                })
+            };
+            let mut mean = TimeMeanPlane::default();
+            for t in 0..frames {
+                mean.add(&field(t, true)).unwrap();
+            }
+            prop_assert_eq!(mean.frames(), frames);
+            let [sa, sb] = mean.slopes();
+            prop_assert!((sa - a).abs() < 1e-5 && (sb - b).abs() < 1e-5, "{sa} {sb}");
+            for t in 0..frames {
+                let mut h = field(t, true);
+                let before = h.mean();
+                mean.level(&mut h);
+                prop_assert!((h.mean() - before).abs() < 1e-5);
+                let truth = field(t, false);
+                let worst = h.data.iter().zip(&truth.data)
+                    .map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+                prop_assert!(worst < 1e-4, "{}", worst);
+            }
+        }
+    }
+
+    #[test]
+    fn the_time_mean_plane_refuses_another_size_and_starts_level() {
+        let mut mean = TimeMeanPlane::default();
+        assert_eq!(mean.slopes(), [0.0, 0.0]);
+        mean.add(&HeightField::from_fn(4, 3, 1.0, |x, _| x)).unwrap();
+        assert!(mean.add(&HeightField::from_fn(3, 4, 1.0, |x, _| x)).is_err());
+        assert_eq!(mean.frames(), 1);
+        assert!((mean.slopes()[0] - 1.0).abs() < 1e-9);
+    }
 
     #[test]
     fn the_mean_of_two_frames_and_mixed_sizes() {

@@ -126,26 +126,11 @@ impl Default for SfsParams {
 }
 
 /// Subtract the least-squares plane `a (c − c̄) + b (r − r̄)` from a row-major `cols × rows`
-/// grid (its mean is kept). The pixel coordinates are centred, so the two slopes decouple.
+/// grid (its mean is kept).
 fn remove_plane(u: &mut [f64], cols: usize, rows: usize) {
-    let (cm, rm) = ((cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0);
-    let (mut sxz, mut syz, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0);
-    for r in 0..rows {
-        for c in 0..cols {
-            let (x, y) = (c as f64 - cm, r as f64 - rm);
-            let z = u[r * cols + c];
-            sxz += x * z;
-            syz += y * z;
-            sxx += x * x;
-            syy += y * y;
-        }
-    }
-    let a = if sxx > 0.0 { sxz / sxx } else { 0.0 };
-    let b = if syy > 0.0 { syz / syy } else { 0.0 };
-    for r in 0..rows {
-        for c in 0..cols {
-            u[r * cols + c] -= a * (c as f64 - cm) + b * (r as f64 - rm);
-        }
+    let slopes = crate::height::plane_slopes(u, cols, rows);
+    for (k, z) in u.iter_mut().enumerate() {
+        *z -= crate::height::plane_at(k % cols, k / cols, cols, rows, slopes);
     }
 }
 
