@@ -27,6 +27,10 @@ pub struct Args {
     /// Pressure solver of the guided run: dfsph (default, the pipeline's) or wcsph.
     #[arg(long, value_enum, default_value = "dfsph")]
     solver: fluidrec::pipeline::Solver,
+    /// Another `fluidrec` binary (e.g. the previous commit's) to run on the same frames with
+    /// the same options, right after this tree's run, so both are timed on the same day.
+    #[arg(long, value_name = "BINARY")]
+    against: Option<std::path::PathBuf>,
 }
 
 /// Run the benchmark; writes `<dir>/pipeline-<solver>.md`.
@@ -101,6 +105,47 @@ pub fn run(args: &Args, dir: &Path) -> Result<()> {
         md,
         "\nThe paper: 220 s per DynTex video (C++ and CUDA). Floor here: 300 s."
     )?;
+    if let Some(other) = &args.against {
+        let other_out = dir.join("pipeline-run-against");
+        let mut command = std::process::Command::new(other);
+        command
+            .arg("reconstruct")
+            .arg(&frames_dir)
+            .arg("--out")
+            .arg(&other_out)
+            .args(["--force", "--quiet"])
+            .args(["--fps", &video.fps.to_string()])
+            .args(["--width", &video.width.to_string()])
+            .args(["--depth", &video.depth.to_string()])
+            .args(["--solver", &format!("{:?}", args.solver).to_lowercase()]);
+        if let Some(d) = args.spacing {
+            command.args(["--spacing", &d.to_string()]);
+        }
+        let started = Instant::now();
+        let status = command
+            .status()
+            .with_context(|| format!("cannot run {}", other.display()))?;
+        let other_total = started.elapsed().as_secs_f64();
+        anyhow::ensure!(status.success(), "{} failed: {status}", other.display());
+        let other_manifest = fluidrec::manifest::RunManifest::read(&other_out)?;
+        let guide = |m: &fluidrec::manifest::RunManifest| {
+            let steps: usize = m.frames.iter().map(|f| f.steps).sum();
+            (
+                m.timings.get("guide").copied().unwrap_or(f64::NAN),
+                steps as f64 / m.frames.len().max(1) as f64,
+            )
+        };
+        let ((g_this, s_this), (g_other, s_other)) = (guide(&manifest), guide(&other_manifest));
+        writeln!(
+            md,
+            "\n## Side by side, one after the other\n\n| binary | total (s) | guide (s) | SPH \
+             steps per frame |\n|---|---|---|---|\n| this tree | {total:.1} | {g_this:.1} | \
+             {s_this:.1} |\n| `{}` | {other_total:.1} | {g_other:.1} | {s_other:.1} |\n\n\
+             Speed-up, end to end: {:.2}×.",
+            other.display(),
+            other_total / total
+        )?;
+    }
     std::fs::write(
         dir.join(format!("pipeline-{:?}.md", args.solver).to_lowercase()),
         &md,
