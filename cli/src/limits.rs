@@ -21,20 +21,9 @@ pub const MAX_MANIFEST_FILE: u64 = 16 << 20;
 
 // The physical ranges have their home in the library whose concept they are; the CLI checks
 // them again only to name its own flags in the message.
-pub use guiding::{FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME};
-pub use sfs::{ALBEDO_RANGE, AMBIENT_RANGE, MAX_LOWPASS_PX};
-
-/// Particles across the frame (`--detail`): fewer than 4 cannot carry a wave; above 2000 the
-/// particle count (≥ 2000² × 5 layers) is beyond any memory this tool is run in, and the
-/// memory estimate refuses it anyway.
-pub const DETAIL_RANGE: RangeInclusive<f32> = 4.0..=2000.0;
-
-/// Largest `--downscale` factor (a 4K frame at 16 is 240 × 135 pixels).
-pub const MAX_DOWNSCALE: usize = 16;
-
-/// Largest number of guiding iterations of one kept frame (`--stride` times the iterations
-/// of a video frame).
-pub const MAX_ITERATIONS_PER_KEPT_FRAME: usize = 100_000;
+pub use guiding::{DETAIL_RANGE, FPS_RANGE, MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME};
+pub use sfs::{ALBEDO_RANGE, AMBIENT_RANGE, MAX_DOWNSCALE, MAX_LOWPASS_PX};
+pub use sph_core::VISCOSITY_FACTOR_RANGE;
 
 /// Bytes per fluid particle of a guided run (state, neighbour lists, guiding workspace and
 /// the target particles), measured from the resident size of runs at two sizes.

@@ -435,6 +435,10 @@ fn configs_are_read_with_a_size_cap() {
         ("settle_max_time = 1e30\n", "settle_max_time"),
         ("iterations_per_frame = 100000000\n", "iterations_per_frame"),
         ("iterations_per_frame = 0\n", "iterations_per_frame"),
+        // Each in range, their product (the iterations of a kept frame) beyond guiding's limit.
+        ("iterations_per_frame = 600\nstride = 2\n", "--stride 2"),
+        ("viscosity_factor = 11\n", "viscosity_factor"),
+        ("viscosity_factor = -1\n", "viscosity_factor"),
         ("max_step = 5\n", "max_step"),
         ("max_step = -0.01\n", "max_step"),
         (

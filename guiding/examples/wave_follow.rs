@@ -49,7 +49,7 @@ fn main() {
         rp.sph.speed_of_sound = v.parse().unwrap();
     }
     if let Ok(v) = std::env::var("VISC") {
-        rp.sph.set_viscosity_factor(v.parse().unwrap());
+        rp.sph.try_set_viscosity_factor(v.parse().unwrap()).unwrap();
     }
     if let Ok(v) = std::env::var("FAR") {
         rp.far_field_time = v.parse().unwrap();

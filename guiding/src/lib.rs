@@ -99,9 +99,9 @@ pub use frames::{AUTO_FRAMES, SurfaceStream, surface_frame, surface_frames, velo
 pub use grid::Grid2;
 pub use resimulate::{check_depth_layers, delta_h_shift, drop_inside_obstacles};
 pub use run::{
-    FPS_RANGE, FrameReport, GuidedRun, MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME,
-    MAX_STEP_RANGE, RunParams, Scene, SettleReport, StepSchedule, SurfaceFrame, default_spacing,
-    far_field_update, guide, hydrostatic_column,
+    DEFAULT_DETAIL, DETAIL_RANGE, FPS_RANGE, FrameReport, GuidedRun, MAX_ITERATIONS_PER_FRAME,
+    MAX_LENGTH, MAX_SETTLE_TIME, MAX_STEP_RANGE, RunParams, Scene, SettleReport, StepSchedule,
+    SurfaceFrame, default_spacing, far_field_update, guide, hydrostatic_column, spacing_for_detail,
 };
 pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{

@@ -18,7 +18,13 @@ use std::ops::RangeInclusive;
 /// shorter than one SPH step.
 pub const FPS_RANGE: RangeInclusive<Real> = 0.1..=1000.0;
 
-/// Largest number of guiding iterations per frame (the paper uses 20).
+/// Largest number of guiding iterations per frame of the run ([`StepSchedule::Fixed`]; the
+/// paper uses 20). Each iteration is at least one SPH step, so 1000 is at least 1000 steps per
+/// frame, 50 times the paper's: at 25 fps an iteration of 40 µs, shorter than the shortest
+/// adaptive step [`MAX_STEP_RANGE`] allows (0.1 ms), where a run of seconds of video takes
+/// tens of thousands of steps per second. The limit is per frame the run sees: a caller that
+/// guides a kept frame through several video frames' iterations (the CLI's `--stride`) checks
+/// their product against it.
 pub const MAX_ITERATIONS_PER_FRAME: usize = 1000;
 
 /// Range of [`StepSchedule::Adaptive`]'s `max_step` (s): below 0.1 ms a run of seconds of
@@ -85,6 +91,56 @@ impl StepSchedule {
     }
 }
 
+#[cfg(test)]
+mod schedule_tests {
+    use super::*;
+
+    #[test]
+    fn schedules_are_checked_at_their_edges() {
+        for n in [1, 20, MAX_ITERATIONS_PER_FRAME] {
+            let s = StepSchedule::Fixed {
+                iterations_per_frame: n,
+            };
+            assert!(s.validate().is_ok(), "{n}");
+        }
+        for n in [0, MAX_ITERATIONS_PER_FRAME + 1, usize::MAX] {
+            let e = StepSchedule::Fixed {
+                iterations_per_frame: n,
+            }
+            .validate()
+            .unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    GuidingError::InvalidParameter {
+                        name: "iterations_per_frame",
+                        ..
+                    }
+                ),
+                "{n}: {e}"
+            );
+        }
+        for max_step in [*MAX_STEP_RANGE.start(), *MAX_STEP_RANGE.end()] {
+            assert!(StepSchedule::Adaptive { max_step }.validate().is_ok());
+        }
+        for max_step in [0.0, -0.01, 0.5, Real::NAN, Real::INFINITY] {
+            let e = StepSchedule::Adaptive { max_step }.validate().unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    GuidingError::InvalidParameter {
+                        name: "max_step",
+                        ..
+                    }
+                ),
+                "{max_step}: {e}"
+            );
+        }
+        assert!(StepSchedule::PAPER.validate().is_ok());
+        assert!(StepSchedule::default().validate().is_ok());
+    }
+}
+
 impl Default for StepSchedule {
     fn default() -> Self {
         Self::Adaptive {
@@ -102,10 +158,113 @@ pub const MAX_SETTLE_TIME: Real = 60.0;
 pub const MAX_LENGTH: Real = 1.0e4;
 
 /// The default particle spacing of a scene `width` wide over water `depth` deep: 48 particles
-/// across the frame, at least 5 over the depth. Measured (`cargo xtask bench pipeline`): the
-/// guided run dominates the cost and grows with `1 / d⁴` (particles × CFL steps).
+/// across the frame ([`DEFAULT_DETAIL`]), at least 5 over the depth. Measured (`cargo xtask
+/// bench pipeline`): the guided run dominates the cost and grows with `1 / d⁴` (particles ×
+/// CFL steps).
 pub fn default_spacing(width: Real, depth: Real) -> Real {
-    (width / 48.0).min(depth / 5.0)
+    detail_spacing(width, depth, DEFAULT_DETAIL)
+}
+
+/// Particles across the frame of [`default_spacing`].
+pub const DEFAULT_DETAIL: Real = 48.0;
+
+/// Particles across the frame a spacing may be asked for by ([`spacing_for_detail`]): fewer
+/// than 4 cannot carry a wave; above 2000 the particle count (≥ 2000² × 5 layers = 2·10⁷,
+/// some 24 GB at the 1.2 kB per particle a guided run holds) is beyond any memory this tool is
+/// run in.
+pub const DETAIL_RANGE: RangeInclusive<Real> = 4.0..=2000.0;
+
+/// The particle spacing of `detail` particles across a frame `width` wide over water `depth`
+/// deep: `min(width / detail, depth / 5)` (at least 5 particles over the depth), the rule of
+/// [`default_spacing`] with another count.
+///
+/// # Errors
+/// [`GuidingError::InvalidParameter`] named `detail` when `detail` is not finite or outside
+/// [`DETAIL_RANGE`].
+pub fn spacing_for_detail(width: Real, depth: Real, detail: Real) -> Result<Real, GuidingError> {
+    if !(detail.is_finite() && DETAIL_RANGE.contains(&detail)) {
+        return Err(GuidingError::InvalidParameter {
+            name: "detail",
+            reason: format!(
+                "{detail} particles across the frame is outside {}..={}",
+                DETAIL_RANGE.start(),
+                DETAIL_RANGE.end()
+            ),
+        });
+    }
+    Ok(detail_spacing(width, depth, detail))
+}
+
+/// The one formula of [`default_spacing`] and [`spacing_for_detail`].
+fn detail_spacing(width: Real, depth: Real, detail: Real) -> Real {
+    (width / detail).min(depth / 5.0)
+}
+
+#[cfg(test)]
+mod spacing_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn the_default_is_the_detail_rule_at_48() {
+        assert!(DETAIL_RANGE.contains(&DEFAULT_DETAIL));
+        for (w, d) in [(1.0, 0.1), (0.96, 0.2), (3.0, 0.05), (1e4, 1e4)] {
+            assert_eq!(
+                default_spacing(w, d),
+                spacing_for_detail(w, d, 48.0).unwrap()
+            );
+            assert_eq!(default_spacing(w, d), (w / 48.0).min(d / 5.0));
+        }
+        // Five layers over the depth at the least.
+        assert_eq!(spacing_for_detail(0.96, 0.02, 96.0).unwrap(), 0.02 / 5.0);
+        assert_eq!(spacing_for_detail(0.96, 0.2, 96.0).unwrap(), 0.96 / 96.0);
+    }
+
+    #[test]
+    fn details_outside_the_range_are_refused() {
+        for bad in [
+            0.0,
+            -3.0,
+            1.0,
+            3.999,
+            2000.001,
+            1e9,
+            Real::NAN,
+            Real::INFINITY,
+            Real::NEG_INFINITY,
+        ] {
+            let e = spacing_for_detail(1.0, 0.1, bad).unwrap_err();
+            assert!(
+                matches!(e, GuidingError::InvalidParameter { name: "detail", .. }),
+                "{bad}: {e}"
+            );
+            assert!(e.to_string().contains("4..=2000"), "{bad}: {e}");
+        }
+        for edge in [*DETAIL_RANGE.start(), *DETAIL_RANGE.end()] {
+            assert_eq!(
+                spacing_for_detail(1.0, 1.0, edge).unwrap(),
+                (1.0 / edge).min(0.2)
+            );
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn a_detail_is_accepted_exactly_inside_the_range(
+            detail in -10.0f32..3000.0,
+            width in 0.01f32..100.0,
+            depth in 0.01f32..10.0,
+        ) {
+            match spacing_for_detail(width, depth, detail) {
+                Ok(d) => {
+                    prop_assert!(DETAIL_RANGE.contains(&detail));
+                    prop_assert_eq!(d, (width / detail).min(depth / 5.0));
+                    prop_assert!(d > 0.0 && d <= depth / 5.0);
+                }
+                Err(_) => prop_assert!(!DETAIL_RANGE.contains(&detail)),
+            }
+        }
+    }
 }
 
 /// The reconstructed scene: the frame's footprint and the still-water depth.

@@ -116,7 +116,39 @@ impl Frame {
             sum / (n * n) as f32
         })
     }
+
+    /// [`Frame::downscaled`] for a factor from the user: refuses a factor of 0 or above
+    /// [`MAX_DOWNSCALE`] ([`FrameError::DownscaleFactor`]), and one that leaves fewer than
+    /// [`MIN_FRAME_SIZE`] pixels in either direction ([`FrameError::DownscaledTooSmall`]).
+    /// A factor of 1 gives a copy (the frame's own size is the loaders' to check,
+    /// [`FrameError::TooSmall`]).
+    pub fn try_downscaled(&self, factor: usize) -> Result<Frame, FrameError> {
+        if !(1..=MAX_DOWNSCALE).contains(&factor) {
+            return Err(FrameError::DownscaleFactor { factor });
+        }
+        if factor == 1 {
+            return Ok(self.clone());
+        }
+        let small = self.downscaled(factor);
+        if small.width < MIN_FRAME_SIZE || small.height < MIN_FRAME_SIZE {
+            return Err(FrameError::DownscaledTooSmall {
+                factor,
+                width: self.width,
+                height: self.height,
+                small_width: small.width,
+                small_height: small.height,
+            });
+        }
+        Ok(small)
+    }
 }
+
+/// Largest factor of [`Frame::try_downscaled`]. Downscaling is for frames much finer than the
+/// fluid carries: a 4K frame (3840 × 2160) at 16 is 240 × 135 pixels, still 5 pixels per
+/// particle of a default run (48 particles across), and a 1920 × 1080 frame 120 × 67 pixels,
+/// 2.5 per particle; larger factors head for a particle spacing finer than a pixel, which a
+/// run refuses.
+pub const MAX_DOWNSCALE: usize = 16;
 
 /// Which frames of a sequence to keep: indices `start, start + step, …` below `end`.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -245,6 +277,31 @@ pub enum FrameError {
         width: usize,
         /// Its height.
         height: usize,
+    },
+    /// A downscale factor outside `1..=`[`MAX_DOWNSCALE`] ([`Frame::try_downscaled`]).
+    #[error("downscale factor {factor} is outside 1..={MAX_DOWNSCALE}")]
+    DownscaleFactor {
+        /// The factor asked for.
+        factor: usize,
+    },
+    /// A downscale factor that leaves fewer than [`MIN_FRAME_SIZE`] pixels in either
+    /// direction ([`Frame::try_downscaled`]).
+    #[error(
+        "downscaling by {factor} leaves {small_width}×{small_height} of {width}×{height} \
+         frames, fewer than {min}×{min} pixels",
+        min = MIN_FRAME_SIZE
+    )]
+    DownscaledTooSmall {
+        /// The factor asked for.
+        factor: usize,
+        /// Width of the frame.
+        width: usize,
+        /// Height of the frame.
+        height: usize,
+        /// Width it would have.
+        small_width: usize,
+        /// Height it would have.
+        small_height: usize,
     },
     /// `ffmpeg`/`ffprobe` is not installed but a video was given.
     #[error(
@@ -1360,6 +1417,72 @@ mod tests {
         // The mean radiance of whole blocks is kept.
         let even = Frame::from_fn(8, 6, |c, r| ((c * 7 + r * 3) % 5) as f32);
         assert!((even.downscaled(2).mean() - even.mean()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn checked_downscaling_refuses_bad_factors_and_too_small_results() {
+        let f = Frame::from_fn(40, 30, |c, r| (c + 3 * r) as f32 / 200.0);
+        for bad in [0, MAX_DOWNSCALE + 1, usize::MAX] {
+            let e = f.try_downscaled(bad).unwrap_err();
+            assert!(matches!(e, FrameError::DownscaleFactor { factor } if factor == bad));
+            assert!(e.to_string().contains("1..=16"), "{e}");
+        }
+        // 30 / 10 = 3 rows: the least accepted; 30 / 11 = 2 is refused.
+        assert_eq!(f.try_downscaled(10).unwrap(), f.downscaled(10));
+        let e = f.try_downscaled(11).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                FrameError::DownscaledTooSmall {
+                    factor: 11,
+                    width: 40,
+                    height: 30,
+                    small_width: 3,
+                    small_height: 2,
+                }
+            ),
+            "{e}"
+        );
+        assert!(
+            e.to_string()
+                .contains("leaves 3×2 of 40×30 frames, fewer than 3×3 pixels"),
+            "{e}"
+        );
+        assert_eq!(f.try_downscaled(1).unwrap(), f);
+        let big = Frame::filled(3 * MAX_DOWNSCALE, 3 * MAX_DOWNSCALE, 0.5);
+        let d = big.try_downscaled(MAX_DOWNSCALE).unwrap();
+        assert_eq!((d.width, d.height), (3, 3));
+        assert_eq!(d, big.downscaled(MAX_DOWNSCALE));
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn checked_downscaling_is_downscaling_or_a_refusal(
+            width in 1usize..80,
+            height in 1usize..80,
+            factor in 0usize..24,
+        ) {
+            let f = Frame::from_fn(width, height, |c, r| ((c * 5 + r * 3) % 7) as f32 / 7.0);
+            match f.try_downscaled(factor) {
+                Ok(d) => {
+                    proptest::prop_assert!((1..=MAX_DOWNSCALE).contains(&factor));
+                    proptest::prop_assert_eq!(&d, &f.downscaled(factor));
+                    proptest::prop_assert!(
+                        factor == 1
+                            || (d.width >= MIN_FRAME_SIZE && d.height >= MIN_FRAME_SIZE)
+                    );
+                }
+                Err(FrameError::DownscaleFactor { .. }) => {
+                    proptest::prop_assert!(!(1..=MAX_DOWNSCALE).contains(&factor));
+                }
+                Err(FrameError::DownscaledTooSmall { .. }) => {
+                    proptest::prop_assert!(
+                        width / factor < MIN_FRAME_SIZE || height / factor < MIN_FRAME_SIZE
+                    );
+                }
+                Err(e) => proptest::prop_assert!(false, "{e}"),
+            }
+        }
     }
 
     #[test]

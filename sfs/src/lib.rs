@@ -108,8 +108,8 @@ pub mod transfer;
 
 pub use camera::{CameraModel, camera_radiance, render_camera};
 pub use frame::{
-    Frame, FrameError, FrameReader, FrameSelection, load_frames, load_frames_with, load_image,
-    save_png, save_png_encoded, save_png_with, video_frame_rate,
+    Frame, FrameError, FrameReader, FrameSelection, MAX_DOWNSCALE, load_frames, load_frames_with,
+    load_image, save_png, save_png_encoded, save_png_with, video_frame_rate,
 };
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
 pub use input::{FolderListing, InputKind, input_kind, scan_folder};

@@ -62,4 +62,4 @@ pub use math::{Isometry3, Point3, Real, Vec3};
 pub use mesh_repair::{MeshRepair, RepairedMesh, repair_mesh};
 pub use neighbours::{NeighbourGrid, NeighbourList, brute_force_neighbours};
 pub use particles::{FluidParticles, lattice_block};
-pub use wcsph::{PressureForm, Simulation, StepInfo, WcsphParams};
+pub use wcsph::{PressureForm, Simulation, StepInfo, VISCOSITY_FACTOR_RANGE, WcsphParams};

@@ -21,6 +21,13 @@ use crate::neighbours::{NeighbourGrid, NeighbourList};
 use crate::particles::FluidParticles;
 use rayon::prelude::*;
 
+/// Range of the viscosity factor α of [`WcsphParams::try_set_viscosity_factor`]
+/// (`μ = ρ₀ α c d / 10`). Below 0 the viscosity would feed energy into the flow instead of
+/// damping it; 0 is inviscid. The upper end is a guard against typos, not a measured
+/// stability limit: 10 is 100 times sph-core's 0.1 and 50 times the guided runs' 0.2, and the
+/// factors measured (ARCHITECTURE.md, 0.01 to 0.4) are far below it.
+pub const VISCOSITY_FACTOR_RANGE: std::ops::RangeInclusive<Real> = 0.0..=10.0;
+
 /// Parameters of the WCSPH solver. `Default` is a 5 cm water simulation for tanks up to 1 m
 /// deep; [`WcsphParams::for_spacing`] derives consistent values for another resolution.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -137,9 +144,28 @@ impl WcsphParams {
 
     /// Set the artificial viscosity of eq. 9, `μ = ρ₀ α c d / 10`, and the wall friction to
     /// the same value, from the factor `alpha` ([`WcsphParams::for_spacing`] uses 0.1).
+    /// Unchecked, for factors the caller chose; a factor from the user goes through
+    /// [`WcsphParams::try_set_viscosity_factor`].
     pub fn set_viscosity_factor(&mut self, alpha: Real) {
         self.viscosity = self.rest_density * alpha * self.speed_of_sound * self.spacing / 10.0;
         self.boundary_viscosity = self.viscosity;
+    }
+
+    /// [`WcsphParams::set_viscosity_factor`], refusing a factor outside
+    /// [`VISCOSITY_FACTOR_RANGE`] (or not finite); the parameters are unchanged then.
+    ///
+    /// # Errors
+    /// [`SphError::InvalidParameter`] named `viscosity_factor`.
+    pub fn try_set_viscosity_factor(&mut self, alpha: Real) -> Result<(), SphError> {
+        if !(alpha.is_finite() && VISCOSITY_FACTOR_RANGE.contains(&alpha)) {
+            return Err(SphError::InvalidParameter {
+                name: "viscosity_factor",
+                value: alpha,
+                reason: "the viscosity factor α of μ = ρ₀ α c d / 10 must be in 0..=10",
+            });
+        }
+        self.set_viscosity_factor(alpha);
+        Ok(())
     }
 
     /// Tait stiffness `B = ρ₀ c² / γ` (Pa).
@@ -1073,4 +1099,65 @@ fn inverse_permutation(order: &[u32]) -> Vec<u32> {
         inverse[i as usize] = k as u32;
     }
     inverse
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn viscosity_factors_outside_the_range_are_refused() {
+        let default = WcsphParams::for_spacing(0.02, 0.1);
+        for bad in [
+            -0.1,
+            -Real::MIN_POSITIVE,
+            10.001,
+            1e9,
+            Real::NAN,
+            Real::INFINITY,
+            Real::NEG_INFINITY,
+        ] {
+            let mut p = default;
+            let e = p.try_set_viscosity_factor(bad).unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    SphError::InvalidParameter {
+                        name: "viscosity_factor",
+                        ..
+                    }
+                ),
+                "{bad}: {e}"
+            );
+            assert_eq!(p, default, "a refused factor changes nothing");
+        }
+        for edge in [0.0, 0.1, 0.2, 10.0] {
+            let (mut checked, mut unchecked) = (default, default);
+            checked.try_set_viscosity_factor(edge).unwrap();
+            unchecked.set_viscosity_factor(edge);
+            assert_eq!(checked, unchecked, "{edge}");
+            assert!(checked.validate().is_ok());
+        }
+        // for_spacing's own factor is inside the range.
+        let mut p = default;
+        p.try_set_viscosity_factor(0.1).unwrap();
+        assert_eq!(p, default);
+    }
+
+    proptest! {
+        #[test]
+        fn the_checked_setter_is_the_unchecked_one_inside_the_range(alpha in -20.0f32..20.0) {
+            let mut checked = WcsphParams::for_spacing(0.01, 0.2);
+            let mut unchecked = checked;
+            unchecked.set_viscosity_factor(alpha);
+            match checked.try_set_viscosity_factor(alpha) {
+                Ok(()) => {
+                    prop_assert!(VISCOSITY_FACTOR_RANGE.contains(&alpha));
+                    prop_assert_eq!(checked, unchecked);
+                }
+                Err(_) => prop_assert!(!VISCOSITY_FACTOR_RANGE.contains(&alpha)),
+            }
+        }
+    }
 }

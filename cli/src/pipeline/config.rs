@@ -2,9 +2,9 @@
 //! resolution into the library parameter structs.
 
 use crate::limits::{
-    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_DOWNSCALE, MAX_ITERATIONS_PER_KEPT_FRAME,
-    MAX_LOWPASS_PX, MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate, check_length, check_range,
-    check_threads, read_text_capped,
+    ALBEDO_RANGE, DETAIL_RANGE, FPS_RANGE, MAX_DOWNSCALE, MAX_ITERATIONS_PER_FRAME, MAX_LOWPASS_PX,
+    MAX_SETTLE_TIME, MAX_TEXT_FILE, MemoryEstimate, VISCOSITY_FACTOR_RANGE, check_length,
+    check_range, check_threads, read_text_capped,
 };
 use anyhow::{Context, Result, ensure};
 use guiding::{RunParams, Scene, target_sites};
@@ -205,11 +205,15 @@ impl ReconstructConfig {
         })
     }
 
-    /// The particle spacing in use.
+    /// The particle spacing in use: [`Self::spacing`], the library's rule for
+    /// [`Self::detail`] ([`guiding::spacing_for_detail`]) or [`default_spacing`]. NaN for a
+    /// detail outside [`DETAIL_RANGE`] (which [`Self::validate`] refuses first).
     pub fn resolved_spacing(&self) -> f32 {
         match (self.spacing, self.detail) {
             (Some(d), _) => d,
-            (None, Some(n)) => (self.width / n).min(self.depth / 5.0),
+            (None, Some(n)) => {
+                guiding::spacing_for_detail(self.width, self.depth, n).unwrap_or(f32::NAN)
+            }
             (None, None) => default_spacing(self.width, self.depth),
         }
     }
@@ -336,17 +340,22 @@ impl ReconstructConfig {
             0.0..=MAX_SETTLE_TIME,
         )?;
         check_range("far_field_time", self.far_field_time, 0.0..=MAX_SETTLE_TIME)?;
-        check_range("viscosity_factor", self.viscosity_factor, 0.0..=10.0)?;
+        check_range(
+            "viscosity_factor",
+            self.viscosity_factor,
+            VISCOSITY_FACTOR_RANGE,
+        )?;
         self.schedule()
             .validate()
             .context("the guided run's step schedule")?;
         // A kept frame gets `stride` times the iterations of a video frame (see
-        // `iterations_per_frame`).
+        // `iterations_per_frame`), and the library's limit is per frame it guides.
         if let Some(n) = self.iterations_per_frame {
             ensure!(
-                self.stride.saturating_mul(n) <= MAX_ITERATIONS_PER_KEPT_FRAME,
-                "--stride {} with {n} guiding iterations per video frame makes {} iterations per \
-                 kept frame, more than {MAX_ITERATIONS_PER_KEPT_FRAME}",
+                self.stride.saturating_mul(n) <= MAX_ITERATIONS_PER_FRAME,
+                "--stride {} with iterations_per_frame = {n} makes {} guiding iterations per \
+                 kept frame, more than {MAX_ITERATIONS_PER_FRAME}: use a smaller stride or fewer \
+                 iterations per frame",
                 self.stride,
                 self.stride.saturating_mul(n)
             );
@@ -401,7 +410,10 @@ impl ReconstructConfig {
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
         params.guiding.model = self.method;
         params.guiding.layer_step = self.layer_step;
-        params.sph.set_viscosity_factor(self.viscosity_factor);
+        params
+            .sph
+            .try_set_viscosity_factor(self.viscosity_factor)
+            .context("viscosity_factor")?;
         params.sph.pressure_solver = self.solver.pressure_solver();
         // The pixel check first: it holds with --allow-large too, which the memory check's
         // message offers.
@@ -518,6 +530,96 @@ mod tests {
                 .to_string()
                 .contains("not both")
         );
+    }
+
+    #[test]
+    fn the_spacing_rules_are_the_librarys() {
+        let c = ReconstructConfig::default();
+        assert_eq!(
+            c.resolved_spacing(),
+            guiding::default_spacing(c.width, c.depth)
+        );
+        for n in [4.0, 48.0, 96.0, 2000.0] {
+            let d = ReconstructConfig {
+                detail: Some(n),
+                ..c.clone()
+            };
+            d.validate().unwrap();
+            assert_eq!(
+                d.resolved_spacing(),
+                guiding::spacing_for_detail(c.width, c.depth, n).unwrap()
+            );
+        }
+        assert!(
+            ReconstructConfig {
+                detail: Some(3.0),
+                ..c
+            }
+            .resolved_spacing()
+            .is_nan()
+        );
+    }
+
+    #[test]
+    fn stride_times_iterations_is_held_to_the_librarys_limit() {
+        let c = ReconstructConfig {
+            iterations_per_frame: Some(500),
+            stride: 2,
+            ..ReconstructConfig::default()
+        };
+        c.validate().unwrap();
+        let (_, params) = c.resolve(64, 48).unwrap();
+        assert_eq!(
+            params.schedule,
+            guiding::StepSchedule::Fixed {
+                iterations_per_frame: MAX_ITERATIONS_PER_FRAME
+            }
+        );
+        params.schedule.validate().unwrap();
+        for (stride, n) in [(3, 500), (2, 501), (usize::MAX, 2)] {
+            let e = ReconstructConfig {
+                iterations_per_frame: Some(n),
+                stride,
+                ..c.clone()
+            }
+            .validate()
+            .unwrap_err()
+            .to_string();
+            assert!(
+                e.contains("--stride") && e.contains("iterations_per_frame"),
+                "{stride} × {n}: {e}"
+            );
+        }
+        // Adaptive steps do not depend on the stride.
+        ReconstructConfig {
+            stride: 1000,
+            ..ReconstructConfig::default()
+        }
+        .validate()
+        .unwrap();
+    }
+
+    #[test]
+    fn the_viscosity_factor_is_held_to_sph_cores_range() {
+        for edge in [0.0, 10.0] {
+            let c = ReconstructConfig {
+                viscosity_factor: edge,
+                ..ReconstructConfig::default()
+            };
+            let (_, params) = c.resolve(64, 48).unwrap();
+            let mut expected = params.sph;
+            expected.set_viscosity_factor(edge);
+            assert_eq!(params.sph, expected);
+        }
+        for bad in [-0.1, 10.5, f32::NAN, f32::INFINITY] {
+            let e = ReconstructConfig {
+                viscosity_factor: bad,
+                ..ReconstructConfig::default()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.to_string().contains("viscosity_factor"), "{bad}: {e}");
+        }
     }
 
     #[test]

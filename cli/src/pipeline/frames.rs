@@ -26,22 +26,14 @@ pub const WINDOW: usize = 16;
 const _: () = assert!(WINDOW >= guiding::AUTO_FRAMES);
 
 /// `frame` averaged over `n × n` blocks (`--downscale`), refused when that leaves it smaller
-/// than the solvers take.
+/// than the solvers take (the library's guard, [`Frame::try_downscaled`]).
 fn downscaled(frame: Frame, n: usize) -> Result<Frame> {
-    if n <= 1 {
+    if n == 1 {
         return Ok(frame);
     }
-    let small = frame.downscaled(n);
-    ensure!(
-        small.width >= sfs::frame::MIN_FRAME_SIZE && small.height >= sfs::frame::MIN_FRAME_SIZE,
-        "--downscale {n} leaves {}×{} of {}×{} frames, fewer than {min}×{min} pixels",
-        small.width,
-        small.height,
-        frame.width,
-        frame.height,
-        min = sfs::frame::MIN_FRAME_SIZE
-    );
-    Ok(small)
+    frame
+        .try_downscaled(n)
+        .map_err(|e| anyhow::anyhow!("--downscale {n}: {e}"))
 }
 
 /// One pass over a run's frames.
@@ -335,4 +327,25 @@ pub(super) fn write_grids(
         )?;
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn downscale_refusals_name_the_flag() {
+        let f = Frame::filled(40, 30, 0.5);
+        assert_eq!(downscaled(f.clone(), 1).unwrap(), f);
+        assert_eq!(downscaled(f.clone(), 10).unwrap(), f.downscaled(10));
+        let e = downscaled(f.clone(), 11).unwrap_err().to_string();
+        assert!(
+            e.contains("--downscale 11") && e.contains("leaves 3×2 of 40×30 frames"),
+            "{e}"
+        );
+        for bad in [0, sfs::MAX_DOWNSCALE + 1] {
+            let e = downscaled(f.clone(), bad).unwrap_err().to_string();
+            assert!(e.contains("--downscale") && e.contains("1..=16"), "{e}");
+        }
+    }
 }
