@@ -38,7 +38,11 @@ fn main() {
     let (frames, cols, rows) = (arg(1, 12), arg(2, 176), arg(3, 144));
     let (width, depth, fps, albedo) = (1.0f32, 0.1f32, 25.0f32, 0.8f32);
     // Three travelling waves of 0.13–0.35 m (issue 36), slopes ~0.1 each.
-    let waves = [(0.35f32, 0.006f32, 0.3f32), (0.2, 0.004, 1.9), (0.13, 0.003, 3.6)];
+    let waves = [
+        (0.35f32, 0.006f32, 0.3f32),
+        (0.2, 0.004, 1.9),
+        (0.13, 0.003, 3.6),
+    ];
     let surface_at = |t: f32| Surface {
         waves: waves
             .iter()
@@ -62,11 +66,31 @@ fn main() {
         ..SfsParams::default()
     };
     for (name, light, base) in [
-        ("light slant 45°, tilt 30°", Light::new(45.0, 30.0), &defaults),
-        ("the same, 3 Newton + 3 refinement steps", Light::new(45.0, 30.0), &newton),
-        ("light slant 45°, tilt 120°", Light::new(45.0, 120.0), &defaults),
-        ("light slant 20°, tilt 30°", Light::new(20.0, 30.0), &defaults),
-        ("the same, 3 Newton + 3 refinement steps", Light::new(20.0, 30.0), &newton),
+        (
+            "light slant 45°, tilt 30°",
+            Light::new(45.0, 30.0),
+            &defaults,
+        ),
+        (
+            "the same, 3 Newton + 3 refinement steps",
+            Light::new(45.0, 30.0),
+            &newton,
+        ),
+        (
+            "light slant 45°, tilt 120°",
+            Light::new(45.0, 120.0),
+            &defaults,
+        ),
+        (
+            "light slant 20°, tilt 30°",
+            Light::new(20.0, 30.0),
+            &defaults,
+        ),
+        (
+            "the same, 3 Newton + 3 refinement steps",
+            Light::new(20.0, 30.0),
+            &newton,
+        ),
     ] {
         let params = SfsParams {
             light,

@@ -266,6 +266,33 @@ pub fn render_lambertian(height: &HeightField, light: &Light, albedo: f32) -> Fr
     }
 }
 
+/// Slopes of the least-squares plane `a (c − c̄) + b (r − r̄)` of a row-major `cols × rows`
+/// grid (the one home of the plane fit: [`HeightField::plane_slopes`], the solver's `level`).
+pub(crate) fn plane_slopes<T: Copy + Into<f64>>(u: &[T], cols: usize, rows: usize) -> [f64; 2] {
+    let (cm, rm) = ((cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0);
+    let (mut sxz, mut syz, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0);
+    for r in 0..rows {
+        for c in 0..cols {
+            let (x, y) = (c as f64 - cm, r as f64 - rm);
+            let z: f64 = u[r * cols + c].into();
+            sxz += x * z;
+            syz += y * z;
+            sxx += x * x;
+            syy += y * y;
+        }
+    }
+    [
+        if sxx > 0.0 { sxz / sxx } else { 0.0 },
+        if syy > 0.0 { syz / syy } else { 0.0 },
+    ]
+}
+
+/// The plane of `slopes` at pixel `(c, r)` of a `cols × rows` grid (0 at the grid's centre).
+pub(crate) fn plane_at(c: usize, r: usize, cols: usize, rows: usize, slopes: [f64; 2]) -> f64 {
+    let (cm, rm) = ((cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0);
+    slopes[0] * (c as f64 - cm) + slopes[1] * (r as f64 - rm)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -336,31 +363,4 @@ mod tests {
         let f = render_lambertian(&h, &Light::new(30.0, 0.0), 1.0);
         assert!(f.data[10] > 30f32.to_radians().cos());
     }
-}
-
-/// Slopes of the least-squares plane `a (c − c̄) + b (r − r̄)` of a row-major `cols × rows`
-/// grid (the one home of the plane fit: [`HeightField::plane_slopes`], the solver's `level`).
-pub(crate) fn plane_slopes<T: Copy + Into<f64>>(u: &[T], cols: usize, rows: usize) -> [f64; 2] {
-    let (cm, rm) = ((cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0);
-    let (mut sxz, mut syz, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0);
-    for r in 0..rows {
-        for c in 0..cols {
-            let (x, y) = (c as f64 - cm, r as f64 - rm);
-            let z: f64 = u[r * cols + c].into();
-            sxz += x * z;
-            syz += y * z;
-            sxx += x * x;
-            syy += y * y;
-        }
-    }
-    [
-        if sxx > 0.0 { sxz / sxx } else { 0.0 },
-        if syy > 0.0 { syz / syy } else { 0.0 },
-    ]
-}
-
-/// The plane of `slopes` at pixel `(c, r)` of a `cols × rows` grid (0 at the grid's centre).
-pub(crate) fn plane_at(c: usize, r: usize, cols: usize, rows: usize, slopes: [f64; 2]) -> f64 {
-    let (cm, rm) = ((cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0);
-    slopes[0] * (c as f64 - cm) + slopes[1] * (r as f64 - rm)
 }

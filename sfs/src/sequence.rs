@@ -311,8 +311,12 @@ mod tests {
     fn the_time_mean_plane_refuses_another_size_and_starts_level() {
         let mut mean = TimeMeanPlane::default();
         assert_eq!(mean.slopes(), [0.0, 0.0]);
-        mean.add(&HeightField::from_fn(4, 3, 1.0, |x, _| x)).unwrap();
-        assert!(mean.add(&HeightField::from_fn(3, 4, 1.0, |x, _| x)).is_err());
+        mean.add(&HeightField::from_fn(4, 3, 1.0, |x, _| x))
+            .unwrap();
+        assert!(
+            mean.add(&HeightField::from_fn(3, 4, 1.0, |x, _| x))
+                .is_err()
+        );
         assert_eq!(mean.frames(), 1);
         assert!((mean.slopes()[0] - 1.0).abs() < 1e-9);
     }
