@@ -179,6 +179,11 @@ struct CommonArgs {
     /// waves that show a ramp along the light's direction).
     #[arg(long)]
     level_heights: bool,
+    /// Remove a plane that stays the same in every frame's heights (the static part of the
+    /// time-mean heights' plane: water cannot hold a tilt), for clips of several wave
+    /// periods.
+    #[arg(long)]
+    remove_static_tilt: bool,
     /// Ambient (sky) light in linear image units (0–0.9), subtracted before shape from
     /// shading [default: 0].
     #[arg(long, allow_negative_numbers = true)]
@@ -276,6 +281,9 @@ impl CommonArgs {
         }
         if self.level_heights {
             c.level_heights = true;
+        }
+        if self.remove_static_tilt {
+            c.remove_static_tilt = true;
         }
         if self.sun_azimuth.is_some() || self.sun_elevation.is_some() || self.light.is_some() {
             // A light given on the command line replaces the config file's, in either form.

@@ -790,3 +790,43 @@ fn downscaling_averages_the_frames_before_anything_else() {
     assert_eq!((rows, cols), (v.rows / 2, v.cols / 2));
     assert_eq!(m.parameters["config"]["downscale"], 2);
 }
+
+#[test]
+fn removing_the_static_tilt_levels_the_time_mean_heights_and_is_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    let (plain, levelled) = (tmp.path().join("plain"), tmp.path().join("levelled"));
+    // A given albedo a little off: its brightness bias becomes a ramp in every frame.
+    let (ok, text) = targets(&frames, &plain, &config, &["--albedo", "0.75"]);
+    assert!(ok, "{text}");
+    let extra = ["--albedo", "0.75", "--remove-static-tilt"];
+    let (ok, text) = targets(&frames, &levelled, &config, &extra);
+    assert!(ok, "{text}");
+    let flag = |dir: &Path| {
+        RunManifest::read(dir).unwrap().parameters["config"]["remove_static_tilt"]
+            .as_bool()
+            .unwrap()
+    };
+    assert!(!flag(&plain) && flag(&levelled));
+    // The ramp is the same in every frame, so it is removed: what stays of the time-mean
+    // plane varies from frame to frame.
+    let mean_plane = |dir: &Path| {
+        let mut plane = sfs::TimeMeanPlane::default();
+        for k in 0..video().frames {
+            let (rows, cols, data) =
+                sfs::npy::read_npy_f32(&dir.join(format!("heights/{k:04}.npy"))).unwrap();
+            let h = sfs::HeightField {
+                cols,
+                rows,
+                dx: 1.0,
+                data,
+            };
+            plane.add(&h).unwrap();
+        }
+        let [a, b] = plane.slopes();
+        a.hypot(b)
+    };
+    let (before, after) = (mean_plane(&plain), mean_plane(&levelled));
+    eprintln!("time-mean plane slope: {before:.3e} kept, {after:.3e} levelled");
+    assert!(after < 0.2 * before, "{after} vs {before}");
+}

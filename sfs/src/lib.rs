@@ -123,8 +123,8 @@ pub use preprocess::{
     preprocess,
 };
 pub use sequence::{
-    LightSample, MeanFrame, SequencePreprocessor, TimeMeanPlane, estimate_light_sequence,
-    light_sample_step,
+    LightSample, MeanFrame, SequencePreprocessor, SpreadSample, TimeMeanPlane,
+    estimate_light_sequence, light_sample_step,
 };
 pub use solver::{
     ALBEDO_RANGE, AMBIENT_RANGE, SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace,

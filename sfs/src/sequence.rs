@@ -16,7 +16,8 @@ use crate::preprocess::{
     IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
     polynomial_illumination, preprocess,
 };
-use crate::solver::SfsError;
+use crate::solver::{SfsError, SfsSolver};
+use rayon::prelude::*;
 
 /// The plane of a sequence's time-mean heights, for removing a static tilt.
 ///
@@ -31,11 +32,14 @@ use crate::solver::SfsError;
 /// at 25 fps, Lambertian, light and albedo given): the time-mean plane carries 0.10σ (light
 /// slant 45°) to 0.36σ (slant 20°) of the waves against the truth's 0.002σ, the boundary rows
 /// do not cause it (0.100σ fitted inside a 10 px border), and the full Gauss–Newton model makes
-/// it larger (0.75σ); removing the time-mean's plane takes the error from 0.276 to 0.255σ and
-/// from 0.518 to 0.375σ, where removing each frame's own plane gives 0.260 and 0.379σ.
+/// it larger (0.75σ); removing its static part ([`TimeMeanPlane::level`]) takes the error from
+/// 0.276 to 0.265σ and from 0.518 to 0.375σ, where removing each frame's own plane gives 0.260
+/// and 0.379σ.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct TimeMeanPlane {
     sum: [f64; 2],
+    /// Σ |slopes|², for the spread of the frames' planes about their mean.
+    sum_squares: f64,
     frames: usize,
     size: Option<(usize, usize)>,
 }
@@ -58,6 +62,7 @@ impl TimeMeanPlane {
         if a.is_finite() && b.is_finite() {
             self.sum[0] += a;
             self.sum[1] += b;
+            self.sum_squares += a * a + b * b;
             self.frames += 1;
         }
         Ok(())
@@ -78,9 +83,102 @@ impl TimeMeanPlane {
         [self.sum[0] / n, self.sum[1] / n]
     }
 
-    /// Remove the time-mean plane from `heights` (their mean is kept).
+    /// The static part of the time-mean plane: the mean shrunk by `max(0, 1 − s² / |m|²)`,
+    /// with `s²` the spread of the frames' planes about their mean `m`. A tilt that stays the
+    /// same in every frame (the solver's) has a small spread and is removed whole; the mean
+    /// of passing long waves' planes, which vary from frame to frame, is shrunk. That is not
+    /// enough on a clip shorter than the waves' periods (measured with `cargo xtask validate
+    /// --quick --remove-static-tilt`: 16 frames, 0.64 s, of the analytic scene, whose 0.32 m
+    /// wave takes 2 s: SfS error 0.211 → 0.291σ, 0.383σ with the plain mean).
+    pub fn static_slopes(&self) -> [f64; 2] {
+        let m = self.slopes();
+        let mean_squared = m[0] * m[0] + m[1] * m[1];
+        if self.frames < 2 || mean_squared == 0.0 {
+            return [0.0; 2];
+        }
+        let spread = (self.sum_squares / self.frames as f64 - mean_squared).max(0.0);
+        let keep = (1.0 - spread / mean_squared).max(0.0);
+        [keep * m[0], keep * m[1]]
+    }
+
+    /// Remove the static part of the time-mean plane ([`Self::static_slopes`]) from
+    /// `heights` (their mean is kept).
     pub fn level(&self, heights: &mut HeightField) {
-        heights.subtract_plane(self.slopes());
+        heights.subtract_plane(self.static_slopes());
+    }
+
+    /// The plane of the SfS heights of `sample`'s frames (spread over the whole video,
+    /// [`SpreadSample::for_static_tilt`]), each preprocessed by `preprocessor` and solved by
+    /// `solver` (in parallel); heights that are not water's at `depth` are refused.
+    pub fn of_sample(
+        sample: &SpreadSample,
+        preprocessor: &SequencePreprocessor,
+        solver: &SfsSolver,
+        depth: f32,
+    ) -> Result<Self, SfsError> {
+        let frames: Vec<Frame> = sample
+            .frames()
+            .par_iter()
+            .map(|(_, f)| preprocessor.apply(f))
+            .collect();
+        let mut plane = Self::default();
+        // Eight at a time, as the pipeline's windows solve them: a solve's workspace is large.
+        for chunk in frames.chunks(8) {
+            for solution in solver.solve_batch(chunk, true)? {
+                solution.height.check_plausible(depth)?;
+                plane.add(&solution.height)?;
+            }
+        }
+        Ok(plane)
+    }
+}
+
+/// Frames spread evenly over a stream of unknown length, at most `capacity` of them: every
+/// `step`-th frame is kept, and the step doubles (dropping every other kept frame) whenever
+/// more than `capacity` are held. For a sequence pass that needs a sample of the whole video
+/// while the first pass reads it once ([`TimeMeanPlane`] of the SfS heights).
+#[derive(Debug, Clone)]
+pub struct SpreadSample {
+    capacity: usize,
+    step: usize,
+    seen: usize,
+    kept: Vec<(usize, Frame)>,
+}
+
+impl SpreadSample {
+    /// The sample of [`TimeMeanPlane::of_sample`] for a video of frames like `first`: up to
+    /// 32 frames, and at most 128 MiB of them (8 frames of 2160p).
+    pub fn for_static_tilt(first: &Frame) -> Self {
+        let bytes = (first.data.len() * std::mem::size_of::<f32>()).max(1);
+        Self::new(32.min((128 << 20) / bytes))
+    }
+
+    /// Keep at most `capacity` frames (at least 2).
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            capacity: capacity.max(2),
+            step: 1,
+            seen: 0,
+            kept: Vec::new(),
+        }
+    }
+
+    /// Offer the stream's next frame.
+    pub fn offer(&mut self, frame: &Frame) {
+        if self.seen.is_multiple_of(self.step) {
+            self.kept.push((self.seen, frame.clone()));
+            if self.kept.len() > self.capacity {
+                self.step *= 2;
+                let step = self.step;
+                self.kept.retain(|(k, _)| k.is_multiple_of(step));
+            }
+        }
+        self.seen += 1;
+    }
+
+    /// The kept frames with their indices in the stream, in order.
+    pub fn frames(&self) -> &[(usize, Frame)] {
+        &self.kept
     }
 }
 
@@ -294,16 +392,62 @@ mod tests {
             prop_assert_eq!(mean.frames(), frames);
             let [sa, sb] = mean.slopes();
             prop_assert!((sa - a).abs() < 1e-5 && (sb - b).abs() < 1e-5, "{sa} {sb}");
-            for t in 0..frames {
-                let mut h = field(t, true);
-                let before = h.mean();
-                mean.level(&mut h);
-                prop_assert!((h.mean() - before).abs() < 1e-5);
-                let truth = field(t, false);
-                let worst = h.data.iter().zip(&truth.data)
-                    .map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-                prop_assert!(worst < 1e-4, "{}", worst);
+            // The waves' planes vary from frame to frame, so only a share of a small tilt
+            // counts as static, never more than the mean.
+            let [ka, kb] = mean.static_slopes();
+            prop_assert!(ka.abs() <= sa.abs() + 1e-12 && kb.abs() <= sb.abs() + 1e-12);
+            prop_assert!(ka * sa >= 0.0 && kb * sb >= 0.0);
+        }
+    }
+
+    #[test]
+    fn a_tilt_in_every_frame_is_removed_and_a_passing_long_wave_kept() {
+        let (cols, rows) = (24, 16);
+        let field = |f: &dyn Fn(f32, f32) -> f32| HeightField::from_fn(cols, rows, 1.0, f);
+        // The same tilt in every frame, with a short ripple: removed whole.
+        let mut tilted = TimeMeanPlane::default();
+        let frames: Vec<HeightField> = (0..8)
+            .map(|t| field(&|x, y| 1.0 + 0.01 * x - 0.02 * y + 0.001 * (3.0 * x + t as f32).sin()))
+            .collect();
+        frames.iter().for_each(|h| tilted.add(h).unwrap());
+        let mut h = frames[3].clone();
+        tilted.level(&mut h);
+        let [a, b] = h.plane_slopes();
+        assert!(a.abs() < 2e-4 && b.abs() < 2e-4, "{a} {b}");
+        // A frame-scale wave passing over half its period: its planes sweep, so only part of
+        // their mean counts as static (53 %; over a quarter period 65 %: a clip shorter than
+        // its long waves' periods cannot tell them from a tilt, which is why the pipeline
+        // leaves the removal off by default).
+        let mut passing = TimeMeanPlane::default();
+        for t in 0..8 {
+            let phase = 0.45 * t as f32;
+            passing
+                .add(&field(&|x, _| 1.0 + 0.05 * (0.13 * x + phase).sin()))
+                .unwrap();
+        }
+        let (m, k) = (passing.slopes(), passing.static_slopes());
+        assert!(m[0].abs() > 1e-3, "{m:?}");
+        assert!(k[0].abs() < 0.6 * m[0].abs(), "{k:?} of {m:?}");
+    }
+
+    #[test]
+    fn a_spread_sample_covers_the_whole_stream_evenly() {
+        for n in [1usize, 5, 31, 32, 33, 100, 1000] {
+            let mut sample = SpreadSample::new(16);
+            for k in 0..n {
+                sample.offer(&Frame::filled(2, 2, k as f32));
             }
+            let kept = sample.frames();
+            assert!(kept.len() <= 16 && !kept.is_empty(), "{n}: {}", kept.len());
+            // Evenly spaced from the first frame, reaching the last half of the stream.
+            let step = if kept.len() > 1 { kept[1].0 } else { 1 };
+            assert!(
+                kept.iter()
+                    .enumerate()
+                    .all(|(i, (k, f))| *k == i * step && f.data[0] == *k as f32)
+            );
+            assert!(kept.len() >= 8.min(n), "{n}: {}", kept.len());
+            assert!(2 * (kept.last().unwrap().0 + step) >= n, "{n}");
         }
     }
 

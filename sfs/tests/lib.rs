@@ -9,3 +9,4 @@ mod oracle;
 mod preprocessing;
 mod properties;
 mod scenes;
+mod static_tilt;

@@ -70,6 +70,12 @@ pub struct ReconstructConfig {
     /// `sfs::SfsParams::level`): for a frame much wider than its waves, when a ramp along the
     /// light's tilt appears. Default false.
     pub level_heights: bool,
+    /// Remove the static part of the plane of the time-mean SfS heights
+    /// (`sfs::TimeMeanPlane::of_sample` over up to 32 frames spread over the video) from every
+    /// frame: water cannot hold a tilt, so a plane that stays in every frame is the solver's.
+    /// Default false: on clips shorter than their long waves' periods the time-mean holds
+    /// their passing planes (ARCHITECTURE.md, "A level time-mean").
+    pub remove_static_tilt: bool,
     /// Ambient (sky) radiance `a` of the shading model `I = a + ρ·(n·l)`, in linear image
     /// units (0–1), subtracted before shape from shading. Default 0: on camera-like frames
     /// (ambient 0.06, Oren–Nayar, sheen) 0 gave SfS amplitude ratios of 0.93–0.95 and the
@@ -160,6 +166,7 @@ impl Default for ReconstructConfig {
             albedo: None,
             ambient: 0.0,
             level_heights: false,
+            remove_static_tilt: false,
             start: 0,
             end: None,
             stride: 1,

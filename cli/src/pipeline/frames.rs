@@ -176,6 +176,9 @@ pub(super) struct FrameStream<'a> {
     /// Frames handed out so far.
     pub(super) emitted: usize,
     pub(super) albedo_sum: f32,
+    /// The plane of the time-mean heights, removed from every frame
+    /// (`ReconstructConfig::remove_static_tilt`).
+    pub(super) static_tilt: Option<sfs::TimeMeanPlane>,
 }
 
 impl FrameStream<'_> {
@@ -221,7 +224,7 @@ impl FrameStream<'_> {
                 .map(|chunk| self.solver.solve_batch(chunk, true))
                 .collect::<Result<Vec<_>, _>>()
         });
-        let heights: Vec<HeightField> = solutions
+        let mut heights: Vec<HeightField> = solutions
             .context("shape from shading")?
             .into_iter()
             .flatten()
@@ -230,6 +233,9 @@ impl FrameStream<'_> {
                 s.height
             })
             .collect();
+        if let Some(plane) = &self.static_tilt {
+            heights.iter_mut().for_each(|h| plane.level(h));
+        }
         for (k, h) in heights.iter().enumerate() {
             crate::limits::check_heights(h, self.config.depth)
                 .with_context(|| format!("frame {}", self.next_index + k))?;

@@ -200,7 +200,7 @@ pub fn reconstruct_into(
         stages.note(warning);
     }
     stages.begin("read", 0);
-    let (mean, n, transfer) = mean_frame(source, config, &mut stages)?;
+    let (mean, n, transfer, tilt_sample) = mean_frame(source, config, &mut stages)?;
     let (cols, rows) = (mean.width, mean.height);
     let (scene, params) = config.resolve(cols, rows)?;
     // `resolve` checked it; the user sees it before the heavy part.
@@ -239,6 +239,16 @@ pub fn reconstruct_into(
         })
         .context("shape from shading")?;
     stages.advance(1);
+    let static_tilt = tilt_sample
+        .map(|sample| {
+            // Water holds no tilt over seconds: a plane that stays in every frame is the
+            // solver's (ARCHITECTURE.md, "A level time-mean").
+            stages.timed("shape from shading", || {
+                sfs::TimeMeanPlane::of_sample(&sample, &preprocessor, &solver, config.depth)
+            })
+        })
+        .transpose()
+        .context("the static tilt's sample of frames")?;
 
     let mut frames = FrameStream {
         source: source.frames(config)?,
@@ -256,6 +266,7 @@ pub fn reconstruct_into(
             1.0 / config.kept_frame_rate(),
         )
         .context("guiding input")?,
+        static_tilt,
         emitted: 0,
         albedo_sum: 0.0,
     };
@@ -497,15 +508,29 @@ impl RunSummary<'_> {
 }
 
 /// The first pass: the frame count and the mean frame (mixed sizes refused).
+/// The first pass: the mean frame, the frame count, the transfer curve and, for
+/// `remove_static_tilt`, frames spread over the whole video.
+#[allow(clippy::type_complexity)]
 fn mean_frame(
     source: FrameSource<'_>,
     config: &ReconstructConfig,
     stages: &mut Stages<'_, '_>,
-) -> Result<(Frame, usize, Option<TransferDecision>)> {
+) -> Result<(
+    Frame,
+    usize,
+    Option<TransferDecision>,
+    Option<sfs::SpreadSample>,
+)> {
     let mut mean = MeanFrame::default();
+    let mut sample = None;
     let (pass, transfer) = source.frames_and_transfer(config)?;
     for (k, frame) in pass.enumerate() {
         let frame = frame?;
+        if config.remove_static_tilt {
+            sample
+                .get_or_insert_with(|| sfs::SpreadSample::for_static_tilt(&frame))
+                .offer(&frame);
+        }
         if !mean.add(&frame) {
             let first = mean.mean().context("no first frame")?;
             bail!(
@@ -520,7 +545,7 @@ fn mean_frame(
     }
     let n = mean.count();
     let mean = mean.mean().context("no frames for the selected range")?;
-    Ok((mean, n, transfer))
+    Ok((mean, n, transfer, sample))
 }
 
 /// The run's light: given, or estimated from the frames, with what the user must be told.

@@ -117,6 +117,10 @@ pub struct Args {
     /// water).
     #[arg(long, value_name = "SOURCE", default_value = "auto", value_parser = ["flow", "mass-conserving", "auto"])]
     pub velocity: String,
+    /// Remove the static part of the time-mean SfS heights' plane (off in the pipeline by
+    /// default).
+    #[arg(long)]
+    pub remove_static_tilt: bool,
     /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
     /// model alone).
     #[arg(long)]
@@ -136,6 +140,7 @@ impl Args {
             viscosity_factor: self.viscosity_factor,
             iterations_per_frame: self.iterations_per_frame,
             max_step: self.max_step,
+            remove_static_tilt: self.remove_static_tilt,
             velocity: match self.velocity.as_str() {
                 "mass-conserving" => guiding::VelocitySource::MassConserving,
                 "auto" => guiding::VelocitySource::Auto,

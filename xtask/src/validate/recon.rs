@@ -61,6 +61,8 @@ pub struct RunOptions {
     pub max_step: Option<f32>,
     /// The targets' horizontal velocity.
     pub velocity: guiding::VelocitySource,
+    /// Remove the plane of the time-mean SfS heights.
+    pub remove_static_tilt: bool,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -88,6 +90,7 @@ pub fn reconstruct(
         threads: opts.threads,
         solver: opts.solver,
         velocity: opts.velocity,
+        remove_static_tilt: opts.remove_static_tilt,
         far_field_time: opts
             .far_field_time
             .unwrap_or(ReconstructConfig::default().far_field_time),
