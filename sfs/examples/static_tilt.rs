@@ -7,26 +7,14 @@
 #[path = "../tests/scenes.rs"]
 mod scenes;
 
-use scenes::{Surface, Wave};
-use sfs::{HeightField, Light, SfsParams, SfsSolver, TimeMeanPlane};
+use scenes::{few_long_waves, level_removed_error as error, sequence_std};
+use sfs::{Light, SfsParams, SfsSolver, TimeMeanPlane};
 
 /// RMS over a `cols × rows` frame of a plane of `slopes` (height per pixel).
 fn tilt_rms(slopes: [f64; 2], cols: usize, rows: usize) -> f64 {
     // The variance of a centred pixel index across n pixels is (n² − 1) / 12.
     let var = |n: usize| ((n * n) as f64 - 1.0) / 12.0;
     (slopes[0].powi(2) * var(cols) + slopes[1].powi(2) * var(rows)).sqrt()
-}
-
-/// RMS of `a − b` with both means removed, over `std`.
-fn error(a: &HeightField, b: &HeightField, std: f64) -> f64 {
-    let (ma, mb) = (a.mean() as f64, b.mean() as f64);
-    let e: f64 = a
-        .data
-        .iter()
-        .zip(&b.data)
-        .map(|(&x, &y)| ((x as f64 - ma) - (y as f64 - mb)).powi(2))
-        .sum();
-    (e / a.data.len() as f64).sqrt() / std
 }
 
 fn main() {
@@ -37,28 +25,7 @@ fn main() {
     };
     let (frames, cols, rows) = (arg(1, 12), arg(2, 176), arg(3, 144));
     let (width, depth, fps, albedo) = (1.0f32, 0.1f32, 25.0f32, 0.8f32);
-    // Three travelling waves of 0.13–0.35 m (issue 36), slopes ~0.1 each.
-    let waves = [
-        (0.35f32, 0.006f32, 0.3f32),
-        (0.2, 0.004, 1.9),
-        (0.13, 0.003, 3.6),
-    ];
-    let surface_at = |t: f32| Surface {
-        waves: waves
-            .iter()
-            .map(|&(lambda, amp, dir)| {
-                let k = 2.0 * std::f32::consts::PI / lambda;
-                let omega = (9.81 * k * (k * depth).tanh()).sqrt();
-                Wave {
-                    amp,
-                    kx: k * dir.cos(),
-                    ky: k * dir.sin(),
-                    phase: -omega * t + dir,
-                }
-            })
-            .collect(),
-        bumps: vec![],
-    };
+    let surface_at = |t: f32| few_long_waves(t, depth);
     let defaults = SfsParams::default();
     let newton = SfsParams {
         newton_iterations: 3,
@@ -107,16 +74,7 @@ fn main() {
             let frame = s.render(cols, rows, width, &light, albedo);
             sfs.push(solver.solve(&frame).expect("solve"));
         }
-        let std = {
-            let all: Vec<f64> = truth
-                .iter()
-                .flat_map(|t| {
-                    let m = t.mean() as f64;
-                    t.data.iter().map(move |&z| z as f64 - m)
-                })
-                .collect();
-            (all.iter().map(|d| d * d).sum::<f64>() / all.len() as f64).sqrt()
-        };
+        let std = sequence_std(&truth);
         let (mut mean_sfs, mut mean_truth) = (TimeMeanPlane::default(), TimeMeanPlane::default());
         for (s, t) in sfs.iter().zip(&truth) {
             mean_sfs.add(s).expect("one size");

@@ -389,3 +389,53 @@ fn solve_small(a: Vec<f64>, b: Vec<f64>, n: usize) -> Vec<f64> {
     let x = m.partial_piv_lu().solve(&rhs);
     (0..n).map(|i| x[(i, 0)]).collect()
 }
+
+/// Issue 36's few long waves at time `t` (s) over water `depth` deep: three travelling waves of
+/// 0.35, 0.2 and 0.13 m (6, 4 and 3 mm, slopes about 0.1 each) in three directions, each at
+/// its linear dispersion relation's speed.
+pub fn few_long_waves(t: f32, depth: f32) -> Surface {
+    let waves = [
+        (0.35f32, 0.006f32, 0.3f32),
+        (0.2, 0.004, 1.9),
+        (0.13, 0.003, 3.6),
+    ];
+    Surface {
+        waves: waves
+            .iter()
+            .map(|&(lambda, amp, dir)| {
+                let k = std::f32::consts::TAU / lambda;
+                let omega = (9.81 * k * (k * depth).tanh()).sqrt();
+                Wave {
+                    amp,
+                    kx: k * dir.cos(),
+                    ky: k * dir.sin(),
+                    phase: dir - omega * t,
+                }
+            })
+            .collect(),
+        bumps: vec![],
+    }
+}
+
+/// RMS of `a − b` with both means removed, over `std`.
+pub fn level_removed_error(a: &HeightField, b: &HeightField, std: f64) -> f64 {
+    let (ma, mb) = (a.mean() as f64, b.mean() as f64);
+    let e: f64 = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(&x, &y)| ((x as f64 - ma) - (y as f64 - mb)).powi(2))
+        .sum();
+    (e / a.data.len() as f64).sqrt() / std
+}
+
+/// The standard deviation of a sequence's heights about each frame's mean.
+pub fn sequence_std(fields: &[HeightField]) -> f64 {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for f in fields {
+        let m = f.mean() as f64;
+        sum += f.data.iter().map(|&z| (z as f64 - m).powi(2)).sum::<f64>();
+        n += f.data.len();
+    }
+    (sum / n.max(1) as f64).sqrt()
+}
