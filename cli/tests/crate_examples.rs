@@ -30,8 +30,9 @@ fn assert_same_files(a: &Path, b: &Path, kind: &str, count: usize) {
     }
 }
 
-#[test]
-fn the_guiding_example_reproduces_fluidrec_targets_byte_for_byte() {
+/// guiding's example `targets`, built with these tests as `crate_targets`, checked to be newer
+/// than its source.
+fn example() -> std::path::PathBuf {
     let bin = Path::new(env!("CARGO_BIN_EXE_fluidrec"));
     let example = bin
         .parent()
@@ -48,6 +49,12 @@ fn the_guiding_example_reproduces_fluidrec_targets_byte_for_byte() {
         example.display(),
         source.display()
     );
+    example
+}
+
+#[test]
+fn the_guiding_example_reproduces_fluidrec_targets_byte_for_byte() {
+    let (bin, example) = (Path::new(env!("CARGO_BIN_EXE_fluidrec")), example());
     let root = tempfile::tempdir().unwrap();
     let frames = root.path().join("frames");
     std::fs::create_dir(&frames).unwrap();
@@ -81,4 +88,43 @@ fn the_guiding_example_reproduces_fluidrec_targets_byte_for_byte() {
     assert!(status.success());
     assert_same_files(&cli, &lib, "heights", video.frames);
     assert_same_files(&cli, &lib, "targets", video.frames);
+}
+
+#[test]
+fn the_guiding_example_reproduces_the_guided_fluid_of_fluidrec_reconstruct_byte_for_byte() {
+    let (bin, example) = (Path::new(env!("CARGO_BIN_EXE_fluidrec")), example());
+    let root = tempfile::tempdir().unwrap();
+    let frames = root.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    let video = SyntheticVideo {
+        cols: 64,
+        rows: 48,
+        frames: 4,
+        ..SyntheticVideo::default()
+    };
+    for k in 0..video.frames {
+        sfs::save_png(&video.frame(k), &frames.join(format!("{k:04}.png"))).unwrap();
+    }
+    let l = video.light.direction();
+    let light = format!("{},{},{}", l[0], l[1], l[2]);
+    let (cli, lib) = (root.path().join("cli"), root.path().join("lib"));
+    let status = Command::new(bin)
+        .arg("reconstruct")
+        .arg(&frames)
+        .args(["--light", &light, "--no-previews", "--quiet", "--out"])
+        .arg(&cli)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let status = Command::new(&example)
+        .arg(&frames)
+        .arg(&lib)
+        .arg(&light)
+        .arg("fluid")
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for kind in ["heights", "targets", "fluid", "surface"] {
+        assert_same_files(&cli, &lib, kind, video.frames);
+    }
 }

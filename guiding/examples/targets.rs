@@ -1,15 +1,17 @@
 //! `fluidrec targets FRAMES --light X,Y,Z --out OUT` from sfs, optflow and guiding alone: the
 //! same `OUT/heights/NNNN.npy` and `OUT/targets/NNNN.ply`, byte for byte (cli's
-//! `crate_examples` test), at the CLI's defaults (1 m wide, 0.1 m deep, 25 fps).
-//! `cargo run -p guiding --example targets -- FRAMES OUT X,Y,Z`
+//! `crate_examples` test), at the CLI's defaults (1 m wide, 0.1 m deep, 25 fps); with `fluid`,
+//! `fluidrec reconstruct`'s guided fluid too (`OUT/fluid/NNNN.ply`, `OUT/surface/NNNN.npy`).
+//! `cargo run -p guiding --example targets -- FRAMES OUT X,Y,Z [fluid]`
 use guiding::{Grid2, GuidedRun, RunParams, Scene, SurfaceStream, VelocitySource};
 use sfs::{FrameReader, FrameSelection, Light, MeanFrame, PreprocessParams, SequencePreprocessor};
 use std::path::Path;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
-    let [_, input, out, light] = &args[..] else {
-        return Err("usage: FRAMES OUT X,Y,Z".into());
+    let fluid = args.len() == 5 && args[4] == "fluid";
+    let [_, input, out, light] = &args[..args.len() - usize::from(fluid)] else {
+        return Err("usage: FRAMES OUT X,Y,Z [fluid]".into());
     };
     let l: Vec<f32> = light.split(',').map(str::parse).collect::<Result<_, _>>()?;
     let (width, depth, fps) = (1.0, 0.1, 25.0);
@@ -32,12 +34,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         depth,
     };
     let mut params = RunParams::for_scene(&scene, guiding::default_spacing(width, depth));
-    params.start_time = 0.0;
+    if !fluid {
+        params.start_time = 0.0; // the targets need only ΔH
+    }
     let mut run = GuidedRun::new(scene, params)?;
     let mut stream = SurfaceStream::new(VelocitySource::Auto, depth, 1.0 / fps)?;
     let hs = optflow::HornSchunckParams::for_size(cols, rows);
     let path = |k: &str, n: usize, e| Path::new(out).join(k).join(format!("{n:04}.{e}"));
-    for dir in ["heights", "targets"] {
+    for dir in ["heights", "targets", "fluid", "surface"]
+        .iter()
+        .take(2 + 2 * fluid as usize)
+    {
         std::fs::create_dir_all(Path::new(out).join(dir))?;
     }
     let (mut previous, mut read, mut written) = (None, 0, 0);
@@ -65,6 +72,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let targets = run.targets(&surface)?;
             targets.write_ply(&path("targets", written, "ply"))?;
+            if fluid {
+                run.advance_frame(&targets)?; // 5. the guided fluid and its surface
+                guiding::sph_core::ply::write_fluid(&path("fluid", written, "ply"), run.fluid())?;
+                let surface = run.surface_map(cols, rows, dx);
+                sfs::npy::write_npy_f32(
+                    &path("surface", written, "npy"),
+                    rows,
+                    cols,
+                    &surface.data,
+                )?;
+            }
             written += 1;
         }
     }
