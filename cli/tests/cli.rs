@@ -830,3 +830,32 @@ fn removing_the_static_tilt_levels_the_time_mean_heights_and_is_recorded() {
     eprintln!("time-mean plane slope: {before:.3e} kept, {after:.3e} levelled");
     assert!(after < 0.2 * before, "{after} vs {before}");
 }
+
+#[test]
+fn frames_brighter_than_a_matte_surface_can_be_are_reported() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, config) = setup(tmp.path());
+    // The same waves 1.6 times as bright (a glossy or overexposed video): under the given
+    // light a flat matte surface would need an albedo above 1.
+    for entry in std::fs::read_dir(&frames).unwrap() {
+        let path = entry.unwrap().path();
+        let mut frame = sfs::load_image(&path).unwrap();
+        frame.data.iter_mut().for_each(|v| *v = (*v * 1.6).min(1.0));
+        sfs::save_png(&frame, &path).unwrap();
+    }
+    let out = tmp.path().join("bright");
+    let (ok, text) = targets(&frames, &out, &config, &[]);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("the frames' calibration came out at albedo") && text.contains("above 1"),
+        "{text}"
+    );
+    // Not for the frames as rendered.
+    let (ok, text) = targets(
+        &setup(&tmp.path().join("plain")).0,
+        &tmp.path().join("p"),
+        &config,
+        &[],
+    );
+    assert!(ok && !text.contains("above 1"), "{text}");
+}

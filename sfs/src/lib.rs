@@ -128,5 +128,6 @@ pub use sequence::{
 };
 pub use solver::{
     ALBEDO_RANGE, AMBIENT_RANGE, SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace,
+    albedo_warning,
 };
 pub use transfer::{Transfer, TransferChoice, TransferDecision, TransferSource};

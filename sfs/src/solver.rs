@@ -60,6 +60,23 @@ const EPSILON: f64 = 1e-8;
 /// noise into heights of kilometres (albedo 1e-30 gave 1e30 m).
 pub const ALBEDO_RANGE: RangeInclusive<f32> = 0.01..=1.0;
 
+/// The warning for an albedo estimated from frames (the light estimate's, or the mean of the
+/// per-frame calibrations) that no Lambertian surface can have: above 1 a surface would reflect
+/// more than it receives, so the frames hold light the model does not (sun glints off glossy
+/// water, a bright sky's reflection, an exposure that was not decoded to linear light), and the
+/// light and heights read from them are not to be trusted. `None` within [`ALBEDO_RANGE`].
+pub fn albedo_warning(albedo: f32, what: &str) -> Option<String> {
+    (albedo.is_nan() || albedo > *ALBEDO_RANGE.end()).then(|| {
+        format!(
+            "warning: {what} came out at albedo {albedo:.2}, above 1, which no matte surface \
+             has: the frames hold light the shading model does not (sun glints on glossy water, \
+             a bright sky's reflection, frames not decoded to linear light), so the light and \
+             the heights are unreliable; give the sun (--sun-azimuth, --sun-elevation) and \
+             check --transfer"
+        )
+    })
+}
+
 /// Ambient radiances accepted, in linear image units (0..1): at 0.9 and above the sky leaves
 /// no shading to read.
 pub const AMBIENT_RANGE: RangeInclusive<f32> = 0.0..=0.9;
@@ -794,6 +811,20 @@ mod tests {
 
     use super::*;
     use crate::height::render_lambertian;
+
+    #[test]
+    fn an_albedo_above_one_is_never_accepted_silently() {
+        for ok in [0.01, 0.5, 1.0] {
+            assert_eq!(albedo_warning(ok, "x"), None, "{ok}");
+        }
+        for bad in [1.0001, 4.9, f32::NAN, f32::INFINITY] {
+            let w = albedo_warning(bad, "the light estimate").expect("a warning");
+            assert!(
+                w.contains("the light estimate") && w.contains("above 1"),
+                "{w}"
+            );
+        }
+    }
 
     #[test]
     fn flat_frame_gives_flat_surface_at_depth() {

@@ -339,6 +339,14 @@ pub fn reconstruct_into(
         "the input gave {} frames on the main pass but {n} on the first",
         records.len()
     );
+    let mut notes = notes;
+    if config.albedo.is_none()
+        && let Some(w) =
+            sfs::albedo_warning(frames.albedo_sum / n as f32, "the frames' calibration")
+    {
+        stages.note(&w);
+        notes.push(w);
+    }
     let page_notes: Vec<String> = listing.warnings.iter().chain(&notes).cloned().collect();
     let timings = finish_with_previews(stages, config.previews, dir, n, &records, &page_notes)?;
 
@@ -577,7 +585,15 @@ fn choose_light(
     let ambiguous = estimate.as_ref().filter(|e| e.sign.ambiguous);
     Ok(LightChoice {
         light,
-        notes: ambiguous.map(ambiguity_warning).into_iter().collect(),
+        notes: ambiguous
+            .map(ambiguity_warning)
+            .into_iter()
+            .chain(
+                estimate
+                    .as_ref()
+                    .and_then(|e| sfs::albedo_warning(e.albedo, "the light estimate")),
+            )
+            .collect(),
         arrows: match ambiguous {
             Some(e) => vec![light.direction(), e.alternative.direction()],
             None => vec![light.direction()],
