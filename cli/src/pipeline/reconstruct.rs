@@ -388,19 +388,34 @@ fn guide_frames(
     let dx = scene.width / cols as f32;
     let mut style = None;
     let mut records = Vec::with_capacity(frames.n);
+    // A guided frame's previews are drawn while the next frame is guided (the guided loops
+    // leave part of the second core idle): its index, input frame, heights and surface.
+    let mut pending: Option<(usize, Frame, Vec<f32>, Vec<f32>)> = None;
+    let draw = |(j, input, heights, surface): (usize, Frame, Vec<f32>, Vec<f32>),
+                style: &PreviewStyle|
+     -> Result<()> {
+        let p = PreviewFrame::capture(&input, &heights, &surface, style)?;
+        preview::write_preview_frame(&dir.join("preview"), j, &p)
+    };
     while let Some((k, input, surface_frame)) = next.take() {
         // The preview colours span the heights of the first window.
-        let style =
+        let style: &PreviewStyle =
             style.get_or_insert_with(|| PreviewStyle::new(scene, &frames.height_sample(), arrows));
         let targets = run.targets(&surface_frame)?;
         targets.write_ply(&frame_path(dir, "targets", k, "ply"))?;
         let heights = &surface_frame.height.data;
         let (record, preview) = if stop == Stop::Fluid {
-            let (record, surface) = guide_and_write(run, &targets, dir, k, (cols, rows, dx))?;
-            let preview = config
-                .previews
-                .then(|| PreviewFrame::capture(&input, heights, &surface.data, style));
-            (record, preview)
+            let previous = pending.take();
+            let (guided, drawn) = rayon::join(
+                || guide_and_write(run, &targets, dir, k, (cols, rows, dx)),
+                || previous.map(|p| draw(p, style)).transpose(),
+            );
+            drawn?;
+            let (record, surface) = guided?;
+            if config.previews {
+                pending = Some((k, input, heights.clone(), surface.data));
+            }
+            (record, None)
         } else {
             let preview = config
                 .previews
@@ -413,6 +428,9 @@ fn guide_frames(
         records.push(record);
         stages.advance(k + 1);
         next = frames.next_frame(stages)?;
+    }
+    if let (Some(p), Some(style)) = (pending, &style) {
+        draw(p, style)?;
     }
     Ok(records)
 }
