@@ -290,7 +290,7 @@ impl Runner {
         let feature = editing::extract(frames, scene.spacing(), &sel, &op.params)
             .with_context(|| format!("cannot extract the feature from {}", scene.name))?;
         let dir = self.staged(&op.out);
-        std::fs::create_dir_all(dir.join("frames"))?;
+        crate::output::create_subdir(&dir.join("frames"), 1)?;
         let mut records = Vec::with_capacity(feature.len());
         for (k, frame) in feature.frames.iter().enumerate() {
             frame.write_ply(&frame_path(&dir, "frames", k, "ply"))?;
@@ -367,7 +367,7 @@ impl Runner {
         fusion.check_weighted()?;
         let weighted: usize = fusion.report.iter().map(|r| r.weighted).sum();
         let dir = self.staged(&op.out);
-        std::fs::create_dir_all(dir.join("targets"))?;
+        crate::output::create_subdir(&dir.join("targets"), 1)?;
         let particles = &scene.manifest.particles;
         let layout = editing::TargetLayout::for_model_name(
             &particles.method,

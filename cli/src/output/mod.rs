@@ -377,10 +377,42 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// Create the folder `path` inside an output folder, and its parents up to `levels − 1` above
+/// it, but never the output folder itself: unlike `create_dir_all`, a writer still running
+/// after an interrupt's handler removed the unfinished output folder then fails instead of
+/// making it again (the handler removes it before the process exits).
+pub fn create_subdir(path: &Path, levels: usize) -> std::io::Result<()> {
+    if levels > 1
+        && let Some(parent) = path.parent()
+    {
+        create_subdir(parent, levels - 1)?;
+    }
+    match std::fs::create_dir(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && path.is_dir() => Ok(()),
+        other => other,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::recovery::entries;
     use super::*;
+
+    #[test]
+    fn a_subfolder_is_made_only_inside_a_folder_that_exists() {
+        let root = tempfile::tempdir().unwrap();
+        let out = root.path().join("out");
+        // The output folder itself is never made again (an interrupt removed it).
+        assert!(create_subdir(&out.join("preview/maps"), 2).is_err());
+        assert!(!out.exists());
+        std::fs::create_dir(&out).unwrap();
+        create_subdir(&out.join("preview/maps"), 2).unwrap();
+        create_subdir(&out.join("preview/maps"), 2).unwrap();
+        assert!(out.join("preview/maps").is_dir());
+        // A file in the way is an error, not a folder.
+        std::fs::write(out.join("fluid"), "").unwrap();
+        assert!(create_subdir(&out.join("fluid"), 1).is_err());
+    }
 
     /// A PID that no process has (above Linux's `pid_max` limit of 2^22).
     const DEAD: u32 = 4_000_000_000;

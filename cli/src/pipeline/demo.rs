@@ -93,7 +93,7 @@ pub fn demo(
         });
         let (rows, cols) = (video.rows, video.cols);
         for sub in ["input", "truth"] {
-            std::fs::create_dir_all(dir.path().join(sub))?;
+            crate::output::create_subdir(&dir.path().join(sub), 1)?;
         }
         let truth: Vec<HeightField> = (0..video.frames)
             .into_par_iter()

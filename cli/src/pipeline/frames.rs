@@ -323,7 +323,7 @@ pub(super) fn write_grids(
     (cols, rows): (usize, usize),
     grids: &[HeightField],
 ) -> Result<()> {
-    std::fs::create_dir_all(dir.join(kind))?;
+    crate::output::create_subdir(&dir.join(kind), 1)?;
     grids.par_iter().enumerate().try_for_each(|(k, g)| {
         write_npy_f32(
             &frame_path(dir, kind, first + k, "npy"),

@@ -316,7 +316,7 @@ pub fn reconstruct_into(
         Stop::Targets => &["heights", "targets"],
     };
     for kind in &kinds[1..] {
-        std::fs::create_dir_all(dir.join(kind))?;
+        crate::output::create_subdir(&dir.join(kind), 1)?;
     }
     let mut records = guide_frames(
         &mut frames,

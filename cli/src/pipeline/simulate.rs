@@ -146,7 +146,7 @@ fn simulate_into(
 
     stages.begin("guide", n);
     for kind in ["fluid", "surface", "targets"] {
-        std::fs::create_dir_all(dir.join(kind))?;
+        crate::output::create_subdir(&dir.join(kind), 1)?;
     }
     let mut style: Option<PreviewStyle> = None;
     let lights: Vec<[f32; 3]> = source.light.iter().map(|l| l.direction).collect();

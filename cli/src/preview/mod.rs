@@ -112,7 +112,7 @@ fn per_frame(records: &[FrameRecord], f: impl Fn(&FrameRecord) -> Option<f64>) -
 /// goes, so the previews of a long video are never held in memory.
 pub fn write_preview_frame(dir: &Path, k: usize, frame: &PreviewFrame) -> Result<()> {
     for (sub, bytes) in [("maps", &frame.maps), ("view", &frame.view)] {
-        std::fs::create_dir_all(dir.join(sub))
+        crate::output::create_subdir(&dir.join(sub), 2)
             .with_context(|| format!("cannot create {}", dir.join(sub).display()))?;
         let p = dir.join(sub).join(format!("{k:04}.png"));
         std::fs::write(&p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
@@ -228,7 +228,8 @@ pub fn write_preview_summary(
     stage_seconds: &std::collections::BTreeMap<String, f64>,
     notes: &[String],
 ) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    crate::output::create_subdir(dir, 1)
+        .with_context(|| format!("cannot create {}", dir.display()))?;
     let specs = summary_plots(records);
     for spec in &specs {
         line_plot(

@@ -39,7 +39,7 @@ pub(super) fn frame_error(truth: &[f32], heights: &[f32], surface: &[f32]) -> Fr
 /// `surface/`. Returns the per-frame errors. `index.html` shows them when present.
 pub fn write_ground_truth(result: &Path, truth: &[HeightField]) -> Result<Vec<FrameError>> {
     let dir = result.join("preview");
-    std::fs::create_dir_all(dir.join("error"))
+    crate::output::create_subdir(&dir.join("error"), 2)
         .with_context(|| format!("cannot create {}", dir.join("error").display()))?;
     let read = |kind: &str, k: usize| -> Result<Vec<f32>> {
         let (_, _, v) = sfs::npy::read_npy_f32(&frame_path(result, kind, k, "npy"))?;
