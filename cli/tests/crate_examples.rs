@@ -52,79 +52,58 @@ fn example() -> std::path::PathBuf {
     example
 }
 
-#[test]
-fn the_guiding_example_reproduces_fluidrec_targets_byte_for_byte() {
+/// `fluidrec COMMAND` and the example (with `mode`, if any) on the same `frames` of 64×48:
+/// the same files under each of `kinds`.
+fn compare(command: &str, mode: Option<&str>, frames: usize, kinds: &[&str]) {
     let (bin, example) = (Path::new(env!("CARGO_BIN_EXE_fluidrec")), example());
     let root = tempfile::tempdir().unwrap();
-    let frames = root.path().join("frames");
-    std::fs::create_dir(&frames).unwrap();
-    // More frames than the pipeline's window (16), so that the window's seam is crossed.
+    let dir = root.path().join("frames");
+    std::fs::create_dir(&dir).unwrap();
     let video = SyntheticVideo {
         cols: 64,
         rows: 48,
-        frames: 20,
+        frames,
         ..SyntheticVideo::default()
     };
     for k in 0..video.frames {
-        sfs::save_png(&video.frame(k), &frames.join(format!("{k:04}.png"))).unwrap();
+        sfs::save_png(&video.frame(k), &dir.join(format!("{k:04}.png"))).unwrap();
     }
     let l = video.light.direction();
     let light = format!("{},{},{}", l[0], l[1], l[2]);
     let (cli, lib) = (root.path().join("cli"), root.path().join("lib"));
     let status = Command::new(bin)
-        .arg("targets")
-        .arg(&frames)
+        .arg(command)
+        .arg(&dir)
         .args(["--light", &light, "--no-previews", "--quiet", "--out"])
         .arg(&cli)
         .status()
         .unwrap();
     assert!(status.success());
     let status = Command::new(&example)
-        .arg(&frames)
+        .arg(&dir)
         .arg(&lib)
         .arg(&light)
+        .args(mode)
         .status()
         .unwrap();
     assert!(status.success());
-    assert_same_files(&cli, &lib, "heights", video.frames);
-    assert_same_files(&cli, &lib, "targets", video.frames);
+    for kind in kinds {
+        assert_same_files(&cli, &lib, kind, video.frames);
+    }
+}
+
+#[test]
+fn the_guiding_example_reproduces_fluidrec_targets_byte_for_byte() {
+    // More frames than the pipeline's window (16), so that the window's seam is crossed.
+    compare("targets", None, 20, &["heights", "targets"]);
 }
 
 #[test]
 fn the_guiding_example_reproduces_the_guided_fluid_of_fluidrec_reconstruct_byte_for_byte() {
-    let (bin, example) = (Path::new(env!("CARGO_BIN_EXE_fluidrec")), example());
-    let root = tempfile::tempdir().unwrap();
-    let frames = root.path().join("frames");
-    std::fs::create_dir(&frames).unwrap();
-    let video = SyntheticVideo {
-        cols: 64,
-        rows: 48,
-        frames: 4,
-        ..SyntheticVideo::default()
-    };
-    for k in 0..video.frames {
-        sfs::save_png(&video.frame(k), &frames.join(format!("{k:04}.png"))).unwrap();
-    }
-    let l = video.light.direction();
-    let light = format!("{},{},{}", l[0], l[1], l[2]);
-    let (cli, lib) = (root.path().join("cli"), root.path().join("lib"));
-    let status = Command::new(bin)
-        .arg("reconstruct")
-        .arg(&frames)
-        .args(["--light", &light, "--no-previews", "--quiet", "--out"])
-        .arg(&cli)
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let status = Command::new(&example)
-        .arg(&frames)
-        .arg(&lib)
-        .arg(&light)
-        .arg("fluid")
-        .status()
-        .unwrap();
-    assert!(status.success());
-    for kind in ["heights", "targets", "fluid", "surface"] {
-        assert_same_files(&cli, &lib, kind, video.frames);
-    }
+    compare(
+        "reconstruct",
+        Some("fluid"),
+        4,
+        &["heights", "targets", "fluid", "surface"],
+    );
 }
