@@ -578,6 +578,8 @@ pub struct GuidedRun {
     delta_h: Option<Real>,
     workspace: GuidingWorkspace,
     external: Vec<Vec3>,
+    /// The accelerations of one guided step: `external` plus the absorbing layer's.
+    step_external: Vec<Vec3>,
     /// The far-field flow the absorbing layer relaxes to: the mean horizontal velocity of the
     /// current frame's surface targets (zero while settling), averaged over
     /// `far_field_time`; `None` before the first guided frame.
@@ -667,6 +669,7 @@ impl GuidedRun {
             delta_h: None,
             workspace: GuidingWorkspace::default(),
             external: Vec::new(),
+            step_external: Vec::new(),
             far_velocity: None,
         })
     }
@@ -745,19 +748,18 @@ impl GuidedRun {
         self.params.sponge_rate > 0.0 && self.emitters.is_some()
     }
 
-    /// Add the absorbing layer's relaxation toward the far-field flow to `self.external` (one
-    /// entry per particle) for a step of at most `max_dt`: outside the central region the
+    /// Add the absorbing layer's relaxation toward the far-field flow to `out` (one entry per
+    /// particle) for a step of at most `max_dt`: outside the central region the
     /// water relaxes to the far-field flow, so the layer absorbs the drainage of a still scene
     /// and lets a current pass. The rate `k = sponge_rate · s²` is integrated exactly over
     /// `max_dt`, `a = −(1 − e^{−k Δt}) (v − v_far) / Δt`, so that no step length makes it
     /// overshoot (explicitly, `k Δt > 2` would: 500/s at 0.004 s).
-    fn add_sponge_to_external(&mut self, max_dt: Real) {
+    fn add_sponge(&self, max_dt: Real, out: &mut [Vec3]) {
         let Some(em) = &self.emitters else { return };
         let ep = *em.params();
         let rate = self.params.sponge_rate;
         let far = self.far_velocity.unwrap_or_else(Vec3::zeros);
-        for ((a, x), v) in self
-            .external
+        for ((a, x), v) in out
             .iter_mut()
             .zip(&self.sim.fluid.positions)
             .zip(&self.sim.fluid.velocities)
@@ -804,10 +806,10 @@ impl GuidedRun {
         let mut levels: Vec<Real> = Vec::new();
         let energy = loop {
             if self.sponge_active() {
-                self.external.clear();
-                self.external.resize(self.sim.fluid.len(), Vec3::zeros());
-                self.add_sponge_to_external(p.settle_dt);
-                let ext = std::mem::take(&mut self.external);
+                let mut ext = std::mem::take(&mut self.external);
+                ext.clear();
+                ext.resize(self.sim.fluid.len(), Vec3::zeros());
+                self.add_sponge(p.settle_dt, &mut ext);
                 self.sim.step(p.settle_dt, Some(&ext))?;
                 self.external = ext;
             } else {
@@ -991,11 +993,14 @@ impl GuidedRun {
     /// absorbing layer's, which follows the current velocities.
     fn guided_step(&mut self, max_dt: Real, report: &mut FrameReport) -> Result<(), GuidingError> {
         let info = if self.sponge_active() {
-            let mut total = self.external.clone();
-            std::mem::swap(&mut total, &mut self.external);
-            self.add_sponge_to_external(max_dt);
-            std::mem::swap(&mut total, &mut self.external);
-            self.sim.step(max_dt, Some(&total))?
+            // The held guiding part plus the absorbing part of the current velocities, in a
+            // buffer reused from step to step.
+            let mut total = std::mem::take(&mut self.step_external);
+            total.clone_from(&self.external);
+            self.add_sponge(max_dt, &mut total);
+            let info = self.sim.step(max_dt, Some(&total));
+            self.step_external = total;
+            info?
         } else {
             self.sim.step(max_dt, Some(&self.external))?
         };
