@@ -96,6 +96,18 @@ mod schedule_tests {
     use super::*;
 
     #[test]
+    fn a_stride_lengthens_the_fixed_schedule_and_keeps_the_adaptive_step() {
+        assert_eq!(
+            StepSchedule::PAPER.for_stride(3),
+            StepSchedule::Fixed {
+                iterations_per_frame: 60
+            }
+        );
+        let adaptive = StepSchedule::default();
+        assert_eq!(adaptive.for_stride(3), adaptive);
+    }
+
+    #[test]
     fn schedules_are_checked_at_their_edges() {
         for n in [1, 20, MAX_ITERATIONS_PER_FRAME] {
             let s = StepSchedule::Fixed {
@@ -138,6 +150,22 @@ mod schedule_tests {
         }
         assert!(StepSchedule::PAPER.validate().is_ok());
         assert!(StepSchedule::default().validate().is_ok());
+    }
+}
+
+impl StepSchedule {
+    /// The schedule of a frame kept every `stride` video frames, from that of one video frame:
+    /// the frame lasts `stride` times as long, so the fixed schedule gets `stride` times the
+    /// iterations (each keeps its length) and the adaptive one, stated in seconds, stays.
+    pub fn for_stride(self, stride: usize) -> Self {
+        match self {
+            Self::Fixed {
+                iterations_per_frame,
+            } => Self::Fixed {
+                iterations_per_frame: iterations_per_frame.saturating_mul(stride),
+            },
+            adaptive => adaptive,
+        }
     }
 }
 

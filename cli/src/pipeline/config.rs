@@ -404,14 +404,7 @@ impl ReconstructConfig {
         // The guided run sees the kept frames: `stride` video frames apart, each guided through
         // `stride` video frames' worth of iterations, so an iteration keeps its length.
         params.fps = self.kept_frame_rate();
-        params.schedule = match self.schedule() {
-            guiding::StepSchedule::Fixed {
-                iterations_per_frame,
-            } => guiding::StepSchedule::Fixed {
-                iterations_per_frame: iterations_per_frame * self.stride,
-            },
-            adaptive => adaptive,
-        };
+        params.schedule = self.schedule().for_stride(self.stride);
         params.settle_max_time = self.settle_max_time;
         params.far_field_time = self.far_field_time;
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);

@@ -339,10 +339,11 @@ pub fn reconstruct_into(
         "the input gave {} frames on the main pass but {n} on the first",
         records.len()
     );
+    // The mean of the per-frame calibrations (used only when no albedo was given).
+    let calibrated_albedo = frames.albedo_sum / n as f32;
     let mut notes = notes;
     if config.albedo.is_none()
-        && let Some(w) =
-            sfs::albedo_warning(frames.albedo_sum / n as f32, "the frames' calibration")
+        && let Some(w) = sfs::albedo_warning(calibrated_albedo, "the frames' calibration")
     {
         stages.note(&w);
         notes.push(w);
@@ -360,7 +361,7 @@ pub fn reconstruct_into(
         run: &run,
         light,
         estimate: estimate.as_ref(),
-        albedo: config.albedo.unwrap_or(frames.albedo_sum / n as f32),
+        albedo: config.albedo.unwrap_or(calibrated_albedo),
         settled: &settled,
         transfer,
         velocity,
