@@ -240,6 +240,131 @@ impl EffectiveShading {
     }
 }
 
+/// The body, ambient and lobe of a [`GlossyModel`] fitted to frames given their surfaces
+/// ([`fit_glossy`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlossyFit {
+    /// The template with `ambient`, `body_albedo` and `glint_gain` replaced by the fit (its
+    /// `irradiance` kept).
+    pub model: GlossyModel,
+    /// Fitted body radiance `ρ_b E/π` (the Lambertian albedo of the body).
+    pub body_radiance: f32,
+    /// Fitted lobe weight `k_g E`.
+    pub lobe_weight: f32,
+    /// RMS of the fit's residual (linear image units).
+    pub residual_rms: f32,
+}
+
+/// Fit the linear parameters of a [`GlossyModel`] — ambient `a`, body radiance `ρ_b E/π` and
+/// lobe weight `k_g E` — to linear frames, the surfaces' slopes given (e.g. by shape from
+/// shading), with the template's sun, `F₀`, roughness and sky: the model is linear in the three
+/// once the normals are known, so this is one 3×3 least-squares solve over every pixel. The
+/// weights are kept ≥ 0 (a negative one is dropped and the rest refitted). `None` when the
+/// frames and surfaces do not match or the system is singular.
+pub fn fit_glossy(
+    frames: &[Frame],
+    surfaces: &[HeightField],
+    template: &GlossyModel,
+) -> Option<GlossyFit> {
+    if frames.is_empty() || frames.len() != surfaces.len() {
+        return None;
+    }
+    let unit = GlossyModel {
+        ambient: 0.0,
+        body_albedo: 1.0,
+        irradiance: std::f32::consts::PI,
+        glint_gain: 1.0 / std::f32::consts::PI,
+        ..template.clone()
+    };
+    // Features per pixel: 1, body (with the mirrored sky, whose weight is known), lobe.
+    let mut rows: Vec<([f64; 3], f64)> = Vec::new();
+    for (f, h) in frames.iter().zip(surfaces) {
+        if (f.width, f.height) != (h.cols, h.rows) || !f.is_consistent() {
+            return None;
+        }
+        for (&v, [p, q]) in f.data.iter().zip(h.gradients()) {
+            let s = (1.0 + p * p + q * q).sqrt();
+            let (body, lobe, sky) = unit.parts([-p / s, -q / s, 1.0 / s], [0.0, 0.0, 1.0]);
+            rows.push(([1.0, f64::from(body), f64::from(lobe)], f64::from(v - sky)));
+        }
+    }
+    let solve = |use_: [bool; 3]| -> Option<[f64; 3]> {
+        let idx: Vec<usize> = (0..3).filter(|&i| use_[i]).collect();
+        let m = idx.len();
+        let mut a = vec![0.0f64; m * m];
+        let mut b = vec![0.0f64; m];
+        for (x, y) in &rows {
+            for (i, &ii) in idx.iter().enumerate() {
+                b[i] += x[ii] * y;
+                for (j, &jj) in idx.iter().enumerate() {
+                    a[i * m + j] += x[ii] * x[jj];
+                }
+            }
+        }
+        let sol = solve_small(&mut a, &mut b, m)?;
+        let mut out = [0.0; 3];
+        for (i, &ii) in idx.iter().enumerate() {
+            out[ii] = sol[i];
+        }
+        Some(out)
+    };
+    // A matte template has no lobe to fit.
+    let mut use_ = [true, true, template.f0 > 0.0];
+    let mut c = solve(use_)?;
+    for _ in 0..2 {
+        if let Some(i) = (0..3).find(|&i| use_[i] && c[i] < 0.0) {
+            use_[i] = false;
+            c = solve(use_)?;
+        }
+    }
+    let ss: f64 = rows
+        .iter()
+        .map(|(x, y)| (y - (c[0] * x[0] + c[1] * x[1] + c[2] * x[2])).powi(2))
+        .sum();
+    let (ambient, body, lobe) = (c[0] as f32, c[1] as f32, c[2] as f32);
+    let pi = std::f32::consts::PI;
+    Some(GlossyFit {
+        model: GlossyModel {
+            ambient,
+            body_albedo: body * pi / template.irradiance,
+            glint_gain: lobe / template.irradiance,
+            ..template.clone()
+        },
+        body_radiance: body,
+        lobe_weight: lobe,
+        residual_rms: (ss / rows.len() as f64).sqrt() as f32,
+    })
+}
+
+/// Solve the dense `n × n` system `a x = b` (row-major, overwritten) by Gaussian elimination
+/// with partial pivoting; `None` when it is singular.
+fn solve_small(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
+    for col in 0..n {
+        let piv =
+            (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
+        if a[piv * n + col].abs() < 1e-12 * (1.0 + a[col * n + col].abs()) {
+            return None;
+        }
+        for k in 0..n {
+            a.swap(piv * n + k, col * n + k);
+        }
+        b.swap(piv, col);
+        for row in col + 1..n {
+            let f = a[row * n + col] / a[col * n + col];
+            for k in col..n {
+                a[row * n + k] -= f * a[col * n + k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for row in (0..n).rev() {
+        let s: f64 = (row + 1..n).map(|k| a[row * n + k] * x[k]).sum();
+        x[row] = (b[row] - s) / a[row * n + row];
+    }
+    Some(x)
+}
+
 /// Noise-free linear radiance of the top view ([`GlossyModel::radiance`] per pixel), normals
 /// from [`HeightField::gradients`].
 ///

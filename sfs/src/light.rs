@@ -54,6 +54,57 @@ pub struct LightEstimate {
     /// Ratio of the structure tensor's eigenvalues (3 for an isotropic surface); far from 3
     /// means the isotropy assumption behind the tilt is weak.
     pub anisotropy: f32,
+    /// Why the slant and albedo are not to be trusted, one sentence each; empty when nothing
+    /// speaks against them ([`LightEstimate::is_uncertain`]). Raised for an albedo above 1
+    /// (more light than a matte surface reflects: sun glints on glossy water, a mirrored bright
+    /// sky, frames not decoded to linear light) and for a slant above [`MAX_PLAUSIBLE_SLANT`]
+    /// or below [`MIN_PLAUSIBLE_SLANT`] (at the search's bounds, 85° and 0.5°: the image
+    /// moments fit no Lambertian slant). Measured on glossy frames (`cargo run -p sfs
+    /// --release --example glossy_eval`, sun 30°): GGX roughness 0.45 gave 85.0° and albedo
+    /// 8.8–9.0 on all four scenes, roughness 0.2 gave 0.5° (three scenes) or 52° with albedo
+    /// 1.1–1.4; the tilt axis stayed within a few degrees of the sun's in every case.
+    pub doubts: Vec<String>,
+}
+
+/// Slants above this (degrees) are flagged in [`LightEstimate::doubts`]: the estimator's
+/// search stops at 85°, where moments that no Lambertian slant explains end up.
+pub const MAX_PLAUSIBLE_SLANT: f32 = 80.0;
+
+/// Slants below this (degrees) are flagged in [`LightEstimate::doubts`]: the search's lower
+/// bound is 0.5°, and a top view of water under a sun within 1° of overhead shows no shading
+/// asymmetry to estimate from.
+pub const MIN_PLAUSIBLE_SLANT: f32 = 1.0;
+
+impl LightEstimate {
+    /// Whether [`LightEstimate::doubts`] holds a reason to distrust the slant or the albedo
+    /// (the tilt sign has its own flag, [`TiltSign::ambiguous`]).
+    pub fn is_uncertain(&self) -> bool {
+        !self.doubts.is_empty()
+    }
+}
+
+/// The reasons to distrust an estimated slant and albedo ([`LightEstimate::doubts`]).
+fn doubts_of(slant_deg: f32, albedo: f32) -> Vec<String> {
+    let mut out = Vec::new();
+    if albedo.is_nan() || albedo > 1.0 {
+        out.push(format!(
+            "the albedo came out at {albedo:.2}, above 1, which no matte surface has: the frames \
+             hold light the Lambertian model does not (sun glints on glossy water, a bright \
+             sky's reflection, frames not decoded to linear light)"
+        ));
+    }
+    if slant_deg.is_nan() || slant_deg > MAX_PLAUSIBLE_SLANT {
+        out.push(format!(
+            "the slant came out at {slant_deg:.1}°, above {MAX_PLAUSIBLE_SLANT}°, at the \
+             estimator's bound: the image moments fit no Lambertian slant (glints, foam)"
+        ));
+    } else if slant_deg < MIN_PLAUSIBLE_SLANT {
+        out.push(format!(
+            "the slant came out at {slant_deg:.1}°, below {MIN_PLAUSIBLE_SLANT}°, at the \
+             estimator's bound: the image moments fit no Lambertian slant (glints, foam)"
+        ));
+    }
+    out
 }
 
 /// The evidence behind the tilt sign of a [`LightEstimate`].
@@ -453,6 +504,7 @@ pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError
         slope_rms: (2.0 * v).sqrt() as f32,
         noise_sigma: sn as f32,
         anisotropy,
+        doubts: doubts_of(slant_deg, albedo),
     })
 }
 
@@ -615,6 +667,16 @@ mod tests {
         });
         let s = noise_sigma(&f);
         assert!((s - 0.02).abs() < 0.003, "{s}");
+    }
+
+    #[test]
+    fn implausible_slants_and_albedos_are_doubted() {
+        assert!(doubts_of(33.0, 0.5).is_empty());
+        assert_eq!(doubts_of(85.0, 0.5).len(), 1);
+        assert_eq!(doubts_of(0.5, 0.5).len(), 1);
+        assert_eq!(doubts_of(33.0, 1.3).len(), 1);
+        assert_eq!(doubts_of(85.0, 4.9).len(), 2);
+        assert!(doubts_of(f32::NAN, f32::NAN).len() == 2);
     }
 
     #[test]

@@ -69,6 +69,12 @@ pub struct PreprocessParams {
     /// SfS reads as relief, and a few saturated pixels skew the image statistics the light
     /// estimate rests on. Default true.
     pub despeckle: bool,
+    /// Replace sun glints before everything else ([`deglint`]): pixels at the sensor's
+    /// saturation ([`SATURATION`]) and, with `Some(k)`, pixels more than `k` robust standard
+    /// deviations above the frame's median, grown by one pixel, filled in smoothly from their
+    /// surroundings. `None` leaves them; `Some(f32::INFINITY)` replaces saturated pixels only.
+    /// Default `None` (measured in the crate's `glossy` module docs).
+    pub deglint: Option<f32>,
 }
 
 impl Default for PreprocessParams {
@@ -81,6 +87,7 @@ impl Default for PreprocessParams {
             polynomial_degree: 2,
             lowpass_sigma_px: 1.5,
             despeckle: true,
+            deglint: None,
         }
     }
 }
@@ -144,6 +151,118 @@ impl PreprocessParams {
             ..Self::default()
         }
     }
+}
+
+/// Linear radiance at and above which [`deglint`] takes a pixel as saturated (an 8-bit sRGB
+/// code of 254 decodes to 0.991).
+pub const SATURATION: f32 = 0.99;
+
+/// Replace glints: pixels at or above [`SATURATION`] and, when `sigmas` is finite, pixels more
+/// than `sigmas · 1.4826 · MAD` above the frame's median (MAD the median absolute deviation),
+/// grown by one pixel, are filled from their surroundings (onion-peel mean of the known
+/// 8-neighbours, then 20 Jacobi sweeps of the Laplace equation over the filled pixels). A
+/// saturated glint holds no shading, and a low-pass smears it into a bump SfS reads as relief.
+/// Returns the cleaned frame and the number of pixels replaced; a frame with nothing to
+/// replace, more than half of it to replace, or inconsistent data is returned unchanged (with
+/// 0).
+pub fn deglint(frame: &Frame, sigmas: f32) -> (Frame, usize) {
+    let (w, h) = (frame.width, frame.height);
+    if !frame.is_consistent() || w < 3 || h < 3 {
+        return (frame.clone(), 0);
+    }
+    let mut bound = SATURATION;
+    if sigmas.is_finite() {
+        let mut v = frame.data.clone();
+        let n = v.len() / 2;
+        let med = *v.select_nth_unstable_by(n, f32::total_cmp).1;
+        let mut dev: Vec<f32> = frame.data.iter().map(|x| (x - med).abs()).collect();
+        let mad = *dev.select_nth_unstable_by(n, f32::total_cmp).1;
+        bound = bound.min(med + sigmas * 1.4826 * mad);
+    }
+    // NaN pixels count as glints too.
+    let seed: Vec<bool> = frame
+        .data
+        .iter()
+        .map(|&v| v.partial_cmp(&bound) != Some(std::cmp::Ordering::Less))
+        .collect();
+    let mut mask = seed.clone();
+    for r in 0..h {
+        for c in 0..w {
+            if seed[r * w + c] {
+                for rr in r.saturating_sub(1)..(r + 2).min(h) {
+                    for cc in c.saturating_sub(1)..(c + 2).min(w) {
+                        mask[rr * w + cc] = true;
+                    }
+                }
+            }
+        }
+    }
+    let count = mask.iter().filter(|&&m| m).count();
+    if count == 0 || 2 * count > w * h {
+        return (frame.clone(), 0);
+    }
+    let mut data = frame.data.clone();
+    let mut known: Vec<bool> = mask.iter().map(|m| !m).collect();
+    // Onion peel: fill the masked pixels next to known ones, layer by layer.
+    loop {
+        let mut layer = Vec::new();
+        for r in 0..h {
+            for c in 0..w {
+                let k = r * w + c;
+                if known[k] {
+                    continue;
+                }
+                let (mut sum, mut n) = (0.0f32, 0);
+                for rr in r.saturating_sub(1)..(r + 2).min(h) {
+                    for cc in c.saturating_sub(1)..(c + 2).min(w) {
+                        if known[rr * w + cc] {
+                            sum += data[rr * w + cc];
+                            n += 1;
+                        }
+                    }
+                }
+                if n > 0 {
+                    layer.push((k, sum / n as f32));
+                }
+            }
+        }
+        if layer.is_empty() {
+            break;
+        }
+        for (k, v) in layer {
+            data[k] = v;
+            known[k] = true;
+        }
+    }
+    // Smooth the fill: Jacobi sweeps of the Laplace equation on the masked pixels.
+    for _ in 0..20 {
+        let prev = data.clone();
+        for r in 0..h {
+            for c in 0..w {
+                let k = r * w + c;
+                if !mask[k] {
+                    continue;
+                }
+                let (mut sum, mut n) = (0.0f32, 0);
+                for (dc, dr) in [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)] {
+                    let (cc, rr) = (c as isize + dc, r as isize + dr);
+                    if cc >= 0 && rr >= 0 && (cc as usize) < w && (rr as usize) < h {
+                        sum += prev[rr as usize * w + cc as usize];
+                        n += 1;
+                    }
+                }
+                data[k] = sum / n as f32;
+            }
+        }
+    }
+    (
+        Frame {
+            width: w,
+            height: h,
+            data,
+        },
+        count,
+    )
 }
 
 /// How far from its 5×5 median a pixel must be to count as a speck in [`despeckle`]: this
@@ -479,6 +598,14 @@ pub fn preprocess(frame: &Frame, params: &PreprocessParams) -> Frame {
     if !frame.is_consistent() {
         return frame.clone();
     }
+    let unglinted;
+    let frame = match params.deglint {
+        Some(k) => {
+            unglinted = deglint(frame, k).0;
+            &unglinted
+        }
+        None => frame,
+    };
     let cleaned;
     let frame = if params.despeckle {
         cleaned = despeckle(frame).0;
@@ -630,6 +757,34 @@ mod tests {
         }
         let (kept, _) = despeckle(&patch);
         assert_eq!(kept.get(43, 33), 0.9);
+    }
+
+    #[test]
+    fn saturated_glints_are_filled_from_their_surroundings() {
+        let (w, h) = (96, 80);
+        let clean = shading(w, h);
+        let mut glinted = clean.clone();
+        for r in 30..36 {
+            for c in 40..47 {
+                glinted.data[r * w + c] = 1.0;
+            }
+        }
+        let (out, replaced) = deglint(&glinted, f32::INFINITY);
+        // The 7×6 patch grown by one pixel.
+        assert_eq!(replaced, 9 * 8);
+        let worst = out
+            .data
+            .iter()
+            .zip(&clean.data)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            worst < 0.06,
+            "largest difference from the clean frame {worst}"
+        );
+        // Nothing saturated, nothing replaced; a robust bound finds the bright outliers only.
+        assert_eq!(deglint(&clean, f32::INFINITY), (clean.clone(), 0));
+        assert_eq!(deglint(&clean, 6.0).1, 0);
     }
 
     #[test]
