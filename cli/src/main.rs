@@ -156,9 +156,27 @@ struct CommonArgs {
     /// else 25].
     #[arg(long, allow_negative_numbers = true)]
     fps: Option<f32>,
-    /// Domain width of a frame in metres [default: 1.0].
+    /// Domain width of a frame in metres [default: 1.0; with a camera geometry, set by it].
     #[arg(long, allow_negative_numbers = true)]
     width: Option<f32>,
+    /// Frames filmed at an angle: a CSV (u,v,x,y per line: pixels from the top-left corner,
+    /// then metres on the water) or TOML file of 4+ image points and their ground positions;
+    /// the frames are rectified onto a metric top view.
+    #[arg(long, value_name = "FILE", conflicts_with = "camera")]
+    ground_points: Option<PathBuf>,
+    /// Frames filmed at an angle, from the camera's pose:
+    /// height=M,tilt=DEG[,heading=DEG],fov=DEG (or focal=PX); tilt from vertical, heading a
+    /// compass bearing (0 = the ground's +y), fov horizontal.
+    #[arg(long, value_name = "SPEC")]
+    camera: Option<String>,
+    /// With a camera geometry, the ground rectangle X0,Y0,X1,Y1 in metres to reconstruct
+    /// [default: the largest the camera sees with pixel footprints within 2× of the finest].
+    #[arg(long, value_name = "X0,Y0,X1,Y1", allow_hyphen_values = true)]
+    ground_domain: Option<String>,
+    /// With a camera geometry, keep the heights where the rectified frame shows them instead
+    /// of moving them to where the camera's rays met the surface.
+    #[arg(long)]
+    no_parallax: bool,
     /// Still-water depth in metres [default: 0.1].
     #[arg(long, allow_negative_numbers = true)]
     depth: Option<f32>,
@@ -166,7 +184,8 @@ struct CommonArgs {
     #[arg(long, value_parser = parse_light, allow_hyphen_values = true)]
     light: Option<[f32; 3]>,
     /// Sun azimuth in the image, degrees (0 = light from the right, 90 = from the top of the
-    /// image); with --sun-elevation, instead of --light.
+    /// image; with a camera geometry, from the ground's +x towards +y, e.g. east and north);
+    /// with --sun-elevation, instead of --light.
     #[arg(long, allow_negative_numbers = true, value_name = "DEG")]
     sun_azimuth: Option<f32>,
     /// Sun elevation above the horizon, degrees (1–90); with --sun-azimuth.
@@ -267,6 +286,20 @@ impl CommonArgs {
             ($($field:ident),*) => { $( if let Some(v) = self.$field { c.$field = v; } )* };
         }
         set!(width, depth, stride, downscale);
+        if self.ground_points.is_some() {
+            c.ground_points = self.ground_points.clone();
+            c.camera = None;
+        }
+        if self.camera.is_some() {
+            c.camera = self.camera.clone();
+            c.ground_points = None;
+        }
+        if self.ground_domain.is_some() {
+            c.ground_domain = self.ground_domain.clone();
+        }
+        if self.no_parallax {
+            c.parallax = false;
+        }
         if self.fps.is_some() {
             c.fps = self.fps;
         }

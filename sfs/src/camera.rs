@@ -86,8 +86,8 @@ impl CameraModel {
     }
 }
 
-/// Oren–Nayar diffuse factor (without ρ) for unit normal `n`, light `l` and the vertical view.
-fn oren_nayar(n: [f32; 3], l: [f32; 3], sigma: f32) -> f32 {
+/// Oren–Nayar diffuse factor (without ρ) for unit normal `n`, light `l` and unit view `v`.
+fn oren_nayar(n: [f32; 3], l: [f32; 3], v: [f32; 3], sigma: f32) -> f32 {
     let cos_i = n[0] * l[0] + n[1] * l[1] + n[2] * l[2];
     if cos_i <= 0.0 {
         return 0.0;
@@ -98,7 +98,7 @@ fn oren_nayar(n: [f32; 3], l: [f32; 3], sigma: f32) -> f32 {
     let s2 = sigma * sigma;
     let a = 1.0 - 0.5 * s2 / (s2 + 0.33);
     let b = 0.45 * s2 / (s2 + 0.09);
-    let cos_r = n[2].clamp(-1.0, 1.0);
+    let cos_r = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).clamp(-1.0, 1.0);
     let (ti, tr) = (cos_i.min(1.0).acos(), cos_r.acos());
     let (alpha, beta) = (ti.max(tr), ti.min(tr));
     // Azimuths of light and view in the tangent plane.
@@ -107,7 +107,11 @@ fn oren_nayar(n: [f32; 3], l: [f32; 3], sigma: f32) -> f32 {
         l[1] - n[1] * cos_i,
         l[2] - n[2] * cos_i,
     ];
-    let vt = [-n[0] * cos_r, -n[1] * cos_r, 1.0 - n[2] * cos_r];
+    let vt = [
+        v[0] - n[0] * cos_r,
+        v[1] - n[1] * cos_r,
+        v[2] - n[2] * cos_r,
+    ];
     let nl = (lt[0] * lt[0] + lt[1] * lt[1] + lt[2] * lt[2]).sqrt();
     let nv = (vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2]).sqrt();
     let cos_phi = if nl > 1e-6 && nv > 1e-6 {
@@ -124,31 +128,161 @@ fn oren_nayar(n: [f32; 3], l: [f32; 3], sigma: f32) -> f32 {
 /// # Panics
 /// When `height.data.len() < cols * rows`.
 pub fn camera_radiance(height: &HeightField, camera: &CameraModel) -> Frame {
-    let l = camera.light.direction();
-    let half = {
-        let h = [l[0], l[1], l[2] + 1.0];
-        let n = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
-        [h[0] / n, h[1] / n, h[2] / n]
-    };
     let data = height
         .gradients()
         .into_iter()
-        .map(|[p, q]| {
-            let s = (1.0 + p * p + q * q).sqrt();
-            let n = [-p / s, -q / s, 1.0 / s];
-            let mut radiance = camera.ambient + camera.albedo * oren_nayar(n, l, camera.roughness);
-            if camera.specular > 0.0 {
-                let nh = (n[0] * half[0] + n[1] * half[1] + n[2] * half[2]).max(0.0);
-                radiance += camera.specular * nh.powf(camera.shininess);
-            }
-            radiance
-        })
+        .map(|g| camera.radiance(g, [0.0, 0.0, 1.0]))
         .collect();
     Frame {
         width: height.cols,
         height: height.rows,
         data,
     }
+}
+
+impl CameraModel {
+    /// Noise-free linear radiance of a surface element with gradient `[∂z/∂x, ∂z/∂y]` seen
+    /// from the unit direction `view` (towards the camera).
+    pub fn radiance(&self, gradient: [f32; 2], view: [f32; 3]) -> f32 {
+        let l = self.light.direction();
+        let [p, q] = gradient;
+        let s = (1.0 + p * p + q * q).sqrt();
+        let n = [-p / s, -q / s, 1.0 / s];
+        let mut radiance = self.ambient + self.albedo * oren_nayar(n, l, view, self.roughness);
+        if self.specular > 0.0 {
+            let h = [l[0] + view[0], l[1] + view[1], l[2] + view[2]];
+            let hn = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt().max(1e-12);
+            let nh = ((n[0] * h[0] + n[1] * h[1] + n[2] * h[2]) / hn).max(0.0);
+            radiance += self.specular * nh.powf(self.shininess);
+        }
+        radiance
+    }
+
+    /// Noise, the transfer curve and 8-bit quantisation applied to linear radiances, in place
+    /// (what the sensor stores; see [`render_camera`]).
+    pub fn store(&self, frame: &mut Frame) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
+        let noisy = self.read_noise > 0.0 || self.shot_noise > 0.0;
+        for v in &mut frame.data {
+            let mut radiance = *v;
+            if noisy {
+                let sd = (self.read_noise.powi(2) + self.shot_noise * radiance.max(0.0)).sqrt();
+                let z: f32 = StandardNormal.sample(&mut rng);
+                radiance += sd * z;
+            }
+            let code = (self.transfer.encode(radiance.clamp(0.0, 1.0)) * 255.0).round();
+            *v = code / 255.0;
+        }
+    }
+}
+
+/// Render a water surface as an oblique perspective camera stores it: each pixel's rays (3×3
+/// per pixel, averaged, as a sensor integrates its footprint) meet the surface `surface`
+/// (heights over the ground rectangle whose lower-left corner is `origin`, m), seen from the
+/// camera of `homography` (its position must be known); the water plane of the homography is
+/// at height `level`. The shading is [`CameraModel::radiance`] with the true view direction;
+/// rays that miss the surface's rectangle see it clamped at its edge.
+///
+/// # Panics
+/// When the homography's camera position is unknown.
+pub fn render_camera_oblique(
+    surface: &HeightField,
+    origin: [f64; 2],
+    level: f32,
+    homography: &crate::geometry::Homography,
+    image_size: (usize, usize),
+    camera: &CameraModel,
+) -> Frame {
+    use rayon::prelude::*;
+    let cam = homography
+        .camera
+        .expect("render_camera_oblique needs the camera position");
+    let (cols, rows, dx) = (surface.cols, surface.rows, f64::from(surface.dx));
+    let grads = surface.gradients();
+    // Bilinear sample of the heights and gradients at ground (x, y).
+    let sample = |x: f64, y: f64| -> (f32, [f32; 2]) {
+        let fc = ((x - origin[0]) / dx - 0.5).clamp(0.0, (cols - 1) as f64);
+        let fr = (rows as f64 - (y - origin[1]) / dx - 0.5).clamp(0.0, (rows - 1) as f64);
+        let (c0, r0) = (fc.floor() as usize, fr.floor() as usize);
+        let (c1, r1) = ((c0 + 1).min(cols - 1), (r0 + 1).min(rows - 1));
+        let (ax, ay) = ((fc - c0 as f64) as f32, (fr - r0 as f64) as f32);
+        let w = [
+            (1.0 - ax) * (1.0 - ay),
+            ax * (1.0 - ay),
+            (1.0 - ax) * ay,
+            ax * ay,
+        ];
+        let idx = [
+            r0 * cols + c0,
+            r0 * cols + c1,
+            r1 * cols + c0,
+            r1 * cols + c1,
+        ];
+        let mut z = 0.0;
+        let mut g = [0.0f32; 2];
+        for (wk, &i) in w.iter().zip(&idx) {
+            z += wk * surface.data[i];
+            g[0] += wk * grads[i][0];
+            g[1] += wk * grads[i][1];
+        }
+        (z, g)
+    };
+    let (iw, ih) = image_size;
+    const SUB: usize = 3;
+    let data = (0..iw * ih)
+        .into_par_iter()
+        .map(|k| {
+            let (c, r) = (k % iw, k / iw);
+            let mut sum = 0.0;
+            let mut n = 0;
+            for a in 0..SUB {
+                for b in 0..SUB {
+                    let px = [
+                        c as f64 + (b as f64 + 0.5) / SUB as f64,
+                        r as f64 + (a as f64 + 0.5) / SUB as f64,
+                    ];
+                    let Some(q) = homography.ground(px) else {
+                        continue;
+                    };
+                    // The point of the ray at height η above the plane lies at
+                    // q + η (C − q)/C_z; find η = z(that point) − level.
+                    let mut eta = 0.0f64;
+                    let mut at = q;
+                    let mut g = [0.0f32; 2];
+                    for _ in 0..12 {
+                        at = [
+                            q[0] + eta * (cam[0] - q[0]) / cam[2],
+                            q[1] + eta * (cam[1] - q[1]) / cam[2],
+                        ];
+                        let (z, gz) = sample(at[0], at[1]);
+                        eta = f64::from(z - level);
+                        g = gz;
+                    }
+                    let view = [cam[0] - at[0], cam[1] - at[1], cam[2] - eta];
+                    let norm = (view[0] * view[0] + view[1] * view[1] + view[2] * view[2]).sqrt();
+                    let v = [
+                        (view[0] / norm) as f32,
+                        (view[1] / norm) as f32,
+                        (view[2] / norm) as f32,
+                    ];
+                    sum += camera.radiance(g, v);
+                    n += 1;
+                }
+            }
+            if n == 0 {
+                camera.ambient
+            } else {
+                sum / n as f32
+            }
+        })
+        .collect();
+    let mut frame = Frame {
+        width: iw,
+        height: ih,
+        data,
+    };
+    camera.store(&mut frame);
+    frame
 }
 
 /// Render a height field as a camera would store it (module docs): the returned values are the
@@ -158,18 +292,7 @@ pub fn camera_radiance(height: &HeightField, camera: &CameraModel) -> Frame {
 /// When `height.data.len() < cols * rows`.
 pub fn render_camera(height: &HeightField, camera: &CameraModel) -> Frame {
     let mut frame = camera_radiance(height, camera);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(camera.seed);
-    let noisy = camera.read_noise > 0.0 || camera.shot_noise > 0.0;
-    for v in &mut frame.data {
-        let mut radiance = *v;
-        if noisy {
-            let sd = (camera.read_noise.powi(2) + camera.shot_noise * radiance.max(0.0)).sqrt();
-            let z: f32 = StandardNormal.sample(&mut rng);
-            radiance += sd * z;
-        }
-        let code = (camera.transfer.encode(radiance.clamp(0.0, 1.0)) * 255.0).round();
-        *v = code / 255.0;
-    }
+    camera.store(&mut frame);
     frame
 }
 
@@ -200,10 +323,10 @@ mod tests {
     fn oren_nayar_is_darker_than_lambert_and_equals_it_at_zero_roughness() {
         let l = Light::new(33.0, 0.0).direction();
         let n = [0.0, 0.0, 1.0];
-        assert!((oren_nayar(n, l, 0.0) - l[2]).abs() < 1e-6);
-        let rough = oren_nayar(n, l, 0.3);
+        assert!((oren_nayar(n, l, n, 0.0) - l[2]).abs() < 1e-6);
+        let rough = oren_nayar(n, l, n, 0.3);
         assert!(rough < l[2] && rough > 0.8 * l[2], "{rough}");
-        assert_eq!(oren_nayar(n, [1.0, 0.0, -0.1], 0.3), 0.0);
+        assert_eq!(oren_nayar(n, [1.0, 0.0, -0.1], n, 0.3), 0.0);
     }
 
     #[test]

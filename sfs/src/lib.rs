@@ -95,6 +95,8 @@
 
 pub mod camera;
 pub mod frame;
+pub mod geometry;
+pub mod glossy;
 pub mod height;
 pub mod input;
 pub mod light;
@@ -106,10 +108,13 @@ pub mod solver;
 pub mod synthetic;
 pub mod transfer;
 
-pub use camera::{CameraModel, camera_radiance, render_camera};
+pub use camera::{CameraModel, camera_radiance, render_camera, render_camera_oblique};
 pub use frame::{
     Frame, FrameError, FrameReader, FrameSelection, MAX_DOWNSCALE, load_frames, load_frames_with,
     load_image, save_png, save_png_encoded, save_png_with, video_frame_rate,
+};
+pub use glossy::{
+    EffectiveShading, GlossyFit, GlossyModel, fit_glossy, glossy_radiance, render_glossy,
 };
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
 pub use input::{FolderListing, InputKind, input_kind, scan_folder};

@@ -215,6 +215,8 @@ pub struct SfsSolver {
     structure: SymbolicSparseColMat<usize>,
     argsort: Argsort<usize>,
     symbolic: SymbolicLlt<usize>,
+    /// Per 2×2 cell: whether its intensity is data ([`SfsSolver::with_mask`]); `None`: all.
+    cell_valid: Option<Vec<bool>>,
 }
 
 /// Per-cell stencil weights of `G = l_x ∂x + l_y ∂y` on pixels (r,c), (r,c+1), (r+1,c), (r+1,c+1).
@@ -235,6 +237,56 @@ fn dir_weights(lx: f64, ly: f64) -> [f64; 4] {
 impl SfsSolver {
     /// Build and factor the normal matrix for a `cols × rows` grid.
     pub fn new(cols: usize, rows: usize, params: &SfsParams) -> Result<Self, SfsError> {
+        Self::build(cols, rows, params, None)
+    }
+
+    /// [`SfsSolver::new`] for frames of which only the pixels with `pixel_valid` (row-major,
+    /// `cols × rows`) are data, e.g. the ground an oblique camera sees
+    /// ([`crate::geometry::Rectification::valid`]): a 2×2 cell with any invalid pixel has no
+    /// data term, its heights come from the smoothness prior alone, and the albedo is
+    /// calibrated on the valid cells. Errors when fewer than 4 cells are valid, or with full
+    /// Gauss–Newton steps (`newton_iterations > 0`), which do not take a mask.
+    pub fn with_mask(
+        cols: usize,
+        rows: usize,
+        params: &SfsParams,
+        pixel_valid: &[bool],
+    ) -> Result<Self, SfsError> {
+        if pixel_valid.len() != cols * rows {
+            return Err(SfsError::InvalidParams(format!(
+                "validity mask of {} values for {cols}×{rows} pixels",
+                pixel_valid.len()
+            )));
+        }
+        if params.newton_iterations > 0 {
+            return Err(SfsError::InvalidParams(
+                "full Gauss–Newton steps do not take a validity mask".into(),
+            ));
+        }
+        if cols < 3 || rows < 3 {
+            return Err(SfsError::GridTooSmall { cols, rows });
+        }
+        let cells: Vec<bool> = (0..(cols - 1) * (rows - 1))
+            .map(|k| {
+                let (r, c) = (k / (cols - 1), k % (cols - 1));
+                cell_pixels(cols, r, c).iter().all(|&i| pixel_valid[i])
+            })
+            .collect();
+        let valid = cells.iter().filter(|&&v| v).count();
+        if valid < 4 {
+            return Err(SfsError::InvalidParams(format!(
+                "only {valid} cells of {cols}×{rows} pixels are valid data"
+            )));
+        }
+        Self::build(cols, rows, params, Some(cells))
+    }
+
+    fn build(
+        cols: usize,
+        rows: usize,
+        params: &SfsParams,
+        cell_valid: Option<Vec<bool>>,
+    ) -> Result<Self, SfsError> {
         if cols < 3 || rows < 3 {
             return Err(SfsError::GridTooSmall { cols, rows });
         }
@@ -250,7 +302,15 @@ impl SfsSolver {
             .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
         drop(pairs);
         let mut vals = Vec::new();
-        values(cols, rows, lambda, diag, |_| w, &mut vals);
+        let valid = |k: usize| cell_valid.as_ref().is_none_or(|v| v[k]);
+        values(
+            cols,
+            rows,
+            lambda,
+            diag,
+            |k| if valid(k) { w } else { [0.0; 4] },
+            &mut vals,
+        );
         let mat = SparseColMat::new_from_argsort(structure.clone(), &argsort, &vals)
             .map_err(|e| SfsError::Factorisation(format!("{e:?}")))?;
         let symbolic = SymbolicLlt::try_new(mat.symbolic(), Side::Lower)
@@ -266,6 +326,7 @@ impl SfsSolver {
             structure,
             argsort,
             symbolic,
+            cell_valid,
         })
     }
 
@@ -346,6 +407,11 @@ impl SfsSolver {
         } = ws;
         // Cell intensities: mean of each 2×2 block, ambient removed.
         let ambient = f64::from(self.params.ambient);
+        let valid = |k: usize| self.cell_valid.as_ref().is_none_or(|v| v[k]);
+        let nvalid = self
+            .cell_valid
+            .as_ref()
+            .map_or(ncell, |v| v.iter().filter(|&&x| x).count());
         let mut isum = 0.0;
         for r in 0..cr {
             for c in 0..cc {
@@ -362,10 +428,12 @@ impl SfsSolver {
                     )));
                 }
                 icell[r * cc + c] = v;
-                isum += v;
+                if valid(r * cc + c) {
+                    isum += v;
+                }
             }
         }
-        let imean = isum / ncell as f64;
+        let imean = isum / nvalid as f64;
         if imean <= 1e-6 {
             return Err(SfsError::BadFrame(format!(
                 "mean brightness {imean:.2e} above the ambient {ambient:.3} is too dark \
@@ -388,13 +456,15 @@ impl SfsSolver {
                     let refl = (l[2] - l[0] * p - l[1] * q) / (1.0 + p * p + q * q).sqrt();
                     res[k] = refl;
                     lin[k] = l[0] * p + l[1] * q;
-                    rsum += refl;
+                    if valid(k) {
+                        rsum += refl;
+                    }
                 }
             }
             albedo = match self.params.albedo {
                 Some(a) => f64::from(a),
                 None => {
-                    let rmean = rsum / ncell as f64;
+                    let rmean = rsum / nvalid as f64;
                     if rmean <= 1e-9 {
                         return Err(SfsError::BadFrame(
                             "surface turned away from the light; albedo cannot be calibrated"
@@ -408,11 +478,17 @@ impl SfsSolver {
             let mut ss = 0.0;
             for k in 0..ncell {
                 res[k] -= icell[k] * inv;
+                if !valid(k) {
+                    // No data: the cell's row of G is zero in the matrix and in the rhs.
+                    res[k] = 0.0;
+                    lin[k] = 0.0;
+                    continue;
+                }
                 ss += res[k] * res[k];
                 // Target of the next linear solve: G u_next ≈ G u + r.
                 lin[k] += res[k];
             }
-            residual_rms = albedo * (ss / ncell as f64).sqrt();
+            residual_rms = albedo * (ss / nvalid as f64).sqrt();
             if it == solves {
                 break;
             }
@@ -898,5 +974,72 @@ mod tests {
                 .to_string()
                 .contains("smoothness")
         );
+    }
+
+    #[test]
+    fn masked_pixels_are_missing_data_not_flat_water() {
+        use crate::{HeightField, Light, SfsParams, SfsSolver, render_lambertian};
+        let (cols, rows) = (60, 48);
+        let dx = 1.0 / cols as f32;
+        let truth = HeightField::from_fn(cols, rows, dx, |x, y| {
+            0.1 + 0.004 * (14.0 * x + 5.0 * y).sin()
+        });
+        let light = Light::new(40.0, 15.0);
+        let clean = render_lambertian(&truth, &light, 0.8);
+        // The right quarter is unseen: the rectification fills it with a constant.
+        let valid: Vec<bool> = (0..cols * rows).map(|k| k % cols < 45).collect();
+        let mut filled = clean.clone();
+        for (v, ok) in filled.data.iter_mut().zip(&valid) {
+            if !ok {
+                *v = 0.5;
+            }
+        }
+        let params = SfsParams {
+            light,
+            ..SfsParams::default()
+        };
+        let error_on_valid = |h: &HeightField| {
+            let seen: Vec<(f64, f64)> = (0..cols * rows)
+                .filter(|&k| valid[k])
+                .map(|k| (f64::from(h.data[k]), f64::from(truth.data[k])))
+                .collect();
+            let n = seen.len() as f64;
+            let ma = seen.iter().map(|p| p.0).sum::<f64>() / n;
+            let mb = seen.iter().map(|p| p.1).sum::<f64>() / n;
+            let e: f64 = seen.iter().map(|p| (p.0 - ma - (p.1 - mb)).powi(2)).sum();
+            let s: f64 = seen.iter().map(|p| (p.1 - mb).powi(2)).sum();
+            (e / s).sqrt()
+        };
+        let full = SfsSolver::new(cols, rows, &params).unwrap();
+        let masked = SfsSolver::with_mask(cols, rows, &params, &valid).unwrap();
+        let reference = error_on_valid(&full.solve(&clean).unwrap());
+        let with_mask = error_on_valid(&masked.solve(&filled).unwrap());
+        let as_flat = error_on_valid(&full.solve(&filled).unwrap());
+        // The reference: the seen part solved on its own (a frame cropped to it).
+        let crop_cols = 45;
+        let cropped = crate::Frame {
+            width: crop_cols,
+            height: rows,
+            data: (0..crop_cols * rows)
+                .map(|k| clean.data[(k / crop_cols) * cols + k % crop_cols])
+                .collect(),
+        };
+        let crop_solver = SfsSolver::new(crop_cols, rows, &params).unwrap();
+        let crop_h = crop_solver.solve(&cropped).unwrap();
+        let mut padded = truth.clone();
+        for k in 0..crop_cols * rows {
+            padded.data[(k / crop_cols) * cols + k % crop_cols] = crop_h.data[k];
+        }
+        let cropped_error = error_on_valid(&padded);
+        eprintln!("clean {reference} cropped {cropped_error} masked {with_mask} flat {as_flat}");
+        assert!(
+            with_mask < cropped_error + 0.03,
+            "masked {with_mask} vs cropped {cropped_error}"
+        );
+        assert!(
+            as_flat > with_mask + 0.1,
+            "flat fill {as_flat} vs masked {with_mask}"
+        );
+        assert!(SfsSolver::with_mask(cols, rows, &params, &valid[1..]).is_err());
     }
 }

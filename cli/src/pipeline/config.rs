@@ -148,6 +148,28 @@ pub struct ReconstructConfig {
     /// Run even when the memory estimate exceeds what the machine has available.
     /// Default false.
     pub allow_large: bool,
+    /// Image points with their positions on the water plane, for frames filmed at an angle: a
+    /// CSV file of `u, v, x, y` lines (pixels from the frame's top-left corner, then metres;
+    /// [`sfs::geometry::parse_ground_points`]) or a TOML file of `[[point]]` tables with
+    /// `pixel = [u, v]` and `ground = [x, y]`. The frames are then rectified onto a metric top
+    /// view ([`sfs::geometry`]) and the domain's width follows from it. Not with `camera`.
+    pub ground_points: Option<std::path::PathBuf>,
+    /// The camera's pose instead of ground points: `height=H,tilt=T[,heading=A],fov=F` (or
+    /// `focal=PX`): metres above the water, degrees from vertical, compass degrees of the view
+    /// (0 = the ground's +y), horizontal field of view in degrees.
+    pub camera: Option<String>,
+    /// With a camera geometry: the ground rectangle `x0,y0,x1,y1` (m) to reconstruct; ground
+    /// the camera does not see there is missing data. Default: the largest rectangle the
+    /// camera sees with pixel footprints within 2× of the finest.
+    pub ground_domain: Option<String>,
+    /// With a camera geometry whose camera position is known: move each frame's heights to
+    /// where the camera's rays met the surface ([`sfs::geometry::Rectification::undo_parallax`]).
+    /// Default true.
+    pub parallax: bool,
+    /// The rectification of the frames, made from the geometry above and the frames' size by
+    /// the run ([`Self::rectification_for`]). Not a parameter.
+    #[serde(skip)]
+    pub rectification: Option<std::sync::Arc<sfs::geometry::Rectification>>,
     /// The TOML file these parameters were read from ([`Self::from_toml_file`]), an input the
     /// output folder may never overlap. Not a parameter: neither read from TOML nor stored.
     #[serde(skip)]
@@ -191,8 +213,48 @@ impl Default for ReconstructConfig {
             far_field_time: 0.25,
             transfer: "auto".into(),
             allow_large: false,
+            ground_points: None,
+            camera: None,
+            ground_domain: None,
+            parallax: true,
+            rectification: None,
             config_file: None,
         }
+    }
+}
+
+/// The ground points of a CSV or (by its `.toml` extension) TOML file.
+fn read_ground_points(path: &Path) -> Result<Vec<sfs::geometry::GroundPoint>> {
+    let text = read_text_capped(path, MAX_TEXT_FILE)
+        .with_context(|| format!("cannot read --ground-points {}", path.display()))?;
+    let is_toml = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("toml"));
+    if is_toml {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Point {
+            pixel: [f64; 2],
+            ground: [f64; 2],
+        }
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Points {
+            point: Vec<Point>,
+        }
+        let points: Points =
+            toml::from_str(&text).with_context(|| format!("--ground-points {}", path.display()))?;
+        Ok(points
+            .point
+            .into_iter()
+            .map(|p| sfs::geometry::GroundPoint {
+                pixel: p.pixel,
+                ground: p.ground,
+            })
+            .collect())
+    } else {
+        sfs::geometry::parse_ground_points(&text)
+            .with_context(|| format!("--ground-points {}", path.display()))
     }
 }
 
@@ -276,9 +338,80 @@ impl ReconstructConfig {
             .with_context(|| format!("--transfer {}", self.transfer))
     }
 
+    /// The camera geometry's homography for frames of `image_size` pixels (as read, before
+    /// `downscale`), from [`Self::ground_points`] or [`Self::camera`]; `None` without either.
+    pub fn homography_for(
+        &self,
+        image_size: (usize, usize),
+    ) -> Result<Option<sfs::geometry::Homography>> {
+        use sfs::geometry::{CameraPose, Homography};
+        match (&self.ground_points, &self.camera) {
+            (Some(_), Some(_)) => {
+                anyhow::bail!("give the camera geometry either as --ground-points or as --camera")
+            }
+            (Some(path), None) => {
+                let points = read_ground_points(path)?;
+                Ok(Some(
+                    Homography::from_ground_points_in(&points, image_size)
+                        .with_context(|| format!("--ground-points {}", path.display()))?,
+                ))
+            }
+            (None, Some(spec)) => {
+                let pose: CameraPose = spec.parse().with_context(|| format!("--camera {spec}"))?;
+                Ok(Some(
+                    Homography::from_camera(&pose, image_size.0, image_size.1)
+                        .with_context(|| format!("--camera {spec}"))?,
+                ))
+            }
+            (None, None) => Ok(None),
+        }
+    }
+
+    /// The rectification of frames of `image_size` pixels onto the metric grid of the camera
+    /// geometry, or `None` without one.
+    pub fn rectification_for(
+        &self,
+        image_size: (usize, usize),
+    ) -> Result<Option<sfs::geometry::Rectification>> {
+        let Some(h) = self.homography_for(image_size)? else {
+            return Ok(None);
+        };
+        let params = sfs::geometry::RectifyParams {
+            domain: self
+                .ground_domain
+                .as_deref()
+                .map(str::parse)
+                .transpose()
+                .context("--ground-domain")?,
+            ..Default::default()
+        };
+        Ok(Some(
+            sfs::geometry::Rectification::new(&h, image_size, &params)
+                .context("camera geometry")?,
+        ))
+    }
+
     /// Check every parameter before any work.
     pub fn validate(&self) -> Result<()> {
         self.transfer_choice()?;
+        if let Some(spec) = &self.camera {
+            ensure!(
+                self.ground_points.is_none(),
+                "give the camera geometry either as --ground-points or as --camera"
+            );
+            let pose: sfs::geometry::CameraPose =
+                spec.parse().with_context(|| format!("--camera {spec}"))?;
+            pose.validate()
+                .with_context(|| format!("--camera {spec}"))?;
+        }
+        if let Some(d) = &self.ground_domain {
+            ensure!(
+                self.ground_points.is_some() || self.camera.is_some(),
+                "--ground-domain needs a camera geometry (--ground-points or --camera)"
+            );
+            d.parse::<sfs::geometry::GroundRect>()
+                .context("--ground-domain")?;
+        }
         self.given_light()?;
         let positive = |name: &str, v: f32| {
             ensure!(v.is_finite() && v > 0.0, "{name} must be > 0 (got {v})");

@@ -36,6 +36,16 @@ fn downscaled(frame: Frame, n: usize) -> Result<Frame> {
         .map_err(|e| anyhow::anyhow!("--downscale {n}: {e}"))
 }
 
+/// `frame` resampled onto the metric top view of the camera geometry, when there is one.
+fn rectified(frame: Frame, rect: Option<&sfs::geometry::Rectification>) -> Result<Frame> {
+    match rect {
+        None => Ok(frame),
+        Some(r) => r
+            .apply(&frame)
+            .context("camera geometry (all frames must have the first one's size)"),
+    }
+}
+
 /// One pass over a run's frames.
 type FramePass<'s> = Box<dyn Iterator<Item = Result<Frame>> + 's>;
 
@@ -74,16 +84,21 @@ impl FrameSource<'_> {
                     .with_context(|| format!("cannot open input {}", path.display()))?;
                 let decision = reader.transfer().clone();
                 let n = config.downscale;
+                let rect = config.rectification.clone();
                 let pass: FramePass<'s> = Box::new(reader.map(move |f| {
                     f.with_context(|| format!("cannot read {}", path.display()))
+                        .and_then(|f| rectified(f, rect.as_deref()))
                         .and_then(|f| downscaled(f, n))
                 }));
                 Ok((pass, Some(decision)))
             }
             FrameSource::Memory(frames) => {
                 let n = config.downscale;
+                let rect = config.rectification.clone();
                 Ok((
-                    Box::new(frames.iter().map(move |f| downscaled(f.clone(), n))),
+                    Box::new(frames.iter().map(move |f| {
+                        rectified(f.clone(), rect.as_deref()).and_then(|f| downscaled(f, n))
+                    })),
                     None,
                 ))
             }
@@ -224,10 +239,39 @@ impl FrameStream<'_> {
                 .map(|chunk| self.solver.solve_batch(chunk, true))
                 .collect::<Result<Vec<_>, _>>()
         });
-        let mut heights: Vec<HeightField> = solutions
+        let mut solutions: Vec<sfs::SfsSolution> = solutions
             .context("shape from shading")?
             .into_iter()
             .flatten()
+            .collect();
+        let mut pre = pre;
+        if let Some(rect) = self.parallax() {
+            // An oblique camera sees a crest displaced along its ray: move each frame's shading
+            // to where the first solve's surface reflected it, and solve again (ARCHITECTURE.md,
+            // "Frames filmed at an angle"). The optical flow reads the moved frames too.
+            let depth = self.config.depth;
+            pre = stages.timed("shape from shading", || {
+                pre.par_iter()
+                    .zip(&solutions)
+                    .map(|(f, s)| {
+                        rect.undo_parallax_frame(f, &s.height, depth)
+                            .unwrap_or_else(|| f.clone())
+                    })
+                    .collect()
+            });
+            solutions = stages
+                .timed("shape from shading", || {
+                    pre.chunks(8)
+                        .map(|chunk| self.solver.solve_batch(chunk, true))
+                        .collect::<Result<Vec<_>, _>>()
+                })
+                .context("shape from shading")?
+                .into_iter()
+                .flatten()
+                .collect();
+        }
+        let mut heights: Vec<HeightField> = solutions
+            .into_iter()
             .map(|s| {
                 self.albedo_sum += s.albedo;
                 s.height
@@ -282,6 +326,13 @@ impl FrameStream<'_> {
             self.window.push_back(WindowFrame { input, image });
         }
         Ok(())
+    }
+
+    /// The rectification whose parallax the run undoes: a camera geometry with a known camera
+    /// position, and `parallax` on.
+    fn parallax(&self) -> Option<&sfs::geometry::Rectification> {
+        let rect = self.config.rectification.as_deref()?;
+        (self.config.parallax && rect.homography.camera.is_some()).then_some(rect)
     }
 
     /// A sample of the heights of the frames in the window (the previews' colour scale).

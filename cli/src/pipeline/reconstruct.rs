@@ -149,6 +149,7 @@ fn run_source(
         }),
         ..config.clone()
     };
+    let resolved = with_rectification(source, resolved, progress)?;
     let config = &resolved;
     config.validate()?;
     let inputs: Vec<&Path> = match source {
@@ -164,6 +165,69 @@ fn run_source(
     })??;
     dir.commit()?;
     Ok(manifest)
+}
+
+/// `config` with the rectification of its camera geometry (if any) for the frames of
+/// `source`, and the domain width it sets; the geometry is reported as a note.
+fn with_rectification(
+    source: FrameSource<'_>,
+    config: ReconstructConfig,
+    progress: &mut (dyn FnMut(Progress<'_>) + Send),
+) -> Result<ReconstructConfig> {
+    if config.ground_points.is_none() && config.camera.is_none() {
+        ensure!(
+            config.ground_domain.is_none(),
+            "--ground-domain needs a camera geometry (--ground-points or --camera)"
+        );
+        return Ok(config);
+    }
+    config.validate()?;
+    ensure!(
+        config.width == ReconstructConfig::default().width,
+        "--width is set by the camera geometry (the domain's width in metres): leave it out"
+    );
+    // The frames' size as read, before rectification and downscaling.
+    let probe = ReconstructConfig {
+        downscale: 1,
+        rectification: None,
+        ..config.clone()
+    };
+    let first = source
+        .frames(&probe)?
+        .next()
+        .context("no frames in the input for the selected range")??;
+    let rect = config
+        .rectification_for((first.width, first.height))?
+        .context("camera geometry")?;
+    let d = rect.domain;
+    progress(Progress::Note(format!(
+        "camera geometry: ground x {:.3}..{:.3} m, y {:.3}..{:.3} m on a {}×{} grid of {:.4} m          cells; pixel footprints {:.4}..{:.4} m (mean {:.4}); {:.1} % of the cells seen{}",
+        d.x0,
+        d.x1,
+        d.y0,
+        d.y1,
+        rect.cols,
+        rect.rows,
+        rect.cell,
+        rect.finest_footprint,
+        rect.coarsest_footprint,
+        rect.mean_footprint,
+        100.0 * rect.valid_fraction(),
+        match rect.homography.camera {
+            Some(c) if config.parallax => format!(
+                "; camera at ({:.2}, {:.2}) m, {:.2} m above the water: heights moved to where                  the rays met the surface",
+                c[0], c[1], c[2]
+            ),
+            Some(_) => String::new(),
+            None =>
+                "; camera position not observable from the points: no parallax correction".into(),
+        }
+    )));
+    Ok(ReconstructConfig {
+        width: (rect.cols as f64 * rect.cell) as f32,
+        rectification: Some(std::sync::Arc::new(rect)),
+        ..config
+    })
 }
 
 /// How far [`reconstruct_into`] goes.
@@ -233,9 +297,11 @@ pub fn reconstruct_into(
     let (estimate, notes) = (light.estimate, light.notes);
     let (arrows, light) = (light.arrows, light.light);
     // The factorisation is shape from shading's work (once per run), not the light's.
+    let mask = seen_pixels(config, cols, rows);
     let solver = stages
-        .timed("shape from shading", || {
-            SfsSolver::new(cols, rows, &config.sfs_params(light))
+        .timed("shape from shading", || match &mask {
+            None => SfsSolver::new(cols, rows, &config.sfs_params(light)),
+            Some(valid) => SfsSolver::with_mask(cols, rows, &config.sfs_params(light), valid),
         })
         .context("shape from shading")?;
     stages.advance(1);
@@ -526,12 +592,55 @@ impl RunSummary<'_> {
                     "particles": self.settled.particles,
                 },
                 "run": run_params_json(params),
+                // The camera geometry the frames were rectified with (null: a top view).
+                "camera_geometry": config.rectification.as_deref().map(|r| serde_json::json!({
+                    "image_size": [r.image_size.0, r.image_size.1],
+                    "image_to_ground": [
+                        [r.homography.to_ground[(0, 0)], r.homography.to_ground[(0, 1)], r.homography.to_ground[(0, 2)]],
+                        [r.homography.to_ground[(1, 0)], r.homography.to_ground[(1, 1)], r.homography.to_ground[(1, 2)]],
+                        [r.homography.to_ground[(2, 0)], r.homography.to_ground[(2, 1)], r.homography.to_ground[(2, 2)]],
+                    ],
+                    "camera_position": r.homography.camera,
+                    "domain": [r.domain.x0, r.domain.y0, r.domain.x1, r.domain.y1],
+                    "grid": [r.cols, r.rows],
+                    "cell": r.cell,
+                    "footprint": {
+                        "finest": r.finest_footprint,
+                        "mean": r.mean_footprint,
+                        "coarsest": r.coarsest_footprint,
+                    },
+                    "seen_fraction": r.valid_fraction(),
+                    "parallax_corrected": config.parallax && r.homography.camera.is_some(),
+                })),
             }),
             timings,
             frames: records,
             outputs: output_files(self.kinds, config.previews),
         }
     }
+}
+
+/// The pixels of the `cols × rows` frames (rectified, then downscaled) that the camera sees,
+/// or `None` when it sees them all (or there is no camera geometry).
+fn seen_pixels(config: &ReconstructConfig, cols: usize, rows: usize) -> Option<Vec<bool>> {
+    let rect = config.rectification.as_deref()?;
+    if rect.valid.iter().all(|&v| v) {
+        return None;
+    }
+    let n = config.downscale.max(1);
+    Some(
+        (0..cols * rows)
+            .map(|k| {
+                let (c, r) = (k % cols, k / cols);
+                (0..n).all(|a| {
+                    (0..n).all(|b| {
+                        let (cc, rr) = (c * n + b, r * n + a);
+                        cc < rect.cols && rr < rect.rows && rect.valid[rr * rect.cols + cc]
+                    })
+                })
+            })
+            .collect(),
+    )
 }
 
 /// The first pass: the frame count and the mean frame (mixed sizes refused).

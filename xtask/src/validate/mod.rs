@@ -362,6 +362,24 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         gates.extend(camera_gates(&runs));
     }
 
+    // 1c. The same waves filmed 45° from vertical through a perspective camera (issue 32),
+    // rectified by the camera's pose, against the top view of the same waves on the same grid.
+    if args.wants("oblique") {
+        let (oblique, top) = scenes::oblique("oblique", &sizes.footage())?;
+        let one = [spec(
+            "multilayer",
+            "multilayer",
+            Method::Multilayer,
+            true,
+            false,
+        )];
+        let top_runs = run_scene(&top, &one, &runs_dir, args.run_options(), &mut log)?;
+        let oblique_runs = run_scene(&oblique, &one, &runs_dir, args.run_options(), &mut log)?;
+        scene_section(&mut report, &top, &top_runs, &out)?;
+        scene_section(&mut report, &oblique, &oblique_runs, &out)?;
+        gates.extend(oblique_gates(&top_runs, &oblique_runs));
+    }
+
     if !args.quick && args.wants("degraded") {
         let degraded = scenes::analytic("degraded", &sizes.footage(), &DEGRADATION);
         let runs = run_scene(
@@ -866,6 +884,31 @@ fn camera_gates(runs: &[Recon]) -> Vec<Gate> {
         });
     }
     g
+}
+
+/// Bound of the oblique scene (issue 32): SfS and fluid-surface error over σ no more than this
+/// above the top-view run of the same waves.
+pub const OBLIQUE_MARGIN: f32 = 0.05;
+
+fn oblique_gates(top: &[Recon], oblique: &[Recon]) -> Vec<Gate> {
+    let (Some(t), Some(o)) = (find(top, "multilayer"), find(oblique, "multilayer")) else {
+        return Vec::new();
+    };
+    let (t, o) = (Summary::of(&t.frames), Summary::of(&o.frames));
+    vec![Gate {
+        what: "oblique camera (45° from vertical, rectified by its pose) against the top view of \
+               the same waves, multilayer, light given: SfS e / σ; surface e / σ (top view → \
+               oblique)"
+            .into(),
+        measured: format!(
+            "{:.3} → {:.3}; {:.3} → {:.3}",
+            t.sfs_rel, o.sfs_rel, t.surf_shape_rel, o.surf_shape_rel
+        ),
+        limit: format!("≤ top view + {OBLIQUE_MARGIN} each"),
+        pass: o.sfs_rel <= t.sfs_rel + OBLIQUE_MARGIN
+            && o.surf_shape_rel <= t.surf_shape_rel + OBLIQUE_MARGIN,
+        gating: true,
+    }]
 }
 
 fn f4(v: f32) -> String {

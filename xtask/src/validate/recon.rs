@@ -77,7 +77,13 @@ pub fn reconstruct(
     let dir = out_root.join(format!("{}_{}", gt.name, spec.stem));
     let config = ReconstructConfig {
         fps: Some(gt.fps),
-        width: gt.width,
+        // With a camera geometry the domain's width follows from it.
+        width: if gt.camera.is_some() {
+            ReconstructConfig::default().width
+        } else {
+            gt.width
+        },
+        camera: gt.camera.clone(),
         depth: gt.depth,
         light: spec.light_known.then(|| gt.light.direction()),
         // A camera's frames have no Lambertian albedo to give (ambient, Oren–Nayar, sheen):

@@ -40,6 +40,9 @@ pub struct GroundTruth {
     /// True when `frames` hold a camera's 8-bit sRGB codes (`k/255`, see [`camera_like`]):
     /// the reconstruction then reads them as PNG files through the pipeline's decoder.
     pub encoded: bool,
+    /// The camera geometry the frames were filmed with (`--camera`'s form), for frames seen at
+    /// an angle ([`oblique`]); `None`: a top view `width` wide.
+    pub camera: Option<String>,
 }
 
 impl GroundTruth {
@@ -242,13 +245,56 @@ pub fn analytic(name: &str, footage: &Footage, degradation: &Degradation) -> Gro
         frames,
         fps,
     } = *footage;
+    let height_extent = width * rows as f32 / cols as f32;
+    let scene = analytic_waves(width, height_extent);
+    let light = Light::new(45.0, 0.0);
+    let albedo = 0.8;
+    let l = light.direction();
+    let dx = width / cols as f32;
+    let mut heights = Vec::with_capacity(frames);
+    let mut out = Vec::with_capacity(frames);
+    for f in 0..frames {
+        let t = f as f32 / fps;
+        let mut h = HeightField::from_fn(cols, rows, dx, |x, y| scene.height(x, y, t));
+        let m = h.mean();
+        h.data.iter_mut().for_each(|z| *z += depth - m);
+        let mut frame = Frame::from_fn(cols, rows, |c, r| {
+            let (x, y) = sfs::pixel_centre(c, r, rows, dx);
+            let [p, q] = scene.height_and_gradient(x, y, t).1;
+            (albedo * lambertian(p, q, l)).clamp(0.0, 1.0)
+        });
+        degradation.apply(&mut frame, f);
+        heights.push(h);
+        out.push(frame);
+    }
+    GroundTruth {
+        encoded: false,
+        camera: None,
+        name: name.into(),
+        description: format!(
+            "analytic: 2 travelling sines (12 mm, λ 0.32 m, 0.16 m/s; 6 mm, λ 0.21 m at 60°) + \
+             a drifting 15 mm Gaussian mound; {cols}×{rows} px, {frames} frames, {width} m wide, \
+             depth {depth} m, light slant 45° tilt 0°, albedo 0.8{}",
+            degradation_note(degradation)
+        ),
+        width,
+        depth,
+        fps,
+        light,
+        albedo,
+        heights,
+        frames: out,
+    }
+}
+
+/// The analytic scene's surface over a `width × height_extent` frame (see [`analytic`]).
+fn analytic_waves(width: f32, height_extent: f32) -> WaveScene {
     let tau = std::f32::consts::TAU;
     let (k1, k2) = (tau / 0.32, tau / 0.21);
     let dir2 = 60f32.to_radians();
-    let height_extent = width * rows as f32 / cols as f32;
     // Sines as cosines a quarter period later: `A·sin(θ) = A·cos(θ − π/2)`.
     let quarter = std::f32::consts::FRAC_PI_2;
-    let scene = WaveScene {
+    WaveScene {
         level: 0.0,
         waves: vec![
             TravellingWave {
@@ -272,44 +318,127 @@ pub fn analytic(name: &str, footage: &Footage, degradation: &Degradation) -> Gro
             start: [0.3 * width, 0.4 * height_extent],
             velocity: [0.10, 0.05],
         }],
-    };
+    }
+}
+
+/// The camera's pose of [`oblique`]: 45° from vertical, looking north, 50° horizontal field of
+/// view, at the height that makes the rectified domain about `width` wide.
+pub fn oblique_pose(width: f32) -> sfs::geometry::CameraPose {
+    sfs::geometry::CameraPose {
+        // Measured: at 1.2 m the default domain is 1.167 m wide (`sfs` example oblique_eval).
+        height: f64::from(width) * 1.2 / 1.167,
+        tilt_deg: 45.0,
+        heading_deg: 0.0,
+        fov_deg: Some(50.0),
+        focal_px: None,
+    }
+}
+
+/// The analytic scene's waves filmed by a camera tilted 45° from vertical (issue 32):
+/// [`oblique_pose`], frames `4/3 · cols × cols` pixels rendered camera-like
+/// ([`sfs::render_camera_oblique`]: perspective rays meeting the surface, 3×3 rays per pixel,
+/// ambient, Oren–Nayar with the true view direction, sheen, noise, sRGB 8-bit). The truth is
+/// on the rectified grid the pipeline makes from the pose; `top_view` is the same waves on that
+/// grid rendered straight down with the same camera (the run it is compared with).
+pub fn oblique(name: &str, footage: &Footage) -> Result<(GroundTruth, GroundTruth)> {
+    use sfs::geometry::{Homography, Rectification, RectifyParams};
+    let Footage {
+        width,
+        depth,
+        cols,
+        frames,
+        fps,
+        ..
+    } = *footage;
+    let pose = oblique_pose(width);
+    // Image pixels: ~1.36 per rectified column across at this pose (measured, as above).
+    let iw = ((cols as f32 * 240.0 / 176.0).round() as usize).max(16);
+    let ih = iw * 3 / 4;
+    let hom = Homography::from_camera(&pose, iw, ih)?;
+    let rect = Rectification::new(&hom, (iw, ih), &RectifyParams::default())?;
+    let d = rect.domain;
+    let (rc, rr, cell) = (rect.cols, rect.rows, rect.cell as f32);
+    let scene = analytic_waves(d.width() as f32, d.height() as f32);
     let light = Light::new(45.0, 0.0);
-    let albedo = 0.8;
-    let l = light.direction();
-    let dx = width / cols as f32;
-    let mut heights = Vec::with_capacity(frames);
-    let mut out = Vec::with_capacity(frames);
+    let camera = sfs::CameraModel {
+        light,
+        ..sfs::CameraModel::default()
+    };
+    // A field 4× finer than the grid over the domain and a 5 cm margin, for the renderer.
+    let margin = 0.05f64;
+    let fine = 0.25 * rect.cell;
+    let fcols = ((d.width() + 2.0 * margin) / fine).round() as usize;
+    let frows = ((d.height() + 2.0 * margin) / fine).round() as usize;
+    let origin = [d.x0 - margin, d.y0 - margin];
+    let (mut heights, mut oblique_frames, mut top_frames) = (Vec::new(), Vec::new(), Vec::new());
     for f in 0..frames {
         let t = f as f32 / fps;
-        let mut h = HeightField::from_fn(cols, rows, dx, |x, y| scene.height(x, y, t));
-        let m = h.mean();
-        h.data.iter_mut().for_each(|z| *z += depth - m);
-        let mut frame = Frame::from_fn(cols, rows, |c, r| {
-            let (x, y) = sfs::pixel_centre(c, r, rows, dx);
-            let [p, q] = scene.height_and_gradient(x, y, t).1;
-            (albedo * lambertian(p, q, l)).clamp(0.0, 1.0)
+        let at = |x: f64, y: f64| scene.height((x - d.x0) as f32, (y - d.y0) as f32, t);
+        let mut h = HeightField::from_fn(rc, rr, cell, |x, y| {
+            at(d.x0 + f64::from(x), d.y0 + f64::from(y))
         });
-        degradation.apply(&mut frame, f);
+        let shift = depth - h.mean();
+        h.data.iter_mut().for_each(|z| *z += shift);
+        let field = HeightField::from_fn(fcols, frows, fine as f32, |x, y| {
+            at(origin[0] + f64::from(x), origin[1] + f64::from(y)) + shift
+        });
+        let cam = sfs::CameraModel {
+            seed: f as u64,
+            ..camera.clone()
+        };
+        oblique_frames.push(sfs::render_camera_oblique(
+            &field,
+            origin,
+            depth,
+            &hom,
+            (iw, ih),
+            &cam,
+        ));
+        top_frames.push(sfs::render_camera(&h, &cam));
         heights.push(h);
-        out.push(frame);
     }
-    GroundTruth {
-        encoded: false,
+    let spec = format!(
+        "height={},tilt={},heading={},fov={}",
+        pose.height,
+        pose.tilt_deg,
+        pose.heading_deg,
+        pose.fov_deg.unwrap_or(0.0)
+    );
+    let base = GroundTruth {
         name: name.into(),
         description: format!(
-            "analytic: 2 travelling sines (12 mm, λ 0.32 m, 0.16 m/s; 6 mm, λ 0.21 m at 60°) + \
-             a drifting 15 mm Gaussian mound; {cols}×{rows} px, {frames} frames, {width} m wide, \
-             depth {depth} m, light slant 45° tilt 0°, albedo 0.8{}",
-            degradation_note(degradation)
+            "the analytic scene's waves over a {:.3}×{:.3} m domain filmed by a camera {:.3} m \
+             above the water, tilted 45° from vertical (50° horizontal field of view), \
+             {iw}×{ih} px camera-like (ambient, Oren–Nayar with the view direction, sheen, \
+             noise, sRGB 8-bit); rectified to {rc}×{rr} cells of {:.4} m, pixel footprints \
+             {:.4}..{:.4} m",
+            d.width(),
+            d.height(),
+            pose.height,
+            rect.cell,
+            rect.finest_footprint,
+            rect.coarsest_footprint
         ),
-        width,
+        width: d.width() as f32,
         depth,
         fps,
         light,
-        albedo,
+        albedo: camera.albedo,
         heights,
-        frames: out,
-    }
+        frames: oblique_frames,
+        encoded: true,
+        camera: Some(spec),
+    };
+    let top = GroundTruth {
+        name: format!("{name}_top"),
+        description: format!(
+            "the same waves on the same {rc}×{rr} grid rendered straight down, camera-like"
+        ),
+        frames: top_frames,
+        camera: None,
+        ..base.clone()
+    };
+    Ok((base, top))
 }
 
 fn degradation_note(d: &Degradation) -> String {
@@ -462,6 +591,7 @@ pub fn sloshing_tank(
     }
     Ok(GroundTruth {
         encoded: false,
+        camera: None,
         name: name.into(),
         description: format!(
             "WCSPH sloshing tank (sph-core, spacing {d} m, {} particles), shaken at its first \

@@ -301,6 +301,7 @@ pub fn random_sea(name: &str, o: &SeaOptions) -> (GroundTruth, Sea) {
     }
     let gt = GroundTruth {
         encoded: false,
+        camera: None,
         name: name.into(),
         description: format!(
             "random sea: Pierson–Moskowitz spectrum (peak wavelength {} m, band {}–{} m) with \
