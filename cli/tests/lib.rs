@@ -8,4 +8,5 @@ mod edit;
 mod hostile;
 mod hostile_frames;
 mod hostile_round2;
+mod oblique;
 mod serve;

@@ -1439,4 +1439,48 @@ mod tests {
         let (before, after) = (err(&hf), err(&fixed));
         assert!(after < 0.3 * before, "before {before} after {after}");
     }
+
+    #[test]
+    fn four_clicked_corners_and_the_pose_agree_to_one_percent_of_the_domain() {
+        // The validation's oblique scene (xtask validate, scenes::oblique_pose): 45° from
+        // vertical, 50° field of view, 240×180 frames, domain about 0.64 m wide.
+        let pose = CameraPose {
+            height: 0.64 * 1.2 / 1.167,
+            tilt_deg: 45.0,
+            heading_deg: 0.0,
+            fov_deg: Some(50.0),
+            focal_px: None,
+        };
+        let size = (240, 180);
+        let from_pose = Homography::from_camera(&pose, size.0, size.1).unwrap();
+        let rect = Rectification::new(&from_pose, size, &RectifyParams::default()).unwrap();
+        let d = rect.domain;
+        // A user marks the domain's corners in the image to the nearest pixel centre.
+        let points: Vec<GroundPoint> = [(d.x0, d.y0), (d.x1, d.y0), (d.x1, d.y1), (d.x0, d.y1)]
+            .iter()
+            .map(|&(x, y)| {
+                let px = from_pose.image([x, y]).unwrap();
+                let clicked = [px[0].floor() + 0.5, px[1].floor() + 0.5];
+                GroundPoint {
+                    pixel: clicked,
+                    ground: [x, y],
+                }
+            })
+            .collect();
+        let from_points = Homography::from_ground_points_in(&points, size).unwrap();
+        let mut worst = 0.0f64;
+        for r in 0..rect.rows {
+            for c in 0..rect.cols {
+                let g = rect.cell_centre(c, r);
+                let px = from_pose.image(g).unwrap();
+                let h = from_points.ground(px).unwrap();
+                worst = worst.max((h[0] - g[0]).hypot(h[1] - g[1]));
+            }
+        }
+        let size_m = d.width().max(d.height());
+        eprintln!("points vs pose: worst {worst:.5} m over a {size_m:.3} m domain");
+        assert!(worst < 0.01 * size_m, "worst {worst} m of {size_m} m");
+        let cam = from_points.camera.expect("camera recovered");
+        assert!((cam[2] - pose.height).abs() < 0.05 * pose.height, "{cam:?}");
+    }
 }

@@ -288,6 +288,19 @@ pub fn reconstruct_into(
     }
     let preprocessor = SequencePreprocessor::fit(&mean, &config.preprocess_params());
     drop(mean);
+    if config.previews
+        && let Some(rect) = config.rectification.as_deref()
+    {
+        // The camera's own view with the domain outlined: the frame as read, unrectified.
+        let as_read = ReconstructConfig {
+            downscale: 1,
+            rectification: None,
+            ..config.clone()
+        };
+        if let Some(first) = source.frames(&as_read)?.next() {
+            preview::write_camera_preview(&dir.join("preview"), &first?, rect)?;
+        }
+    }
 
     stages.begin("light", 1);
     let light = choose_light(source, config, &preprocessor, n)?;

@@ -221,6 +221,41 @@ fn summary_plots(records: &[FrameRecord]) -> Vec<PlotSpec<'static>> {
 /// guided, and `tracking.png` / `tracking_error.png` when the records have tracking figures) and `index.html` of `dir/`
 /// for `frames` frames whose PNGs [`write_preview_frame`] wrote. `notes` (warnings about the
 /// run, e.g. an ambiguous light) are shown at the top of the page.
+/// `preview/camera.png`: the camera's first frame as read (before rectification) with the
+/// rectified domain outlined, so that a user sees which water the run reconstructs.
+pub fn write_camera_preview(
+    dir: &Path,
+    frame: &Frame,
+    rect: &sfs::geometry::Rectification,
+) -> Result<()> {
+    use imageproc::drawing::draw_line_segment_mut;
+    crate::output::create_subdir(dir, 1)
+        .with_context(|| format!("cannot create {}", dir.display()))?;
+    let (w, h) = (frame.width as u32, frame.height as u32);
+    let mut img = image::RgbImage::from_fn(w, h, |x, y| {
+        let v = frame.data[(y * w + x) as usize];
+        let code = (sfs::Transfer::Srgb.encode(v.clamp(0.0, 1.0)) * 255.0).round() as u8;
+        image::Rgb([code, code, code])
+    });
+    if let Some(corners) = rect.outline_in_image() {
+        for k in 0..4 {
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            // Two pixels wide: the line and its neighbour below-right.
+            for off in [0.0, 1.0] {
+                draw_line_segment_mut(
+                    &mut img,
+                    (a[0] as f32 - 0.5 + off, a[1] as f32 - 0.5),
+                    (b[0] as f32 - 0.5 + off, b[1] as f32 - 0.5),
+                    image::Rgb([255, 60, 30]),
+                );
+            }
+        }
+    }
+    let path = dir.join("camera.png");
+    img.save(&path)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
 pub fn write_preview_summary(
     dir: &Path,
     frames: usize,
@@ -271,6 +306,7 @@ about the mean exaggerated by the factor printed on it, lit from the run's light
 <div><img id="maps" src="maps/0000.png" alt="maps"></div>
 <div class="row"><img id="view" src="view/0000.png" alt="3D view of the fluid surface">
 <img id="error" src="error/0000.png" alt="error against the ground truth" onerror="this.style.display='none'"></div>
+<div><img src="camera.png" alt="the camera's first frame, the rectified domain outlined in red" onerror="this.style.display='none'"></div>
 <h2>Run</h2>
 <div class="row">{plots}<img src="error.png" alt="error against the ground truth per frame" onerror="this.style.display='none'">
 <table><tr><th>stage</th><th>seconds</th></tr>{rows}</table></div>
