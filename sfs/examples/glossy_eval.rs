@@ -13,13 +13,15 @@
 //! Run: `cargo run -p sfs --release --example glossy_eval [frames]` (default 8 frames);
 //! `SCAN=1` adds the slant scan of the lobe fit, `RATIOS=1` the second-order ratios (two
 //! estimators of the lobe from the frames that did not pay, on stderr).
+//! The glint gain column of `estimate_glossy` is in the rendering's units (`k_g` at the
+//! rendering's irradiance).
 #[path = "../tests/scenes.rs"]
 mod scenes;
 
 use scenes::{Surface, bumps_scene, random_sea, waves_scene};
 use sfs::{
     Frame, GlossyModel, HeightField, Light, PreprocessParams, SfsParams, SfsSolver, Transfer,
-    estimate_light_frames, estimate_shading, fit_glossy,
+    estimate_glossy, estimate_light_frames, estimate_shading, fit_glossy,
 };
 
 const COLS: usize = 176;
@@ -322,6 +324,7 @@ fn main() {
         glossy.body_radiance()
     );
     let mut table_b = Vec::new();
+    let mut table_c = Vec::new();
     println!(
         "| scene | material | clipped % | lobe share (flat) | SfS e/σ | plane removed | deglint sat. | deglint 4 MAD | eff. light (lobe known) | plane removed | + deglint sat. | + mask sat. | eff. α 0.45 assumed | eff. gain ×0.5 | eff. gain ×2 |"
     );
@@ -374,6 +377,26 @@ fn main() {
                 ..model.clone()
             });
             let lobe_share = model.lobe(0.0, 0.0) / model.radiance(0.0, 0.0);
+            // Remedy (c) from the frames: the lobe estimated with the sun and the roughness
+            // given (0.45 for the matte and linear renders, which a user would call water).
+            let assumed = if model.f0 > 0.0 {
+                model.roughness
+            } else {
+                0.45
+            };
+            let est = estimate_glossy(&frames, light, assumed, 0.02, 0.0).unwrap();
+            let (eg, egp, _) = sfs_run(&frames, &truth, &with_light(est.effective.light));
+            let est45 = estimate_glossy(&frames, light, 0.45, 0.02, 0.0).unwrap();
+            let (eg45, _, _) = sfs_run(&frames, &truth, &with_light(est45.effective.light));
+            table_c.push(format!(
+                "| {name} | {label} | {e:.3} | {eg:.3} ({:.1}°{}) | {egp:.3} | {:.3} | {:.1} | {eg45:.3} ({:.1}°) | {ee:.3} ({:.1}°) |",
+                est.effective.light.slant_deg,
+                if est.matched { "" } else { ", unmatched" },
+                est.model.body_radiance(),
+                est.model.glint_gain * est.model.irradiance / model.irradiance,
+                est45.effective.light.slant_deg,
+                eff.light.slant_deg,
+            ));
             println!(
                 "| {name} | {label} | {:.2} | {:.2} | {e:.3} | {ep:.3} | {ec:.3} | {em:.3} | {ee:.3} ({:.1}°) | {eep:.3} | {eec:.3} | {eem:.3} | {e45:.3} ({s45:.1}°) | {eg05:.3} ({s05:.1}°) | {eg2:.3} ({s2:.1}°) |",
                 100.0 * clipped,
@@ -460,6 +483,14 @@ fn main() {
                 eprintln!("{name} {label} scan:{}", slant_scan(&frames, model, &truth));
             }
         }
+    }
+    println!();
+    println!(
+        "| scene | material | SfS e/σ (sun) | SfS, estimate_glossy's light (roughness given) | plane removed | est. body ρ_b E/π (true 0.45) | est. glint gain (true 40) | roughness 0.45 assumed | oracle eff. light |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for line in table_c {
+        println!("{line}");
     }
     println!();
     println!(

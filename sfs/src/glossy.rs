@@ -27,12 +27,74 @@
 //!
 //! Like the camera-like renderer it keeps the top view's sign ambiguity: `(z, l)` and
 //! `(−z, l mirrored)` give the same frame.
+//!
+//! # What the lobe does to shape from shading, and what undoes it (issue 36)
+//! Measured with `cargo run -p sfs --release --example glossy_eval` (8 moving frames of each
+//! scene, 176×144, analytic normals, sun slant 30° tilt 40°, `GlossyModel::default()` at GGX
+//! roughness 0.2 / 0.45 / 0.7 and its matte twin `F₀ = 0`; per frame as the CLI with the sun
+//! given: sRGB decode, default preprocessing, default `SfsSolver`, ambient 0, albedo
+//! calibrated; relative height RMSE with means removed, mean over the frames). At roughness
+//! 0.45 the lobe is 44 % of a flat surface's radiance and 0–2.3 % of the pixels clip; at 0.2,
+//! 27–34 % clip.
+//!
+//! | scene | linear Lambert | matte | glossy 0.2 | glossy 0.45 | glossy 0.7 |
+//! |---|---|---|---|---|---|
+//! | five waves: sun given | 0.229 | 0.288 | 3.346 | **1.803** | 0.256 |
+//! | … [`estimate_glossy`]'s light (roughness given) | 0.250 | 0.294 | 2.481 | **0.566** (unmatched) | 0.319 |
+//! | … the true lobe's [`GlossyModel::effective_shading`] | 0.229 | 0.236 | 0.620 | **0.317** | 0.241 |
+//! | Gaussian bumps: sun given | 0.220 | 0.256 | 5.535 | **1.881** | 0.268 |
+//! | … [`estimate_glossy`] | 0.313 | 0.301 | 3.872 | **0.504** (unmatched) | 0.349 |
+//! | … true lobe | 0.220 | 0.213 | 0.418 | **0.216** | 0.210 |
+//! | random sea 1: sun given | 0.347 | 0.382 | 3.472 | **1.836** | 0.372 |
+//! | … [`estimate_glossy`] | 0.347 | 0.383 | 2.423 | **0.434** | 0.357 |
+//! | … true lobe | 0.347 | 0.352 | 0.654 | **0.428** | 0.360 |
+//! | random sea 2: sun given | 0.452 | 0.470 | 3.232 | **1.883** | 0.480 |
+//! | … [`estimate_glossy`] | 0.452 | 0.471 | 3.226 | **0.499** | 0.457 |
+//! | … true lobe | 0.452 | 0.455 | 0.704 | **0.497** | 0.458 |
+//!
+//! Why: to first order in the slopes the lobe adds to the brightening of facets tilted
+//! towards the sun, so a glossy frame is a Lambertian frame under a *steeper* effective light
+//! (59° for the sun's 30° at roughness 0.45, 78° at 0.2, 35° at 0.7) and a larger albedo; SfS
+//! under the sun reads that contrast as too steep slopes (the calibrated albedo is
+//! 0.91–1.04 against the body's 0.45). Removing each frame's plane changes little (α 0.45:
+//! 1.77–1.87σ), so this is an amplitude error, not a ramp. With the true lobe's effective
+//! light the glossy frames at 0.45 come within 0.05σ of the matte frames (the matte column
+//! 0.256–0.470 under the sun); the sensitivity to the lobe is high: the gain off by ×0.5 / ×2
+//! costs 0.04–0.17σ, roughness 0.45 assumed on 0.7 frames 0.24–0.41σ.
+//!
+//! [`estimate_glossy`] reads the lobe from the frames' skewness (the sun and the roughness
+//! given): on the two seas it lands within 3° of the effective slant and within 0.006σ of
+//! the true lobe's figure; on the five-wave and bump scenes (few components, far from
+//! Gaussian slopes) the skewness exceeds any lobe's and the estimate stops at its bound
+//! (72°, `matched: false`), still 1.2–1.4σ better than the sun alone. It is not a default:
+//! on matte frames it costs the bumps 0.045–0.09σ (their skewness is positive). Saturated
+//! glitter (roughness 0.2) defeats it (2.4–3.9σ).
+//!
+//! Tried and not paying: replacing saturated glints before the low-pass
+//! ([`crate::preprocess::deglint`]) helps the sun-given runs a little at roughness 0.45
+//! (1.80 → 1.72, 1.84 → 1.71, 1.88 → 1.68; the bumps have none) but costs the effective-light
+//! runs 0.02–0.04σ (0.317 → 0.359) and more at 0.2 (0.620 → 0.775); leaving the saturated
+//! pixels out of the data term (`SfsSolver::with_mask`, one factorisation per frame) costs
+//! more still (0.317 → 0.495). A fit of ambient, body and lobe on the SfS heights
+//! ([`fit_glossy`], iterated with SfS under the fitted model's effective light) does not
+//! find the lobe: at roughness 0.45, for every trial slant from 30° to 70° the fitted lobe's
+//! effective slant is within 3.4° of it (`SCAN=1 … glossy_eval 4`), so the iteration stays
+//! where it starts (the sun's slant: 1.82σ after 6 rounds on the waves). The light estimate
+//! ([`crate::estimate_light_frames`]) gives 85° and albedo 8.8–9.0 at roughness 0.45 and 0.5°
+//! (or 52°, albedo 1.4) at 0.2, now flagged in [`crate::LightEstimate::doubts`]; its tilt axis
+//! stays within 5–13° of the sun's on every material, as on the matte frames.
+//!
+//! Given the lobe, [`fit_glossy`] on the effective-light SfS heights calibrates the body
+//! radiance to 0.50–0.53 (true 0.45) and the glint gain to 39–41 (true 40) at roughness 0.45,
+//! with the ambient (0.06) absorbed into the body; [`estimate_glossy`] gives 0.60–0.61 on the
+//! seas (and 0.04 where unmatched).
 
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::frame::Frame;
 use crate::height::{HeightField, Light};
+use crate::solver::SfsError;
 use crate::transfer::Transfer;
 
 /// How [`render_glossy`] images a glossy water surface (module docs for the model). Radiances
@@ -336,6 +398,219 @@ pub fn fit_glossy(
     })
 }
 
+/// What [`estimate_glossy`] read from the frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlossyEstimate {
+    /// The fitted model: the given sun, `F₀`, roughness and ambient; body albedo and glint
+    /// gain from the frames (its `irradiance` is π, so `body_albedo` is the body radiance
+    /// `ρ_b E/π`); no mirrored sky, no noise.
+    pub model: GlossyModel,
+    /// The Lambertian stand-in of `model` for a solver that subtracts the given ambient: give
+    /// [`SfsParams::light`](crate::SfsParams::light) this light.
+    pub effective: EffectiveShading,
+    /// Lobe weight over body radiance, `k_g E / (ρ_b E/π)`.
+    pub lobe_ratio: f32,
+    /// RMS slope `√(2v)` of the Gaussian slope model that matches the frames.
+    pub slope_rms: f32,
+    /// Pooled image skewness `μ₃/μ₂^{3/2}`.
+    pub skewness: f32,
+    /// Pooled image kurtosis `μ₄/μ₂²` (clamped to 1.5..9).
+    pub kurtosis: f32,
+    /// Whether a lobe ratio matched the skewness; `false` when the frames are as negatively
+    /// skewed as a matte body or more (`lobe_ratio` 0: no lobe seen) or the ratio reached its
+    /// bound (4096).
+    pub matched: bool,
+}
+
+/// Moments `(m1, cv, skewness, kurtosis)` of a model's radiance over isotropic Gaussian
+/// slopes of variance `v` per axis (49×49-node quadrature, ±6σ).
+fn gaussian_moments(m: &GlossyModel, v: f64) -> (f64, f64, f64, f64) {
+    const N: usize = 49;
+    let h = 12.0 / (N - 1) as f64;
+    let nodes: Vec<(f64, f64)> = (0..N)
+        .map(|i| {
+            let x = -6.0 + i as f64 * h;
+            (x, (-0.5 * x * x).exp())
+        })
+        .collect();
+    let total: f64 = nodes.iter().map(|n| n.1).sum();
+    let sd = v.sqrt();
+    let (mut m1, mut m2, mut m3, mut m4) = (0.0, 0.0, 0.0, 0.0);
+    for &(a, wa) in &nodes {
+        for &(b, wb) in &nodes {
+            let f = f64::from(m.radiance((a * sd) as f32, (b * sd) as f32));
+            let w = wa * wb / (total * total);
+            m1 += w * f;
+            m2 += w * f * f;
+            m3 += w * f * f * f;
+            m4 += w * f * f * f * f;
+        }
+    }
+    let var = (m2 - m1 * m1).max(1e-30);
+    let mu3 = m3 - 3.0 * m1 * m2 + 2.0 * m1 * m1 * m1;
+    let mu4 = m4 - 4.0 * m1 * m3 + 6.0 * m1 * m1 * m2 - 3.0 * m1.powi(4);
+    (m1, var.sqrt() / m1, mu3 / var.powf(1.5), mu4 / (var * var))
+}
+
+/// Estimate the lobe of glossy water from linear frames under a known sun, its roughness and
+/// `F₀` given, with the ambient `ambient` the solver will subtract (0 as the CLI's default):
+/// the body radiance and the glint gain whose image moments match the frames', and the
+/// effective Lambertian light to give shape from shading ([`GlossyEstimate::effective`]).
+///
+/// # Estimator
+/// Mean and contrast do not separate the lobe from the body (both brighten the facets
+/// tilted towards the sun, to first order a Lambertian image under a steeper light), nor
+/// does a fit of the model on the SfS heights (measured: for any trial slant the fitted
+/// lobe reproduces that slant). What separates them is the second order: the body darkens
+/// tilted facets (negative image skewness), the lobe's peak at the half vector brightens the
+/// facets tilted towards it ever faster (positive skewness), and the skewness does not
+/// depend on the exposure. So, as [`crate::estimate_shading`] does for the ambient, for
+/// isotropic Gaussian slopes of variance `v`: for each lobe ratio `r`, `v` matches the
+/// coefficient of variation `std/(mean − a)`; `r` then matches the skewness, the model's
+/// rescaled by `(κ − 1)/(κ_model − 1)` (κ the image kurtosis: the skewness scales with the
+/// slope kurtosis, which differs on few-wave scenes); the body radiance follows from the mean.
+/// The moments are pooled over the frames (per-frame means removed); give preprocessed
+/// frames (the low-pass removes most of the noise, which is not removed here).
+///
+/// Measured in `sfs::glossy`'s module docs (`glossy_eval`): with roughness 0.45 it brings SfS
+/// from 1.8–1.9σ to 0.26–0.53σ; saturated glints (roughness 0.2, 30 % of the pixels)
+/// defeat it.
+///
+/// Errors: no frames, a light slant outside (0.5°, 89°), a roughness or `F₀` not in (0, 1],
+/// frames too dark above the ambient or without contrast.
+pub fn estimate_glossy(
+    frames: &[Frame],
+    light: Light,
+    roughness: f32,
+    f0: f32,
+    ambient: f32,
+) -> Result<GlossyEstimate, SfsError> {
+    if frames.is_empty() {
+        return Err(SfsError::BadFrame(
+            "no frame given to estimate the lobe from".to_string(),
+        ));
+    }
+    if !(light.slant_deg.is_finite() && light.slant_deg > 0.5 && light.slant_deg < 89.0) {
+        return Err(SfsError::InvalidParams(format!(
+            "light slant {}° must be in (0.5°, 89°) to estimate the lobe",
+            light.slant_deg
+        )));
+    }
+    for (what, v) in [("roughness", roughness), ("F₀", f0)] {
+        if !(v.is_finite() && v > 0.0 && v <= 1.0) {
+            return Err(SfsError::InvalidParams(format!(
+                "{what} {v} must be in (0, 1] to estimate the lobe"
+            )));
+        }
+    }
+    let (mut s1, mut s2, mut s3, mut s4, mut n) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for f in frames {
+        if !f.is_consistent() || f.data.is_empty() {
+            return Err(SfsError::BadFrame(
+                "a frame's data does not match its size".to_string(),
+            ));
+        }
+        let mean = f.data.iter().map(|&v| f64::from(v)).sum::<f64>() / f.data.len() as f64;
+        for &v in &f.data {
+            let d = f64::from(v) - mean;
+            s2 += d * d;
+            s3 += d * d * d;
+            s4 += d * d * d * d;
+        }
+        s1 += mean * f.data.len() as f64;
+        n += f.data.len() as f64;
+    }
+    let (mean, mu2, mu3, mu4) = (s1 / n, s2 / n, s3 / n, s4 / n);
+    let above = mean - f64::from(ambient);
+    if above.is_nan() || above <= 1e-4 {
+        return Err(SfsError::BadFrame(format!(
+            "mean brightness {mean:.2e} is not above the ambient {ambient}"
+        )));
+    }
+    if mu2.is_nan() || mu2 <= 1e-12 {
+        return Err(SfsError::BadFrame(
+            "frames have no shading contrast to estimate the lobe from".to_string(),
+        ));
+    }
+    let skew = mu3 / mu2.powf(1.5);
+    let kurtosis = (mu4 / (mu2 * mu2)).clamp(1.5, 9.0);
+    let cv = mu2.sqrt() / above;
+    let pi = std::f32::consts::PI;
+    // The model of unit body radiance and lobe ratio r (ambient and sky 0).
+    let unit = |r: f64| GlossyModel {
+        light,
+        body_albedo: 1.0,
+        irradiance: pi,
+        ambient: 0.0,
+        sky: 0.0,
+        f0,
+        roughness,
+        glint_gain: r as f32 / pi,
+        read_noise: 0.0,
+        shot_noise: 0.0,
+        ..GlossyModel::default()
+    };
+    let v_for = |m: &GlossyModel| {
+        let (mut lo, mut hi) = (1e-7f64, 0.25f64);
+        for _ in 0..32 {
+            let mid = (lo * hi).sqrt();
+            if gaussian_moments(m, mid).1 < cv {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        (lo * hi).sqrt()
+    };
+    // g(r): the model's rescaled skewness minus the observed one; rises with r.
+    let g = |r: f64| {
+        let m = unit(r);
+        let (_, _, sk, ku) = gaussian_moments(&m, v_for(&m));
+        sk * (kurtosis - 1.0) / (ku - 1.0).max(0.1) - skew
+    };
+    const MAX_RATIO: f64 = 4096.0;
+    let (r, matched) = if g(0.0) >= 0.0 {
+        (0.0, false)
+    } else {
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        while g(hi) < 0.0 && hi < MAX_RATIO {
+            lo = hi;
+            hi *= 2.0;
+        }
+        if g(hi) < 0.0 {
+            (hi, false)
+        } else {
+            for _ in 0..24 {
+                let mid = 0.5 * (lo + hi);
+                if g(mid) < 0.0 {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            (0.5 * (lo + hi), true)
+        }
+    };
+    let unit_model = unit(r);
+    let v = v_for(&unit_model);
+    let body = above / gaussian_moments(&unit_model, v).0;
+    let model = GlossyModel {
+        ambient,
+        body_albedo: body as f32,
+        glint_gain: (body * r) as f32 / pi,
+        ..unit_model
+    };
+    Ok(GlossyEstimate {
+        effective: model.effective_shading(ambient),
+        model,
+        lobe_ratio: r as f32,
+        slope_rms: (2.0 * v).sqrt() as f32,
+        skewness: skew as f32,
+        kurtosis: kurtosis as f32,
+        matched,
+    })
+}
+
 /// Solve the dense `n × n` system `a x = b` (row-major, overwritten) by Gaussian elimination
 /// with partial pivoting; `None` when it is singular.
 fn solve_small(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
@@ -538,6 +813,61 @@ mod tests {
                 "not an 8-bit code: {code}"
             );
         }
+    }
+
+    /// A moving isotropic sea of 60 waves, slope RMS about 0.12.
+    fn sea(t: f32) -> HeightField {
+        HeightField::from_fn(96, 80, 1.0 / 96.0, |x, y| {
+            (0..60)
+                .map(|i| {
+                    let i = i as f32;
+                    let dir = 2.399 * i;
+                    let k = 18.0 + 0.45 * i;
+                    let a = 0.12 * (2.0f32 / 60.0).sqrt() / k;
+                    a * (k * (x * dir.cos() + y * dir.sin()) + 1.3 * i * i + (9.81 * k).sqrt() * t)
+                        .sin()
+                })
+                .sum::<f32>()
+                + 0.1
+        })
+    }
+
+    #[test]
+    fn the_lobe_estimate_finds_the_effective_light_and_no_lobe_on_matte_frames() {
+        let light = Light::new(30.0, 40.0);
+        let model = quiet(GlossyModel {
+            light,
+            transfer: Transfer::Linear,
+            sky: 0.0,
+            ambient: 0.0,
+            ..GlossyModel::default()
+        });
+        let frames = |m: &GlossyModel| -> Vec<Frame> {
+            (0..6)
+                .map(|t| glossy_radiance(&sea(0.05 * t as f32), m))
+                .collect()
+        };
+        let truth = model.effective_shading(0.0).light.slant_deg;
+        let e = estimate_glossy(&frames(&model), light, 0.45, 0.02, 0.0).unwrap();
+        assert!(e.matched, "{e:?}");
+        assert!(
+            (e.model.body_radiance() - model.body_radiance()).abs() < 0.05 * model.body_radiance(),
+            "{e:?}"
+        );
+        assert!(
+            (e.effective.light.slant_deg - truth).abs() < 2.0,
+            "effective slant {} against {truth}",
+            e.effective.light.slant_deg
+        );
+        assert!((e.effective.light.tilt_deg - 40.0).abs() < 0.1);
+        let matte = estimate_glossy(&frames(&model.matte()), light, 0.45, 0.02, 0.0).unwrap();
+        assert!(
+            (matte.effective.light.slant_deg - 30.0).abs() < 2.0,
+            "{:?}",
+            matte.effective
+        );
+        assert!(estimate_glossy(&[], light, 0.45, 0.02, 0.0).is_err());
+        assert!(estimate_glossy(&frames(&model), light, 0.0, 0.02, 0.0).is_err());
     }
 
     #[test]
