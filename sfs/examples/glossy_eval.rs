@@ -12,7 +12,9 @@
 //!
 //! Run: `cargo run -p sfs --release --example glossy_eval [frames]` (default 8 frames);
 //! `SCAN=1` adds the slant scan of the lobe fit, `RATIOS=1` the second-order ratios (two
-//! estimators of the lobe from the frames that did not pay, on stderr).
+//! estimators of the lobe from the frames that did not pay, on stderr); `OFFSET=1` a
+//! prototype of a given albedo with the offset calibrated instead (a solver change, see
+//! `offset_run`).
 //! The glint gain column of `estimate_glossy` is in the rendering's units (`k_g` at the
 //! rendering's irradiance).
 #[path = "../tests/scenes.rs"]
@@ -253,6 +255,38 @@ fn decode(frames: &[Frame], transfer: Transfer) -> Vec<Frame> {
         .collect()
 }
 
+/// Prototype of a solver change: the albedo given and the offset (ambient) calibrated
+/// instead, `a = mean(I) − ρ mean(R(∇z))` re-evaluated on the solution (4 rounds per frame).
+fn offset_run(frames: &[Frame], truth: &[HeightField], params: &SfsParams, albedo: f32) -> f64 {
+    let l = params.light.direction();
+    let mut e = 0.0;
+    for (f, gt) in frames.iter().zip(truth) {
+        let mut ambient = (f.mean() - albedo * l[2]).max(0.0);
+        let mut z = None;
+        for _ in 0..4 {
+            let p = SfsParams {
+                albedo: Some(albedo),
+                ambient,
+                ..params.clone()
+            };
+            let Ok(solver) = SfsSolver::new(COLS, ROWS, &p) else {
+                return f64::NAN;
+            };
+            let h = solver.solve(f).unwrap();
+            let g = h.gradients();
+            let r = g
+                .iter()
+                .map(|&[p, q]| sfs::lambertian(p, q, l))
+                .sum::<f32>()
+                / g.len() as f32;
+            ambient = (f.mean() - albedo * r).max(0.0);
+            z = Some(h);
+        }
+        e += errors(&z.unwrap(), gt).0;
+    }
+    e / frames.len() as f64
+}
+
 /// SfS with a per-frame validity mask of the saturated pixels (one factorisation per frame).
 fn masked_run(
     decoded: &[Frame],
@@ -433,6 +467,15 @@ fn main() {
             .unwrap();
             let fit_true = fit_glossy(&frames, &truth, &fit_template).unwrap();
             let shading = estimate_shading(&frames, &light).unwrap();
+            if std::env::var("OFFSET").is_ok() {
+                let eff_a = model.effective_shading(model.ambient);
+                eprintln!(
+                    "{name} {label}: body albedo given, offset calibrated {:.3}; effective light and albedo (a = true) given, offset calibrated {:.3} (albedo {:.3}); calibrated albedo {e:.3}",
+                    offset_run(&frames, &truth, &base, body),
+                    offset_run(&frames, &truth, &with_light(eff_a.light), eff_a.albedo),
+                    eff_a.albedo
+                );
+            }
             let (es, _, _) = sfs_run(
                 &frames,
                 &truth,
