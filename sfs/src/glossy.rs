@@ -124,9 +124,10 @@ pub struct GlossyModel {
     /// Gain of the lobe over the lobe of the sun that lights the body (1 = the same sun).
     /// Default 40: real water's body reflects a few percent (about its `F₀`, 0.02), not 0.8,
     /// so in frames exposed for the body the sun's glitter is `0.8/0.02 = 40` times brighter
-    /// relative to the body than a body of albedo 0.8 implies; at the default roughness the
-    /// lobe's peak then lifts the facets facing the half vector to about white (some clip),
-    /// and at roughness 0.2 a glitter patch clips.
+    /// relative to the body than a body of albedo 0.8 implies. At the default roughness the
+    /// lobe is then 44 % of a flat surface's radiance and lifts the facets facing the half
+    /// vector to white (0–2.3 % of the pixels clip on `glossy_eval`'s scenes, sun 30°); at
+    /// roughness 0.2, 27–34 % clip.
     pub glint_gain: f32,
     /// Standard deviation of the read noise (linear units). Default 0.002.
     pub read_noise: f32,
