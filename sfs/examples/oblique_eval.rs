@@ -1,6 +1,7 @@
 //! Shape from shading of an oblique camera's frames, rectified, against the top view of the
 //! same waves on the same ground grid (issue 32).
-//! Run: `cargo run -p sfs --release --example oblique_eval [tilt_deg] [height_m] [fov_deg]`
+//! Run: `cargo run -p sfs --release --example oblique_eval [tilt_deg] [height_m] [fov_deg] [image_width]`
+//! (`MODEL=lambert|nosheen` for other shading, `PRE=none` without preprocessing)
 use sfs::geometry::{CameraPose, Homography, Rectification, RectifyParams};
 use sfs::synthetic::{DriftingMound, TravellingWave, WaveScene};
 use sfs::{
@@ -96,7 +97,8 @@ fn main() {
     let tilt = args.first().copied().unwrap_or(45.0);
     let height = args.get(1).copied().unwrap_or(1.2);
     let fov = args.get(2).copied().unwrap_or(50.0);
-    let (iw, ih) = (320usize, 240usize);
+    let iw = args.get(3).map_or(320, |&w| w as usize);
+    let ih = iw * 3 / 4;
     let pose = CameraPose {
         height,
         tilt_deg: tilt,
@@ -122,6 +124,52 @@ fn main() {
         rect.coarsest_footprint,
         rect.valid_fraction()
     );
+    {
+        // Read without geometry, the pixel grid stands for the ground: the best a user's
+        // width and offset can do is a similarity; its residual is the position error left.
+        let (mut zs, mut ws) = (Vec::new(), Vec::new());
+        for r in 0..ih {
+            for c in 0..iw {
+                if let Some(g) = hom.ground([c as f64 + 0.5, r as f64 + 0.5])
+                    && g[0] >= d.x0
+                    && g[0] <= d.x1
+                    && g[1] >= d.y0
+                    && g[1] <= d.y1
+                {
+                    zs.push([c as f64, -(r as f64)]);
+                    ws.push(g);
+                }
+            }
+        }
+        let n = zs.len() as f64;
+        let zm = zs
+            .iter()
+            .fold([0.0, 0.0], |a, z| [a[0] + z[0] / n, a[1] + z[1] / n]);
+        let wm = ws
+            .iter()
+            .fold([0.0, 0.0], |a, w| [a[0] + w[0] / n, a[1] + w[1] / n]);
+        // a = Σ conj(z − z̄)(w − w̄) / Σ |z − z̄|² (complex), the best rotation and scale.
+        let (mut re, mut im, mut zz) = (0.0, 0.0, 0.0);
+        for (z, w) in zs.iter().zip(&ws) {
+            let (zx, zy, wx, wy) = (z[0] - zm[0], z[1] - zm[1], w[0] - wm[0], w[1] - wm[1]);
+            re += zx * wx + zy * wy;
+            im += zx * wy - zy * wx;
+            zz += zx * zx + zy * zy;
+        }
+        let (ar, ai) = (re / zz, im / zz);
+        let mut ss = 0.0;
+        for (z, w) in zs.iter().zip(&ws) {
+            let (zx, zy) = (z[0] - zm[0], z[1] - zm[1]);
+            let (px, py) = (ar * zx - ai * zy + wm[0], ar * zy + ai * zx + wm[1]);
+            ss += (px - w[0]).powi(2) + (py - w[1]).powi(2);
+        }
+        let rms = (ss / n).sqrt();
+        println!(
+            "without geometry: best-fit uniform pixel grid misplaces the water by {rms:.4} m rms ({:.1} % of the domain width, {:.1} pixel footprints)",
+            100.0 * rms / d.width(),
+            rms / rect.mean_footprint
+        );
+    }
     let waves = scene();
     let light = Light::new(45.0, 0.0);
     let camera = if std::env::var("MODEL").is_ok_and(|m| m == "lambert") {

@@ -5,6 +5,10 @@
 //!   single PNG/JPEG image, or a video decoded by the system `ffmpeg`, with a
 //!   [`FrameSelection`] of range and stride. [`input_kind`] and [`scan_folder`] tell what an
 //!   input is before anything is opened, and which files of a folder are frames.
+//! - [`geometry`]: frames filmed at an angle, from ground points or the camera's pose
+//!   ([`geometry::Homography`]), resampled onto a metric top view with a validity mask
+//!   ([`geometry::Rectification`], [`SfsSolver::with_mask`]) and solved with the camera's
+//!   parallax undone ([`geometry::Rectification::solve_with_parallax`]).
 //! - [`preprocess()`] with [`PreprocessParams`]: illumination correction of one frame (the
 //!   default degree-2 polynomial division, the paper's adaptive 2D gamma, or a local-mean
 //!   division), after [`preprocess::despeckle`] has replaced isolated outliers (specks, glints)
@@ -114,7 +118,8 @@ pub use frame::{
     load_image, save_png, save_png_encoded, save_png_with, video_frame_rate,
 };
 pub use glossy::{
-    EffectiveShading, GlossyFit, GlossyModel, fit_glossy, glossy_radiance, render_glossy,
+    EffectiveShading, GlossyEstimate, GlossyFit, GlossyModel, estimate_glossy, fit_glossy,
+    glossy_radiance, render_glossy,
 };
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
 pub use input::{FolderListing, InputKind, input_kind, scan_folder};

@@ -234,42 +234,34 @@ impl FrameStream<'_> {
                 .map(|f| self.preprocessor.apply(f))
                 .collect()
         });
-        let solutions = stages.timed("shape from shading", || {
-            pre.chunks(8)
-                .map(|chunk| self.solver.solve_batch(chunk, true))
-                .collect::<Result<Vec<_>, _>>()
-        });
-        let mut solutions: Vec<sfs::SfsSolution> = solutions
-            .context("shape from shading")?
-            .into_iter()
-            .flatten()
-            .collect();
-        let mut pre = pre;
-        if let Some(rect) = self.parallax() {
-            // An oblique camera sees a crest displaced along its ray: move each frame's shading
-            // to where the first solve's surface reflected it, and solve again (ARCHITECTURE.md,
-            // "Frames filmed at an angle"). The optical flow reads the moved frames too.
-            let depth = self.config.depth;
-            pre = stages.timed("shape from shading", || {
-                pre.par_iter()
-                    .zip(&solutions)
-                    .map(|(f, s)| {
-                        rect.undo_parallax_frame(f, &s.height, depth)
-                            .unwrap_or_else(|| f.clone())
-                    })
-                    .collect()
-            });
-            solutions = stages
-                .timed("shape from shading", || {
+        let (solutions, pre) = match self.parallax() {
+            None => {
+                let solutions = stages.timed("shape from shading", || {
                     pre.chunks(8)
                         .map(|chunk| self.solver.solve_batch(chunk, true))
                         .collect::<Result<Vec<_>, _>>()
-                })
-                .context("shape from shading")?
-                .into_iter()
-                .flatten()
-                .collect();
-        }
+                });
+                let solutions: Vec<sfs::SfsSolution> = solutions
+                    .context("shape from shading")?
+                    .into_iter()
+                    .flatten()
+                    .collect();
+                (solutions, pre)
+            }
+            Some(rect) => {
+                // An oblique camera sees a crest displaced along its ray: the frame's shading
+                // is moved to where the first solve's surface reflected it and solved again
+                // (ARCHITECTURE.md, "Frames filmed at an angle"); the optical flow reads the
+                // moved frames too.
+                let depth = self.config.depth;
+                let solved = stages.timed("shape from shading", || {
+                    pre.par_iter()
+                        .map(|f| rect.solve_with_parallax(self.solver, f, depth))
+                        .collect::<Result<Vec<_>, _>>()
+                });
+                solved.context("shape from shading")?.into_iter().unzip()
+            }
+        };
         let mut heights: Vec<HeightField> = solutions
             .into_iter()
             .map(|s| {

@@ -121,12 +121,16 @@ pub struct Args {
     /// default).
     #[arg(long)]
     pub remove_static_tilt: bool,
+    /// Oblique scene: keep the heights where the rectified frames show them (the pipeline's
+    /// `--no-parallax`).
+    #[arg(long)]
+    pub no_parallax: bool,
     /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
     /// model alone).
     #[arg(long)]
     pub no_baselines: bool,
-    /// Run only these sections (comma separated: analytic, camera, sweep, degraded, sea,
-    /// sloshing, balldrop).
+    /// Run only these sections (comma separated: analytic, camera, oblique, sweep, degraded,
+    /// sea, sloshing, balldrop).
     #[arg(long, value_delimiter = ',', value_name = "SECTION")]
     pub only: Vec<String>,
 }
@@ -141,6 +145,7 @@ impl Args {
             iterations_per_frame: self.iterations_per_frame,
             max_step: self.max_step,
             remove_static_tilt: self.remove_static_tilt,
+            parallax: !self.no_parallax,
             velocity: match self.velocity.as_str() {
                 "mass-conserving" => guiding::VelocitySource::MassConserving,
                 "auto" => guiding::VelocitySource::Auto,

@@ -63,6 +63,8 @@ pub struct RunOptions {
     pub velocity: guiding::VelocitySource,
     /// Remove the plane of the time-mean SfS heights.
     pub remove_static_tilt: bool,
+    /// With a camera geometry, undo its parallax (the pipeline's default).
+    pub parallax: bool,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -84,6 +86,7 @@ pub fn reconstruct(
             gt.width
         },
         camera: gt.camera.clone(),
+        parallax: opts.parallax,
         depth: gt.depth,
         light: spec.light_known.then(|| gt.light.direction()),
         // A camera's frames have no Lambertian albedo to give (ambient, Oren–Nayar, sheen):
