@@ -40,10 +40,10 @@
 //! | scene | linear Lambert | matte | glossy 0.2 | glossy 0.45 | glossy 0.7 |
 //! |---|---|---|---|---|---|
 //! | five waves: sun given | 0.229 | 0.288 | 3.346 | **1.803** | 0.256 |
-//! | … [`estimate_glossy`]'s light (roughness given) | 0.250 | 0.294 | 2.481 | **0.566** (unmatched) | 0.319 |
+//! | … [`estimate_glossy`]'s light (roughness given) | 0.250 | 0.294 | 2.481 | **0.365** | 0.319 |
 //! | … the true lobe's [`GlossyModel::effective_shading`] | 0.229 | 0.236 | 0.620 | **0.317** | 0.241 |
 //! | Gaussian bumps: sun given | 0.220 | 0.256 | 5.535 | **1.881** | 0.268 |
-//! | … [`estimate_glossy`] | 0.313 | 0.301 | 3.872 | **0.504** (unmatched) | 0.349 |
+//! | … [`estimate_glossy`] | 0.313 | 0.301 | 3.872 | **0.215** | 0.349 |
 //! | … true lobe | 0.220 | 0.213 | 0.418 | **0.216** | 0.210 |
 //! | random sea 1: sun given | 0.347 | 0.382 | 3.472 | **1.836** | 0.372 |
 //! | … [`estimate_glossy`] | 0.347 | 0.383 | 2.423 | **0.434** | 0.357 |
@@ -63,10 +63,13 @@
 //! costs 0.04–0.17σ, roughness 0.45 assumed on 0.7 frames 0.24–0.41σ.
 //!
 //! [`estimate_glossy`] reads the lobe from the frames' skewness (the sun and the roughness
-//! given): on the two seas it lands within 3° of the effective slant and within 0.006σ of
-//! the true lobe's figure; on the five-wave and bump scenes (few components, far from
-//! Gaussian slopes) the skewness exceeds any lobe's and the estimate stops at its bound
-//! (72°, `matched: false`), still 1.2–1.4σ better than the sun alone. It is not a default:
+//! given): at roughness 0.45 it lands within 4° of the effective slant on every scene (56.3°,
+//! 56.9°, 58.7°, 62.8° for 59.1°), within 0.006σ of the true lobe's figure on the seas and
+//! the bumps and 0.048σ on the five waves; against the matte twins +0.077 (waves), −0.041,
+//! +0.052, +0.029σ. On the five-wave and bump scenes (few components, low image kurtosis)
+//! the kurtosis-rescaled skewness exceeds any lobe's, and the Gaussian model's own skewness
+//! is matched instead (before that fallback: the bound, 72°, 0.566σ and 0.504σ). It is not
+//! a default:
 //! on matte frames it costs the bumps 0.045–0.09σ (their skewness is positive). Saturated
 //! glitter (roughness 0.2) defeats it (2.4–3.9σ).
 //!
@@ -86,8 +89,8 @@
 //!
 //! Given the lobe, [`fit_glossy`] on the effective-light SfS heights calibrates the body
 //! radiance to 0.50–0.53 (true 0.45) and the glint gain to 39–41 (true 40) at roughness 0.45,
-//! with the ambient (0.06) absorbed into the body; [`estimate_glossy`] gives 0.60–0.61 on the
-//! seas (and 0.04 where unmatched).
+//! with the ambient (0.06) absorbed into the body; [`estimate_glossy`] gives 0.45 (waves),
+//! 0.56 (bumps), 0.60–0.61 (seas) and glint gains of 48, 37, 32, 34.
 
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -473,8 +476,11 @@ fn gaussian_moments(m: &GlossyModel, v: f64) -> (f64, f64, f64, f64) {
 /// The moments are pooled over the frames (per-frame means removed); give preprocessed
 /// frames (the low-pass removes most of the noise, which is not removed here).
 ///
+/// When the frames are more skewed than any lobe after the kurtosis rescaling (few-wave
+/// fields), the Gaussian model's skewness is matched without it.
+///
 /// Measured in `sfs::glossy`'s module docs (`glossy_eval`): with roughness 0.45 it brings SfS
-/// from 1.8–1.9σ to 0.26–0.53σ; saturated glints (roughness 0.2, 30 % of the pixels)
+/// from 1.80–1.88σ to 0.215–0.499σ; saturated glints (roughness 0.2, 27–34 % of the pixels)
 /// defeat it.
 ///
 /// Errors: no frames, a light slant outside (0.5°, 89°), a roughness or `F₀` not in (0, 1],
@@ -564,34 +570,47 @@ pub fn estimate_glossy(
         (lo * hi).sqrt()
     };
     // g(r): the model's rescaled skewness minus the observed one; rises with r.
-    let g = |r: f64| {
+    // g(r): the model's skewness (rescaled to the observed kurtosis when `rescale`) minus the
+    // observed one; rises with r.
+    let g = |r: f64, rescale: bool| {
         let m = unit(r);
         let (_, _, sk, ku) = gaussian_moments(&m, v_for(&m));
-        sk * (kurtosis - 1.0) / (ku - 1.0).max(0.1) - skew
+        let factor = if rescale {
+            (kurtosis - 1.0) / (ku - 1.0).max(0.1)
+        } else {
+            1.0
+        };
+        sk * factor - skew
     };
     const MAX_RATIO: f64 = 4096.0;
-    let (r, matched) = if g(0.0) >= 0.0 {
-        (0.0, false)
-    } else {
+    let solve = |rescale: bool| -> (f64, bool) {
+        if g(0.0, rescale) >= 0.0 {
+            return (0.0, false);
+        }
         let (mut lo, mut hi) = (0.0f64, 1.0f64);
-        while g(hi) < 0.0 && hi < MAX_RATIO {
+        while g(hi, rescale) < 0.0 && hi < MAX_RATIO {
             lo = hi;
             hi *= 2.0;
         }
-        if g(hi) < 0.0 {
-            (hi, false)
-        } else {
-            for _ in 0..24 {
-                let mid = 0.5 * (lo + hi);
-                if g(mid) < 0.0 {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            (0.5 * (lo + hi), true)
+        if g(hi, rescale) < 0.0 {
+            return (hi, false);
         }
+        for _ in 0..24 {
+            let mid = 0.5 * (lo + hi);
+            if g(mid, rescale) < 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        (0.5 * (lo + hi), true)
     };
+    let (mut r, mut matched) = solve(true);
+    if !matched && r > 0.0 {
+        // More skewed than any lobe after the kurtosis rescaling (few-wave fields, whose
+        // image kurtosis is low): try the Gaussian model's own skewness.
+        (r, matched) = solve(false);
+    }
     let unit_model = unit(r);
     let v = v_for(&unit_model);
     let body = above / gaussian_moments(&unit_model, v).0;
