@@ -423,13 +423,19 @@ fn main() {
             let est45 = estimate_glossy(&frames, light, 0.45, 0.02, 0.0).unwrap();
             let (eg45, _, _) = sfs_run(&frames, &truth, &with_light(est45.effective.light));
             table_c.push(format!(
-                "| {name} | {label} | {e:.3} | {eg:.3} ({:.1}°{}) | {egp:.3} | {:.3} | {:.1} | {eg45:.3} ({:.1}°) | {ee:.3} ({:.1}°) |",
+                "| {name} | {label} | {e:.3} | {eg:.3} ({:.1}°{}) | {egp:.3} | {:.3} | {:.1} | {eg45:.3} ({:.1}°) | {ee:.3} ({:.1}°) | {:+.3} | {} |",
                 est.effective.light.slant_deg,
                 if est.matched { "" } else { ", unmatched" },
                 est.model.body_radiance(),
                 est.model.glint_gain * est.model.irradiance / model.irradiance,
                 est45.effective.light.slant_deg,
                 eff.light.slant_deg,
+                est45.skewness,
+                if est45.lobe_evident() {
+                    format!("{eg45:.3}")
+                } else {
+                    format!("{e:.3}")
+                },
             ));
             println!(
                 "| {name} | {label} | {:.2} | {:.2} | {e:.3} | {ep:.3} | {ec:.3} | {em:.3} | {ee:.3} ({:.1}°) | {eep:.3} | {eec:.3} | {eem:.3} | {e45:.3} ({s45:.1}°) | {eg05:.3} ({s05:.1}°) | {eg2:.3} ({s2:.1}°) |",
@@ -529,9 +535,9 @@ fn main() {
     }
     println!();
     println!(
-        "| scene | material | SfS e/σ (sun) | SfS, estimate_glossy's light (roughness given) | plane removed | est. body ρ_b E/π (true 0.45) | est. glint gain (true 40) | roughness 0.45 assumed | oracle eff. light |"
+        "| scene | material | SfS e/σ (sun) | SfS, estimate_glossy's light (roughness given) | plane removed | est. body ρ_b E/π (true 0.45) | est. glint gain (true 40) | roughness 0.45 assumed | oracle eff. light | skewness | auto: α 0.45 estimate where lobe_evident, else the sun |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for line in table_c {
         println!("{line}");
     }

@@ -69,9 +69,13 @@
 //! +0.052, +0.029σ. On the five-wave and bump scenes (few components, low image kurtosis)
 //! the kurtosis-rescaled skewness exceeds any lobe's, and the Gaussian model's own skewness
 //! is matched instead (before that fallback: the bound, 72°, 0.566σ and 0.504σ). It is not
-//! a default:
+//! applied unconditionally:
 //! on matte frames it costs the bumps 0.045–0.09σ (their skewness is positive). Saturated
-//! glitter (roughness 0.2) defeats it (2.4–3.9σ).
+//! glitter (roughness 0.2) defeats it (2.4–3.9σ). Applied only where
+//! [`GlossyEstimate::lobe_evident`] (positive image skewness), with roughness 0.45 assumed,
+//! it changes no linear, matte, 0.2 or 0.7 figure above and gives 0.365 / 0.215 / 0.434 /
+//! 0.499σ at 0.45. Assuming roughness 0.45 is no worse than knowing it here: on the 0.7 frames
+//! 0.248 / 0.219 / 0.356 / 0.460σ (true roughness 0.319 / 0.349 / 0.357 / 0.457σ).
 //!
 //! Tried and not paying: replacing saturated glints before the low-pass
 //! ([`crate::preprocess::deglint`]) helps the sun-given runs a little at roughness 0.45
@@ -424,6 +428,20 @@ pub struct GlossyEstimate {
     /// skewed as a matte body or more (`lobe_ratio` 0: no lobe seen) or the ratio reached its
     /// bound (4096).
     pub matched: bool,
+}
+
+impl GlossyEstimate {
+    /// Whether the frames show a lobe beyond doubt: positive image skewness (a matte body's
+    /// darkening of tilted facets makes it negative) and a matched ratio. The rule for applying
+    /// the estimate when nobody said the water is glossy: measured on `glossy_eval`'s scenes
+    /// (8 preprocessed frames each) the skewness is −0.047 to −0.463 on linear and matte frames,
+    /// −0.057 to −0.385 at roughness 0.7 (where SfS under the sun is as good) and −0.065 to
+    /// −0.298 at 0.2 (where the estimate does not help), and +0.055 to +0.141 at 0.45, where
+    /// the estimate takes SfS from 1.80–1.88σ to 0.215–0.499σ. The margin on the matte side is
+    /// thin (the Gaussian bumps: −0.047).
+    pub fn lobe_evident(&self) -> bool {
+        self.matched && self.skewness > 0.0
+    }
 }
 
 /// Moments `(m1, cv, skewness, kurtosis)` of a model's radiance over isotropic Gaussian
