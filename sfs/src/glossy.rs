@@ -74,7 +74,7 @@
 //! glitter (roughness 0.2) defeats it (2.4–3.9σ). Applied only where
 //! [`GlossyEstimate::lobe_evident`] (positive image skewness), with roughness 0.45 assumed,
 //! it changes no linear, matte, 0.2 or 0.7 figure above and gives 0.365 / 0.215 / 0.434 /
-//! 0.499σ at 0.45. Assuming roughness 0.45 is no worse than knowing it here: on the 0.7 frames
+//! 0.499σ at 0.45. Assuming roughness 0.45 is as good as knowing it here: on the 0.7 frames
 //! 0.248 / 0.219 / 0.356 / 0.460σ (true roughness 0.319 / 0.349 / 0.357 / 0.457σ).
 //!
 //! Tried and not paying: replacing saturated glints before the low-pass
@@ -887,7 +887,7 @@ mod tests {
         };
         let truth = model.effective_shading(0.0).light.slant_deg;
         let e = estimate_glossy(&frames(&model), light, 0.45, 0.02, 0.0).unwrap();
-        assert!(e.matched, "{e:?}");
+        assert!(e.matched && e.lobe_evident(), "{e:?}");
         assert!(
             (e.model.body_radiance() - model.body_radiance()).abs() < 0.05 * model.body_radiance(),
             "{e:?}"
@@ -899,6 +899,7 @@ mod tests {
         );
         assert!((e.effective.light.tilt_deg - 40.0).abs() < 0.1);
         let matte = estimate_glossy(&frames(&model.matte()), light, 0.45, 0.02, 0.0).unwrap();
+        assert!(!matte.lobe_evident(), "{matte:?}");
         assert!(
             (matte.effective.light.slant_deg - 30.0).abs() < 2.0,
             "{:?}",
