@@ -393,6 +393,30 @@ pub struct RunParams {
 }
 
 impl RunParams {
+    /// The surface height of `fluid` (e.g. a copy of [`GuidedRun::fluid`] taken after a frame,
+    /// so that the map is made while the next frame is guided) on a `cols × rows` pixel grid of
+    /// pixel size `dx` (NaN where there is no fluid): the colour field's 0.5 iso-surface along
+    /// each column, with these parameters' particle mass and support radius.
+    pub fn surface_map(&self, fluid: &FluidParticles, cols: usize, rows: usize, dx: Real) -> Grid2 {
+        let sph = &self.sph;
+        fluid_surface_map(
+            fluid,
+            sph.particle_mass(),
+            sph.support_radius,
+            sph.spacing,
+            cols,
+            rows,
+            dx,
+            sph.parallel,
+        )
+    }
+
+    /// Tracking fidelity of a surface map against the surface layer of the frame's `targets`,
+    /// over the targets at least two spacings inside the footprint (the validation's border).
+    pub fn tracking(&self, surface: &Grid2, targets: &TargetParticles) -> Option<Tracking> {
+        tracking_fidelity(surface, targets, 2.0 * self.sph.spacing)
+    }
+
     /// The paper's schedule for a scene at particle spacing `spacing`.
     pub fn for_scene(scene: &Scene, spacing: Real) -> Self {
         let mut sph = WcsphParams::for_spacing(spacing, scene.depth);
@@ -978,7 +1002,7 @@ impl GuidedRun {
     /// [`GuidedRun::advance_frame`]) against the surface layer of the frame's `targets`, over
     /// the targets at least two spacings inside the footprint (the validation's border).
     pub fn tracking(&self, surface: &Grid2, targets: &TargetParticles) -> Option<Tracking> {
-        tracking_fidelity(surface, targets, 2.0 * self.params.sph.spacing)
+        self.params.tracking(surface, targets)
     }
 
     /// The target particles for one frame: eq. 11 amendment of the horizontal flow, the
@@ -1116,17 +1140,7 @@ impl GuidedRun {
     /// The fluid's surface height on a `cols × rows` pixel grid of pixel size `dx` (NaN where
     /// there is no fluid): the colour field's 0.5 iso-surface along each column.
     pub fn surface_map(&self, cols: usize, rows: usize, dx: Real) -> Grid2 {
-        let sph = &self.params.sph;
-        fluid_surface_map(
-            &self.sim.fluid,
-            sph.particle_mass(),
-            sph.support_radius,
-            sph.spacing,
-            cols,
-            rows,
-            dx,
-            sph.parallel,
-        )
+        self.params.surface_map(&self.sim.fluid, cols, rows, dx)
     }
 }
 

@@ -668,10 +668,15 @@ pub struct RectifyParams {
     /// Coarsest pixel footprint allowed relative to the finest (automatic domain) and to the
     /// grid cell (the validity mask). Default 2.
     pub max_coarsening: f64,
-    /// Grid cell (m); `None` (default): the mean footprint of the pixels over the domain, so
-    /// the grid has about as many cells as the domain has pixels.
+    /// Grid cell (m); `None` (default): the mean footprint of the pixels over the domain times
+    /// `coarsening`, so the grid has about as many cells as the domain has pixels (over
+    /// `coarsening²`).
     pub cell: Option<f64>,
-    /// Most cells the grid may have (a memory guard). Default 16 million.
+    /// Factor on the automatic cell (a downscale of the rectified grid, e.g. 2 for 4K frames).
+    /// Default 1.
+    pub coarsening: usize,
+    /// Most cells the grid may have (a memory guard: the resampling keeps up to 16 image
+    /// positions of 8 bytes per cell). Default 8 million.
     pub max_cells: usize,
 }
 
@@ -681,7 +686,8 @@ impl Default for RectifyParams {
             domain: None,
             max_coarsening: 2.0,
             cell: None,
-            max_cells: 16 << 20,
+            coarsening: 1,
+            max_cells: 8 << 20,
         }
     }
 }
@@ -923,7 +929,16 @@ impl Rectification {
                     range: "positive",
                 });
             }
-            None => fsum / fcount as f64,
+            None if (1..=16).contains(&params.coarsening) => {
+                fsum / fcount as f64 * params.coarsening as f64
+            }
+            None => {
+                return Err(GeometryError::OutOfRange {
+                    what: "grid coarsening".into(),
+                    value: params.coarsening as f64,
+                    range: "1..=16",
+                });
+            }
         };
         let cols = (domain.width() / cell).round() as usize;
         let rows = (domain.height() / cell).round() as usize;

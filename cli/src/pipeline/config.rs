@@ -338,6 +338,16 @@ impl ReconstructConfig {
             .with_context(|| format!("--transfer {}", self.transfer))
     }
 
+    /// The block size the frames are averaged over after reading: `downscale`, or 1 with a
+    /// camera geometry, whose grid `downscale` coarsens instead ([`Self::rectification_for`]).
+    pub fn frame_downscale(&self) -> usize {
+        if self.rectification.is_some() {
+            1
+        } else {
+            self.downscale
+        }
+    }
+
     /// The camera geometry's homography for frames of `image_size` pixels (as read, before
     /// `downscale`), from [`Self::ground_points`] or [`Self::camera`]; `None` without either.
     pub fn homography_for(
@@ -383,11 +393,16 @@ impl ReconstructConfig {
                 .map(str::parse)
                 .transpose()
                 .context("--ground-domain")?,
+            // With a camera geometry `--downscale` coarsens the rectified grid instead of the
+            // frames (they are resampled once, from full resolution).
+            coarsening: self.downscale,
             ..Default::default()
         };
         Ok(Some(
-            sfs::geometry::Rectification::new(&h, image_size, &params)
-                .context("camera geometry")?,
+            sfs::geometry::Rectification::new(&h, image_size, &params).context(
+                "camera geometry (--ground-domain chooses the domain, --downscale N coarsens \
+                 its grid)",
+            )?,
         ))
     }
 

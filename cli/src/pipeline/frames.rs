@@ -83,7 +83,7 @@ impl FrameSource<'_> {
                 let reader = FrameReader::open_with(path, &selection, config.transfer_choice()?)
                     .with_context(|| format!("cannot open input {}", path.display()))?;
                 let decision = reader.transfer().clone();
-                let n = config.downscale;
+                let n = config.frame_downscale();
                 let rect = config.rectification.clone();
                 let pass: FramePass<'s> = Box::new(reader.map(move |f| {
                     f.with_context(|| format!("cannot read {}", path.display()))
@@ -93,7 +93,7 @@ impl FrameSource<'_> {
                 Ok((pass, Some(decision)))
             }
             FrameSource::Memory(frames) => {
-                let n = config.downscale;
+                let n = config.frame_downscale();
                 let rect = config.rectification.clone();
                 Ok((
                     Box::new(frames.iter().map(move |f| {

@@ -11,8 +11,8 @@
 use super::config::ReconstructConfig;
 use super::frames::{FrameSource, FrameStream};
 use super::stages::{
-    Progress, Stages, domain_info, finish_with_previews, guide_and_write, output_files,
-    run_params_json, with_threads,
+    GuidedFrame, Progress, Stages, domain_info, finish_with_previews, guide, output_files,
+    run_params_json, with_threads, write_guided,
 };
 use crate::manifest::{FrameRecord, InputInfo, LightInfo, ParticleInfo, RunManifest, frame_path};
 use crate::output::OutputDir;
@@ -468,14 +468,21 @@ fn guide_frames(
     let dx = scene.width / cols as f32;
     let mut style = None;
     let mut records = Vec::with_capacity(frames.n);
-    // A guided frame's previews are drawn while the next frame is guided (the guided loops
-    // leave part of the second core idle): its index, input frame, heights and surface.
-    let mut pending: Option<(usize, Frame, Vec<f32>, Vec<f32>)> = None;
-    let draw = |(j, input, heights, surface): (usize, Frame, Vec<f32>, Vec<f32>),
-                style: &PreviewStyle|
-     -> Result<()> {
-        let p = PreviewFrame::capture(&input, &heights, &surface, style)?;
-        preview::write_preview_frame(&dir.join("preview"), j, &p)
+    // A guided frame's files, surface map, tracking and previews are made while the next frame
+    // is guided (the guided loops leave part of the second core idle; ARCHITECTURE.md,
+    // "Guiding in physical time"): the frame, its input and its heights.
+    let mut in_flight: Option<(GuidedFrame, Frame, Vec<f32>)> = None;
+    let params = *run.params();
+    let finish = |(guided, input, heights): (GuidedFrame, Frame, Vec<f32>),
+                  style: &PreviewStyle|
+     -> Result<FrameRecord> {
+        let j = guided.index();
+        let (record, surface) = write_guided(guided, &params, dir, (cols, rows, dx))?;
+        if config.previews {
+            let p = PreviewFrame::capture(&input, &heights, &surface.data, style)?;
+            preview::write_preview_frame(&dir.join("preview"), j, &p)?;
+        }
+        Ok(record)
     };
     while let Some((k, input, surface_frame)) = next.take() {
         // The preview colours span the heights of the first window.
@@ -484,33 +491,31 @@ fn guide_frames(
         let targets = run.targets(&surface_frame)?;
         targets.write_ply(&frame_path(dir, "targets", k, "ply"))?;
         let heights = &surface_frame.height.data;
-        let (record, preview) = if stop == Stop::Fluid {
-            let previous = pending.take();
-            let (guided, drawn) = rayon::join(
-                || guide_and_write(run, &targets, dir, k, (cols, rows, dx)),
-                || previous.map(|p| draw(p, style)).transpose(),
+        if stop == Stop::Fluid {
+            let previous = in_flight.take();
+            let heights = heights.clone();
+            let (guided, finished) = rayon::join(
+                || guide(run, targets, k),
+                || previous.map(|p| finish(p, style)).transpose(),
             );
-            drawn?;
-            let (record, surface) = guided?;
-            if config.previews {
-                pending = Some((k, input, heights.clone(), surface.data));
+            if let Some(record) = finished? {
+                records.push(record);
+                stages.advance(records.len());
             }
-            (record, None)
+            in_flight = Some((guided?, input, heights));
         } else {
-            let preview = config
-                .previews
-                .then(|| PreviewFrame::capture_targets(&input, heights, style));
-            (FrameRecord::targets_only(k, targets.len()), preview)
-        };
-        if let Some(p) = preview.transpose()? {
-            preview::write_preview_frame(&dir.join("preview"), k, &p)?;
+            if config.previews {
+                let p = PreviewFrame::capture_targets(&input, heights, style)?;
+                preview::write_preview_frame(&dir.join("preview"), k, &p)?;
+            }
+            records.push(FrameRecord::targets_only(k, targets.len()));
+            stages.advance(k + 1);
         }
-        records.push(record);
-        stages.advance(k + 1);
         next = frames.next_frame(stages)?;
     }
-    if let (Some(p), Some(style)) = (pending, &style) {
-        draw(p, style)?;
+    if let (Some(last), Some(style)) = (in_flight, &style) {
+        records.push(finish(last, style)?);
+        stages.advance(records.len());
     }
     Ok(records)
 }
@@ -640,20 +645,8 @@ fn seen_pixels(config: &ReconstructConfig, cols: usize, rows: usize) -> Option<V
     if rect.valid.iter().all(|&v| v) {
         return None;
     }
-    let n = config.downscale.max(1);
-    Some(
-        (0..cols * rows)
-            .map(|k| {
-                let (c, r) = (k % cols, k / cols);
-                (0..n).all(|a| {
-                    (0..n).all(|b| {
-                        let (cc, rr) = (c * n + b, r * n + a);
-                        cc < rect.cols && rr < rect.rows && rect.valid[rr * rect.cols + cc]
-                    })
-                })
-            })
-            .collect(),
-    )
+    // The rectified grid is the frames' (`downscale` coarsens it, not the frames).
+    (cols * rows == rect.valid.len()).then(|| rect.valid.clone())
 }
 
 /// The first pass: the frame count and the mean frame (mixed sizes refused).

@@ -109,26 +109,29 @@ pub(crate) fn with_threads<T: Send>(
     }
 }
 
-/// Guide frame `k` with `targets`, then write `fluid/NNNN.ply` and `surface/NNNN.npy` on the
-/// `(cols, rows, dx)` pixel grid; returns the frame's record and its surface map.
-pub(crate) fn guide_and_write(
+/// A frame just guided: its record so far and a copy of the fluid as it ended the frame, so
+/// that its files are written ([`write_guided`]) while the next frame is guided.
+pub(crate) struct GuidedFrame {
+    record: FrameRecord,
+    fluid: sph_core::FluidParticles,
+    targets: TargetParticles,
+}
+
+impl GuidedFrame {
+    /// The frame's index.
+    pub(crate) fn index(&self) -> usize {
+        self.record.index
+    }
+}
+
+/// Guide the fluid through frame `k` towards `targets`.
+pub(crate) fn guide(
     run: &mut GuidedRun,
-    targets: &TargetParticles,
-    dir: &Path,
+    targets: TargetParticles,
     k: usize,
-    (cols, rows, dx): (usize, usize, f32),
-) -> Result<(FrameRecord, Grid2)> {
+) -> Result<GuidedFrame> {
     let start = Instant::now();
-    let report = run.advance_frame(targets)?;
-    let simulate_seconds = start.elapsed().as_secs_f64();
-    write_fluid(&frame_path(dir, "fluid", k, "ply"), run.fluid())?;
-    let surface = run.surface_map(cols, rows, dx);
-    write_npy_f32(
-        &frame_path(dir, "surface", k, "npy"),
-        rows,
-        cols,
-        &surface.data,
-    )?;
+    let report = run.advance_frame(&targets)?;
     let record = FrameRecord {
         index: k,
         fluid_particles: report.particles,
@@ -136,11 +139,47 @@ pub(crate) fn guide_and_write(
         born: report.born,
         died: report.died,
         steps: report.steps,
-        simulate_seconds,
+        simulate_seconds: start.elapsed().as_secs_f64(),
         ..Default::default()
     };
-    let record = with_tracking(record, run.tracking(&surface, targets));
+    Ok(GuidedFrame {
+        record,
+        fluid: run.fluid().clone(),
+        targets,
+    })
+}
+
+/// Write a guided frame's fluid (`fluid/NNNN.ply`) and surface (`surface/NNNN.npy`); its record
+/// with the tracking fidelity, and the surface.
+pub(crate) fn write_guided(
+    frame: GuidedFrame,
+    params: &RunParams,
+    dir: &Path,
+    (cols, rows, dx): (usize, usize, f32),
+) -> Result<(FrameRecord, Grid2)> {
+    let k = frame.record.index;
+    write_fluid(&frame_path(dir, "fluid", k, "ply"), &frame.fluid)?;
+    let surface = params.surface_map(&frame.fluid, cols, rows, dx);
+    write_npy_f32(
+        &frame_path(dir, "surface", k, "npy"),
+        rows,
+        cols,
+        &surface.data,
+    )?;
+    let record = with_tracking(frame.record, params.tracking(&surface, &frame.targets));
     Ok((record, surface))
+}
+
+/// [`guide`] then [`write_guided`].
+pub(crate) fn guide_and_write(
+    run: &mut GuidedRun,
+    targets: &TargetParticles,
+    dir: &Path,
+    k: usize,
+    grid: (usize, usize, f32),
+) -> Result<(FrameRecord, Grid2)> {
+    let frame = guide(run, targets.clone(), k)?;
+    write_guided(frame, run.params(), dir, grid)
 }
 
 /// The `outputs` map of `run.json`: each kind's file pattern (`.npy` for grids, `.ply` for
