@@ -203,6 +203,14 @@ struct CommonArgs {
     /// periods.
     #[arg(long)]
     remove_static_tilt: bool,
+    /// Glossy water reflecting the sun (with the sun given): auto reads the specular lobe from
+    /// the frames when they show one and solves under its effective light, on always, off
+    /// never (a matte body) [default: auto].
+    #[arg(long, value_enum)]
+    specular: Option<fluidrec::pipeline::Specular>,
+    /// GGX roughness of the water's specular lobe, 0.01–1 [default: 0.45].
+    #[arg(long, allow_negative_numbers = true)]
+    roughness: Option<f32>,
     /// Ambient (sky) light in linear image units (0–0.9), subtracted before shape from
     /// shading [default: 0].
     #[arg(long, allow_negative_numbers = true)]
@@ -317,6 +325,12 @@ impl CommonArgs {
         }
         if self.remove_static_tilt {
             c.remove_static_tilt = true;
+        }
+        if let Some(sp) = self.specular {
+            c.specular = sp;
+        }
+        if let Some(r) = self.roughness {
+            c.roughness = r;
         }
         if self.sun_azimuth.is_some() || self.sun_elevation.is_some() || self.light.is_some() {
             // A light given on the command line replaces the config file's, in either form.

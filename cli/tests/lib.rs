@@ -5,6 +5,7 @@ mod blender;
 mod cli;
 mod crate_examples;
 mod edit;
+mod glossy;
 mod hostile;
 mod hostile_frames;
 mod hostile_round2;

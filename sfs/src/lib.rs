@@ -124,8 +124,8 @@ pub use glossy::{
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
 pub use input::{FolderListing, InputKind, input_kind, scan_folder};
 pub use light::{
-    AMBIGUITY_THRESHOLD, LightEstimate, ShadingEstimate, TiltSign, estimate_light,
-    estimate_light_frames, estimate_shading,
+    AMBIGUITY_THRESHOLD, LightEstimate, MAX_PLAUSIBLE_SLANT, MIN_PLAUSIBLE_SLANT, ShadingEstimate,
+    TiltSign, estimate_light, estimate_light_frames, estimate_shading,
 };
 pub use preprocess::{
     IlluminationCorrection, MAX_BLUR_SIGMA_PX, MAX_LOWPASS_PX, MAX_POLYNOMIAL_DEGREE,

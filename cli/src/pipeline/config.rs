@@ -40,6 +40,21 @@ impl Solver {
     }
 }
 
+/// Whether shape from shading allows for the sun's specular lobe (glossy water), when the sun
+/// is given: `sfs::estimate_glossy` reads the lobe from the frames' moments and the solver
+/// takes its effective Lambertian light ([`sfs::GlossyEstimate::effective`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Specular {
+    /// Only when the frames show a lobe beyond doubt ([`sfs::GlossyEstimate::lobe_evident`]).
+    #[default]
+    Auto,
+    /// Always the lobe's estimate.
+    On,
+    /// A Lambertian body only (the paper's model).
+    Off,
+}
+
 /// The frame rate when neither `--fps` nor the input (a video file's own rate) gives one.
 pub const DEFAULT_FPS: f32 = 25.0;
 
@@ -76,6 +91,12 @@ pub struct ReconstructConfig {
     /// Default false: on clips shorter than their long waves' periods the time-mean holds
     /// their passing planes (ARCHITECTURE.md, "A level time-mean").
     pub remove_static_tilt: bool,
+    /// Glossy water: `auto` (default), `on` or `off` ([`Specular`]); used when the sun is
+    /// given (an estimated light already is the frames' effective one).
+    pub specular: Specular,
+    /// GGX roughness α of the water's specular lobe, for `specular` (0.01–1). Default 0.45
+    /// (measured: assuming it on frames of roughness 0.7 was as good as knowing it).
+    pub roughness: f32,
     /// Ambient (sky) radiance `a` of the shading model `I = a + ρ·(n·l)`, in linear image
     /// units (0–1), subtracted before shape from shading. Default 0: on camera-like frames
     /// (ambient 0.06, Oren–Nayar, sheen) 0 gave SfS amplitude ratios of 0.93–0.95 and the
@@ -189,6 +210,8 @@ impl Default for ReconstructConfig {
             ambient: 0.0,
             level_heights: false,
             remove_static_tilt: false,
+            specular: Specular::Auto,
+            roughness: 0.45,
             start: 0,
             end: None,
             stride: 1,
@@ -338,6 +361,12 @@ impl ReconstructConfig {
             .with_context(|| format!("--transfer {}", self.transfer))
     }
 
+    /// Whether the run reads the specular lobe from the frames: the sun given and `specular`
+    /// not `off`.
+    pub fn wants_specular(&self) -> bool {
+        self.specular != Specular::Off && self.given_light().is_ok_and(|l| l.is_some())
+    }
+
     /// The block size the frames are averaged over after reading: `downscale`, or 1 with a
     /// camera geometry, whose grid `downscale` coarsens instead ([`Self::rectification_for`]).
     pub fn frame_downscale(&self) -> usize {
@@ -472,6 +501,7 @@ impl ReconstructConfig {
             check_range("--albedo", a, ALBEDO_RANGE)?;
         }
         check_range("--ambient", self.ambient, 0.0..=0.9)?;
+        check_range("--roughness", self.roughness, 0.01..=1.0)?;
         ensure!(
             self.lowpass_sigma_px.is_finite()
                 && (0.0..=MAX_LOWPASS_PX).contains(&self.lowpass_sigma_px),

@@ -20,7 +20,7 @@ mod reconstruct;
 mod simulate;
 mod stages;
 
-pub use config::{DEFAULT_FPS, Method, ReconstructConfig, Solver, default_spacing};
+pub use config::{DEFAULT_FPS, Method, ReconstructConfig, Solver, Specular, default_spacing};
 pub use demo::{DemoAccuracy, demo, rmse_finite};
 pub use frames::{FrameSource, WINDOW};
 pub use reconstruct::{

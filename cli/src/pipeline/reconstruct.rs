@@ -307,18 +307,39 @@ pub fn reconstruct_into(
     for note in &light.notes {
         stages.note(note);
     }
-    let (estimate, notes) = (light.estimate, light.notes);
+    let (estimate, mut notes) = (light.estimate, light.notes);
     let (arrows, light) = (light.arrows, light.light);
+    let specular = choose_specular(config, light, &preprocessor, tilt_sample.as_ref())?;
+    // The light shape from shading solves under: the sun's, or the lobe's effective one.
+    let sfs_light = match &specular {
+        Some(SpecularChoice {
+            estimate: e,
+            applied: true,
+        }) => {
+            let l = e.effective.light;
+            let note = format!(
+                "specular lobe: the frames show the sun's glitter (image skewness {:+.3}, lobe \
+                 {:.2}× the body at roughness {}); shape from shading solves under its effective \
+                 light, slant {:.1}° tilt {:.1}° (--specular off for a matte body)",
+                e.skewness, e.lobe_ratio, config.roughness, l.slant_deg, l.tilt_deg
+            );
+            stages.note(&note);
+            notes.push(note);
+            l
+        }
+        _ => light,
+    };
     // The factorisation is shape from shading's work (once per run), not the light's.
     let mask = seen_pixels(config, cols, rows);
     let solver = stages
         .timed("shape from shading", || match &mask {
-            None => SfsSolver::new(cols, rows, &config.sfs_params(light)),
-            Some(valid) => SfsSolver::with_mask(cols, rows, &config.sfs_params(light), valid),
+            None => SfsSolver::new(cols, rows, &config.sfs_params(sfs_light)),
+            Some(valid) => SfsSolver::with_mask(cols, rows, &config.sfs_params(sfs_light), valid),
         })
         .context("shape from shading")?;
     stages.advance(1);
     let static_tilt = tilt_sample
+        .filter(|_| config.remove_static_tilt)
         .map(|sample| {
             // Water holds no tilt over seconds: a plane that stays in every frame is the
             // solver's (ARCHITECTURE.md, "A level time-mean").
@@ -431,6 +452,7 @@ pub fn reconstruct_into(
     let timings = finish_with_previews(stages, config.previews, dir, n, &records, &page_notes)?;
 
     let manifest = RunSummary {
+        specular: specular.as_ref(),
         name,
         stop,
         cols,
@@ -522,6 +544,8 @@ fn guide_frames(
 
 /// What a finished run hands to its `run.json`.
 struct RunSummary<'a> {
+    /// The specular lobe's estimate, when the run made one.
+    specular: Option<&'a SpecularChoice>,
     name: &'a str,
     stop: Stop,
     cols: usize,
@@ -610,6 +634,20 @@ impl RunSummary<'_> {
                     "particles": self.settled.particles,
                 },
                 "run": run_params_json(params),
+                // The specular lobe read from the frames (null: not estimated) and whether
+                // shape from shading solved under its effective light.
+                "specular": self.specular.map(|sp| serde_json::json!({
+                    "applied": sp.applied,
+                    "roughness": config.roughness,
+                    "skewness": sp.estimate.skewness,
+                    "kurtosis": sp.estimate.kurtosis,
+                    "lobe_ratio": sp.estimate.lobe_ratio,
+                    "matched": sp.estimate.matched,
+                    "effective_light": {
+                        "slant_deg": sp.estimate.effective.light.slant_deg,
+                        "tilt_deg": sp.estimate.effective.light.tilt_deg,
+                    },
+                })),
                 // The camera geometry the frames were rectified with (null: a top view).
                 "camera_geometry": config.rectification.as_deref().map(|r| serde_json::json!({
                     "image_size": [r.image_size.0, r.image_size.1],
@@ -649,9 +687,9 @@ fn seen_pixels(config: &ReconstructConfig, cols: usize, rows: usize) -> Option<V
     (cols * rows == rect.valid.len()).then(|| rect.valid.clone())
 }
 
-/// The first pass: the frame count and the mean frame (mixed sizes refused).
-/// The first pass: the mean frame, the frame count, the transfer curve and, for
-/// `remove_static_tilt`, frames spread over the whole video.
+/// The first pass: the mean frame, the frame count, the transfer curve (mixed sizes refused)
+/// and, for `remove_static_tilt` and the specular lobe's estimate, frames spread over the
+/// whole video.
 #[allow(clippy::type_complexity)]
 fn mean_frame(
     source: FrameSource<'_>,
@@ -668,7 +706,7 @@ fn mean_frame(
     let (pass, transfer) = source.frames_and_transfer(config)?;
     for (k, frame) in pass.enumerate() {
         let frame = frame?;
-        if config.remove_static_tilt {
+        if config.remove_static_tilt || config.wants_specular() {
             sample
                 .get_or_insert_with(|| sfs::SpreadSample::for_static_tilt(&frame))
                 .offer(&frame);
@@ -702,6 +740,47 @@ struct LightChoice {
     arrows: Vec<[f32; 3]>,
 }
 
+/// The specular lobe read from the frames (`ReconstructConfig::specular`), and whether shape
+/// from shading takes its effective light.
+struct SpecularChoice {
+    estimate: sfs::GlossyEstimate,
+    applied: bool,
+}
+
+/// The lobe's estimate over the sample's preprocessed frames under the given sun, when the run
+/// wants it ([`ReconstructConfig::wants_specular`]).
+fn choose_specular(
+    config: &ReconstructConfig,
+    light: Light,
+    preprocessor: &SequencePreprocessor,
+    sample: Option<&sfs::SpreadSample>,
+) -> Result<Option<SpecularChoice>> {
+    let Some(sample) = sample.filter(|_| config.wants_specular()) else {
+        return Ok(None);
+    };
+    let frames: Vec<Frame> = sample
+        .frames()
+        .iter()
+        .map(|(_, f)| preprocessor.apply(f))
+        .collect();
+    // Water's Fresnel reflectance at normal incidence.
+    const WATER_F0: f32 = 0.02;
+    let estimate =
+        match sfs::estimate_glossy(&frames, light, config.roughness, WATER_F0, config.ambient) {
+            Ok(e) => e,
+            // Frames the estimator cannot read (no contrast, too dark) are the solver's to
+            // refuse: the lobe is then not applied.
+            Err(_) if config.specular == super::Specular::Auto => return Ok(None),
+            Err(e) => return Err(e).context("--specular on: the lobe's estimate"),
+        };
+    let applied = match config.specular {
+        super::Specular::On => true,
+        super::Specular::Auto => estimate.lobe_evident(),
+        super::Specular::Off => false,
+    };
+    Ok(Some(SpecularChoice { estimate, applied }))
+}
+
 /// The light stage: the configured light, or the estimate pooled over the frames.
 fn choose_light(
     source: FrameSource<'_>,
@@ -727,6 +806,14 @@ fn choose_light(
                     .as_ref()
                     .and_then(|e| sfs::albedo_warning(e.albedo, "the light estimate")),
             )
+            .chain(estimate.iter().flat_map(|e| {
+                e.doubts.iter().map(|d| {
+                    format!(
+                        "warning: the light estimate is uncertain: {d} (glossy water reflecting \
+                         the sun misleads it: give --sun-azimuth and --sun-elevation)"
+                    )
+                })
+            }))
             .collect(),
         arrows: match ambiguous {
             Some(e) => vec![light.direction(), e.alternative.direction()],

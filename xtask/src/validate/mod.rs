@@ -125,12 +125,15 @@ pub struct Args {
     /// `--no-parallax`).
     #[arg(long)]
     pub no_parallax: bool,
+    /// The pipeline's `--specular` (auto, its default; on; off).
+    #[arg(long, value_enum, default_value = "auto")]
+    pub specular: fluidrec::pipeline::Specular,
     /// Leave out the Nie 2019 baseline runs of the full mode (a quicker look at the multilayer
     /// model alone).
     #[arg(long)]
     pub no_baselines: bool,
-    /// Run only these sections (comma separated: analytic, camera, oblique, sweep, degraded,
-    /// sea, sloshing, balldrop).
+    /// Run only these sections (comma separated: analytic, camera, glossy, oblique, sweep,
+    /// degraded, sea, sloshing, balldrop).
     #[arg(long, value_delimiter = ',', value_name = "SECTION")]
     pub only: Vec<String>,
 }
@@ -146,6 +149,7 @@ impl Args {
             max_step: self.max_step,
             remove_static_tilt: self.remove_static_tilt,
             parallax: !self.no_parallax,
+            specular: self.specular,
             velocity: match self.velocity.as_str() {
                 "mass-conserving" => guiding::VelocitySource::MassConserving,
                 "auto" => guiding::VelocitySource::Auto,
@@ -365,6 +369,35 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
         )?;
         scene_section(&mut report, &camera, &runs, &out)?;
         gates.extend(camera_gates(&runs));
+    }
+
+    // 1b'. The same heights as glossy water reflecting the sun (issue 36), next to its matte
+    // twin; `--quick` runs roughness 0.45, the full mode adds 0.2 and 0.7. Light given.
+    if args.wants("glossy") {
+        let one = [spec(
+            "multilayer",
+            "multilayer",
+            Method::Multilayer,
+            true,
+            false,
+        )];
+        let roughnesses: &[f32] = if args.quick {
+            &[0.45]
+        } else {
+            &[0.2, 0.45, 0.7]
+        };
+        let matte = scenes::glossy_like(&analytic, "matte", None);
+        let matte_runs = run_scene(&matte, &one, &runs_dir, args.run_options(), &mut log)?;
+        scene_section(&mut report, &matte, &matte_runs, &out)?;
+        for &r in roughnesses {
+            let name = format!("glossy{}", (r * 100.0).round());
+            let glossy = scenes::glossy_like(&analytic, &name, Some(r));
+            let runs = run_scene(&glossy, &one, &runs_dir, args.run_options(), &mut log)?;
+            scene_section(&mut report, &glossy, &runs, &out)?;
+            if (r - 0.45).abs() < 1e-6 {
+                gates.extend(glossy_gates(&matte_runs, &runs));
+            }
+        }
     }
 
     // 1c. The same waves filmed 45° from vertical through a perspective camera (issue 32),
@@ -889,6 +922,29 @@ fn camera_gates(runs: &[Recon]) -> Vec<Gate> {
         });
     }
     g
+}
+
+/// Bound of `--quick` on the glossy analytic scene (roughness 0.45, sun given): SfS e / σ (the
+/// issue's bound; measured 0.285 at the quick size, 0.273 at the full one).
+pub const GLOSSY_SFS_BOUND: f32 = 0.35;
+
+fn glossy_gates(matte: &[Recon], glossy: &[Recon]) -> Vec<Gate> {
+    let (Some(m), Some(g)) = (find(matte, "multilayer"), find(glossy, "multilayer")) else {
+        return Vec::new();
+    };
+    let (m, g) = (Summary::of(&m.frames), Summary::of(&g.frames));
+    vec![Gate {
+        what: "glossy analytic (GGX roughness 0.45, F₀ 0.02, sRGB 8-bit), multilayer, sun given, \
+               --specular auto: SfS e / σ (matte twin → glossy); surface e / σ"
+            .into(),
+        measured: format!(
+            "{:.3} → {:.3}; {:.3} → {:.3}",
+            m.sfs_rel, g.sfs_rel, m.surf_shape_rel, g.surf_shape_rel
+        ),
+        limit: format!("SfS ≤ {GLOSSY_SFS_BOUND}"),
+        pass: g.sfs_rel <= GLOSSY_SFS_BOUND,
+        gating: true,
+    }]
 }
 
 /// Bound of the oblique scene (issue 32): SfS and fluid-surface error over σ no more than this

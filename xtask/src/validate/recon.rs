@@ -65,6 +65,8 @@ pub struct RunOptions {
     pub remove_static_tilt: bool,
     /// With a camera geometry, undo its parallax (the pipeline's default).
     pub parallax: bool,
+    /// Glossy water: the pipeline's `--specular`.
+    pub specular: fluidrec::pipeline::Specular,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -87,6 +89,7 @@ pub fn reconstruct(
         },
         camera: gt.camera.clone(),
         parallax: opts.parallax,
+        specular: opts.specular,
         depth: gt.depth,
         light: spec.light_known.then(|| gt.light.direction()),
         // A camera's frames have no Lambertian albedo to give (ambient, Oren–Nayar, sheen):

@@ -229,6 +229,52 @@ pub fn camera_like_with(
     }
 }
 
+/// `gt`'s heights rendered as glossy water under its light (issue 36): `sfs::render_glossy`
+/// with its defaults (body albedo 0.8 exposed to 0.45, ambient 0.06, mirrored sky 0.3, water's
+/// F₀ 0.02, the sun's glitter 40× the body's own lobe, noise, sRGB 8-bit), GGX `roughness`,
+/// or its matte twin (F₀ = 0: the same body, no lobe) when `roughness` is `None`.
+pub fn glossy_like(gt: &GroundTruth, name: &str, roughness: Option<f32>) -> GroundTruth {
+    let base = sfs::GlossyModel {
+        light: gt.light,
+        roughness: roughness.unwrap_or(0.45),
+        ..sfs::GlossyModel::default()
+    };
+    let model = if roughness.is_some() {
+        base
+    } else {
+        base.matte()
+    };
+    let frames = gt
+        .heights
+        .iter()
+        .enumerate()
+        .map(|(k, h)| {
+            sfs::render_glossy(
+                h,
+                &sfs::GlossyModel {
+                    seed: k as u64,
+                    ..model.clone()
+                },
+            )
+        })
+        .collect();
+    let what = match roughness {
+        Some(r) => format!("glossy water (GGX roughness {r}, F₀ 0.02, glitter gain 40)"),
+        None => "its matte twin (the same body, F₀ 0)".into(),
+    };
+    GroundTruth {
+        name: name.into(),
+        description: format!(
+            "{}; rendered as {what}: body 0.45, ambient 0.06, sky 0.3, noise, sRGB 8-bit PNG",
+            gt.description
+        ),
+        albedo: model.body_radiance(),
+        frames,
+        encoded: true,
+        ..gt.clone()
+    }
+}
+
 /// The analytic scene on `footage` (a frame `width` wide over water `depth` deep), light slant
 /// 45° from the right (tilt 0°), albedo 0.8.
 ///

@@ -1,0 +1,136 @@
+//! Glossy water reflecting the sun (issue 36): `--specular auto` reads the lobe from the
+//! frames and solves under its effective light; a matte body is left alone.
+
+use fluidrec::manifest::RunManifest;
+use sfs::synthetic::{TravellingWave, WaveScene};
+use sfs::{GlossyModel, HeightField, Light};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const SIZE: (usize, usize) = (88, 72);
+const DEPTH: f32 = 0.1;
+const WIDTH: f32 = 0.64;
+
+fn scene() -> WaveScene {
+    let tau = std::f32::consts::TAU;
+    let (k1, k2) = (tau / 0.32, tau / 0.21);
+    WaveScene {
+        level: 0.0,
+        waves: vec![
+            TravellingWave {
+                amplitude: 0.012,
+                wavenumber: [k1, 0.0],
+                omega: k1 * 0.16,
+                phase: 0.4,
+                stokes: 0.0,
+            },
+            TravellingWave {
+                amplitude: 0.006,
+                wavenumber: [0.5 * k2, 0.866 * k2],
+                omega: k2 * 0.12,
+                phase: 1.3,
+                stokes: 0.0,
+            },
+        ],
+        mounds: vec![],
+    }
+}
+
+/// Six frames of the waves, glossy (`f0` 0.02) or matte (`f0` 0), as untagged 8-bit PNGs.
+fn render(dir: &Path, matte: bool) -> (PathBuf, Vec<HeightField>) {
+    let frames = dir.join(if matte { "matte" } else { "glossy" });
+    std::fs::create_dir_all(&frames).unwrap();
+    let dx = WIDTH / SIZE.0 as f32;
+    let mut truth = Vec::new();
+    for k in 0..6 {
+        let t = k as f32 / 25.0;
+        let h = HeightField::from_fn(SIZE.0, SIZE.1, dx, |x, y| DEPTH + scene().height(x, y, t));
+        let base = GlossyModel {
+            light: Light::new(45.0, 0.0),
+            seed: k,
+            ..GlossyModel::default()
+        };
+        let model = if matte { base.matte() } else { base };
+        let f = sfs::render_glossy(&h, &model);
+        let codes: Vec<u8> = f.data.iter().map(|v| (v * 255.0).round() as u8).collect();
+        image::GrayImage::from_raw(SIZE.0 as u32, SIZE.1 as u32, codes)
+            .unwrap()
+            .save(frames.join(format!("{k:04}.png")))
+            .unwrap();
+        truth.push(h);
+    }
+    (frames, truth)
+}
+
+/// `fluidrec targets` with the sun given; the run's manifest and its mean SfS error / σ.
+fn targets(frames: &Path, out: &Path, truth: &[HeightField], extra: &[&str]) -> (RunManifest, f32) {
+    let mut args = vec![
+        "targets",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--width",
+        "0.64",
+        "--depth",
+        "0.1",
+        "--spacing",
+        "0.03",
+        "--sun-azimuth",
+        "0",
+        "--sun-elevation",
+        "45",
+        "--fps",
+        "25",
+    ];
+    args.extend_from_slice(extra);
+    let run = Command::new(env!("CARGO_BIN_EXE_fluidrec"))
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let mut err = 0.0;
+    for (k, t) in truth.iter().enumerate() {
+        let (_, _, h) =
+            sfs::npy::read_npy_f32(&out.join("heights").join(format!("{k:04}.npy"))).unwrap();
+        let e = sfs::metrics::depth_error(&h, &t.data, |_| true);
+        err += e.shape / sfs::metrics::mean_std(&t.data).1 / truth.len() as f32;
+    }
+    (RunManifest::read(out).unwrap(), err)
+}
+
+#[test]
+fn the_suns_glitter_is_read_from_glossy_frames_and_a_matte_body_is_left_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (glossy, truth) = render(tmp.path(), false);
+    let (auto, e_auto) = targets(&glossy, &tmp.path().join("auto"), &truth, &[]);
+    let (off, e_off) = targets(
+        &glossy,
+        &tmp.path().join("off"),
+        &truth,
+        &["--specular", "off"],
+    );
+    assert_eq!(
+        auto.parameters["specular"]["applied"], true,
+        "{}",
+        auto.parameters
+    );
+    assert!(off.parameters["specular"].is_null());
+    // The lobe makes the heights too tall under the sun's light; its effective light does not.
+    assert!(e_auto < 0.7 * e_off, "auto {e_auto} off {e_off}");
+    let slant = auto.parameters["specular"]["effective_light"]["slant_deg"]
+        .as_f64()
+        .unwrap();
+    assert!(slant > 46.0, "the lobe steepens the light: {slant}");
+
+    let (matte, truth) = render(tmp.path(), true);
+    let (m, _) = targets(&matte, &tmp.path().join("matte-run"), &truth, &[]);
+    assert_eq!(
+        m.parameters["specular"]["applied"], false,
+        "{}",
+        m.parameters
+    );
+}
