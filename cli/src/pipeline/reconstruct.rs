@@ -441,7 +441,6 @@ pub fn reconstruct_into(
     );
     // The mean of the per-frame calibrations (used only when no albedo was given).
     let calibrated_albedo = frames.albedo_sum / n as f32;
-    let mut notes = notes;
     if config.albedo.is_none()
         && let Some(w) = sfs::albedo_warning(calibrated_albedo, "the frames' calibration")
     {
