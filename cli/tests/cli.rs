@@ -379,8 +379,11 @@ fn reconstruction_is_accurate_against_the_ground_truth() {
         acc.surface_holes,
         m.frames.last().unwrap().fluid_particles
     );
-    // The bounds of the crates' own tests: sfs at 45° slant, guiding's wave test.
-    assert!(acc.sfs_rmse / acc.wave_std <= 0.25);
+    // The bounds of the crates' own tests: sfs at 45° slant, guiding's wave test. With the
+    // albedo given the solver fits an offset (no ramp from a mismatched albedo), which on
+    // these exact Lambertian frames of 2–3 wavelengths costs what the true mean slope told:
+    // SfS 0.232 → 0.293σ (ARCHITECTURE.md, "A level time-mean").
+    assert!(acc.sfs_rmse / acc.wave_std <= 0.32);
     assert!(acc.surface_rmse_offset_removed / acc.wave_std <= 0.35);
     assert!(
         acc.surface_offset.abs() < 0.02,
@@ -792,11 +795,12 @@ fn downscaling_averages_the_frames_before_anything_else() {
 }
 
 #[test]
-fn removing_the_static_tilt_levels_the_time_mean_heights_and_is_recorded() {
+fn a_given_albedo_makes_no_ramp_and_removing_the_static_tilt_is_recorded() {
     let tmp = tempfile::tempdir().unwrap();
     let (frames, config) = setup(tmp.path());
     let (plain, levelled) = (tmp.path().join("plain"), tmp.path().join("levelled"));
-    // A given albedo a little off: its brightness bias becomes a ramp in every frame.
+    // A given albedo a little off: its brightness bias used to become a ramp in every frame;
+    // the solver now fits an offset with it.
     let (ok, text) = targets(&frames, &plain, &config, &["--albedo", "0.75"]);
     assert!(ok, "{text}");
     let extra = ["--albedo", "0.75", "--remove-static-tilt"];
@@ -808,27 +812,37 @@ fn removing_the_static_tilt_levels_the_time_mean_heights_and_is_recorded() {
             .unwrap()
     };
     assert!(!flag(&plain) && flag(&levelled));
-    // The ramp is the same in every frame, so it is removed: what stays of the time-mean
-    // plane varies from frame to frame.
-    let mean_plane = |dir: &Path| {
+    let v = video();
+    let slope_of = |fields: Vec<sfs::HeightField>| {
         let mut plane = sfs::TimeMeanPlane::default();
-        for k in 0..video().frames {
-            let (rows, cols, data) =
-                sfs::npy::read_npy_f32(&dir.join(format!("heights/{k:04}.npy"))).unwrap();
-            let h = sfs::HeightField {
-                cols,
-                rows,
-                dx: 1.0,
-                data,
-            };
-            plane.add(&h).unwrap();
+        for h in &fields {
+            plane.add(h).unwrap();
         }
         let [a, b] = plane.slopes();
         a.hypot(b)
     };
-    let (before, after) = (mean_plane(&plain), mean_plane(&levelled));
-    eprintln!("time-mean plane slope: {before:.3e} kept, {after:.3e} levelled");
-    assert!(after < 0.2 * before, "{after} vs {before}");
+    let read = |dir: &Path| {
+        (0..v.frames)
+            .map(|k| {
+                let (rows, cols, data) =
+                    sfs::npy::read_npy_f32(&dir.join(format!("heights/{k:04}.npy"))).unwrap();
+                sfs::HeightField {
+                    cols,
+                    rows,
+                    dx: v.width / cols as f32,
+                    data,
+                }
+            })
+            .collect::<Vec<_>>()
+    };
+    let truth = slope_of((0..v.frames).map(|k| v.heights(k)).collect());
+    let (before, after) = (slope_of(read(&plain)), slope_of(read(&levelled)));
+    eprintln!("time-mean plane slope: truth {truth:.3e}, {before:.3e} kept, {after:.3e} levelled");
+    // Without the offset this ramp measured 9.5e-4 (the truth's 5.7e-6); with it 1.4e-5.
+    assert!(
+        before < 1e-4 && after <= before + 1e-5,
+        "{before} {after} (truth {truth})"
+    );
 }
 
 #[test]

@@ -88,7 +88,11 @@ pub struct SfsParams {
     /// [`crate::estimate_light`] when unknown.
     pub light: Light,
     /// Surface albedo ρ (image value of a flat surface lit from overhead). `None` (default)
-    /// calibrates it per frame so that the mean slope along the light's tilt is zero.
+    /// calibrates it per frame so that the mean slope along the light's tilt is zero; given,
+    /// it is the data term's gain and an offset is fitted per frame instead, with the same
+    /// effect on the mean slope (measured with `xtask validate --give-albedo`, SfS e/σ: the
+    /// camera-like analytic scene 3.673 with the true albedo and no offset, 0.147 with it,
+    /// 0.227 calibrated; the linear random sea 1.230 → 0.461).
     pub albedo: Option<f32>,
     /// Ambient (sky) radiance `a` of the shading model `I = a + ρ·(n·l)`, in linear image
     /// units: subtracted from every pixel before the data term (and before the albedo
@@ -115,13 +119,13 @@ pub struct SfsParams {
     /// triangular solve with the stored factor). Default 1.
     pub refinement_iterations: usize,
     /// Remove the least-squares plane `a x + b y` from every solution (the mean stays
-    /// `depth`). A small bias of the mean intensity (a given albedo that does not fit the
-    /// frames, an ambient term, the nonlinearity of `n·l` on a rough surface) integrates into a
-    /// frame-wide ramp along the light's tilt; but a frame spanning a few wavelengths has a
-    /// true plane part too. Measured (`cargo xtask validate`): on the random sea, whose
-    /// components have whole cycles across the frame, light and albedo given, SfS error
-    /// 1.230 → 0.468σ; on the analytic scene (two wavelengths and a mound per frame)
-    /// 0.211 → 0.351σ, and on its camera-like render 0.266 → 0.391σ. Default false.
+    /// `depth`). A ramp along the light's tilt came from a bias of the mean intensity (a given
+    /// albedo that does not fit the frames, which the fitted offset now absorbs: see
+    /// [`Self::albedo`]), but a frame spanning a few wavelengths has a true plane part too.
+    /// Measured before the offset (`cargo xtask validate`): on the random sea, light and
+    /// albedo given, SfS error 1.230 → 0.468σ (the offset alone: 0.461σ); on the analytic
+    /// scene (two wavelengths and a mound per frame) 0.211 → 0.351σ, and on its camera-like
+    /// render 0.266 → 0.391σ. Default false.
     pub level: bool,
 }
 
@@ -461,23 +465,12 @@ impl SfsSolver {
                     }
                 }
             }
-            albedo = match self.params.albedo {
-                Some(a) => f64::from(a),
-                None => {
-                    let rmean = rsum / nvalid as f64;
-                    if rmean <= 1e-9 {
-                        return Err(SfsError::BadFrame(
-                            "surface turned away from the light; albedo cannot be calibrated"
-                                .to_string(),
-                        ));
-                    }
-                    imean / rmean
-                }
-            };
+            let (a, offset) = gain_and_offset(self.params.albedo, imean, rsum / nvalid as f64)?;
+            albedo = a;
             let inv = 1.0 / albedo;
             let mut ss = 0.0;
             for k in 0..ncell {
-                res[k] -= icell[k] * inv;
+                res[k] -= (icell[k] - offset) * inv;
                 if !valid(k) {
                     // No data: the cell's row of G is zero in the matrix and in the rhs.
                     res[k] = 0.0;
@@ -681,23 +674,11 @@ impl SfsSolver {
             }
         }
         let ncell = res.len() as f64;
-        let albedo = match self.params.albedo {
-            Some(a) => f64::from(a),
-            None => {
-                let rmean = rsum / ncell;
-                if rmean <= 1e-9 {
-                    return Err(SfsError::BadFrame(
-                        "surface turned away from the light; albedo cannot be calibrated"
-                            .to_string(),
-                    ));
-                }
-                imean / rmean
-            }
-        };
+        let (albedo, offset) = gain_and_offset(self.params.albedo, imean, rsum / ncell)?;
         let inv = 1.0 / albedo;
         let mut ss = 0.0;
         for (rv, iv) in res.iter_mut().zip(icell) {
-            *rv -= iv * inv;
+            *rv -= (iv - offset) * inv;
             ss += *rv * *rv;
         }
         Ok((albedo, ss))
@@ -801,6 +782,30 @@ impl SfsSolver {
             }
         }
         Ok((albedo, albedo * (ss / ncell as f64).sqrt()))
+    }
+}
+
+/// The gain and the offset of the data term `I − a ≈ offset + ρ·R(∇u)` for the frame's mean
+/// intensity `imean` (ambient removed) and mean reflectance `rmean`: calibrated, the albedo
+/// `imean / rmean` and no offset; given, that albedo and the offset `imean − ρ·rmean`. Either
+/// way the data term's mean residual is zero, so the mean brightness never drives a frame-wide
+/// ramp: a given albedo that does not fit the frames' mean (an ambient term, a body under a
+/// sheen) sets the waves' amplitude and leaves the mean to the offset (issue 36: the true body
+/// albedo given on camera-like frames made ramps of 17–35σ).
+fn gain_and_offset(albedo: Option<f32>, imean: f64, rmean: f64) -> Result<(f64, f64), SfsError> {
+    match albedo {
+        Some(a) => {
+            let a = f64::from(a);
+            Ok((a, imean - a * rmean))
+        }
+        None => {
+            if rmean <= 1e-9 {
+                return Err(SfsError::BadFrame(
+                    "surface turned away from the light; albedo cannot be calibrated".to_string(),
+                ));
+            }
+            Ok((imean / rmean, 0.0))
+        }
     }
 }
 

@@ -1,8 +1,9 @@
 //! Issue 36's static tilt: with the light and the albedo given, a few long travelling waves
-//! come out of shape from shading with a plane that stays the same in every frame. Removing the
-//! plane of the time-mean heights of a spread sample (`TimeMeanPlane::of_sample`) must do as
-//! well as removing each frame's own plane (which would also remove real long waves), and
-//! better than keeping it.
+//! came out of shape from shading with a plane that stayed the same in every frame (the mean
+//! brightness fixed the mean slope). The solver now fits an offset with a given albedo, so the
+//! heights must be as level as with each frame's own plane removed (which would also remove
+//! real long waves), and removing the plane of the time-mean heights of a spread sample
+//! (`TimeMeanPlane::of_sample`) must then cost nothing.
 
 use crate::scenes::{few_long_waves, level_removed_error as error, sequence_std};
 use sfs::{
@@ -11,7 +12,7 @@ use sfs::{
 };
 
 #[test]
-fn the_time_mean_plane_of_a_spread_sample_levels_a_few_long_waves() {
+fn a_given_albedo_leaves_no_static_tilt_on_a_few_long_waves() {
     let (cols, rows, frames) = (88, 72, 12);
     let (width, depth, fps, albedo) = (1.0f32, 0.1f32, 25.0f32, 0.8f32);
     let light = Light::new(20.0, 30.0);
@@ -57,6 +58,6 @@ fn the_time_mean_plane_of_a_spread_sample_levels_a_few_long_waves() {
     eprintln!(
         "error / σ: plane kept {kept:.3}, each frame's removed {own:.3}, time-mean's removed {levelled:.3}"
     );
-    assert!(levelled <= own + 0.03, "{levelled} vs {own}");
-    assert!(levelled < kept - 0.05, "{levelled} vs {kept}");
+    assert!(kept <= own + 0.03, "{kept} vs {own}");
+    assert!(levelled <= kept + 0.01, "{levelled} vs {kept}");
 }

@@ -325,16 +325,33 @@ pub fn reconstruct_into(
             );
             stages.note(&note);
             notes.push(note);
+            if config.albedo.is_some() {
+                let note = "specular lobe: the albedo given is the body's, not the effective \
+                            shading's: shape from shading calibrates it from the frames"
+                    .to_string();
+                stages.note(&note);
+                notes.push(note);
+            }
             l
         }
         _ => light,
+    };
+    // A given albedo describes the body; under the lobe's effective light it is calibrated.
+    let sfs_config = match &specular {
+        Some(SpecularChoice { applied: true, .. }) => ReconstructConfig {
+            albedo: None,
+            ..config.clone()
+        },
+        _ => config.clone(),
     };
     // The factorisation is shape from shading's work (once per run), not the light's.
     let mask = seen_pixels(config, cols, rows);
     let solver = stages
         .timed("shape from shading", || match &mask {
-            None => SfsSolver::new(cols, rows, &config.sfs_params(sfs_light)),
-            Some(valid) => SfsSolver::with_mask(cols, rows, &config.sfs_params(sfs_light), valid),
+            None => SfsSolver::new(cols, rows, &sfs_config.sfs_params(sfs_light)),
+            Some(valid) => {
+                SfsSolver::with_mask(cols, rows, &sfs_config.sfs_params(sfs_light), valid)
+            }
         })
         .context("shape from shading")?;
     stages.advance(1);

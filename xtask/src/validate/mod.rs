@@ -125,6 +125,10 @@ pub struct Args {
     /// `--no-parallax`).
     #[arg(long)]
     pub no_parallax: bool,
+    /// Give the pipeline the albedo the frames were rendered with on camera-like and glossy
+    /// scenes too (their body's radiance), as a user who knows it would.
+    #[arg(long)]
+    pub give_albedo: bool,
     /// The pipeline's `--specular` (auto, its default; on; off).
     #[arg(long, value_enum, default_value = "auto")]
     pub specular: fluidrec::pipeline::Specular,
@@ -150,6 +154,7 @@ impl Args {
             remove_static_tilt: self.remove_static_tilt,
             parallax: !self.no_parallax,
             specular: self.specular,
+            give_albedo: self.give_albedo,
             velocity: match self.velocity.as_str() {
                 "mass-conserving" => guiding::VelocitySource::MassConserving,
                 "auto" => guiding::VelocitySource::Auto,

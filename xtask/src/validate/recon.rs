@@ -67,6 +67,8 @@ pub struct RunOptions {
     pub parallax: bool,
     /// Glossy water: the pipeline's `--specular`.
     pub specular: fluidrec::pipeline::Specular,
+    /// Give the albedo on camera-like frames too (`GroundTruth::albedo`).
+    pub give_albedo: bool,
 }
 
 /// Run the pipeline on `gt`'s frames (it sees only the frames, and the light if `light_known`)
@@ -94,7 +96,7 @@ pub fn reconstruct(
         light: spec.light_known.then(|| gt.light.direction()),
         // A camera's frames have no Lambertian albedo to give (ambient, Oren–Nayar, sheen):
         // the pipeline calibrates it, as it does for a user who knows only the sun.
-        albedo: (spec.light_known && !gt.encoded).then_some(gt.albedo),
+        albedo: (spec.light_known && (!gt.encoded || opts.give_albedo)).then_some(gt.albedo),
         spacing: spec.spacing,
         method: spec.method,
         illumination: spec.illumination,
