@@ -191,8 +191,8 @@ struct CommonArgs {
     /// Sun elevation above the horizon, degrees (1–90); with --sun-azimuth.
     #[arg(long, value_name = "DEG")]
     sun_elevation: Option<f32>,
-    /// Surface albedo (the shading's gain; an offset is fitted with it per frame); calibrated
-    /// per frame when absent.
+    /// Surface albedo (the shading's gain; the video's static offset is fitted with it);
+    /// calibrated per frame when absent.
     #[arg(long, allow_negative_numbers = true)]
     albedo: Option<f32>,
     /// Remove each frame's best-fit plane from its heights (for frames much wider than their

@@ -2,6 +2,7 @@
 //! the agreement of `surface/` with the fluid particles, determinism across thread counts,
 //! `targets` + `simulate`, and every bad input's message (with no output folder left).
 
+use crate::common::s;
 use fluidrec::manifest::RunManifest;
 use sfs::npy::read_npy_f32;
 use sfs::synthetic::SyntheticVideo;
@@ -44,18 +45,9 @@ fn setup(dir: &Path) -> (PathBuf, PathBuf) {
 }
 
 fn fluidrec(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_fluidrec"))
-        .args(args)
-        .arg("--quiet")
-        .output()
-        .expect("run fluidrec");
-    let text =
-        String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
-    (out.status.success(), text)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
+    let mut quiet = args.to_vec();
+    quiet.push("--quiet");
+    crate::common::fluidrec_output(&quiet)
 }
 
 /// `fluidrec targets INPUT --out OUT --config CONFIG EXTRA…`.
@@ -380,10 +372,9 @@ fn reconstruction_is_accurate_against_the_ground_truth() {
         m.frames.last().unwrap().fluid_particles
     );
     // The bounds of the crates' own tests: sfs at 45° slant, guiding's wave test. With the
-    // albedo given the solver fits an offset (no ramp from a mismatched albedo), which on
-    // these exact Lambertian frames of 2–3 wavelengths costs what the true mean slope told:
-    // SfS 0.232 → 0.293σ (ARCHITECTURE.md, "A level time-mean").
-    assert!(acc.sfs_rmse / acc.wave_std <= 0.32);
+    // albedo given the run fits the video's static offset with it (no ramp from a mismatched
+    // albedo; a per-frame offset would take the waves' true mean slope, 0.293σ here).
+    assert!(acc.sfs_rmse / acc.wave_std <= 0.25);
     assert!(acc.surface_rmse_offset_removed / acc.wave_std <= 0.35);
     assert!(
         acc.surface_offset.abs() < 0.02,
@@ -800,7 +791,7 @@ fn a_given_albedo_makes_no_ramp_and_removing_the_static_tilt_is_recorded() {
     let (frames, config) = setup(tmp.path());
     let (plain, levelled) = (tmp.path().join("plain"), tmp.path().join("levelled"));
     // A given albedo a little off: its brightness bias used to become a ramp in every frame;
-    // the solver now fits an offset with it.
+    // the run now fits the video's static offset with it (`sfs::static_offset`).
     let (ok, text) = targets(&frames, &plain, &config, &["--albedo", "0.75"]);
     assert!(ok, "{text}");
     let extra = ["--albedo", "0.75", "--remove-static-tilt"];
@@ -838,7 +829,7 @@ fn a_given_albedo_makes_no_ramp_and_removing_the_static_tilt_is_recorded() {
     let truth = slope_of((0..v.frames).map(|k| v.heights(k)).collect());
     let (before, after) = (slope_of(read(&plain)), slope_of(read(&levelled)));
     eprintln!("time-mean plane slope: truth {truth:.3e}, {before:.3e} kept, {after:.3e} levelled");
-    // Without the offset this ramp measured 9.5e-4 (the truth's 5.7e-6); with it 1.4e-5.
+    // Without the offset this ramp measured 9.5e-4 (the truth's 5.7e-6); with it 1.5e-5.
     assert!(
         before < 1e-4 && after <= before + 1e-5,
         "{before} {after} (truth {truth})"

@@ -2,39 +2,13 @@
 //! frames and solves under its effective light; a matte body is left alone.
 
 use fluidrec::manifest::RunManifest;
-use sfs::synthetic::{TravellingWave, WaveScene};
+use sfs::synthetic::WaveScene;
 use sfs::{GlossyModel, HeightField, Light};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 const SIZE: (usize, usize) = (88, 72);
 const DEPTH: f32 = 0.1;
 const WIDTH: f32 = 0.64;
-
-fn scene() -> WaveScene {
-    let tau = std::f32::consts::TAU;
-    let (k1, k2) = (tau / 0.32, tau / 0.21);
-    WaveScene {
-        level: 0.0,
-        waves: vec![
-            TravellingWave {
-                amplitude: 0.012,
-                wavenumber: [k1, 0.0],
-                omega: k1 * 0.16,
-                phase: 0.4,
-                stokes: 0.0,
-            },
-            TravellingWave {
-                amplitude: 0.006,
-                wavenumber: [0.5 * k2, 0.866 * k2],
-                omega: k2 * 0.12,
-                phase: 1.3,
-                stokes: 0.0,
-            },
-        ],
-        mounds: vec![],
-    }
-}
 
 /// Six frames of the waves, glossy (`f0` 0.02) or matte (`f0` 0), as untagged 8-bit PNGs.
 fn render(dir: &Path, matte: bool) -> (PathBuf, Vec<HeightField>) {
@@ -44,7 +18,9 @@ fn render(dir: &Path, matte: bool) -> (PathBuf, Vec<HeightField>) {
     let mut truth = Vec::new();
     for k in 0..6 {
         let t = k as f32 / 25.0;
-        let h = HeightField::from_fn(SIZE.0, SIZE.1, dx, |x, y| DEPTH + scene().height(x, y, t));
+        let h = HeightField::from_fn(SIZE.0, SIZE.1, dx, |x, y| {
+            DEPTH + WaveScene::validation(WIDTH, 0.52).height(x, y, t)
+        });
         let base = GlossyModel {
             light: Light::new(45.0, 0.0),
             seed: k,
@@ -83,15 +59,8 @@ fn targets(frames: &Path, out: &Path, truth: &[HeightField], extra: &[&str]) -> 
         "25",
     ];
     args.extend_from_slice(extra);
-    let run = Command::new(env!("CARGO_BIN_EXE_fluidrec"))
-        .args(&args)
-        .output()
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    let (ok, text) = crate::common::fluidrec_output(&args);
+    assert!(ok, "{text}");
     let mut err = 0.0;
     for (k, t) in truth.iter().enumerate() {
         let (_, _, h) =

@@ -3,6 +3,7 @@
 
 mod blender;
 mod cli;
+mod common;
 mod crate_examples;
 mod edit;
 mod glossy;

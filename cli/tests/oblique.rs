@@ -1,12 +1,12 @@
 //! Frames filmed at an angle (issue 32): `--ground-points` and `--camera` end to end on a small
 //! rendered oblique video, and bad geometry refused before any work.
 
+use crate::common::{fluidrec_output as fluidrec, s};
 use fluidrec::manifest::RunManifest;
 use sfs::geometry::{CameraPose, GroundPoint, Homography, Rectification, RectifyParams};
 use sfs::synthetic::{TravellingWave, WaveScene};
 use sfs::{CameraModel, HeightField, Light};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 const SIZE: (usize, usize) = (120, 90);
 const DEPTH: f32 = 0.1;
@@ -94,20 +94,6 @@ fn setup(dir: &Path) -> (PathBuf, Rectification) {
     std::fs::write(dir.join("points.csv"), csv).unwrap();
     std::fs::write(dir.join("points.toml"), toml).unwrap();
     (frames, rect)
-}
-
-fn fluidrec(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_fluidrec"))
-        .args(args)
-        .output()
-        .expect("run fluidrec");
-    let text =
-        String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
-    (out.status.success(), text)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 const SMALL: &[&str] = &[

@@ -3,44 +3,11 @@
 //! Run: `cargo run -p sfs --release --example oblique_eval [tilt_deg] [height_m] [fov_deg] [image_width]`
 //! (`MODEL=lambert|nosheen` for other shading, `PRE=none` without preprocessing)
 use sfs::geometry::{CameraPose, Homography, Rectification, RectifyParams};
-use sfs::synthetic::{DriftingMound, TravellingWave, WaveScene};
+use sfs::synthetic::WaveScene;
 use sfs::{
     CameraModel, Frame, HeightField, Light, PreprocessParams, SfsParams, SfsSolver, Transfer,
     preprocess, render_camera, render_camera_oblique,
 };
-
-fn scene() -> WaveScene {
-    // The validation's analytic scene (xtask validate/scenes.rs).
-    let tau = std::f32::consts::TAU;
-    let (k1, k2) = (tau / 0.32, tau / 0.21);
-    let dir2 = 60f32.to_radians();
-    let quarter = std::f32::consts::FRAC_PI_2;
-    WaveScene {
-        level: 0.0,
-        waves: vec![
-            TravellingWave {
-                amplitude: 0.012,
-                wavenumber: [k1, 0.0],
-                omega: k1 * 0.16,
-                phase: 0.4 - quarter,
-                stokes: 0.0,
-            },
-            TravellingWave {
-                amplitude: 0.006,
-                wavenumber: [k2 * dir2.cos(), k2 * dir2.sin()],
-                omega: k2 * 0.12,
-                phase: 1.3 - quarter,
-                stokes: 0.0,
-            },
-        ],
-        mounds: vec![DriftingMound {
-            amplitude: 0.015,
-            sigma: 0.05,
-            start: [0.3, 0.3],
-            velocity: [0.10, 0.05],
-        }],
-    }
-}
 
 /// Relative RMSE (mean removed) of `a` against `b` over cells with `keep`.
 fn rel_error(a: &[f32], b: &[f32], keep: &[bool]) -> f64 {
@@ -170,7 +137,8 @@ fn main() {
             rms / rect.mean_footprint
         );
     }
-    let waves = scene();
+    // The validation's analytic scene, its mound at (0.3, 0.3) m of the domain.
+    let waves = WaveScene::validation(1.0, 0.75);
     let light = Light::new(45.0, 0.0);
     let camera = if std::env::var("MODEL").is_ok_and(|m| m == "lambert") {
         CameraModel::lambert_with_ambient(light, 0.45, 0.0)

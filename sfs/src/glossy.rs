@@ -371,7 +371,7 @@ pub fn fit_glossy(
                 }
             }
         }
-        let sol = solve_small(&mut a, &mut b, m)?;
+        let sol = crate::preprocess::solve_dense(&a, &b, m)?;
         let mut out = [0.0; 3];
         for (i, &ii) in idx.iter().enumerate() {
             out[ii] = sol[i];
@@ -647,35 +647,6 @@ pub fn estimate_glossy(
         kurtosis: kurtosis as f32,
         matched,
     })
-}
-
-/// Solve the dense `n × n` system `a x = b` (row-major, overwritten) by Gaussian elimination
-/// with partial pivoting; `None` when it is singular.
-fn solve_small(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
-    for col in 0..n {
-        let piv =
-            (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
-        if a[piv * n + col].abs() < 1e-12 * (1.0 + a[col * n + col].abs()) {
-            return None;
-        }
-        for k in 0..n {
-            a.swap(piv * n + k, col * n + k);
-        }
-        b.swap(piv, col);
-        for row in col + 1..n {
-            let f = a[row * n + col] / a[col * n + col];
-            for k in col..n {
-                a[row * n + k] -= f * a[col * n + k];
-            }
-            b[row] -= f * b[col];
-        }
-    }
-    let mut x = vec![0.0; n];
-    for row in (0..n).rev() {
-        let s: f64 = (row + 1..n).map(|k| a[row * n + k] * x[k]).sum();
-        x[row] = (b[row] - s) / a[row * n + row];
-    }
-    Some(x)
 }
 
 /// Noise-free linear radiance of the top view ([`GlossyModel::radiance`] per pixel), normals

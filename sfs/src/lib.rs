@@ -134,7 +134,7 @@ pub use preprocess::{
 };
 pub use sequence::{
     LightSample, MeanFrame, SequencePreprocessor, SpreadSample, TimeMeanPlane,
-    estimate_light_sequence, light_sample_step,
+    estimate_light_sequence, light_sample_step, static_offset,
 };
 pub use solver::{
     ALBEDO_RANGE, AMBIENT_RANGE, SfsError, SfsParams, SfsSolution, SfsSolver, SfsWorkspace,

@@ -505,7 +505,7 @@ pub fn polynomial_illumination(frame: &Frame, degree: usize) -> Option<Frame> {
             }
         }
     }
-    let coef = solve_dense(&mut ata, &mut atb, nt)?;
+    let coef = solve_dense(&ata, &atb, nt)?;
     let mut data = Vec::with_capacity(w * h);
     for r in 0..h {
         for c in 0..w {
@@ -543,33 +543,14 @@ pub fn divide_illumination(frame: &Frame, illumination: &Frame) -> Frame {
     }
 }
 
-fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Option<Vec<f64>> {
-    for col in 0..n {
-        let piv =
-            (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
-        if a[piv * n + col].abs() < 1e-12 {
-            return None;
-        }
-        if piv != col {
-            for k in 0..n {
-                a.swap(piv * n + k, col * n + k);
-            }
-            b.swap(piv, col);
-        }
-        for row in col + 1..n {
-            let f = a[row * n + col] / a[col * n + col];
-            for k in col..n {
-                a[row * n + k] -= f * a[col * n + k];
-            }
-            b[row] -= f * b[col];
-        }
-    }
-    let mut x = vec![0.0; n];
-    for row in (0..n).rev() {
-        let s: f64 = (row + 1..n).map(|k| a[row * n + k] * x[k]).sum();
-        x[row] = (b[row] - s) / a[row * n + row];
-    }
-    Some(x)
+/// Solve the dense `n × n` system `a x = b` (row-major) by LU with partial pivoting
+/// (nalgebra); `None` when it is singular or the solution is not finite.
+pub(crate) fn solve_dense(a: &[f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
+    let m = nalgebra::DMatrix::from_row_slice(n, n, a);
+    let x = m.lu().solve(&nalgebra::DVector::from_column_slice(b))?;
+    x.iter()
+        .all(|v| v.is_finite())
+        .then(|| x.iter().copied().collect())
 }
 
 /// Relative range `(max − min) / mean` of the smooth illumination of a frame, estimated as

@@ -133,6 +133,47 @@ impl TimeMeanPlane {
     }
 }
 
+/// The static offset of a video's data term with a given albedo: the mean over the sample's
+/// (preprocessed) frames of the offsets `solver` fits per frame (its params: the albedo given,
+/// [`SfsParams::offset`](crate::SfsParams::offset) `None`). Give it as `offset` for the whole
+/// video: a mismatched albedo (an ambient term, a sheen) is the same in every frame and is
+/// absorbed, while a real tilt of the surface, which changes from frame to frame (a sloshing
+/// tank's first mode), stays in the data.
+///
+/// Measured (`target/release/xtask validate --only analytic,camera,degraded,sea,sloshing
+/// --no-baselines --give-albedo`, SfS e/σ, no offset / per frame / static): sloshing tank
+/// 0.436 / 0.913 / 0.497; camera-like with its true albedo 3.673 / 0.147 / 0.156 (calibrated
+/// 0.227); linear random sea 1.230 / 0.461 / 0.471 (ARCHITECTURE.md, "A given albedo with a
+/// fitted offset").
+///
+/// Errors: a solver without a given albedo or with a fixed offset, a failing solve.
+pub fn static_offset(
+    sample: &SpreadSample,
+    preprocessor: &SequencePreprocessor,
+    solver: &SfsSolver,
+) -> Result<f32, SfsError> {
+    let p = solver.params();
+    if p.albedo.is_none() || p.offset.is_some() {
+        return Err(SfsError::InvalidParams(
+            "the static offset needs a solver with the albedo given and the offset fitted per \
+             frame"
+                .into(),
+        ));
+    }
+    let frames: Vec<Frame> = sample
+        .frames()
+        .par_iter()
+        .map(|(_, f)| preprocessor.apply(f))
+        .collect();
+    let mut sum = 0.0f64;
+    for chunk in frames.chunks(8) {
+        for solution in solver.solve_batch(chunk, true)? {
+            sum += f64::from(solution.offset);
+        }
+    }
+    Ok((sum / frames.len().max(1) as f64) as f32)
+}
+
 /// Frames spread evenly over a stream of unknown length, at most `capacity` of them: every
 /// `step`-th frame is kept, and the step doubles (dropping every other kept frame) whenever
 /// more than `capacity` are held. For a sequence pass that needs a sample of the whole video

@@ -92,8 +92,15 @@ pub struct SfsParams {
     /// it is the data term's gain and an offset is fitted per frame instead, with the same
     /// effect on the mean slope (measured with `xtask validate --give-albedo`, SfS e/σ: the
     /// camera-like analytic scene 3.673 with the true albedo and no offset, 0.147 with it,
-    /// 0.227 calibrated; the linear random sea 1.230 → 0.461).
+    /// 0.227 calibrated; the linear random sea 1.230 → 0.461). A fitted offset also takes a
+    /// real tilt of the frame (a sloshing tank's first mode): over a video give the static
+    /// one instead: [`Self::offset`] from [`crate::static_offset`].
     pub albedo: Option<f32>,
+    /// With a given albedo: the data term's offset, fixed (e.g. the time-mean of a video's
+    /// per-frame offsets, [`crate::static_offset`]: a mismatched albedo is static, a water
+    /// surface's tilt is not); `None` (default) fits it per frame. Unused when the albedo is
+    /// calibrated.
+    pub offset: Option<f32>,
     /// Ambient (sky) radiance `a` of the shading model `I = a + ρ·(n·l)`, in linear image
     /// units: subtracted from every pixel before the data term (and before the albedo
     /// calibration). Estimate it with [`crate::estimate_shading`]. Default 0.
@@ -134,6 +141,7 @@ impl Default for SfsParams {
         Self {
             light: Light::default(),
             albedo: None,
+            offset: None,
             ambient: 0.0,
             smoothness: 0.002,
             width: 1.0,
@@ -203,6 +211,8 @@ pub struct SfsSolution {
     pub albedo: f32,
     /// RMS of `I − ρ·R(∇z)` over the 2×2 cells after the last iteration (image units).
     pub residual_rms: f32,
+    /// The data term's offset in the last iteration (image units; 0 with a calibrated albedo).
+    pub offset: f32,
 }
 
 /// A shape-from-shading solver for one grid size and light: the normal matrix is built and
@@ -447,6 +457,7 @@ impl SfsSolver {
         u.iter_mut().for_each(|v| *v = 0.0);
         let w = cell_weights(l);
         let mut albedo = 0.0;
+        let mut offset = 0.0;
         let mut residual_rms = 0.0;
         // Solve 0 is the linear one; the last pass only evaluates the final residual.
         let solves = self.params.refinement_iterations + 1;
@@ -465,8 +476,8 @@ impl SfsSolver {
                     }
                 }
             }
-            let (a, offset) = gain_and_offset(self.params.albedo, imean, rsum / nvalid as f64)?;
-            albedo = a;
+            let (a, o) = gain_and_offset(&self.params, imean, rsum / nvalid as f64)?;
+            (albedo, offset) = (a, o);
             let inv = 1.0 / albedo;
             let mut ss = 0.0;
             for k in 0..ncell {
@@ -528,6 +539,7 @@ impl SfsSolver {
             },
             albedo: albedo as f32,
             residual_rms: residual_rms as f32,
+            offset: offset as f32,
         })
     }
 }
@@ -674,7 +686,7 @@ impl SfsSolver {
             }
         }
         let ncell = res.len() as f64;
-        let (albedo, offset) = gain_and_offset(self.params.albedo, imean, rsum / ncell)?;
+        let (albedo, offset) = gain_and_offset(&self.params, imean, rsum / ncell)?;
         let inv = 1.0 / albedo;
         let mut ss = 0.0;
         for (rv, iv) in res.iter_mut().zip(icell) {
@@ -792,11 +804,11 @@ impl SfsSolver {
 /// ramp: a given albedo that does not fit the frames' mean (an ambient term, a body under a
 /// sheen) sets the waves' amplitude and leaves the mean to the offset (issue 36: the true body
 /// albedo given on camera-like frames made ramps of 17–35σ).
-fn gain_and_offset(albedo: Option<f32>, imean: f64, rmean: f64) -> Result<(f64, f64), SfsError> {
-    match albedo {
+fn gain_and_offset(p: &SfsParams, imean: f64, rmean: f64) -> Result<(f64, f64), SfsError> {
+    match p.albedo {
         Some(a) => {
             let a = f64::from(a);
-            Ok((a, imean - a * rmean))
+            Ok((a, p.offset.map_or(imean - a * rmean, f64::from)))
         }
         None => {
             if rmean <= 1e-9 {

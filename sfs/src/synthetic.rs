@@ -56,6 +56,44 @@ pub struct WaveScene {
 }
 
 impl WaveScene {
+    /// The validation's analytic surface over a `width × height_extent` frame (`cargo xtask
+    /// validate`, its glossy and oblique scenes): a 12 mm sine of wavelength 0.32 m travelling
+    /// along +x at 0.16 m/s, a 6 mm sine of wavelength 0.21 m travelling at 60° to it at
+    /// 0.12 m/s, and a 15 mm Gaussian mound (σ = 5 cm) drifting at (0.10, 0.05) m/s from
+    /// `(0.3 width, 0.4 height_extent)`.
+    pub fn validation(width: f32, height_extent: f32) -> Self {
+        let tau = std::f32::consts::TAU;
+        let (k1, k2) = (tau / 0.32, tau / 0.21);
+        let dir2 = 60f32.to_radians();
+        // Sines as cosines a quarter period later: `A·sin(θ) = A·cos(θ − π/2)`.
+        let quarter = std::f32::consts::FRAC_PI_2;
+        Self {
+            level: 0.0,
+            waves: vec![
+                TravellingWave {
+                    amplitude: 0.012,
+                    wavenumber: [k1, 0.0],
+                    omega: k1 * 0.16,
+                    phase: 0.4 - quarter,
+                    stokes: 0.0,
+                },
+                TravellingWave {
+                    amplitude: 0.006,
+                    wavenumber: [k2 * dir2.cos(), k2 * dir2.sin()],
+                    omega: k2 * 0.12,
+                    phase: 1.3 - quarter,
+                    stokes: 0.0,
+                },
+            ],
+            mounds: vec![DriftingMound {
+                amplitude: 0.015,
+                sigma: 0.05,
+                start: [0.3 * width, 0.4 * height_extent],
+                velocity: [0.10, 0.05],
+            }],
+        }
+    }
+
     /// The height at `(x, y)` (m, as [`HeightField::from_fn`] gives them) and time `t` (s), and
     /// its exact gradient `(∂z/∂x, ∂z/∂y)` (renderers use it to avoid the solver's own finite
     /// differences).

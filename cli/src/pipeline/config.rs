@@ -79,8 +79,8 @@ pub struct ReconstructConfig {
     pub sun_azimuth: Option<f32>,
     /// The sun's elevation above the horizon (degrees, 1–90), with [`Self::sun_azimuth`].
     pub sun_elevation: Option<f32>,
-    /// Surface albedo: the shading's gain, with an offset fitted per frame
-    /// (`sfs::SfsParams::albedo`). Calibrated per frame when absent.
+    /// Surface albedo: the shading's gain, with the video's static offset fitted
+    /// (`sfs::static_offset`). Calibrated per frame when absent.
     pub albedo: Option<f32>,
     /// Remove each frame's best-fit plane from its shape-from-shading heights (see
     /// `sfs::SfsParams::level`): for a frame much wider than its waves, when a ramp along the

@@ -346,13 +346,26 @@ pub fn reconstruct_into(
     };
     // The factorisation is shape from shading's work (once per run), not the light's.
     let mask = seen_pixels(config, cols, rows);
+    let make_solver = |params: &sfs::SfsParams| match &mask {
+        None => SfsSolver::new(cols, rows, params),
+        Some(valid) => SfsSolver::with_mask(cols, rows, params, valid),
+    };
+    let mut sfs_params = sfs_config.sfs_params(sfs_light);
+    if sfs_params.albedo.is_some()
+        && let Some(sample) = tilt_sample.as_ref()
+    {
+        // A given albedo's offset is the video's static one (a mismatched albedo is the same
+        // in every frame; a tilt of the water is not): `sfs::static_offset`.
+        let offset = stages
+            .timed("shape from shading", || {
+                let per_frame = make_solver(&sfs_params)?;
+                sfs::static_offset(sample, &preprocessor, &per_frame)
+            })
+            .context("the given albedo's offset")?;
+        sfs_params.offset = Some(offset);
+    }
     let solver = stages
-        .timed("shape from shading", || match &mask {
-            None => SfsSolver::new(cols, rows, &sfs_config.sfs_params(sfs_light)),
-            Some(valid) => {
-                SfsSolver::with_mask(cols, rows, &sfs_config.sfs_params(sfs_light), valid)
-            }
-        })
+        .timed("shape from shading", || make_solver(&sfs_params))
         .context("shape from shading")?;
     stages.advance(1);
     let static_tilt = tilt_sample
@@ -469,6 +482,7 @@ pub fn reconstruct_into(
 
     let manifest = RunSummary {
         specular: specular.as_ref(),
+        albedo_offset: solver.params().offset,
         name,
         stop,
         cols,
@@ -562,6 +576,8 @@ fn guide_frames(
 struct RunSummary<'a> {
     /// The specular lobe's estimate, when the run made one.
     specular: Option<&'a SpecularChoice>,
+    /// The static offset of a given albedo's shading.
+    albedo_offset: Option<f32>,
     name: &'a str,
     stop: Stop,
     cols: usize,
@@ -650,6 +666,8 @@ impl RunSummary<'_> {
                     "particles": self.settled.particles,
                 },
                 "run": run_params_json(params),
+                // With a given albedo, the static offset of the shading fitted over the video.
+                "albedo_offset": self.albedo_offset,
                 // The specular lobe read from the frames (null: not estimated) and whether
                 // shape from shading solved under its effective light.
                 "specular": self.specular.map(|sp| serde_json::json!({
@@ -722,7 +740,7 @@ fn mean_frame(
     let (pass, transfer) = source.frames_and_transfer(config)?;
     for (k, frame) in pass.enumerate() {
         let frame = frame?;
-        if config.remove_static_tilt || config.wants_specular() {
+        if config.remove_static_tilt || config.wants_specular() || config.albedo.is_some() {
             sample
                 .get_or_insert_with(|| sfs::SpreadSample::for_static_tilt(&frame))
                 .offer(&frame);

@@ -558,6 +558,21 @@ fn sea_section(
         &sea::SeaOptions::validation(sizes.cols, sizes.rows, sizes.sea_frames),
     );
     let camera = scenes::camera_like(&linear, "sea_camera");
+    // The sea as glossy water at roughness 0.45 and its matte twin (issue 36), sun given.
+    let one = [spec(
+        "multilayer",
+        "multilayer",
+        Method::Multilayer,
+        true,
+        false,
+    )];
+    for gt in [
+        scenes::glossy_like(&linear, "sea_matte", None),
+        scenes::glossy_like(&linear, "sea_glossy45", Some(0.45)),
+    ] {
+        let runs = run_scene(&gt, &one, runs_dir, opts, log)?;
+        scene_section(report, &gt, &runs, out)?;
+    }
     for gt in [&linear, &camera] {
         let runs = run_scene(gt, &specs(true, baselines, false), runs_dir, opts, log)?;
         scene_section(report, gt, &runs, out)?;

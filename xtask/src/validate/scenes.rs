@@ -12,7 +12,7 @@
 //! (foam) and sensor noise.
 
 use anyhow::{Context, Result};
-use sfs::synthetic::{DriftingMound, TravellingWave, WaveScene};
+use sfs::synthetic::WaveScene;
 use sfs::{Frame, HeightField, Light, lambertian};
 use sph_core::{Domain, FluidParticles, Real, SideWalls, Simulation, Vec3, WcsphParams};
 
@@ -292,7 +292,7 @@ pub fn analytic(name: &str, footage: &Footage, degradation: &Degradation) -> Gro
         fps,
     } = *footage;
     let height_extent = width * rows as f32 / cols as f32;
-    let scene = analytic_waves(width, height_extent);
+    let scene = WaveScene::validation(width, height_extent);
     let light = Light::new(45.0, 0.0);
     let albedo = 0.8;
     let l = light.direction();
@@ -333,40 +333,6 @@ pub fn analytic(name: &str, footage: &Footage, degradation: &Degradation) -> Gro
     }
 }
 
-/// The analytic scene's surface over a `width × height_extent` frame (see [`analytic`]).
-fn analytic_waves(width: f32, height_extent: f32) -> WaveScene {
-    let tau = std::f32::consts::TAU;
-    let (k1, k2) = (tau / 0.32, tau / 0.21);
-    let dir2 = 60f32.to_radians();
-    // Sines as cosines a quarter period later: `A·sin(θ) = A·cos(θ − π/2)`.
-    let quarter = std::f32::consts::FRAC_PI_2;
-    WaveScene {
-        level: 0.0,
-        waves: vec![
-            TravellingWave {
-                amplitude: 0.012,
-                wavenumber: [k1, 0.0],
-                omega: k1 * 0.16,
-                phase: 0.4 - quarter,
-                stokes: 0.0,
-            },
-            TravellingWave {
-                amplitude: 0.006,
-                wavenumber: [k2 * dir2.cos(), k2 * dir2.sin()],
-                omega: k2 * 0.12,
-                phase: 1.3 - quarter,
-                stokes: 0.0,
-            },
-        ],
-        mounds: vec![DriftingMound {
-            amplitude: 0.015,
-            sigma: 0.05,
-            start: [0.3 * width, 0.4 * height_extent],
-            velocity: [0.10, 0.05],
-        }],
-    }
-}
-
 /// The camera's pose of [`oblique`]: 45° from vertical, looking north, 50° horizontal field of
 /// view, at the height that makes the rectified domain about `width` wide.
 pub fn oblique_pose(width: f32) -> sfs::geometry::CameraPose {
@@ -404,7 +370,7 @@ pub fn oblique(name: &str, footage: &Footage) -> Result<(GroundTruth, GroundTrut
     let rect = Rectification::new(&hom, (iw, ih), &RectifyParams::default())?;
     let d = rect.domain;
     let (rc, rr, cell) = (rect.cols, rect.rows, rect.cell as f32);
-    let scene = analytic_waves(d.width() as f32, d.height() as f32);
+    let scene = WaveScene::validation(d.width() as f32, d.height() as f32);
     let light = Light::new(45.0, 0.0);
     let camera = sfs::CameraModel {
         light,
