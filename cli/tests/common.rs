@@ -18,3 +18,21 @@ pub fn fluidrec_output(args: &[&str]) -> (bool, String) {
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
+
+/// Run ffmpeg with `args`; false when it cannot, which fails the test under
+/// `FLUIDREC_REQUIRE_FFMPEG=1` (as `.ci/run` sets) and skips it loudly elsewhere.
+pub fn ffmpeg(args: &[&str]) -> bool {
+    let status = Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-y"])
+        .args(args)
+        .status();
+    if !status.as_ref().is_ok_and(|s| s.success()) {
+        assert!(
+            std::env::var("FLUIDREC_REQUIRE_FFMPEG").is_err(),
+            "FLUIDREC_REQUIRE_FFMPEG is set but ffmpeg failed: {status:?}"
+        );
+        eprintln!("SKIPPED: this test needs ffmpeg ({status:?})");
+        return false;
+    }
+    true
+}

@@ -20,23 +20,7 @@ fn mkfifo(path: &Path) -> bool {
     made
 }
 
-/// Run ffmpeg with `args`; false when it cannot, which fails the test under
-/// `FLUIDREC_REQUIRE_FFMPEG=1` (as `.ci/run` sets) and skips it loudly elsewhere.
-fn ffmpeg(args: &[&str]) -> bool {
-    let status = Command::new("ffmpeg")
-        .args(["-v", "error", "-nostdin", "-y"])
-        .args(args)
-        .status();
-    if !status.as_ref().is_ok_and(|s| s.success()) {
-        assert!(
-            std::env::var("FLUIDREC_REQUIRE_FFMPEG").is_err(),
-            "FLUIDREC_REQUIRE_FFMPEG is set but ffmpeg failed: {status:?}"
-        );
-        eprintln!("SKIPPED: this test needs ffmpeg ({status:?})");
-        return false;
-    }
-    true
-}
+use crate::common::ffmpeg;
 
 #[test]
 fn a_special_file_given_as_the_input_is_refused_unopened() {

@@ -259,3 +259,50 @@ fn bad_geometry_is_refused_before_any_work_naming_the_input() {
         assert!(!out.exists(), "{extra:?} left {}", out.display());
     }
 }
+
+#[test]
+fn an_oblique_video_file_is_read_with_ground_points() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (frames, rect) = setup(tmp.path());
+    let video = tmp.path().join("oblique.mkv");
+    let pattern = frames.join("%04d.png");
+    // Lossless (FFV1), gray, 25 fps: the video decoder's path to the rectification.
+    if !crate::common::ffmpeg(&[
+        "-framerate",
+        "25",
+        "-i",
+        s(&pattern),
+        "-c:v",
+        "ffv1",
+        "-pix_fmt",
+        "gray",
+        s(&video),
+    ]) {
+        return;
+    }
+    let out = tmp.path().join("from-video");
+    let points = tmp.path().join("points.csv");
+    let mut args = vec![
+        "reconstruct",
+        s(&video),
+        "--out",
+        s(&out),
+        "--ground-points",
+        s(&points),
+    ];
+    args.extend_from_slice(SMALL);
+    let (ok, text) = fluidrec(&args);
+    assert!(ok, "{text}");
+    let m = RunManifest::read(&out).unwrap();
+    assert_eq!(m.input.frames, 4);
+    assert!(
+        m.input.cols.abs_diff(rect.cols) <= 3 && m.input.rows.abs_diff(rect.rows) <= 3,
+        "{}×{} vs {}×{}",
+        m.input.cols,
+        m.input.rows,
+        rect.cols,
+        rect.rows
+    );
+    assert!(out.join("preview").join("camera.png").is_file());
+    assert!(out.join("surface").join("0003.npy").is_file());
+}
