@@ -740,22 +740,23 @@ fn the_frame_rate_is_the_videos_own_and_a_stride_keeps_the_time() {
     assert!(ok, "{text}");
     assert_eq!(rates(&a), (25.0, 12.5, 8));
 
-    let status = Command::new("ffmpeg")
-        .args(["-v", "error", "-nostdin", "-framerate", "30", "-i"])
-        .arg(frames.join("f%d.png"))
-        .args(["-c:v", "libx264", "-pix_fmt", "yuv420p"])
-        .arg(tmp.path().join("clip.mp4"))
-        .status();
-    if !status.as_ref().is_ok_and(|s| s.success()) {
-        // `.ci/run` installs ffmpeg; elsewhere say so loudly instead of passing quietly.
-        assert!(
-            std::env::var("FLUIDREC_REQUIRE_FFMPEG").is_err(),
-            "FLUIDREC_REQUIRE_FFMPEG is set but ffmpeg failed: {status:?}"
-        );
-        eprintln!("SKIPPED: the video half of this test needs ffmpeg ({status:?})");
+    let clip = tmp.path().join("clip.mp4");
+    let pattern = frames.join("f%d.png");
+    let encode = [
+        "-framerate",
+        "30",
+        "-i",
+        s(&pattern),
+        "-c:v",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        s(&clip),
+    ];
+    // `.ci/run` installs ffmpeg; elsewhere the video half is skipped loudly.
+    if !crate::common::ffmpeg(&encode) {
         return;
     }
-    let clip = tmp.path().join("clip.mp4");
     let b = tmp.path().join("b");
     let (ok, text) = targets(&clip, &b, &config, &[]);
     assert!(ok, "{text}");

@@ -161,18 +161,31 @@ impl CameraModel {
     /// Noise, the transfer curve and 8-bit quantisation applied to linear radiances, in place
     /// (what the sensor stores; see [`render_camera`]).
     pub fn store(&self, frame: &mut Frame) {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
-        let noisy = self.read_noise > 0.0 || self.shot_noise > 0.0;
-        for v in &mut frame.data {
-            let mut radiance = *v;
-            if noisy {
-                let sd = (self.read_noise.powi(2) + self.shot_noise * radiance.max(0.0)).sqrt();
-                let z: f32 = StandardNormal.sample(&mut rng);
-                radiance += sd * z;
-            }
-            let code = (self.transfer.encode(radiance.clamp(0.0, 1.0)) * 255.0).round();
-            *v = code / 255.0;
+        sensor_store(
+            &mut frame.data,
+            (self.read_noise, self.shot_noise),
+            self.transfer,
+            self.seed,
+        );
+    }
+}
+
+/// The sensor of the camera-like renderers: Gaussian noise of variance `σ_read² + k_shot · L`
+/// (`noise = (σ_read, k_shot)`, seeded) added to each linear radiance `L`, then `transfer`
+/// and 8-bit quantisation; the values become the codes `k/255`.
+pub(crate) fn sensor_store(data: &mut [f32], noise: (f32, f32), transfer: Transfer, seed: u64) {
+    let (read_noise, shot_noise) = noise;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let noisy = read_noise > 0.0 || shot_noise > 0.0;
+    for v in data {
+        let mut radiance = *v;
+        if noisy {
+            let sd = (read_noise.powi(2) + shot_noise * radiance.max(0.0)).sqrt();
+            let z: f32 = StandardNormal.sample(&mut rng);
+            radiance += sd * z;
         }
+        let code = (transfer.encode(radiance.clamp(0.0, 1.0)) * 255.0).round();
+        *v = code / 255.0;
     }
 }
 

@@ -96,9 +96,6 @@
 //! with the ambient (0.06) absorbed into the body; [`estimate_glossy`] gives 0.45 (waves),
 //! 0.56 (bumps), 0.60–0.61 (seas) and glint gains of 48, 37, 32, 34.
 
-use rand::SeedableRng;
-use rand_distr::{Distribution, StandardNormal};
-
 use crate::frame::Frame;
 use crate::height::{HeightField, Light};
 use crate::solver::SfsError;
@@ -251,17 +248,12 @@ impl GlossyModel {
     /// frame (as [`render_glossy`] applies to [`glossy_radiance`]); returns the codes `k/255`.
     pub fn expose(&self, radiance: &Frame) -> Frame {
         let mut frame = radiance.clone();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
-        let noisy = self.read_noise > 0.0 || self.shot_noise > 0.0;
-        for v in &mut frame.data {
-            let mut r = *v;
-            if noisy {
-                let sd = (self.read_noise.powi(2) + self.shot_noise * r.max(0.0)).sqrt();
-                let z: f32 = StandardNormal.sample(&mut rng);
-                r += sd * z;
-            }
-            *v = (self.transfer.encode(r.clamp(0.0, 1.0)) * 255.0).round() / 255.0;
-        }
+        crate::camera::sensor_store(
+            &mut frame.data,
+            (self.read_noise, self.shot_noise),
+            self.transfer,
+            self.seed,
+        );
         frame
     }
 
