@@ -101,6 +101,9 @@ use crate::height::{HeightField, Light};
 use crate::solver::SfsError;
 use crate::transfer::Transfer;
 
+/// Water's Fresnel reflectance at normal incidence, `F₀` (refractive index 1.33).
+pub const WATER_F0: f32 = 0.02;
+
 /// How [`render_glossy`] images a glossy water surface (module docs for the model). Radiances
 /// are linear, in units of the brightest value the sensor stores (1.0 = white).
 #[derive(Debug, Clone, PartialEq)]
@@ -151,7 +154,7 @@ impl Default for GlossyModel {
             irradiance: 0.45 * std::f32::consts::PI / 0.8,
             ambient: 0.06,
             sky: 0.3,
-            f0: 0.02,
+            f0: WATER_F0,
             roughness: 0.45,
             sun_radius_deg: 0.27,
             glint_gain: 40.0,

@@ -116,21 +116,28 @@ impl TimeMeanPlane {
         solver: &SfsSolver,
         depth: f32,
     ) -> Result<Self, SfsError> {
-        let frames: Vec<Frame> = sample
-            .frames()
-            .par_iter()
-            .map(|(_, f)| preprocessor.apply(f))
-            .collect();
         let mut plane = Self::default();
-        // Eight at a time, as the pipeline's windows solve them: a solve's workspace is large.
-        for chunk in frames.chunks(8) {
-            for solution in solver.solve_batch(chunk, true)? {
-                solution.height.check_plausible(depth)?;
-                plane.add(&solution.height)?;
-            }
+        for solution in solve_sample(sample, preprocessor, solver)? {
+            solution.height.check_plausible(depth)?;
+            plane.add(&solution.height)?;
         }
         Ok(plane)
     }
+}
+
+/// The sample's frames preprocessed and solved, eight at a time as the pipeline's windows
+/// solve them (a solve's workspace is large).
+fn solve_sample(
+    sample: &SpreadSample,
+    preprocessor: &SequencePreprocessor,
+    solver: &SfsSolver,
+) -> Result<Vec<crate::SfsSolution>, SfsError> {
+    let frames = sample.preprocessed(preprocessor);
+    let mut out = Vec::with_capacity(frames.len());
+    for chunk in frames.chunks(8) {
+        out.extend(solver.solve_batch(chunk, true)?);
+    }
+    Ok(out)
 }
 
 /// The static offset of a video's data term with a given albedo: the mean over the sample's
@@ -160,18 +167,9 @@ pub fn static_offset(
                 .into(),
         ));
     }
-    let frames: Vec<Frame> = sample
-        .frames()
-        .par_iter()
-        .map(|(_, f)| preprocessor.apply(f))
-        .collect();
-    let mut sum = 0.0f64;
-    for chunk in frames.chunks(8) {
-        for solution in solver.solve_batch(chunk, true)? {
-            sum += f64::from(solution.offset);
-        }
-    }
-    Ok((sum / frames.len().max(1) as f64) as f32)
+    let solutions = solve_sample(sample, preprocessor, solver)?;
+    let sum: f64 = solutions.iter().map(|s| f64::from(s.offset)).sum();
+    Ok((sum / solutions.len().max(1) as f64) as f32)
 }
 
 /// Frames spread evenly over a stream of unknown length, at most `capacity` of them: every
@@ -215,6 +213,14 @@ impl SpreadSample {
             }
         }
         self.seen += 1;
+    }
+
+    /// The kept frames through `preprocessor`, in order (what the sequence passes solve).
+    pub fn preprocessed(&self, preprocessor: &SequencePreprocessor) -> Vec<Frame> {
+        self.frames()
+            .par_iter()
+            .map(|(_, f)| preprocessor.apply(f))
+            .collect()
     }
 
     /// The kept frames with their indices in the stream, in order.

@@ -368,6 +368,23 @@ impl ReconstructConfig {
         self.specular != Specular::Off && self.given_light().is_ok_and(|l| l.is_some())
     }
 
+    /// The rectification whose parallax the run undoes: a camera geometry with a known camera
+    /// position, and `parallax` on.
+    pub fn parallax_rectification(&self) -> Option<&sfs::geometry::Rectification> {
+        let rect = self.rectification.as_deref()?;
+        (self.parallax && rect.homography.camera.is_some()).then_some(rect)
+    }
+
+    /// These parameters for reading the frames as the input holds them: no rectification, no
+    /// downscaling (the camera geometry's image size, the camera preview).
+    pub fn as_read(&self) -> Self {
+        Self {
+            downscale: 1,
+            rectification: None,
+            ..self.clone()
+        }
+    }
+
     /// The block size the frames are averaged over after reading: `downscale`, or 1 with a
     /// camera geometry, whose grid `downscale` coarsens instead ([`Self::rectification_for`]).
     pub fn frame_downscale(&self) -> usize {

@@ -234,7 +234,7 @@ impl FrameStream<'_> {
                 .map(|f| self.preprocessor.apply(f))
                 .collect()
         });
-        let (solutions, pre) = match self.parallax() {
+        let (solutions, pre) = match self.config.parallax_rectification() {
             None => {
                 let solutions = stages.timed("shape from shading", || {
                     pre.chunks(8)
@@ -318,13 +318,6 @@ impl FrameStream<'_> {
             self.window.push_back(WindowFrame { input, image });
         }
         Ok(())
-    }
-
-    /// The rectification whose parallax the run undoes: a camera geometry with a known camera
-    /// position, and `parallax` on.
-    fn parallax(&self) -> Option<&sfs::geometry::Rectification> {
-        let rect = self.config.rectification.as_deref()?;
-        (self.config.parallax && rect.homography.camera.is_some()).then_some(rect)
     }
 
     /// A sample of the heights of the frames in the window (the previews' colour scale).

@@ -174,11 +174,8 @@ fn with_rectification(
     config: ReconstructConfig,
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<ReconstructConfig> {
+    // Without a geometry `validate` refuses a lone --ground-domain.
     if config.ground_points.is_none() && config.camera.is_none() {
-        ensure!(
-            config.ground_domain.is_none(),
-            "--ground-domain needs a camera geometry (--ground-points or --camera)"
-        );
         return Ok(config);
     }
     config.validate()?;
@@ -187,13 +184,8 @@ fn with_rectification(
         "--width is set by the camera geometry (the domain's width in metres): leave it out"
     );
     // The frames' size as read, before rectification and downscaling.
-    let probe = ReconstructConfig {
-        downscale: 1,
-        rectification: None,
-        ..config.clone()
-    };
     let first = source
-        .frames(&probe)?
+        .frames(&config.as_read())?
         .next()
         .context("no frames in the input for the selected range")??;
     let rect = config
@@ -201,7 +193,8 @@ fn with_rectification(
         .context("camera geometry")?;
     let d = rect.domain;
     progress(Progress::Note(format!(
-        "camera geometry: ground x {:.3}..{:.3} m, y {:.3}..{:.3} m on a {}×{} grid of {:.4} m          cells; pixel footprints {:.4}..{:.4} m (mean {:.4}); {:.1} % of the cells seen{}",
+        "camera geometry: ground x {:.3}..{:.3} m, y {:.3}..{:.3} m on a {}×{} grid of {:.4} m \
+         cells; pixel footprints {:.4}..{:.4} m (mean {:.4}); {:.1} % of the cells seen{}",
         d.x0,
         d.x1,
         d.y0,
@@ -213,18 +206,20 @@ fn with_rectification(
         rect.coarsest_footprint,
         rect.mean_footprint,
         100.0 * rect.valid_fraction(),
-        match rect.homography.camera {
-            Some(c) if config.parallax => format!(
-                "; camera at ({:.2}, {:.2}) m, {:.2} m above the water: heights moved to where                  the rays met the surface",
+        match (rect.homography.camera, config.parallax) {
+            (Some(c), true) => format!(
+                "; camera at ({:.2}, {:.2}) m, {:.2} m above the water: each frame is solved \
+                 again with its shading moved to where the rays met the surface",
                 c[0], c[1], c[2]
             ),
-            Some(_) => String::new(),
-            None =>
-                "; camera position not observable from the points: no parallax correction".into(),
+            (Some(_), false) => String::new(),
+            (None, _) => {
+                "; camera position not observable from the points: no parallax correction".into()
+            }
         }
     )));
     Ok(ReconstructConfig {
-        width: (rect.cols as f64 * rect.cell) as f32,
+        width: rect.domain.width() as f32,
         rectification: Some(std::sync::Arc::new(rect)),
         ..config
     })
@@ -292,12 +287,7 @@ pub fn reconstruct_into(
         && let Some(rect) = config.rectification.as_deref()
     {
         // The camera's own view with the domain outlined: the frame as read, unrectified.
-        let as_read = ReconstructConfig {
-            downscale: 1,
-            rectification: None,
-            ..config.clone()
-        };
-        if let Some(first) = source.frames(&as_read)?.next() {
+        if let Some(first) = source.frames(&config.as_read())?.next() {
             preview::write_camera_preview(&dir.join("preview"), &first?, rect)?;
         }
     }
@@ -336,21 +326,17 @@ pub fn reconstruct_into(
         }
         _ => light,
     };
-    // A given albedo describes the body; under the lobe's effective light it is calibrated.
-    let sfs_config = match &specular {
-        Some(SpecularChoice { applied: true, .. }) => ReconstructConfig {
-            albedo: None,
-            ..config.clone()
-        },
-        _ => config.clone(),
-    };
     // The factorisation is shape from shading's work (once per run), not the light's.
     let mask = seen_pixels(config, cols, rows);
     let make_solver = |params: &sfs::SfsParams| match &mask {
         None => SfsSolver::new(cols, rows, params),
         Some(valid) => SfsSolver::with_mask(cols, rows, params, valid),
     };
-    let mut sfs_params = sfs_config.sfs_params(sfs_light);
+    let mut sfs_params = config.sfs_params(sfs_light);
+    if specular.as_ref().is_some_and(|sp| sp.applied) {
+        // A given albedo describes the body; under the lobe's effective light it is calibrated.
+        sfs_params.albedo = None;
+    }
     if sfs_params.albedo.is_some()
         && let Some(sample) = tilt_sample.as_ref()
     {
@@ -685,11 +671,9 @@ impl RunSummary<'_> {
                 // The camera geometry the frames were rectified with (null: a top view).
                 "camera_geometry": config.rectification.as_deref().map(|r| serde_json::json!({
                     "image_size": [r.image_size.0, r.image_size.1],
-                    "image_to_ground": [
-                        [r.homography.to_ground[(0, 0)], r.homography.to_ground[(0, 1)], r.homography.to_ground[(0, 2)]],
-                        [r.homography.to_ground[(1, 0)], r.homography.to_ground[(1, 1)], r.homography.to_ground[(1, 2)]],
-                        [r.homography.to_ground[(2, 0)], r.homography.to_ground[(2, 1)], r.homography.to_ground[(2, 2)]],
-                    ],
+                    "image_to_ground": (0..3)
+                        .map(|i| (0..3).map(|j| r.homography.to_ground[(i, j)]).collect())
+                        .collect::<Vec<Vec<f64>>>(),
                     "camera_position": r.homography.camera,
                     "domain": [r.domain.x0, r.domain.y0, r.domain.x1, r.domain.y1],
                     "grid": [r.cols, r.rows],
@@ -700,7 +684,7 @@ impl RunSummary<'_> {
                         "coarsest": r.coarsest_footprint,
                     },
                     "seen_fraction": r.valid_fraction(),
-                    "parallax_corrected": config.parallax && r.homography.camera.is_some(),
+                    "parallax_corrected": config.parallax_rectification().is_some(),
                 })),
             }),
             timings,
@@ -792,21 +776,20 @@ fn choose_specular(
     let Some(sample) = sample.filter(|_| config.wants_specular()) else {
         return Ok(None);
     };
-    let frames: Vec<Frame> = sample
-        .frames()
-        .iter()
-        .map(|(_, f)| preprocessor.apply(f))
-        .collect();
-    // Water's Fresnel reflectance at normal incidence.
-    const WATER_F0: f32 = 0.02;
-    let estimate =
-        match sfs::estimate_glossy(&frames, light, config.roughness, WATER_F0, config.ambient) {
-            Ok(e) => e,
-            // Frames the estimator cannot read (no contrast, too dark) are the solver's to
-            // refuse: the lobe is then not applied.
-            Err(_) if config.specular == super::Specular::Auto => return Ok(None),
-            Err(e) => return Err(e).context("--specular on: the lobe's estimate"),
-        };
+    let frames = sample.preprocessed(preprocessor);
+    let estimate = match sfs::estimate_glossy(
+        &frames,
+        light,
+        config.roughness,
+        sfs::glossy::WATER_F0,
+        config.ambient,
+    ) {
+        Ok(e) => e,
+        // Frames the estimator cannot read (no contrast, too dark) are the solver's to
+        // refuse: the lobe is then not applied.
+        Err(_) if config.specular == super::Specular::Auto => return Ok(None),
+        Err(e) => return Err(e).context("--specular on: the lobe's estimate"),
+    };
     let applied = match config.specular {
         super::Specular::On => true,
         super::Specular::Auto => estimate.lobe_evident(),

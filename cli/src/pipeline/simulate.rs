@@ -154,7 +154,7 @@ fn simulate_into(
     for k in 0..n {
         let targets = frame_targets(k, shift)?;
         targets.write_ply(&frame_path(dir, "targets", k, "ply"))?;
-        let (record, surface) = guide_and_write(&mut run, &targets, dir, k, (cols, rows, dx))?;
+        let (record, surface) = guide_and_write(&mut run, targets, dir, k, (cols, rows, dx))?;
         if recon.previews {
             // The source's SfS heights when it has them (an edited scene may not).
             let heights = sfs::npy::read_npy_f32(&frame_path(targets_dir, "heights", k, "npy"))

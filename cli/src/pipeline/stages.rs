@@ -173,12 +173,12 @@ pub(crate) fn write_guided(
 /// [`guide`] then [`write_guided`].
 pub(crate) fn guide_and_write(
     run: &mut GuidedRun,
-    targets: &TargetParticles,
+    targets: TargetParticles,
     dir: &Path,
     k: usize,
     grid: (usize, usize, f32),
 ) -> Result<(FrameRecord, Grid2)> {
-    let frame = guide(run, targets.clone(), k)?;
+    let frame = guide(run, targets, k)?;
     write_guided(frame, run.params(), dir, grid)
 }
 

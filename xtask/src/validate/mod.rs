@@ -948,19 +948,27 @@ fn camera_gates(runs: &[Recon]) -> Vec<Gate> {
 /// issue's bound; measured 0.285 at the quick size, 0.273 at the full one).
 pub const GLOSSY_SFS_BOUND: f32 = 0.35;
 
+/// The multilayer runs' summaries of a scene and its twin (the matte twin of a glossy scene,
+/// the top view of an oblique one), and the gate's "reference → twin" figures of SfS; surface.
+fn twin_summaries(reference: &[Recon], twin: &[Recon]) -> Option<(Summary, Summary, String)> {
+    let (r, t) = (find(reference, "multilayer")?, find(twin, "multilayer")?);
+    let (r, t) = (Summary::of(&r.frames), Summary::of(&t.frames));
+    let measured = format!(
+        "{:.3} → {:.3}; {:.3} → {:.3}",
+        r.sfs_rel, t.sfs_rel, r.surf_shape_rel, t.surf_shape_rel
+    );
+    Some((r, t, measured))
+}
+
 fn glossy_gates(matte: &[Recon], glossy: &[Recon]) -> Vec<Gate> {
-    let (Some(m), Some(g)) = (find(matte, "multilayer"), find(glossy, "multilayer")) else {
+    let Some((_, g, measured)) = twin_summaries(matte, glossy) else {
         return Vec::new();
     };
-    let (m, g) = (Summary::of(&m.frames), Summary::of(&g.frames));
     vec![Gate {
         what: "glossy analytic (GGX roughness 0.45, F₀ 0.02, sRGB 8-bit), multilayer, sun given, \
                --specular auto: SfS e / σ (matte twin → glossy); surface e / σ"
             .into(),
-        measured: format!(
-            "{:.3} → {:.3}; {:.3} → {:.3}",
-            m.sfs_rel, g.sfs_rel, m.surf_shape_rel, g.surf_shape_rel
-        ),
+        measured,
         limit: format!("SfS ≤ {GLOSSY_SFS_BOUND}"),
         pass: g.sfs_rel <= GLOSSY_SFS_BOUND,
         gating: true,
@@ -972,19 +980,15 @@ fn glossy_gates(matte: &[Recon], glossy: &[Recon]) -> Vec<Gate> {
 pub const OBLIQUE_MARGIN: f32 = 0.05;
 
 fn oblique_gates(top: &[Recon], oblique: &[Recon]) -> Vec<Gate> {
-    let (Some(t), Some(o)) = (find(top, "multilayer"), find(oblique, "multilayer")) else {
+    let Some((t, o, measured)) = twin_summaries(top, oblique) else {
         return Vec::new();
     };
-    let (t, o) = (Summary::of(&t.frames), Summary::of(&o.frames));
     vec![Gate {
         what: "oblique camera (45° from vertical, rectified by its pose) against the top view of \
                the same waves, multilayer, light given: SfS e / σ; surface e / σ (top view → \
                oblique)"
             .into(),
-        measured: format!(
-            "{:.3} → {:.3}; {:.3} → {:.3}",
-            t.sfs_rel, o.sfs_rel, t.surf_shape_rel, o.surf_shape_rel
-        ),
+        measured,
         limit: format!("≤ top view + {OBLIQUE_MARGIN} each"),
         pass: o.sfs_rel <= t.sfs_rel + OBLIQUE_MARGIN
             && o.surf_shape_rel <= t.surf_shape_rel + OBLIQUE_MARGIN,
