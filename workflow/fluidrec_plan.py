@@ -1,0 +1,122 @@
+"""DAG-time helpers of the fluidrec Snakemake workflow.
+
+The Snakefile asks fluidrec itself what a run needs: `fluidrec reconstruct INPUT
+--plan [flags]` writes nothing and prints one JSON object (frames, video_frames,
+cols, rows, memory_bytes, threads). From it come
+
+* each job's `threads` and `mem_mb` (see `mem_mb` below for the margin), and
+* the chunks of a long video (`chunk_ranges`), from `video_frames`.
+
+Nothing here schedules anything: Snakemake does, locally or through its Slurm
+executor plugin. Plans are cached per process, so a DAG with many jobs of one
+video runs `--plan` once per distinct command line.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import shlex
+import subprocess
+from typing import Sequence
+
+# Flags the workflow sets itself; a video's `flags` must not carry them.
+WORKFLOW_FLAGS = ("--out", "--force", "--plan", "--threads", "--overlap", "--quiet")
+# ... and, for a chunked video, the frame range is the workflow's too.
+CHUNK_FLAGS = ("--frames",)
+
+
+class PlanError(Exception):
+    """fluidrec could not plan a run (bad input, bad flags, old binary)."""
+
+
+def as_flags(value) -> list[str]:
+    """Config flags as a list: a YAML list, or one string split like a shell would."""
+    if value is None:
+        return []
+    if isinstance(value, str):
+        return shlex.split(value)
+    if isinstance(value, (list, tuple)):
+        return [str(v) for v in value]
+    raise ValueError(f"flags must be a list or a string, not {value!r}")
+
+
+def check_flags(name: str, flags: Sequence[str], chunked: bool) -> None:
+    """Refuse flags that would fight the workflow's own."""
+    owned = WORKFLOW_FLAGS + (CHUNK_FLAGS if chunked else ())
+    for flag in flags:
+        key = flag.split("=", 1)[0]
+        if key in owned:
+            raise ValueError(
+                f"video {name!r}: the workflow sets {key} itself; "
+                f"remove it from the video's flags"
+                + (" (a chunked video's frame range comes from `chunk`)" if key == "--frames" else "")
+            )
+
+
+# TODO(issue 35): remove with `--plan` in main. A binary without `--plan` gets
+# a hard-coded plan (512 MiB, the config's threads) so that the unchunked path
+# can be tried before the flag lands; chunking needs the real `video_frames`.
+TODO_PLAN_FALLBACK = True
+
+
+def _todo_fallback_plan(cmd: tuple[str, ...]) -> dict:
+    threads = int(cmd[cmd.index("--threads") + 1]) if "--threads" in cmd else 1
+    return {"frames": None, "video_frames": None, "memory_bytes": 512 * 2**20, "threads": threads,
+            "todo_fallback": True}
+
+
+@functools.lru_cache(maxsize=None)
+def _run_plan(cmd: tuple[str, ...]) -> dict:
+    try:
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    except FileNotFoundError as err:
+        raise PlanError(f"cannot run fluidrec ({cmd[0]}): {err}") from None
+    if proc.returncode != 0:
+        if TODO_PLAN_FALLBACK and "--plan" in proc.stderr and "unexpected argument" in proc.stderr:
+            return _todo_fallback_plan(cmd)
+        raise PlanError(
+            f"`{shlex.join(cmd)}` failed (exit {proc.returncode}):\n{proc.stderr.strip()}"
+        )
+    # ONE JSON object on stdout; tolerate blank lines around it.
+    text = proc.stdout.strip()
+    try:
+        plan = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise PlanError(f"`{shlex.join(cmd)}` printed no single JSON object ({err}):\n{text[:2000]}") from None
+    for key in ("frames", "video_frames", "memory_bytes", "threads"):
+        if key not in plan:
+            raise PlanError(f"`{shlex.join(cmd)}`: the plan has no {key!r}: {plan}")
+    return plan
+
+
+def plan(command: Sequence[str]) -> dict:
+    """The plan of one reconstruct command line (without --plan; it is added here)."""
+    return _run_plan(tuple(command) + ("--plan",))
+
+
+def chunk_ranges(video_frames: int, chunk: int) -> list[tuple[int, int]]:
+    """Split frames 0..video_frames into ceil(n / chunk) contiguous ranges [a, b).
+
+    The ranges are as equal as integers allow (none longer than `chunk`), so a
+    61-frame video in chunks of 20 becomes 16+15+15+15 rather than 20+20+20+1:
+    a one-frame chunk would pay the whole settle and overlap for one frame.
+    """
+    if chunk <= 0:
+        raise ValueError(f"chunk must be a positive number of frames, not {chunk}")
+    if video_frames <= 0:
+        raise ValueError("the video has no frames")
+    count = math.ceil(video_frames / chunk)
+    bounds = [(i * video_frames) // count for i in range(count + 1)]
+    return [(bounds[i], bounds[i + 1]) for i in range(count)]
+
+
+def mem_mb(memory_bytes: int, margin: float, base_mb: int) -> int:
+    """Memory to request: fluidrec's estimate × margin + a fixed base, in MiB.
+
+    The estimate covers fluidrec's own large buffers (shape from shading's frames,
+    the fluid's particles); the base covers the process itself, the ffmpeg that
+    decodes a video file, and the Snakemake that runs inside a Slurm job.
+    """
+    return int(math.ceil(memory_bytes * margin / 2**20)) + int(base_mb)
