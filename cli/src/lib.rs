@@ -12,6 +12,7 @@
 //!   them).
 //! - [`cleanup`]: what a signal removes, and the one-message panic hook.
 //! - [`serve`]: the interactive editor's local web server (`fluidrec edit serve`).
+//! - [`stitch`]: the chunks of a long video joined into one result folder.
 
 pub mod cleanup;
 pub mod edit;
@@ -24,3 +25,4 @@ pub mod output;
 pub mod pipeline;
 pub mod preview;
 pub mod serve;
+pub mod stitch;

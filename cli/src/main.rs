@@ -119,6 +119,19 @@ enum Command {
         #[arg(long)]
         no_previews: bool,
     },
+    /// Join the chunks of one long video (`reconstruct --frames A..B --overlap K`) into one
+    /// result folder in the usual layout, frames numbered as in the video.
+    Stitch {
+        /// The chunks' result folders, in any order.
+        #[arg(required = true)]
+        chunks: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace an existing output folder (only once the new result is complete).
+        #[arg(long)]
+        force: bool,
+    },
 }
 
 #[derive(Copy, Clone, PartialEq, Eq, ValueEnum)]
@@ -144,8 +157,13 @@ enum VelocityArg {
 #[derive(Args)]
 struct CommonArgs {
     /// Output folder.
+    #[arg(long, required_unless_present = "plan")]
+    out: Option<PathBuf>,
+    /// Print what the run would do as one JSON object (frames, frame size, memory estimate in
+    /// bytes, threads, particle-steps) and exit without writing anything: for a scheduler
+    /// reserving a job's memory and cores.
     #[arg(long)]
-    out: PathBuf,
+    plan: bool,
     /// Replace an existing output folder (only once the new result is complete).
     #[arg(long)]
     force: bool,
@@ -222,6 +240,12 @@ struct CommonArgs {
     /// Keep every N-th frame [default: 1].
     #[arg(long)]
     stride: Option<usize>,
+    /// With --frames A..B: this run is one chunk of a longer video, for `fluidrec stitch`. The
+    /// fluid is guided from K kept frames before A (dropped from the output), and the passes
+    /// over the whole sequence (illumination, light, albedo offset, velocity choice) read the
+    /// whole video, so the chunk's heights are the single run's.
+    #[arg(long, value_name = "K")]
+    overlap: Option<usize>,
     /// Average N×N pixel blocks of every frame before anything else (linear light), e.g. 2
     /// for 1080p or 4 for 4K video: shape from shading's memory and time grow with the pixel
     /// count, while the fluid carries ~48 particles across [default: 1].
@@ -286,6 +310,11 @@ struct CommonArgs {
 }
 
 impl CommonArgs {
+    /// `--out`, which clap requires unless `--plan` is given.
+    fn out(&self) -> Result<&Path> {
+        self.out.as_deref().context("--out is required")
+    }
+
     fn config(&self, allow_large: bool) -> Result<ReconstructConfig> {
         let mut c = match &self.config {
             Some(path) => ReconstructConfig::from_toml_file(path)?,
@@ -357,6 +386,9 @@ impl CommonArgs {
         if let Some((start, end)) = self.frames {
             c.start = start;
             c.end = end;
+        }
+        if self.overlap.is_some() {
+            c.overlap = self.overlap;
         }
         match self.method {
             Some(MethodArg::Multilayer) => c.method = Method::Multilayer,
@@ -554,21 +586,43 @@ fn run(cli: Cli) -> Result<()> {
     let quiet = cli.quiet;
     let mut bars = Bars::new(quiet);
     match cli.command {
+        Command::Reconstruct { input, common } | Command::Targets { input, common }
+            if common.plan =>
+        {
+            let plan = fluidrec::pipeline::plan(&input, &common.config(cli.allow_large)?)?;
+            println!("{}", serde_json::to_string(&plan)?);
+        }
         Command::Reconstruct { input, common } => {
-            let config = common.config(cli.allow_large)?;
-            let m = reconstruct(&input, &config, &common.out, common.force, &mut |p| {
-                bars.update(p)
-            })?;
+            let (config, out) = (common.config(cli.allow_large)?, common.out()?);
+            let m = reconstruct(&input, &config, out, common.force, &mut |p| bars.update(p))?;
             bars.finish();
-            summary(quiet, &common.out, &m);
+            summary(quiet, out, &m);
+        }
+        Command::Stitch { chunks, out, force } => {
+            let s = fluidrec::stitch::stitch(&chunks, &out, force)?;
+            if !quiet {
+                println!(
+                    "{} frames from {} chunks; the first frame after each seam: {}",
+                    s.manifest.input.frames,
+                    chunks.len(),
+                    if s.seams.is_empty() {
+                        "none".to_string()
+                    } else {
+                        s.seams
+                            .iter()
+                            .map(|k| k.to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    }
+                );
+                println!("results: {}", out.display());
+            }
         }
         Command::Targets { input, common } => {
-            let config = common.config(cli.allow_large)?;
-            let m = targets_only(&input, &config, &common.out, common.force, &mut |p| {
-                bars.update(p)
-            })?;
+            let (config, out) = (common.config(cli.allow_large)?, common.out()?);
+            let m = targets_only(&input, &config, out, common.force, &mut |p| bars.update(p))?;
             bars.finish();
-            summary(quiet, &common.out, &m);
+            summary(quiet, out, &m);
         }
         Command::Demo {
             out,

@@ -118,6 +118,19 @@ impl ParticleInfo {
     }
 }
 
+/// Which part of a longer video a chunk's result holds (`reconstruct --frames A..B
+/// --overlap K`), for `fluidrec stitch`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ChunkInfo {
+    /// The chunk's frames in the whole video's kept frames (the single run's output indices).
+    #[serde(flatten)]
+    pub range: crate::pipeline::ChunkRange,
+    /// Kept frames guided before `start` and dropped (the overlap asked for).
+    pub overlap: usize,
+    /// The video's stride.
+    pub stride: usize,
+}
+
 /// One frame's record.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct FrameRecord {
@@ -192,6 +205,9 @@ pub struct RunManifest {
     pub frames: Vec<FrameRecord>,
     /// Files per kind, relative to the folder (e.g. `"fluid": "fluid/NNNN.ply"`).
     pub outputs: BTreeMap<String, String>,
+    /// The part of the video a chunk holds (absent: the whole run's frames).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chunk: Option<ChunkInfo>,
 }
 
 impl RunManifest {

@@ -58,6 +58,45 @@ pub enum Specular {
 /// The frame rate when neither `--fps` nor the input (a video file's own rate) gives one.
 pub const DEFAULT_FPS: f32 = 25.0;
 
+/// Longest `--overlap` (kept frames guided before a chunk and dropped).
+pub const MAX_OVERLAP: usize = 1000;
+
+/// The frames of a run in kept frames (after `stride`) of the video its sequence passes read:
+/// the whole selected range for an ordinary run, the whole video for a chunk
+/// ([`ReconstructConfig::overlap`]). Indices are those of the single run's output frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChunkRange {
+    /// First frame written.
+    pub start: usize,
+    /// One past the last frame written.
+    pub end: usize,
+    /// First frame guided: `start − overlap`, at least 0. The frames before `start` warm the
+    /// fluid up and are dropped.
+    pub guided_from: usize,
+    /// One past the last frame read: `end + 1` while the video goes on, so that the last
+    /// frame's velocity comes from the flow to its successor, as in the single run.
+    pub read_end: usize,
+    /// Kept frames the sequence passes read.
+    pub sequence_frames: usize,
+}
+
+impl ChunkRange {
+    /// Frames written.
+    pub fn kept(&self) -> usize {
+        self.end - self.start
+    }
+
+    /// Frames read by the main pass.
+    pub fn read(&self) -> usize {
+        self.read_end - self.guided_from
+    }
+
+    /// The main pass's frames that are written, as indices into that pass.
+    pub fn written(&self) -> std::ops::Range<usize> {
+        self.start - self.guided_from..self.end - self.guided_from
+    }
+}
+
 /// Every parameter of a reconstruction. The defaults are the paper's; a `--config` TOML file
 /// sets any of them by name, and command-line flags win over the file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -109,6 +148,12 @@ pub struct ReconstructConfig {
     pub end: Option<usize>,
     /// Keep every `stride`-th frame. Default 1.
     pub stride: usize,
+    /// This run is one chunk of a longer video ([`ChunkRange`]): `start..end` are the frames it
+    /// writes, the fluid is guided from this many kept frames before `start` (dropped from the
+    /// output), and the sequence passes read the whole video, so that the chunk's heights are
+    /// the single run's. Absent: `start..end` is the whole run. Default absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub overlap: Option<usize>,
     /// Average `downscale × downscale` pixel blocks of every frame (in linear radiance) before
     /// anything else, for frames much finer than the fluid can carry (shape from shading's
     /// memory and time grow with the pixel count). Default 1 (full size).
@@ -216,6 +261,7 @@ impl Default for ReconstructConfig {
             start: 0,
             end: None,
             stride: 1,
+            overlap: None,
             downscale: 1,
             spacing: None,
             detail: None,
@@ -373,6 +419,71 @@ impl ReconstructConfig {
     pub fn parallax_rectification(&self) -> Option<&sfs::geometry::Rectification> {
         let rect = self.rectification.as_deref()?;
         (self.parallax && rect.homography.camera.is_some()).then_some(rect)
+    }
+
+    /// These parameters for the sequence passes (the mean frame, the light, the spread
+    /// samples): the whole video for a chunk, else the run's own range.
+    pub fn sequence_pass(&self) -> Self {
+        match self.overlap {
+            Some(_) => Self {
+                start: 0,
+                end: None,
+                ..self.clone()
+            },
+            None => self.clone(),
+        }
+    }
+
+    /// The run's frames, given the `sequence_frames` its sequence passes read
+    /// ([`Self::sequence_pass`]); a chunk that starts past the video's end is refused.
+    pub fn chunk_range(&self, sequence_frames: usize) -> Result<ChunkRange> {
+        let Some(overlap) = self.overlap else {
+            return Ok(ChunkRange {
+                start: 0,
+                end: sequence_frames,
+                guided_from: 0,
+                read_end: sequence_frames,
+                sequence_frames,
+            });
+        };
+        let stride = self.stride.max(1);
+        let start = self.start / stride;
+        ensure!(
+            start < sequence_frames,
+            "--frames {}..: the video has {sequence_frames} frames{}",
+            self.start,
+            if stride > 1 {
+                format!(" at --stride {stride}")
+            } else {
+                String::new()
+            }
+        );
+        let end = self
+            .end
+            .map_or(sequence_frames, |e| e.div_ceil(stride))
+            .min(sequence_frames);
+        Ok(ChunkRange {
+            start,
+            end,
+            guided_from: start.saturating_sub(overlap),
+            read_end: (end + 1).min(sequence_frames),
+            sequence_frames,
+        })
+    }
+
+    /// These parameters for the main pass over `range` (the run's own for an ordinary run).
+    pub fn main_pass(&self, range: &ChunkRange) -> Self {
+        match self.overlap {
+            Some(_) => {
+                let stride = self.stride.max(1);
+                Self {
+                    start: range.guided_from * stride,
+                    end: Some((range.read_end - 1) * stride + 1),
+                    ..self.clone()
+                }
+            }
+            None => self.clone(),
+        }
     }
 
     /// These parameters for reading the frames as the input holds them: no rectification, no
@@ -565,6 +676,20 @@ impl ReconstructConfig {
         }
         if let Some(end) = self.end {
             ensure!(end > self.start, "--frames {}..{end} is empty", self.start);
+        }
+        if let Some(overlap) = self.overlap {
+            ensure!(
+                overlap <= MAX_OVERLAP,
+                "--overlap {overlap} is more than {MAX_OVERLAP} frames"
+            );
+            // The chunk keeps the single run's frames: 0, stride, 2·stride, …
+            ensure!(
+                self.start % self.stride == 0,
+                "--frames {}.. with --overlap and --stride {}: a chunk must start on a kept \
+                 frame of the whole video (a multiple of the stride)",
+                self.start,
+                self.stride
+            );
         }
         check_threads(self.threads)?;
         if let Method::Nie2019 { delta_h } = self.method {

@@ -95,10 +95,21 @@ impl FrameSource<'_> {
             FrameSource::Memory(frames) => {
                 let n = config.frame_downscale();
                 let rect = config.rectification.clone();
+                let selection = FrameSelection {
+                    start: config.start,
+                    end: config.end,
+                    step: config.stride,
+                };
                 Ok((
-                    Box::new(frames.iter().map(move |f| {
-                        rectified(f.clone(), rect.as_deref()).and_then(|f| downscaled(f, n))
-                    })),
+                    Box::new(
+                        frames
+                            .iter()
+                            .enumerate()
+                            .filter(move |&(k, _)| selection.contains(k))
+                            .map(move |(_, f)| {
+                                rectified(f.clone(), rect.as_deref()).and_then(|f| downscaled(f, n))
+                            }),
+                    ),
                     None,
                 ))
             }
@@ -183,6 +194,10 @@ pub(super) struct FrameStream<'a> {
     pub(super) config: &'a ReconstructConfig,
     pub(super) dir: &'a Path,
     pub(super) n: usize,
+    /// The frames of this pass whose heights are written (and whose calibrated albedo counts),
+    /// numbered from its start: all for an ordinary run, a chunk's own frames after its
+    /// overlap, none for a probe.
+    pub(super) written: std::ops::Range<usize>,
     pub(super) next_index: usize,
     pub(super) window: VecDeque<WindowFrame>,
     /// The window's heights and flows in, the guiding input out: the library's velocity rule
@@ -262,10 +277,14 @@ impl FrameStream<'_> {
                 solved.context("shape from shading")?.into_iter().unzip()
             }
         };
+        let first = self.next_index;
         let mut heights: Vec<HeightField> = solutions
             .into_iter()
-            .map(|s| {
-                self.albedo_sum += s.albedo;
+            .enumerate()
+            .map(|(k, s)| {
+                if self.written.contains(&(first + k)) {
+                    self.albedo_sum += s.albedo;
+                }
                 s.height
             })
             .collect();
@@ -276,7 +295,18 @@ impl FrameStream<'_> {
             crate::limits::check_heights(h, self.config.depth)
                 .with_context(|| format!("frame {}", self.next_index + k))?;
         }
-        write_grids(self.dir, "heights", self.next_index, (cols, rows), &heights)?;
+        // The written frames of this window, numbered from the pass's first written one.
+        let from = self.written.start.clamp(first, first + heights.len());
+        let to = self.written.end.clamp(from, first + heights.len());
+        if to > from {
+            write_grids(
+                self.dir,
+                "heights",
+                from - self.written.start,
+                (cols, rows),
+                &heights[from - first..to - first],
+            )?;
+        }
         let mut images: Vec<Image> = pre
             .into_iter()
             .map(|f| Image::new(f.width, f.height, f.data))

@@ -20,11 +20,15 @@ mod reconstruct;
 mod simulate;
 mod stages;
 
-pub use config::{DEFAULT_FPS, Method, ReconstructConfig, Solver, Specular, default_spacing};
+pub use config::{
+    ChunkRange, DEFAULT_FPS, MAX_OVERLAP, Method, ReconstructConfig, Solver, Specular,
+    default_spacing,
+};
 pub use demo::{DemoAccuracy, demo, rmse_finite};
 pub use frames::{FrameSource, WINDOW};
 pub use reconstruct::{
-    Stop, read_frames, reconstruct, reconstruct_frames, reconstruct_into, targets_only,
+    RunPlan, Stop, plan, read_frames, reconstruct, reconstruct_frames, reconstruct_into,
+    targets_only,
 };
 pub use simulate::{SimulateConfig, simulate};
 pub use stages::Progress;

@@ -9,12 +9,14 @@
 //! length.
 
 use super::config::ReconstructConfig;
-use super::frames::{FrameSource, FrameStream};
+use super::frames::{FrameSource, FrameStream, WINDOW};
 use super::stages::{
     GuidedFrame, Progress, Stages, domain_info, finish_with_previews, guide, output_files,
     run_params_json, with_threads, write_guided,
 };
-use crate::manifest::{FrameRecord, InputInfo, LightInfo, ParticleInfo, RunManifest, frame_path};
+use crate::manifest::{
+    ChunkInfo, FrameRecord, InputInfo, LightInfo, ParticleInfo, RunManifest, frame_path,
+};
 use crate::output::OutputDir;
 use crate::preview::{self, PreviewFrame, PreviewStyle};
 use anyhow::{Context, Result, bail, ensure};
@@ -117,6 +119,87 @@ fn run_source(
     stop: Stop,
     progress: &mut (dyn FnMut(Progress<'_>) + Send),
 ) -> Result<RunManifest> {
+    let resolved = resolved_for(source, config, progress)?;
+    let config = &resolved;
+    let inputs: Vec<&Path> = match source {
+        FrameSource::Input(path) => Some(path),
+        FrameSource::Memory(_) => None,
+    }
+    .into_iter()
+    .chain(config.config_file.as_deref())
+    .collect();
+    let dir = OutputDir::create(out, force, &inputs)?;
+    let manifest = with_threads(config.threads, || {
+        reconstruct_into(dir.path(), name, source, config, stop, progress)
+    })??;
+    dir.commit()?;
+    Ok(manifest)
+}
+
+/// What a run of `input` with `config` would do, before it does it (`fluidrec reconstruct
+/// --plan`): its frames, frame size, memory estimate and threads, for a scheduler to reserve.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RunPlan {
+    /// Kept frames (after `stride`) the sequence passes read: the selected range, or the
+    /// whole video for a chunk.
+    pub video_frames: usize,
+    /// Frames the run writes.
+    pub frames: usize,
+    /// Frames the fluid is guided through (a chunk's overlap included).
+    pub guided_frames: usize,
+    /// Frame size shape from shading solves at (after rectification and downscaling).
+    pub cols: usize,
+    /// See `cols`.
+    pub rows: usize,
+    /// The frame rate the run uses.
+    pub fps: f32,
+    /// The memory estimate the run prints and checks, in bytes.
+    pub memory_bytes: u64,
+    /// The most fluid particles the estimate allows for.
+    pub fluid_particles: u64,
+    /// Worker threads the run uses.
+    pub threads: usize,
+    /// The work estimate: at most this many particle-steps.
+    pub particle_steps: f64,
+}
+
+/// The [`RunPlan`] of [`reconstruct`] on `input`: one pass that counts the frames (nothing is
+/// solved or written).
+pub fn plan(input: &Path, config: &ReconstructConfig) -> Result<RunPlan> {
+    let source = FrameSource::Input(input);
+    let config = resolved_for(source, config, &mut |_| {})?;
+    let mut pass = source.frames(&config.sequence_pass())?;
+    let first = pass
+        .next()
+        .context("no frames in the input for the selected range")??;
+    let video_frames = 1 + pass.count();
+    let range = config.chunk_range(video_frames)?;
+    let (cols, rows) = (first.width, first.height);
+    let (scene, params) = config.resolve(cols, rows)?;
+    let memory = config.memory_estimate(&scene, &params, cols * rows);
+    Ok(RunPlan {
+        video_frames,
+        frames: range.kept(),
+        guided_frames: range.read(),
+        cols,
+        rows,
+        fps: config.fps(),
+        memory_bytes: memory.bytes(),
+        fluid_particles: memory.fluid_particles,
+        threads: config
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        particle_steps: particle_steps(&scene, &params, range.read()),
+    })
+}
+
+/// `config` with what the input fixes: the frame rate and the camera geometry's
+/// rectification; validated.
+fn resolved_for(
+    source: FrameSource<'_>,
+    config: &ReconstructConfig,
+    progress: &mut (dyn FnMut(Progress<'_>) + Send),
+) -> Result<ReconstructConfig> {
     // The frame rate is fixed here, so that run.json records the one used: `--fps`, else a
     // video file's own, else the default. The input is checked here too, before the output
     // folder exists: a FIFO or device refused unopened, a variable-rate video refused from its
@@ -150,21 +233,8 @@ fn run_source(
         ..config.clone()
     };
     let resolved = with_rectification(source, resolved, progress)?;
-    let config = &resolved;
-    config.validate()?;
-    let inputs: Vec<&Path> = match source {
-        FrameSource::Input(path) => Some(path),
-        FrameSource::Memory(_) => None,
-    }
-    .into_iter()
-    .chain(config.config_file.as_deref())
-    .collect();
-    let dir = OutputDir::create(out, force, &inputs)?;
-    let manifest = with_threads(config.threads, || {
-        reconstruct_into(dir.path(), name, source, config, stop, progress)
-    })??;
-    dir.commit()?;
-    Ok(manifest)
+    resolved.validate()?;
+    Ok(resolved)
 }
 
 /// `config` with the rectification of its camera geometry (if any) for the frames of
@@ -253,13 +323,29 @@ pub fn reconstruct_into(
 ) -> Result<RunManifest> {
     config.validate()?;
     let mut stages = Stages::new(progress);
+    // A chunk's sequence passes read the whole video, its main pass its own frames and the
+    // overlap before them ([`ChunkRange`]); an ordinary run's are one range.
+    let whole = config.sequence_pass();
+    stages.begin("read", 0);
+    let (mean, sequence_frames, transfer, tilt_sample) = mean_frame(source, &whole, &mut stages)?;
+    let range = config.chunk_range(sequence_frames)?;
+    let main = config.main_pass(&range);
+    let n = range.kept();
     // The folder's unread files and numbering gaps, on stderr and the preview page.
-    let listing = source.listing(config)?;
+    let listing = source.listing(&main)?;
     for warning in &listing.warnings {
         stages.note(warning);
     }
-    stages.begin("read", 0);
-    let (mean, n, transfer, tilt_sample) = mean_frame(source, config, &mut stages)?;
+    if config.overlap.is_some() {
+        stages.note(&format!(
+            "chunk: frames {}..{} of the video's {sequence_frames}, the fluid guided from frame \
+             {} (overlap {}); the sequence passes read the whole video",
+            range.start,
+            range.end,
+            range.guided_from,
+            range.start - range.guided_from
+        ));
+    }
     let (cols, rows) = (mean.width, mean.height);
     let (scene, params) = config.resolve(cols, rows)?;
     // `resolve` checked it; the user sees it before the heavy part.
@@ -279,7 +365,7 @@ pub fn reconstruct_into(
         ));
     }
     if stop == Stop::Fluid {
-        stages.note(&work_estimate(&scene, &params, n));
+        stages.note(&work_estimate(&scene, &params, range.read()));
     }
     let preprocessor = SequencePreprocessor::fit(&mean, &config.preprocess_params());
     drop(mean);
@@ -293,7 +379,7 @@ pub fn reconstruct_into(
     }
 
     stages.begin("light", 1);
-    let light = choose_light(source, config, &preprocessor, n)?;
+    let light = choose_light(source, &whole, &preprocessor, sequence_frames)?;
     for note in &light.notes {
         stages.note(note);
     }
@@ -366,29 +452,59 @@ pub fn reconstruct_into(
         .transpose()
         .context("the static tilt's sample of frames")?;
 
-    let mut frames = FrameStream {
-        source: source.frames(config)?,
-        preprocessor: &preprocessor,
-        solver: &solver,
-        flow: HornSchunckParams::for_size(cols, rows),
-        config,
-        dir,
-        n,
-        next_index: 0,
-        window: VecDeque::new(),
-        surfaces: guiding::SurfaceStream::new(
-            config.velocity,
-            config.depth,
-            1.0 / config.kept_frame_rate(),
-        )
-        .context("guiding input")?,
-        static_tilt,
-        emitted: 0,
-        albedo_sum: 0.0,
+    let stream = |pass: &ReconstructConfig,
+                  frames: usize,
+                  written: std::ops::Range<usize>,
+                  velocity: guiding::VelocitySource|
+     -> Result<FrameStream<'_>> {
+        Ok(FrameStream {
+            source: source.frames(pass)?,
+            preprocessor: &preprocessor,
+            solver: &solver,
+            flow: HornSchunckParams::for_size(cols, rows),
+            config,
+            dir,
+            n: frames,
+            written,
+            next_index: 0,
+            window: VecDeque::new(),
+            surfaces: guiding::SurfaceStream::new(
+                velocity,
+                config.depth,
+                1.0 / config.kept_frame_rate(),
+            )
+            .context("guiding input")?,
+            static_tilt,
+            emitted: 0,
+            albedo_sum: 0.0,
+        })
     };
+    // A chunk after the video's first frames decides what the single run decided on them:
+    // the velocity source (`auto` reads the first frames) and the previews' colour scale
+    // (the first window's heights). They are read by a probe that writes nothing.
+    let probe = if range.guided_from > 0 {
+        let first = ReconstructConfig {
+            start: 0,
+            end: Some((WINDOW.min(sequence_frames) - 1) * config.stride.max(1) + 1),
+            ..whole.clone()
+        };
+        let mut probe = stream(&first, WINDOW.min(sequence_frames), 0..0, config.velocity)?;
+        probe.fill(&mut stages)?;
+        probe.next_frame(&mut stages)?;
+        Some((probe.surfaces.velocity_choice(), probe.height_sample()))
+    } else {
+        None
+    };
+    let velocity = probe.as_ref().and_then(|p| p.0);
+    let mut frames = stream(
+        &main,
+        range.read(),
+        range.written(),
+        velocity.map_or(config.velocity, |(used, _)| used),
+    )?;
     frames.fill(&mut stages)?;
     let next = frames.next_frame(&mut stages)?;
-    let velocity = frames.surfaces.velocity_choice();
+    let velocity = velocity.or(frames.surfaces.velocity_choice());
     if let Some((used, Some(misfit))) = velocity {
         let (relation, how) = if misfit < guiding::AUTO_DISPERSION_MISFIT {
             ("below", "as")
@@ -441,12 +557,13 @@ pub fn reconstruct_into(
         scene,
         &mut stages,
         stop,
-        &arrows,
+        (&arrows, probe.map(|p| p.1)),
     )?;
     // Which file each frame came from (run.json), so that a gap or a skipped file can be
     // traced to the output frames it touched.
-    if listing.files.len() == records.len() {
-        for (record, file) in records.iter_mut().zip(listing.files) {
+    if listing.files.len() == range.read() {
+        let files = listing.files.into_iter().skip(range.written().start);
+        for (record, file) in records.iter_mut().zip(files) {
             record.input_file = Some(file);
         }
     }
@@ -484,6 +601,11 @@ pub fn reconstruct_into(
         velocity,
         preprocessor: &preprocessor,
         kinds,
+        chunk: config.overlap.map(|overlap| ChunkInfo {
+            range,
+            overlap,
+            stride: config.stride,
+        }),
     }
     .manifest(config, timings, records);
     manifest.write(dir)?;
@@ -499,9 +621,10 @@ fn guide_frames(
     scene: guiding::Scene,
     stages: &mut Stages<'_, '_>,
     stop: Stop,
-    arrows: &[[f32; 3]],
+    (arrows, height_sample): (&[[f32; 3]], Option<Vec<f32>>),
 ) -> Result<Vec<FrameRecord>> {
     let (config, dir) = (frames.config, frames.dir);
+    let written = frames.written.clone();
     let (cols, rows) = frames.solver.size();
     let dx = scene.width / cols as f32;
     let mut style = None;
@@ -522,11 +645,28 @@ fn guide_frames(
         }
         Ok(record)
     };
-    while let Some((k, input, surface_frame)) = next.take() {
-        // The preview colours span the heights of the first window.
-        let style: &PreviewStyle =
-            style.get_or_insert_with(|| PreviewStyle::new(scene, &frames.height_sample(), arrows));
+    while let Some((read, input, surface_frame)) = next.take() {
+        // The preview colours span the heights of the first window (a chunk's: the video's).
+        let style: &PreviewStyle = style.get_or_insert_with(|| {
+            let sample = height_sample.clone();
+            PreviewStyle::new(
+                scene,
+                &sample.unwrap_or_else(|| frames.height_sample()),
+                arrows,
+            )
+        });
+        if read >= written.end {
+            // The frame after a chunk's last only gave that one its velocity.
+            break;
+        }
         let targets = run.targets(&surface_frame)?;
+        if read < written.start {
+            // A chunk's overlap: guided, not written.
+            guide(run, targets, read)?;
+            next = frames.next_frame(stages)?;
+            continue;
+        }
+        let k = read - written.start;
         targets.write_ply(&frame_path(dir, "targets", k, "ply"))?;
         let heights = &surface_frame.height.data;
         if stop == Stop::Fluid {
@@ -581,6 +721,8 @@ struct RunSummary<'a> {
     velocity: Option<(guiding::VelocitySource, Option<f64>)>,
     preprocessor: &'a SequencePreprocessor,
     kinds: &'a [&'a str],
+    /// The part of the video a chunk holds.
+    chunk: Option<ChunkInfo>,
 }
 
 impl RunSummary<'_> {
@@ -690,6 +832,7 @@ impl RunSummary<'_> {
             timings,
             frames: records,
             outputs: output_files(self.kinds, config.previews),
+            chunk: self.chunk,
         }
     }
 }
@@ -864,13 +1007,20 @@ pub(crate) fn work_estimate(
     params: &guiding::RunParams,
     frames: usize,
 ) -> String {
-    let steps = params.estimate_steps_per_frame();
-    let particles = params.estimate_fluid_particles(scene);
     format!(
-        "work estimate: {frames} frames × about {steps} SPH steps of at most about {particles} \
-         fluid particles (at most {:.2e} particle-steps)",
-        steps as f64 * frames as f64 * particles as f64
+        "work estimate: {frames} frames × about {} SPH steps of at most about {} fluid \
+         particles (at most {:.2e} particle-steps)",
+        params.estimate_steps_per_frame(),
+        params.estimate_fluid_particles(scene),
+        particle_steps(scene, params, frames)
     )
+}
+
+/// The most particle-steps a guided run of `frames` frames takes ([`work_estimate`]).
+fn particle_steps(scene: &guiding::Scene, params: &guiding::RunParams, frames: usize) -> f64 {
+    params.estimate_steps_per_frame() as f64
+        * frames as f64
+        * params.estimate_fluid_particles(scene) as f64
 }
 
 /// The sun of `light` as the flags that give it.

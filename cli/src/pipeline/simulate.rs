@@ -195,6 +195,8 @@ fn simulate_into(
         timings,
         frames: records,
         outputs,
+        // A re-simulated chunk is still that part of its video.
+        chunk: source.chunk,
     };
     manifest.write(dir)?;
     Ok(manifest)
