@@ -102,6 +102,7 @@ fn write_scene(dir: &Path, d: f32, frames: usize, h: impl Fn(usize, f32, f32) ->
         timings: BTreeMap::new(),
         frames: records,
         outputs: BTreeMap::from([("targets".into(), "targets/NNNN.ply".into())]),
+        chunk: None,
     };
     manifest.write(dir).unwrap();
 }

@@ -2,6 +2,7 @@
 //! process whose tests share the cores) instead of five.
 
 mod blender;
+mod chunks;
 mod cli;
 mod common;
 mod crate_examples;

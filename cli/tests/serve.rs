@@ -104,6 +104,7 @@ fn write_scene(
         timings: BTreeMap::new(),
         frames: records,
         outputs: BTreeMap::from([("targets".into(), "targets/NNNN.ply".into())]),
+        chunk: None,
     };
     manifest.write(dir).unwrap();
 }

@@ -992,4 +992,48 @@ mod tests {
             assert!(e.to_string().contains("far_field_time"), "{bad}: {e}");
         }
     }
+
+    proptest::proptest! {
+        /// A chunk's main pass reads exactly the kept frames `guided_from..read_end` of the
+        /// whole video, its written frames are `start..end` of them, and the range is possible.
+        #[test]
+        fn a_chunk_reads_its_frames_the_overlap_and_one_after(
+            video in 1usize..200,
+            stride in 1usize..4,
+            start_kept in 0usize..220,
+            length in 1usize..60,
+            open_end in proptest::bool::ANY,
+            overlap in 0usize..20,
+        ) {
+            let c = ReconstructConfig {
+                start: start_kept * stride,
+                end: (!open_end).then_some((start_kept + length) * stride),
+                stride,
+                overlap: Some(overlap),
+                ..ReconstructConfig::default()
+            };
+            c.validate().unwrap();
+            let kept_in_video = video.div_ceil(stride);
+            let Ok(r) = c.chunk_range(kept_in_video) else {
+                proptest::prop_assert!(start_kept >= kept_in_video);
+                return Ok(());
+            };
+            proptest::prop_assert!(r.guided_from <= r.start && r.start < r.end);
+            proptest::prop_assert!(r.end <= r.read_end && r.read_end <= kept_in_video);
+            proptest::prop_assert_eq!(r.start, start_kept);
+            proptest::prop_assert_eq!(r.guided_from, start_kept.saturating_sub(overlap));
+            proptest::prop_assert_eq!(r.read_end, (r.end + 1).min(kept_in_video));
+            let main = c.main_pass(&r);
+            let selection = sfs::FrameSelection {
+                start: main.start,
+                end: main.end,
+                step: main.stride,
+            };
+            let read: Vec<usize> = (0..video).filter(|&k| selection.contains(k)).collect();
+            let expected: Vec<usize> = (r.guided_from..r.read_end).map(|j| j * stride).collect();
+            proptest::prop_assert_eq!(read, expected);
+            let whole = c.sequence_pass();
+            proptest::prop_assert_eq!((whole.start, whole.end), (0, None));
+        }
+    }
 }
