@@ -55,18 +55,6 @@ def check_flags(name: str, flags: Sequence[str], chunked: bool) -> None:
             )
 
 
-# TODO(issue 35): remove with `--plan` in main. A binary without `--plan` gets
-# a hard-coded plan (512 MiB, the config's threads) so that the unchunked path
-# can be tried before the flag lands; chunking needs the real `video_frames`.
-TODO_PLAN_FALLBACK = True
-
-
-def _todo_fallback_plan(cmd: tuple[str, ...]) -> dict:
-    threads = int(cmd[cmd.index("--threads") + 1]) if "--threads" in cmd else 1
-    return {"frames": None, "video_frames": None, "memory_bytes": 512 * 2**20, "threads": threads,
-            "todo_fallback": True}
-
-
 @functools.lru_cache(maxsize=None)
 def _run_plan(cmd: tuple[str, ...]) -> dict:
     try:
@@ -74,8 +62,6 @@ def _run_plan(cmd: tuple[str, ...]) -> dict:
     except FileNotFoundError as err:
         raise PlanError(f"cannot run fluidrec ({cmd[0]}): {err}") from None
     if proc.returncode != 0:
-        if TODO_PLAN_FALLBACK and "--plan" in proc.stderr and "unexpected argument" in proc.stderr:
-            return _todo_fallback_plan(cmd)
         raise PlanError(
             f"`{shlex.join(cmd)}` failed (exit {proc.returncode}):\n{proc.stderr.strip()}"
         )

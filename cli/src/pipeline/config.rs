@@ -684,7 +684,7 @@ impl ReconstructConfig {
             );
             // The chunk keeps the single run's frames: 0, stride, 2·stride, …
             ensure!(
-                self.start % self.stride == 0,
+                self.start.is_multiple_of(self.stride),
                 "--frames {}.. with --overlap and --stride {}: a chunk must start on a kept \
                  frame of the whole video (a multiple of the stride)",
                 self.start,
