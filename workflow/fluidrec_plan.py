@@ -82,11 +82,33 @@ def plan(command: Sequence[str]) -> dict:
     return _run_plan(tuple(command) + ("--plan",))
 
 
+def stride_of(flags: Sequence[str]) -> int:
+    """The --stride a reconstruct command line runs with: its flag, else its
+    --config TOML file's `stride` (flags win, as in fluidrec), else 1."""
+    stride = config_file = None
+    for i, flag in enumerate(flags):
+        key, eq, value = flag.partition("=")
+        if key in ("--stride", "--config"):
+            value = value if eq else (flags[i + 1] if i + 1 < len(flags) else None)
+            if value is None:
+                raise ValueError(f"{key} without a value")
+            if key == "--stride":
+                stride = value
+            else:
+                config_file = value
+    if stride is None and config_file is not None:
+        import tomllib
+
+        with open(config_file, "rb") as f:
+            stride = tomllib.load(f).get("stride")
+    return int(stride) if stride is not None else 1
+
+
 def chunk_ranges(video_frames: int, chunk: int) -> list[tuple[int, int]]:
     """Split frames 0..video_frames into ceil(n / chunk) contiguous ranges [a, b).
 
     The ranges are as equal as integers allow (none longer than `chunk`), so a
-    61-frame video in chunks of 20 becomes 16+15+15+15 rather than 20+20+20+1:
+    61-frame video in chunks of 20 becomes 15+15+15+16 rather than 20+20+20+1:
     a one-frame chunk would pay the whole settle and overlap for one frame.
     """
     if chunk <= 0:
