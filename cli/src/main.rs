@@ -22,11 +22,11 @@ struct Cli {
     #[command(subcommand)]
     command: Command,
     /// No progress bars and no summary (memory estimates and warnings are still shown).
-    #[arg(long, global = true)]
+    #[arg(long, global = true, help_heading = "Output")]
     quiet: bool,
     /// Run even when the memory estimate printed before the heavy part exceeds the memory
     /// this machine has available (the run may then be killed by the system).
-    #[arg(long, global = true)]
+    #[arg(long, global = true, help_heading = "Output")]
     allow_large: bool,
 }
 
@@ -156,114 +156,139 @@ enum VelocityArg {
 /// Options shared by `reconstruct` and `targets`; each can also be set in `--config`.
 #[derive(Args)]
 struct CommonArgs {
-    /// Output folder.
-    #[arg(long, required_unless_present = "plan")]
-    out: Option<PathBuf>,
-    /// Print what the run would do as one JSON object (frames, frame size, memory estimate in
-    /// bytes, threads, particle-steps) and exit without writing anything: for a scheduler
-    /// reserving a job's memory and cores.
-    #[arg(long)]
-    plan: bool,
-    /// Replace an existing output folder (only once the new result is complete).
-    #[arg(long)]
-    force: bool,
-    /// TOML file with any of the parameters below (flags win).
-    #[arg(long)]
-    config: Option<PathBuf>,
     /// Frames per second of the video, before --stride [default: a video file's own rate,
     /// else 25].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, help_heading = "Input")]
     fps: Option<f32>,
-    /// Domain width of a frame in metres [default: 1.0; with a camera geometry, set by it].
-    #[arg(long, allow_negative_numbers = true)]
-    width: Option<f32>,
-    /// Frames filmed at an angle: a CSV (u,v,x,y per line: pixels from the top-left corner,
-    /// then metres on the water) or TOML file of 4+ image points and their ground positions;
-    /// the frames are rectified onto a metric top view.
-    #[arg(long, value_name = "FILE", conflicts_with = "camera")]
-    ground_points: Option<PathBuf>,
-    /// Frames filmed at an angle, from the camera's pose:
-    /// height=M,tilt=DEG[,heading=DEG],fov=DEG (or focal=PX); tilt from vertical, heading a
-    /// compass bearing (0 = the ground's +y), fov horizontal.
-    #[arg(long, value_name = "SPEC")]
-    camera: Option<String>,
-    /// With a camera geometry, the ground rectangle X0,Y0,X1,Y1 in metres to reconstruct
-    /// [default: the largest the camera sees with pixel footprints within 2× of the finest].
-    #[arg(long, value_name = "X0,Y0,X1,Y1", allow_hyphen_values = true)]
-    ground_domain: Option<String>,
-    /// With a camera geometry, keep the heights where the rectified frame shows them instead
-    /// of moving them to where the camera's rays met the surface.
-    #[arg(long)]
-    no_parallax: bool,
-    /// Still-water depth in metres [default: 0.1].
-    #[arg(long, allow_negative_numbers = true)]
-    depth: Option<f32>,
-    /// Direction towards the light, LX,LY,LZ (z up); estimated when absent.
-    #[arg(long, value_parser = parse_light, allow_hyphen_values = true)]
-    light: Option<[f32; 3]>,
-    /// Sun azimuth in the image, degrees (0 = light from the right, 90 = from the top of the
-    /// image; with a camera geometry, from the ground's +x towards +y, e.g. east and north);
-    /// with --sun-elevation, instead of --light.
-    #[arg(long, allow_negative_numbers = true, value_name = "DEG")]
-    sun_azimuth: Option<f32>,
-    /// Sun elevation above the horizon, degrees (1–90); with --sun-azimuth.
-    #[arg(long, value_name = "DEG")]
-    sun_elevation: Option<f32>,
-    /// Surface albedo (the shading's gain; the video's static offset is fitted with it);
-    /// calibrated per frame when absent.
-    #[arg(long, allow_negative_numbers = true)]
-    albedo: Option<f32>,
-    /// Remove each frame's best-fit plane from its heights (for frames much wider than their
-    /// waves that show a ramp along the light's direction).
-    #[arg(long)]
-    level_heights: bool,
-    /// Remove a plane that stays the same in every frame's heights (the static part of the
-    /// time-mean heights' plane: water cannot hold a tilt), for clips of several wave
-    /// periods.
-    #[arg(long)]
-    remove_static_tilt: bool,
-    /// Glossy water reflecting the sun (with the sun given): auto reads the specular lobe from
-    /// the frames when they show one and solves under its effective light, on always, off
-    /// never (a matte body) [default: auto].
-    #[arg(long, value_enum)]
-    specular: Option<fluidrec::pipeline::Specular>,
-    /// GGX roughness of the water's specular lobe, 0.01–1 [default: 0.45].
-    #[arg(long, allow_negative_numbers = true)]
-    roughness: Option<f32>,
-    /// Ambient (sky) light in linear image units (0–0.9), subtracted before shape from
-    /// shading [default: 0].
-    #[arg(long, allow_negative_numbers = true)]
-    ambient: Option<f32>,
     /// Frame range START..END (0-based, END exclusive; either side may be empty).
-    #[arg(long, value_parser = parse_range)]
+    #[arg(long, value_parser = parse_range, help_heading = "Input")]
     frames: Option<(usize, Option<usize>)>,
     /// Keep every N-th frame [default: 1].
-    #[arg(long)]
+    #[arg(long, help_heading = "Input")]
     stride: Option<usize>,
     /// With --frames A..B: this run is one chunk of a longer video, for `fluidrec stitch`. The
     /// fluid is guided from K kept frames before A (dropped from the output), and the passes
     /// over the whole sequence (illumination, light, albedo offset, velocity choice) read the
     /// whole video, so the chunk's heights are the single run's.
-    #[arg(long, value_name = "K")]
+    #[arg(long, value_name = "K", help_heading = "Input")]
     overlap: Option<usize>,
     /// Average N×N pixel blocks of every frame before anything else (linear light), e.g. 2
     /// for 1080p or 4 for 4K video: shape from shading's memory and time grow with the pixel
     /// count, while the fluid carries ~48 particles across [default: 1].
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", help_heading = "Input")]
     downscale: Option<usize>,
+    /// Do not correct uneven illumination.
+    #[arg(long, help_heading = "Input")]
+    no_illumination: bool,
+    /// Keep isolated outliers (foam specks, glints, dead pixels) instead of replacing them by
+    /// their 5×5 median.
+    #[arg(long, help_heading = "Input")]
+    no_despeckle: bool,
+    /// σ in pixels of the Gaussian low-pass (0 = off) [default: 1.5].
+    #[arg(long, allow_negative_numbers = true, help_heading = "Input")]
+    lowpass: Option<f32>,
+    /// Transfer curve of the frames: auto (from the file; untagged 8-bit is sRGB), srgb,
+    /// bt709, hlg, linear or gamma=G [default: auto].
+    #[arg(long, value_name = "CURVE", help_heading = "Input")]
+    transfer: Option<String>,
+    /// Frames filmed at an angle: a CSV (u,v,x,y per line: pixels from the top-left corner,
+    /// then metres on the water) or TOML file of 4+ image points and their ground positions;
+    /// the frames are rectified onto a metric top view.
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with = "camera",
+        help_heading = "Light and camera"
+    )]
+    ground_points: Option<PathBuf>,
+    /// Frames filmed at an angle, from the camera's pose:
+    /// height=M,tilt=DEG[,heading=DEG],fov=DEG (or focal=PX); tilt from vertical, heading a
+    /// compass bearing (0 = the ground's +y), fov horizontal.
+    #[arg(long, value_name = "SPEC", help_heading = "Light and camera")]
+    camera: Option<String>,
+    /// With a camera geometry, the ground rectangle X0,Y0,X1,Y1 in metres to reconstruct
+    /// [default: the largest the camera sees with pixel footprints within 2× of the finest].
+    #[arg(
+        long,
+        value_name = "X0,Y0,X1,Y1",
+        allow_hyphen_values = true,
+        help_heading = "Light and camera"
+    )]
+    ground_domain: Option<String>,
+    /// With a camera geometry, keep the heights where the rectified frame shows them instead
+    /// of moving them to where the camera's rays met the surface.
+    #[arg(long, help_heading = "Light and camera")]
+    no_parallax: bool,
+    /// Direction towards the light, LX,LY,LZ (z up); estimated when absent.
+    #[arg(long, value_parser = parse_light, allow_hyphen_values = true, help_heading = "Light and camera")]
+    light: Option<[f32; 3]>,
+    /// Sun azimuth in the image, degrees (0 = light from the right, 90 = from the top of the
+    /// image; with a camera geometry, from the ground's +x towards +y, e.g. east and north);
+    /// with --sun-elevation, instead of --light.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        value_name = "DEG",
+        help_heading = "Light and camera"
+    )]
+    sun_azimuth: Option<f32>,
+    /// Sun elevation above the horizon, degrees (1–90); with --sun-azimuth.
+    #[arg(long, value_name = "DEG", help_heading = "Light and camera")]
+    sun_elevation: Option<f32>,
+    /// Surface albedo (the shading's gain; the video's static offset is fitted with it);
+    /// calibrated per frame when absent.
+    #[arg(long, allow_negative_numbers = true, help_heading = "Light and camera")]
+    albedo: Option<f32>,
+    /// Remove each frame's best-fit plane from its heights (for frames much wider than their
+    /// waves that show a ramp along the light's direction).
+    #[arg(long, help_heading = "Light and camera")]
+    level_heights: bool,
+    /// Remove a plane that stays the same in every frame's heights (the static part of the
+    /// time-mean heights' plane: water cannot hold a tilt), for clips of several wave
+    /// periods.
+    #[arg(long, help_heading = "Light and camera")]
+    remove_static_tilt: bool,
+    /// Glossy water reflecting the sun (with the sun given): auto reads the specular lobe from
+    /// the frames when they show one and solves under its effective light, on always, off
+    /// never (a matte body) [default: auto].
+    #[arg(long, value_enum, help_heading = "Light and camera")]
+    specular: Option<fluidrec::pipeline::Specular>,
+    /// GGX roughness of the water's specular lobe, 0.01–1 [default: 0.45].
+    #[arg(long, allow_negative_numbers = true, help_heading = "Light and camera")]
+    roughness: Option<f32>,
+    /// Ambient (sky) light in linear image units (0–0.9), subtracted before shape from
+    /// shading [default: 0].
+    #[arg(long, allow_negative_numbers = true, help_heading = "Light and camera")]
+    ambient: Option<f32>,
+    /// Domain width of a frame in metres [default: 1.0; with a camera geometry, set by it].
+    #[arg(long, allow_negative_numbers = true, help_heading = "Fluid")]
+    width: Option<f32>,
+    /// Still-water depth in metres [default: 0.1].
+    #[arg(long, allow_negative_numbers = true, help_heading = "Fluid")]
+    depth: Option<f32>,
     /// Fluid particle spacing in metres [default: min(width/48, depth/5)].
-    #[arg(long, allow_negative_numbers = true, conflicts_with = "detail")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        conflicts_with = "detail",
+        help_heading = "Fluid"
+    )]
     spacing: Option<f32>,
     /// Particles across the frame width instead of --spacing: the spacing becomes
     /// min(width/N, depth/5) [default: 48]. The memory and work estimates are printed first;
     /// the guided run's cost grows about with N⁴.
-    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    #[arg(
+        long,
+        value_name = "N",
+        allow_negative_numbers = true,
+        help_heading = "Fluid"
+    )]
     detail: Option<f32>,
     /// Guiding model [default: multilayer].
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Fluid")]
     method: Option<MethodArg>,
     /// Pressure solver of the guided fluid: dfsph, or wcsph (the paper's) [default: dfsph].
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Fluid")]
     solver: Option<fluidrec::pipeline::Solver>,
     /// Longest SPH step of the guided fluid in seconds; steps are otherwise as long as the
     /// flow's CFL condition allows [default: 0.01].
@@ -271,41 +296,42 @@ struct CommonArgs {
         long,
         value_name = "S",
         allow_negative_numbers = true,
-        conflicts_with = "iterations_per_frame"
+        conflicts_with = "iterations_per_frame",
+        help_heading = "Fluid"
     )]
     max_step: Option<f32>,
     /// The paper's fixed schedule instead of adaptive steps: N guiding iterations per video
     /// frame (the paper's 20 is 0.002 s at 25 fps).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", help_heading = "Fluid")]
     iterations_per_frame: Option<usize>,
     /// The targets' horizontal velocity: flow (the optical flow, the paper's),
     /// mass-conserving (the linear-wave potential flow of the height change: the water's
     /// orbital velocity under waves, blind to a uniform current) or auto (mass-conserving
     /// when the first frames move as linear waves over still water, else flow) [default: auto].
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Fluid")]
     velocity: Option<VelocityArg>,
     /// Offset of the baseline's single layer from ΔH, in metres (with --method nie2019).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, help_heading = "Fluid")]
     baseline_offset: Option<f32>,
-    /// Do not correct uneven illumination.
-    #[arg(long)]
-    no_illumination: bool,
-    /// Keep isolated outliers (foam specks, glints, dead pixels) instead of replacing them by
-    /// their 5×5 median.
-    #[arg(long)]
-    no_despeckle: bool,
-    /// σ in pixels of the Gaussian low-pass (0 = off) [default: 1.5].
-    #[arg(long, allow_negative_numbers = true)]
-    lowpass: Option<f32>,
-    /// Transfer curve of the frames: auto (from the file; untagged 8-bit is sRGB), srgb,
-    /// bt709, hlg, linear or gamma=G [default: auto].
-    #[arg(long, value_name = "CURVE")]
-    transfer: Option<String>,
+    /// Output folder.
+    #[arg(long, required_unless_present = "plan", help_heading = "Output")]
+    out: Option<PathBuf>,
+    /// Print what the run would do as one JSON object (frames, frame size, memory estimate in
+    /// bytes, threads, particle-steps) and exit without writing anything: for a scheduler
+    /// reserving a job's memory and cores.
+    #[arg(long, help_heading = "Output")]
+    plan: bool,
+    /// Replace an existing output folder (only once the new result is complete).
+    #[arg(long, help_heading = "Output")]
+    force: bool,
+    /// TOML file with any of the parameters below (flags win).
+    #[arg(long, help_heading = "Output")]
+    config: Option<PathBuf>,
     /// Worker threads (all cores by default; results do not depend on it).
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     threads: Option<usize>,
     /// Skip the preview images.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     no_previews: bool,
 }
 

@@ -12,4 +12,5 @@ mod hostile;
 mod hostile_frames;
 mod hostile_round2;
 mod oblique;
+mod readme_options;
 mod serve;
