@@ -18,11 +18,10 @@ out: results
 overlap: 8
 
 # Memory asked per job: fluidrec's --plan estimate × memory_margin
-# + memory_base_mb (the process itself, ffmpeg, and the Snakemake that runs
-# inside a Slurm job). Measured by .ci/workflow: peaks stay well below the
-# estimate alone; see README.md.
+# + memory_base_mb (what runs beside fluidrec: on Slurm two Snakemake processes
+# of ~150 MiB each, the shell, ffmpeg). See README.md for the measured figures.
 memory_margin: 1.25
-memory_base_mb: 256
+memory_base_mb: 512
 
 # Wall time per job in minutes (Slurm's --time; ignored locally).
 runtime:

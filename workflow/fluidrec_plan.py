@@ -27,6 +27,15 @@ WORKFLOW_FLAGS = ("--out", "--force", "--plan", "--threads", "--overlap", "--qui
 CHUNK_FLAGS = ("--frames",)
 
 
+# mem_mb = ceil(memory_bytes × MARGIN / MiB) + BASE_MB (config: memory_margin,
+# memory_base_mb). The base covers what runs beside fluidrec in a job: on Slurm
+# two Snakemake processes (the batch step's and the srun step's, ~150 MiB each
+# as .ci/workflow measures them), the job's shell, and the ffmpeg decoding a
+# video file.
+DEFAULT_MEMORY_MARGIN = 1.25
+DEFAULT_MEMORY_BASE_MB = 512
+
+
 class PlanError(Exception):
     """fluidrec could not plan a run (bad input, bad flags, old binary)."""
 
@@ -124,7 +133,6 @@ def mem_mb(memory_bytes: int, margin: float, base_mb: int) -> int:
     """Memory to request: fluidrec's estimate × margin + a fixed base, in MiB.
 
     The estimate covers fluidrec's own large buffers (shape from shading's frames,
-    the fluid's particles); the base covers the process itself, the ffmpeg that
-    decodes a video file, and the Snakemake that runs inside a Slurm job.
+    the fluid's particles); the base what runs beside it (DEFAULT_MEMORY_BASE_MB).
     """
     return int(math.ceil(memory_bytes * margin / 2**20)) + int(base_mb)
