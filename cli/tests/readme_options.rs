@@ -146,7 +146,7 @@ fn the_readme_tables_are_the_help_and_the_config() {
                 .is_ok_and(|l| (l - n.as_f64().unwrap()).abs() <= 1e-6 * l.abs().max(1.0)),
             serde_json::Value::String(s) => literal == s,
             serde_json::Value::Bool(b) => literal == b.to_string(),
-            other => literal == other.to_string(),
+            other => *other == *literal,
         };
         assert!(
             same,

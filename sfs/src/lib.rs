@@ -106,6 +106,7 @@ pub mod input;
 pub mod light;
 pub mod metrics;
 pub mod npy;
+pub mod passes;
 pub mod preprocess;
 pub mod sequence;
 pub mod solver;
@@ -126,6 +127,10 @@ pub use input::{FolderListing, InputKind, input_kind, scan_folder};
 pub use light::{
     AMBIGUITY_THRESHOLD, LightEstimate, MAX_PLAUSIBLE_SLANT, MIN_PLAUSIBLE_SLANT, ShadingEstimate,
     TiltSign, estimate_light, estimate_light_frames, estimate_shading,
+};
+pub use passes::{
+    FirstPass, LightPass, SequenceError, SequenceParams, SequenceShading, SpecularChoice,
+    SpecularMode,
 };
 pub use preprocess::{
     IlluminationCorrection, MAX_BLUR_SIGMA_PX, MAX_LOWPASS_PX, MAX_POLYNOMIAL_DEGREE,

@@ -257,7 +257,7 @@ impl Default for ReconstructConfig {
             level_heights: false,
             remove_static_tilt: false,
             specular: Specular::Auto,
-            roughness: 0.45,
+            roughness: sfs::passes::DEFAULT_ROUGHNESS,
             start: 0,
             end: None,
             stride: 1,
@@ -794,6 +794,28 @@ impl ReconstructConfig {
             width: self.width,
             depth: self.depth,
             ..SfsParams::default()
+        }
+    }
+
+    /// The parameters of shape from shading over the video ([`sfs::passes`]), with the light
+    /// given (`None`: estimated) and the pixels the camera sees (`None`: all).
+    pub fn sequence_params(
+        &self,
+        light: Option<Light>,
+        mask: Option<Vec<bool>>,
+    ) -> sfs::SequenceParams {
+        sfs::SequenceParams {
+            preprocess: self.preprocess_params(),
+            sfs: self.sfs_params(light.unwrap_or_default()),
+            light,
+            specular: match self.specular {
+                Specular::Auto => sfs::SpecularMode::Auto,
+                Specular::On => sfs::SpecularMode::On,
+                Specular::Off => sfs::SpecularMode::Off,
+            },
+            roughness: self.roughness,
+            remove_static_tilt: self.remove_static_tilt,
+            mask,
         }
     }
 

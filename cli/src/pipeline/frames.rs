@@ -11,10 +11,7 @@ use guiding::{Grid2, SurfaceFrame};
 use optflow::{HornSchunckParams, Image};
 use rayon::prelude::*;
 use sfs::npy::write_npy_f32;
-use sfs::{
-    Frame, FrameReader, FrameSelection, HeightField, SequencePreprocessor, SfsSolver,
-    TransferDecision,
-};
+use sfs::{Frame, FrameReader, FrameSelection, HeightField, TransferDecision};
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -188,8 +185,8 @@ pub(super) struct WindowFrame {
 /// each frame's [`SurfaceFrame`] out once its successor is known.
 pub(super) struct FrameStream<'a> {
     pub(super) source: Box<dyn Iterator<Item = Result<Frame>> + 'a>,
-    pub(super) preprocessor: &'a SequencePreprocessor,
-    pub(super) solver: &'a SfsSolver,
+    /// Shape from shading with the video's decisions ([`sfs::SequenceShading`]).
+    pub(super) shading: &'a sfs::SequenceShading,
     pub(super) flow: HornSchunckParams,
     pub(super) config: &'a ReconstructConfig,
     pub(super) dir: &'a Path,
@@ -206,9 +203,6 @@ pub(super) struct FrameStream<'a> {
     /// Frames handed out so far.
     pub(super) emitted: usize,
     pub(super) albedo_sum: f32,
-    /// The plane of the time-mean heights, removed from every frame
-    /// (`ReconstructConfig::remove_static_tilt`).
-    pub(super) static_tilt: Option<sfs::TimeMeanPlane>,
 }
 
 impl FrameStream<'_> {
@@ -246,22 +240,15 @@ impl FrameStream<'_> {
         let pre: Vec<Frame> = stages.timed("preprocess", || {
             inputs
                 .par_iter()
-                .map(|f| self.preprocessor.apply(f))
+                .map(|f| self.shading.preprocessor.apply(f))
                 .collect()
         });
         let (solutions, pre) = match self.config.parallax_rectification() {
             None => {
                 let solutions = stages.timed("shape from shading", || {
-                    pre.chunks(8)
-                        .map(|chunk| self.solver.solve_batch(chunk, true))
-                        .collect::<Result<Vec<_>, _>>()
+                    self.shading.heights_of_preprocessed(&pre)
                 });
-                let solutions: Vec<sfs::SfsSolution> = solutions
-                    .context("shape from shading")?
-                    .into_iter()
-                    .flatten()
-                    .collect();
-                (solutions, pre)
+                (solutions.context("shape from shading")?, pre)
             }
             Some(rect) => {
                 // An oblique camera sees a crest displaced along its ray: the frame's shading
@@ -271,14 +258,19 @@ impl FrameStream<'_> {
                 let depth = self.config.depth;
                 let solved = stages.timed("shape from shading", || {
                     pre.par_iter()
-                        .map(|f| rect.solve_with_parallax(self.solver, f, depth))
-                        .collect::<Result<Vec<_>, _>>()
+                        .map(|f| {
+                            let (mut s, moved) =
+                                rect.solve_with_parallax(&self.shading.solver, f, depth)?;
+                            self.shading.level(&mut s.height);
+                            Ok((s, moved))
+                        })
+                        .collect::<Result<Vec<_>, sfs::SfsError>>()
                 });
                 solved.context("shape from shading")?.into_iter().unzip()
             }
         };
         let first = self.next_index;
-        let mut heights: Vec<HeightField> = solutions
+        let heights: Vec<HeightField> = solutions
             .into_iter()
             .enumerate()
             .map(|(k, s)| {
@@ -288,9 +280,6 @@ impl FrameStream<'_> {
                 s.height
             })
             .collect();
-        if let Some(plane) = &self.static_tilt {
-            heights.iter_mut().for_each(|h| plane.level(h));
-        }
         for (k, h) in heights.iter().enumerate() {
             crate::limits::check_heights(h, self.config.depth)
                 .with_context(|| format!("frame {}", self.next_index + k))?;

@@ -19,10 +19,10 @@ use crate::manifest::{
 };
 use crate::output::OutputDir;
 use crate::preview::{self, PreviewFrame, PreviewStyle};
-use anyhow::{Context, Result, bail, ensure};
+use anyhow::{Context, Result, ensure};
 use guiding::{GuidedRun, SurfaceFrame, target_sites};
 use optflow::HornSchunckParams;
-use sfs::{Frame, Light, MeanFrame, SequencePreprocessor, SfsSolver, TransferDecision};
+use sfs::{Frame, Light, SequencePreprocessor, TransferDecision};
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -327,7 +327,14 @@ pub fn reconstruct_into(
     // overlap before them ([`ChunkRange`]); an ordinary run's are one range.
     let whole = config.sequence_pass();
     stages.begin("read", 0);
-    let (mean, sequence_frames, transfer, tilt_sample) = mean_frame(source, &whole, &mut stages)?;
+    let light_given = config.given_light()?;
+    let (mut light_pass, transfer) = first_pass(
+        source,
+        &whole,
+        config.sequence_params(light_given, seen_pixels(config)),
+        &mut stages,
+    )?;
+    let sequence_frames = light_pass.frames();
     let range = config.chunk_range(sequence_frames)?;
     let main = config.main_pass(&range);
     let n = range.kept();
@@ -346,7 +353,7 @@ pub fn reconstruct_into(
             range.start - range.guided_from
         ));
     }
-    let (cols, rows) = (mean.width, mean.height);
+    let (cols, rows) = light_pass.size();
     let (scene, params) = config.resolve(cols, rows)?;
     // `resolve` checked it; the user sees it before the heavy part.
     stages.note(
@@ -367,8 +374,6 @@ pub fn reconstruct_into(
     if stop == Stop::Fluid {
         stages.note(&work_estimate(&scene, &params, range.read()));
     }
-    let preprocessor = SequencePreprocessor::fit(&mean, &config.preprocess_params());
-    drop(mean);
     if config.previews
         && let Some(rect) = config.rectification.as_deref()
     {
@@ -379,78 +384,49 @@ pub fn reconstruct_into(
     }
 
     stages.begin("light", 1);
-    let light = choose_light(source, &whole, &preprocessor, sequence_frames)?;
-    for note in &light.notes {
+    if light_pass.needs_frames() {
+        // The light pooled over up to 32 preprocessed frames spread over the video.
+        for frame in source.frames(&whole)? {
+            light_pass.offer(&frame?);
+        }
+    }
+    // The light, the specular lobe, a given albedo's static offset, the static tilt and the
+    // factorisation: the video's decisions, made once (`sfs::passes`).
+    let shading = stages
+        .timed("shape from shading", || light_pass.finish())
+        .map_err(|e| match e {
+            sfs::SequenceError::Light(_) => {
+                anyhow::anyhow!("{e} (pass --sun-azimuth/--sun-elevation)")
+            }
+            sfs::SequenceError::Specular(_) => anyhow::anyhow!("--specular on: {e}"),
+            e => anyhow::Error::new(e),
+        })?;
+    stages.advance(1);
+    let (light, estimate) = (shading.light, shading.estimate.as_ref());
+    let (mut notes, arrows) = light_notes(light, estimate);
+    if let Some(sfs::SpecularChoice {
+        estimate: e,
+        applied: true,
+    }) = &shading.specular
+    {
+        let l = e.effective.light;
+        notes.push(format!(
+            "specular lobe: the frames show the sun's glitter (image skewness {:+.3}, lobe \
+             {:.2}× the body at roughness {}); shape from shading solves under its effective \
+             light, slant {:.1}° tilt {:.1}° (--specular off for a matte body)",
+            e.skewness, e.lobe_ratio, config.roughness, l.slant_deg, l.tilt_deg
+        ));
+        if config.albedo.is_some() {
+            notes.push(
+                "specular lobe: the albedo given is the body's, not the effective shading's: \
+                 shape from shading calibrates it from the frames"
+                    .to_string(),
+            );
+        }
+    }
+    for note in &notes {
         stages.note(note);
     }
-    let (estimate, mut notes) = (light.estimate, light.notes);
-    let (arrows, light) = (light.arrows, light.light);
-    let specular = choose_specular(config, light, &preprocessor, tilt_sample.as_ref())?;
-    // The light shape from shading solves under: the sun's, or the lobe's effective one.
-    let sfs_light = match &specular {
-        Some(SpecularChoice {
-            estimate: e,
-            applied: true,
-        }) => {
-            let l = e.effective.light;
-            let note = format!(
-                "specular lobe: the frames show the sun's glitter (image skewness {:+.3}, lobe \
-                 {:.2}× the body at roughness {}); shape from shading solves under its effective \
-                 light, slant {:.1}° tilt {:.1}° (--specular off for a matte body)",
-                e.skewness, e.lobe_ratio, config.roughness, l.slant_deg, l.tilt_deg
-            );
-            stages.note(&note);
-            notes.push(note);
-            if config.albedo.is_some() {
-                let note = "specular lobe: the albedo given is the body's, not the effective \
-                            shading's: shape from shading calibrates it from the frames"
-                    .to_string();
-                stages.note(&note);
-                notes.push(note);
-            }
-            l
-        }
-        _ => light,
-    };
-    // The factorisation is shape from shading's work (once per run), not the light's.
-    let mask = seen_pixels(config, cols, rows);
-    let make_solver = |params: &sfs::SfsParams| match &mask {
-        None => SfsSolver::new(cols, rows, params),
-        Some(valid) => SfsSolver::with_mask(cols, rows, params, valid),
-    };
-    let mut sfs_params = config.sfs_params(sfs_light);
-    if specular.as_ref().is_some_and(|sp| sp.applied) {
-        // A given albedo describes the body; under the lobe's effective light it is calibrated.
-        sfs_params.albedo = None;
-    }
-    if sfs_params.albedo.is_some()
-        && let Some(sample) = tilt_sample.as_ref()
-    {
-        // A given albedo's offset is the video's static one (a mismatched albedo is the same
-        // in every frame; a tilt of the water is not): `sfs::static_offset`.
-        let offset = stages
-            .timed("shape from shading", || {
-                let per_frame = make_solver(&sfs_params)?;
-                sfs::static_offset(sample, &preprocessor, &per_frame)
-            })
-            .context("the given albedo's offset")?;
-        sfs_params.offset = Some(offset);
-    }
-    let solver = stages
-        .timed("shape from shading", || make_solver(&sfs_params))
-        .context("shape from shading")?;
-    stages.advance(1);
-    let static_tilt = tilt_sample
-        .filter(|_| config.remove_static_tilt)
-        .map(|sample| {
-            // Water holds no tilt over seconds: a plane that stays in every frame is the
-            // solver's (ARCHITECTURE.md, "A level time-mean").
-            stages.timed("shape from shading", || {
-                sfs::TimeMeanPlane::of_sample(&sample, &preprocessor, &solver, config.depth)
-            })
-        })
-        .transpose()
-        .context("the static tilt's sample of frames")?;
 
     let stream = |pass: &ReconstructConfig,
                   frames: usize,
@@ -459,8 +435,7 @@ pub fn reconstruct_into(
      -> Result<FrameStream<'_>> {
         Ok(FrameStream {
             source: source.frames(pass)?,
-            preprocessor: &preprocessor,
-            solver: &solver,
+            shading: &shading,
             flow: HornSchunckParams::for_size(cols, rows),
             config,
             dir,
@@ -474,7 +449,6 @@ pub fn reconstruct_into(
                 1.0 / config.kept_frame_rate(),
             )
             .context("guiding input")?,
-            static_tilt,
             emitted: 0,
             albedo_sum: 0.0,
         })
@@ -584,8 +558,8 @@ pub fn reconstruct_into(
     let timings = finish_with_previews(stages, config.previews, dir, n, &records, &page_notes)?;
 
     let manifest = RunSummary {
-        specular: specular.as_ref(),
-        albedo_offset: solver.params().offset,
+        specular: shading.specular.as_ref(),
+        albedo_offset: shading.solver.params().offset,
         name,
         stop,
         cols,
@@ -594,12 +568,12 @@ pub fn reconstruct_into(
         params: &params,
         run: &run,
         light,
-        estimate: estimate.as_ref(),
+        estimate,
         albedo: config.albedo.unwrap_or(calibrated_albedo),
         settled: &settled,
         transfer,
         velocity,
-        preprocessor: &preprocessor,
+        preprocessor: &shading.preprocessor,
         kinds,
         chunk: config.overlap.map(|overlap| ChunkInfo {
             range,
@@ -625,7 +599,7 @@ fn guide_frames(
 ) -> Result<Vec<FrameRecord>> {
     let (config, dir) = (frames.config, frames.dir);
     let written = frames.written.clone();
-    let (cols, rows) = frames.solver.size();
+    let (cols, rows) = frames.shading.solver.size();
     let dx = scene.width / cols as f32;
     let mut style = None;
     let mut records = Vec::with_capacity(frames.n);
@@ -701,7 +675,7 @@ fn guide_frames(
 /// What a finished run hands to its `run.json`.
 struct RunSummary<'a> {
     /// The specular lobe's estimate, when the run made one.
-    specular: Option<&'a SpecularChoice>,
+    specular: Option<&'a sfs::SpecularChoice>,
     /// The static offset of a given albedo's shading.
     albedo_offset: Option<f32>,
     name: &'a str,
@@ -837,166 +811,60 @@ impl RunSummary<'_> {
     }
 }
 
-/// The pixels of the `cols × rows` frames (rectified, then downscaled) that the camera sees,
-/// or `None` when it sees them all (or there is no camera geometry).
-fn seen_pixels(config: &ReconstructConfig, cols: usize, rows: usize) -> Option<Vec<bool>> {
+/// The pixels of the rectified grid (the frames', after downscaling) that the camera sees, or
+/// `None` when it sees them all (or there is no camera geometry).
+fn seen_pixels(config: &ReconstructConfig) -> Option<Vec<bool>> {
     let rect = config.rectification.as_deref()?;
-    if rect.valid.iter().all(|&v| v) {
-        return None;
-    }
-    // The rectified grid is the frames' (`downscale` coarsens it, not the frames).
-    (cols * rows == rect.valid.len()).then(|| rect.valid.clone())
+    (!rect.valid.iter().all(|&v| v)).then(|| rect.valid.clone())
 }
 
-/// The first pass: the mean frame, the frame count, the transfer curve (mixed sizes refused)
-/// and, for `remove_static_tilt` and the specular lobe's estimate, frames spread over the
-/// whole video.
-#[allow(clippy::type_complexity)]
-fn mean_frame(
+/// The first pass ([`sfs::FirstPass`]): every frame once, for the mean frame and the spread
+/// sample; and the transfer curve the frames are decoded with.
+fn first_pass(
     source: FrameSource<'_>,
     config: &ReconstructConfig,
+    params: sfs::SequenceParams,
     stages: &mut Stages<'_, '_>,
-) -> Result<(
-    Frame,
-    usize,
-    Option<TransferDecision>,
-    Option<sfs::SpreadSample>,
-)> {
-    let mut mean = MeanFrame::default();
-    let mut sample = None;
+) -> Result<(sfs::LightPass, Option<TransferDecision>)> {
+    let mut first = sfs::FirstPass::new(params);
     let (pass, transfer) = source.frames_and_transfer(config)?;
     for (k, frame) in pass.enumerate() {
-        let frame = frame?;
-        if config.remove_static_tilt || config.wants_specular() || config.albedo.is_some() {
-            sample
-                .get_or_insert_with(|| sfs::SpreadSample::for_static_tilt(&frame))
-                .offer(&frame);
-        }
-        if !mean.add(&frame) {
-            let first = mean.mean().context("no first frame")?;
-            bail!(
-                "frame {k} is {}×{} but the first frame is {}×{}",
-                frame.width,
-                frame.height,
-                first.width,
-                first.height
-            );
-        }
+        first.offer(&frame?)?;
         stages.advance(k + 1);
     }
-    let n = mean.count();
-    let mean = mean.mean().context("no frames for the selected range")?;
-    Ok((mean, n, transfer, sample))
+    let light = first.finish().map_err(|e| match e {
+        sfs::SequenceError::NoFrames => anyhow::anyhow!("no frames for the selected range"),
+        e => anyhow::Error::new(e),
+    })?;
+    Ok((light, transfer))
 }
 
-/// The run's light: given, or estimated from the frames, with what the user must be told.
-struct LightChoice {
+/// What the user must be told about the run's light, shown on stderr and at the top of the
+/// preview page, and the directions drawn on the preview (both candidates when the estimate
+/// could not tell them apart).
+fn light_notes(
     light: Light,
-    /// The estimate when the light was not given.
-    estimate: Option<sfs::LightEstimate>,
-    /// Warnings, shown on stderr and at the top of the preview page.
-    notes: Vec<String>,
-    /// The directions drawn on the preview: both candidates when the estimate could not tell
-    /// them apart.
-    arrows: Vec<[f32; 3]>,
-}
-
-/// The specular lobe read from the frames (`ReconstructConfig::specular`), and whether shape
-/// from shading takes its effective light.
-struct SpecularChoice {
-    estimate: sfs::GlossyEstimate,
-    applied: bool,
-}
-
-/// The lobe's estimate over the sample's preprocessed frames under the given sun, when the run
-/// wants it ([`ReconstructConfig::wants_specular`]).
-fn choose_specular(
-    config: &ReconstructConfig,
-    light: Light,
-    preprocessor: &SequencePreprocessor,
-    sample: Option<&sfs::SpreadSample>,
-) -> Result<Option<SpecularChoice>> {
-    let Some(sample) = sample.filter(|_| config.wants_specular()) else {
-        return Ok(None);
+    estimate: Option<&sfs::LightEstimate>,
+) -> (Vec<String>, Vec<[f32; 3]>) {
+    let ambiguous = estimate.filter(|e| e.sign.ambiguous);
+    let notes = ambiguous
+        .map(ambiguity_warning)
+        .into_iter()
+        .chain(estimate.and_then(|e| sfs::albedo_warning(e.albedo, "the light estimate")))
+        .chain(estimate.iter().flat_map(|e| {
+            e.doubts.iter().map(|d| {
+                format!(
+                    "warning: the light estimate is uncertain: {d} (glossy water reflecting the \
+                     sun misleads it: give --sun-azimuth and --sun-elevation)"
+                )
+            })
+        }))
+        .collect();
+    let arrows = match ambiguous {
+        Some(e) => vec![light.direction(), e.alternative.direction()],
+        None => vec![light.direction()],
     };
-    let frames = sample.preprocessed(preprocessor);
-    let estimate = match sfs::estimate_glossy(
-        &frames,
-        light,
-        config.roughness,
-        sfs::glossy::WATER_F0,
-        config.ambient,
-    ) {
-        Ok(e) => e,
-        // Frames the estimator cannot read (no contrast, too dark) are the solver's to
-        // refuse: the lobe is then not applied.
-        Err(_) if config.specular == super::Specular::Auto => return Ok(None),
-        Err(e) => return Err(e).context("--specular on: the lobe's estimate"),
-    };
-    let applied = match config.specular {
-        super::Specular::On => true,
-        super::Specular::Auto => estimate.lobe_evident(),
-        super::Specular::Off => false,
-    };
-    Ok(Some(SpecularChoice { estimate, applied }))
-}
-
-/// The light stage: the configured light, or the estimate pooled over the frames.
-fn choose_light(
-    source: FrameSource<'_>,
-    config: &ReconstructConfig,
-    preprocessor: &SequencePreprocessor,
-    n: usize,
-) -> Result<LightChoice> {
-    let (light, estimate) = match config.given_light()? {
-        Some(l) => (l, None),
-        None => {
-            let e = estimate_light(source, config, preprocessor, n)?;
-            (e.light, Some(e))
-        }
-    };
-    let ambiguous = estimate.as_ref().filter(|e| e.sign.ambiguous);
-    Ok(LightChoice {
-        light,
-        notes: ambiguous
-            .map(ambiguity_warning)
-            .into_iter()
-            .chain(
-                estimate
-                    .as_ref()
-                    .and_then(|e| sfs::albedo_warning(e.albedo, "the light estimate")),
-            )
-            .chain(estimate.iter().flat_map(|e| {
-                e.doubts.iter().map(|d| {
-                    format!(
-                        "warning: the light estimate is uncertain: {d} (glossy water reflecting \
-                         the sun misleads it: give --sun-azimuth and --sun-elevation)"
-                    )
-                })
-            }))
-            .collect(),
-        arrows: match ambiguous {
-            Some(e) => vec![light.direction(), e.alternative.direction()],
-            None => vec![light.direction()],
-        },
-        estimate,
-    })
-}
-
-/// The light pooled over up to 32 preprocessed frames spread over the video (a second pass).
-fn estimate_light(
-    source: FrameSource<'_>,
-    config: &ReconstructConfig,
-    preprocessor: &SequencePreprocessor,
-    n: usize,
-) -> Result<sfs::LightEstimate> {
-    let mut sample = sfs::LightSample::new(n);
-    for frame in source.frames(config)? {
-        sample.offer(&frame?, Some(preprocessor));
-    }
-    sample
-        .estimate()
-        .context("cannot estimate the light from the frames (pass --sun-azimuth/--sun-elevation)")
+    (notes, arrows)
 }
 
 /// The line that says how much SPH work a guided run of `frames` frames is. The particle count
