@@ -375,6 +375,29 @@ pub struct SequenceShading {
 }
 
 impl SequenceShading {
+    /// All passes over a video: `frames` opens a new pass over its frames each time it is
+    /// called (once, or twice when the light is estimated).
+    pub fn from_frames<I, E>(
+        params: SequenceParams,
+        mut frames: impl FnMut() -> Result<I, E>,
+    ) -> Result<Self, Box<dyn std::error::Error + Send + Sync>>
+    where
+        I: Iterator<Item = Result<Frame, E>>,
+        E: Into<Box<dyn std::error::Error + Send + Sync>>,
+    {
+        let mut first = FirstPass::new(params);
+        for frame in frames().map_err(Into::into)? {
+            first.offer(&frame.map_err(Into::into)?)?;
+        }
+        let mut light = first.finish()?;
+        if light.needs_frames() {
+            for frame in frames().map_err(Into::into)? {
+                light.offer(&frame.map_err(Into::into)?);
+            }
+        }
+        Ok(light.finish()?)
+    }
+
     /// The light shape from shading solves under: the sun's, or the lobe's effective one.
     pub fn solve_light(&self) -> Light {
         self.solver.params().light
@@ -382,9 +405,12 @@ impl SequenceShading {
 
     /// The heights of one frame as read: preprocessed, solved and levelled.
     pub fn heights(&self, frame: &Frame) -> Result<SfsSolution, SfsError> {
-        let mut solution = self
-            .solver
-            .solve_detailed(&self.preprocessor.apply(frame))?;
+        self.heights_of_preprocessed_frame(&self.preprocessor.apply(frame))
+    }
+
+    /// The heights of one frame already preprocessed (`self.preprocessor.apply`), levelled.
+    pub fn heights_of_preprocessed_frame(&self, frame: &Frame) -> Result<SfsSolution, SfsError> {
+        let mut solution = self.solver.solve_detailed(frame)?;
         self.level(&mut solution.height);
         Ok(solution)
     }
