@@ -1,5 +1,11 @@
 //! `sfs`: from a monocular video of water to one height field per frame (paper §5.2, §7.1).
 //!
+//! For a whole video, [`passes`] is the one entry: [`SequenceShading::from_frames`] (or its
+//! steps [`FirstPass`] → [`LightPass`] → [`SequenceShading`], which the caller drives one
+//! frame at a time) makes the video's decisions once — the illumination on the mean frame, the
+//! light given or estimated, the specular lobe, a given albedo's static offset, the static
+//! tilt — and then gives each frame's heights, as `fluidrec reconstruct` does.
+//!
 //! Entry points, in pipeline order:
 //! - [`load_frames`] / [`FrameReader`]: luminance frames from a folder (natural file order), a
 //!   single PNG/JPEG image, or a video decoded by the system `ffmpeg`, with a
