@@ -308,8 +308,8 @@ fn write_stitched(dir: &Path, read: &[(PathBuf, RunManifest, ChunkInfo)]) -> Res
 
 /// Write the fluid PLY `from` to `to` with every id raised by `offset`; the largest id read.
 fn renumber_fluid(from: &Path, to: &Path, offset: u64) -> Result<Option<u32>> {
-    let mut data =
-        sph_core::ply::read_ply(from).with_context(|| format!("cannot read {}", from.display()))?;
+    // The reader's errors name the file.
+    let mut data = sph_core::ply::read_ply(from)?;
     let largest = data.ids.iter().copied().max();
     for id in &mut data.ids {
         let raised = u64::from(*id) + offset;
