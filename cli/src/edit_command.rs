@@ -175,47 +175,20 @@ impl FromStr for Polygon {
     }
 }
 
-fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    if parts.len() != N {
-        return Err(format!("expected {N} comma-separated numbers, got `{s}`"));
-    }
-    let mut out = [0.0; N];
-    for (o, p) in out.iter_mut().zip(parts) {
-        *o = p
-            .parse::<f32>()
-            .map_err(|e| format!("`{p}` is not a number ({e})"))?;
-        if !o.is_finite() {
-            return Err(format!("`{p}` is not finite"));
-        }
-    }
-    Ok(out)
-}
-
 fn parse_click(s: &str) -> Result<[f32; 3], String> {
-    parse_floats::<3>(s)
+    crate::parse::floats::<3>(s)
 }
 
 fn parse_pair(s: &str) -> Result<[f32; 2], String> {
-    parse_floats::<2>(s)
+    crate::parse::floats::<2>(s)
 }
 
 fn parse_range(s: &str) -> Result<FrameRange, String> {
-    let (a, b) = s
-        .split_once("..")
-        .ok_or_else(|| format!("expected A..B or A.., got `{s}`"))?;
-    let start = a
-        .trim()
-        .parse()
-        .map_err(|e| format!("`{a}` is not a frame index ({e})"))?;
-    let end = if b.trim().is_empty() {
-        usize::MAX
-    } else {
-        b.trim()
-            .parse()
-            .map_err(|e| format!("`{b}` is not a frame index ({e})"))?
-    };
-    Ok(FrameRange { start, end })
+    let (start, end) = crate::parse::frame_range(s)?;
+    Ok(FrameRange {
+        start,
+        end: end.unwrap_or(usize::MAX),
+    })
 }
 
 impl RegionArgs {

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod edit_command;
+mod parse;
 
 #[derive(Parser)]
 #[command(
@@ -52,7 +53,7 @@ enum Command {
         #[arg(long, default_value_t = 50)]
         frames: usize,
         /// Frame size in pixels, COLSxROWS.
-        #[arg(long, default_value = "176x144", value_parser = parse_size)]
+        #[arg(long, default_value = "176x144", value_parser = parse::size)]
         size: (usize, usize),
         /// Fluid particle spacing (m); default from the frame size.
         #[arg(long)]
@@ -161,7 +162,7 @@ struct CommonArgs {
     #[arg(long, allow_negative_numbers = true, help_heading = "Input")]
     fps: Option<f32>,
     /// Frame range START..END (0-based, END exclusive; either side may be empty).
-    #[arg(long, value_parser = parse_range, help_heading = "Input")]
+    #[arg(long, value_parser = parse::frame_range, help_heading = "Input")]
     frames: Option<(usize, Option<usize>)>,
     /// Keep every N-th frame [default: 1].
     #[arg(long, help_heading = "Input")]
@@ -220,7 +221,7 @@ struct CommonArgs {
     #[arg(long, help_heading = "Light and camera")]
     no_parallax: bool,
     /// Direction towards the light, LX,LY,LZ (z up); estimated when absent.
-    #[arg(long, value_parser = parse_light, allow_hyphen_values = true, help_heading = "Light and camera")]
+    #[arg(long, value_parser = parse::floats::<3>, allow_hyphen_values = true, help_heading = "Light and camera")]
     light: Option<[f32; 3]>,
     /// Sun azimuth in the image, degrees (0 = light from the right, 90 = from the top of the
     /// image; with a camera geometry, from the ground's +x towards +y, e.g. east and north);
@@ -470,41 +471,6 @@ impl CommonArgs {
         c.validate()?;
         Ok(c)
     }
-}
-
-fn parse_light(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| format!("expected LX,LY,LZ: {e}"))?;
-    <[f32; 3]>::try_from(v).map_err(|v| format!("expected three numbers, got {}", v.len()))
-}
-
-fn parse_range(s: &str) -> Result<(usize, Option<usize>), String> {
-    let (a, b) = s
-        .split_once("..")
-        .ok_or_else(|| format!("expected START..END, got {s:?}"))?;
-    let start = if a.is_empty() {
-        0
-    } else {
-        a.parse().map_err(|e| format!("bad start {a:?}: {e}"))?
-    };
-    let end = if b.is_empty() {
-        None
-    } else {
-        Some(b.parse().map_err(|e| format!("bad end {b:?}: {e}"))?)
-    };
-    Ok((start, end))
-}
-
-fn parse_size(s: &str) -> Result<(usize, usize), String> {
-    let (a, b) = s
-        .split_once('x')
-        .ok_or_else(|| format!("expected COLSxROWS, got {s:?}"))?;
-    let c = a.parse().map_err(|e| format!("bad width {a:?}: {e}"))?;
-    let r = b.parse().map_err(|e| format!("bad height {b:?}: {e}"))?;
-    Ok((c, r))
 }
 
 /// Progress bars, one per stage.
