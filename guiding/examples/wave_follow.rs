@@ -2,7 +2,7 @@
 //! surface RMSE against the target layer, its correlation and amplitude ratio.
 //! `cargo run --release -p guiding --example wave_follow` (env: WA, WV, ALL, NIE=ΔH, EP, GW, EX, SPEED, FLAT=1 for the flat settle,
 //! C = speed of sound, VISC = viscosity factor α of μ = ρ₀ α c d / 10, FAR = far_field_time,
-//! START = start_time, SOLVER=dfsph).
+//! START = start_time, SOLVER=dfsph, FRAMES = number of guided frames, default 50).
 use guiding::*;
 use sph_core::Real;
 fn main() {
@@ -100,7 +100,10 @@ fn main() {
     let started = std::time::Instant::now();
     let mut total_steps = 0;
     let (mut density_iterations, mut divergence_iterations, mut rebuilds) = (0, 0, 0);
-    for f in 0..50 {
+    let frames: usize = std::env::var("FRAMES")
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(50);
+    for f in 0..frames {
         let frame = frame_at(f);
         let c = frame.height.clone();
         let targets = run.targets(&frame).unwrap();
@@ -154,8 +157,8 @@ fn main() {
         }
     }
     println!(
-        "guided 50 frames: {total_steps} steps ({:.1}/frame, {rebuilds} rebuilt the neighbour lists), {:.1} s wall; DFSPH iterations per step: density {:.2}, divergence {:.2}",
-        total_steps as f64 / 50.0,
+        "guided {frames} frames: {total_steps} steps ({:.1}/frame, {rebuilds} rebuilt the neighbour lists), {:.1} s wall; DFSPH iterations per step: density {:.2}, divergence {:.2}",
+        total_steps as f64 / frames as f64,
         started.elapsed().as_secs_f64(),
         density_iterations as f64 / total_steps as f64,
         divergence_iterations as f64 / total_steps as f64,

@@ -27,12 +27,18 @@
 //! Positions do not change during a step's solves, so the fused pass stores every fluid
 //! pair's kernel gradient and each particle's summed boundary gradient ([`PairGradients`]);
 //! the Jacobi iterations then only gather (no kernel evaluation, no boundary list).
+//!
+//! The fused pass can find the fluid pairs itself by scanning a [`NeighbourGrid`]
+//! ([`DfsphGeometry::fluid_grid`]) instead of reading a fluid–fluid list: the pairs it stores
+//! are the same, in the same order, but no list is written, gathered into one and read back.
+//! Every pass works on chunks of [`PAIR_CHUNK`] particles (the parallel work items), whose
+//! pairs are stored chunk by chunk.
 
 use crate::boundary::BoundaryParticles;
 use crate::error::{SphError, positive};
 use crate::kernels::Kernels;
 use crate::math::{Real, Vec3};
-use crate::neighbours::NeighbourList;
+use crate::neighbours::{NeighbourGrid, NeighbourList};
 use rayon::prelude::*;
 
 /// Parameters of the DFSPH pressure solver ([`crate::PressureSolver::Dfsph`]).
@@ -109,11 +115,19 @@ pub struct DfsphGeometry<'a> {
     /// Fluid positions.
     pub positions: &'a [Vec3],
     /// Fluid–fluid neighbours (each list may include the particle itself and particles
-    /// beyond the support radius: the kernels are zero there).
+    /// beyond the support radius: the kernels are zero there). Not read when
+    /// [`Self::fluid_grid`] is given.
     pub fluid_neighbours: &'a NeighbourList,
+    /// A grid over `positions` (any cell size): when given, the fused pass
+    /// ([`density_factor_divergence`]) finds each particle's fluid neighbours strictly inside
+    /// the support radius by scanning it, in the grid's scan order (the order of the list a
+    /// query of this grid with the support radius returns), instead of reading
+    /// `fluid_neighbours`, and its boundary neighbours by scanning the boundary's grid
+    /// ([`BoundaryParticles::grid`]) instead of reading `boundary_neighbours`.
+    pub fluid_grid: Option<&'a NeighbourGrid>,
     /// Boundary particles.
     pub boundary: &'a BoundaryParticles,
-    /// Fluid–boundary neighbours.
+    /// Fluid–boundary neighbours. Not read when [`Self::fluid_grid`] is given.
     pub boundary_neighbours: &'a NeighbourList,
     /// The kernels (the cubic spline is used).
     pub kernels: &'a Kernels,
@@ -123,23 +137,51 @@ pub struct DfsphGeometry<'a> {
     pub parallel: bool,
 }
 
+/// Particles per chunk of [`PairGradients`] and per parallel work item of the DFSPH passes.
+pub const PAIR_CHUNK: usize = 512;
+
+/// The stored pairs of one chunk of [`PAIR_CHUNK`] particles (chunk `c` holds particles
+/// `c · PAIR_CHUNK ..`): row `k` owns the slots `offsets[k]..offsets[k + 1]`, which hold, in
+/// list (or grid scan) order, the neighbours `j ≠ i` strictly inside the support radius.
+#[derive(Debug, Clone, Default)]
+pub struct PairChunk {
+    /// Slot range of each row (`offsets.len()` = rows + 1).
+    pub offsets: Vec<u32>,
+    /// The neighbour `j` of each slot.
+    pub neighbour: Vec<u32>,
+    /// `∇W_ij` (cubic spline) of each slot.
+    pub fluid: Vec<Vec3>,
+    /// The viscosity kernel `W_visc(|x_ij|)` of each slot.
+    pub viscosity_kernel: Vec<Real>,
+}
+
+impl PairChunk {
+    fn clear(&mut self) {
+        self.offsets.clear();
+        self.offsets.push(0);
+        self.neighbour.clear();
+        self.fluid.clear();
+        self.viscosity_kernel.clear();
+    }
+
+    /// The slot range of row `k` of this chunk.
+    #[inline]
+    pub fn range(&self, k: usize) -> std::ops::Range<usize> {
+        self.offsets[k] as usize..self.offsets[k + 1] as usize
+    }
+}
+
 /// The kernel gradients of one step's geometry, stored by [`density_factor_divergence`] for the
-/// Jacobi iterations and the viscosity.
-///
-/// Row `i` of the fluid neighbour list owns the slots `offsets[i]..offsets[i + 1]` of the
-/// per-slot arrays; its first `within[i]` slots hold, in list order, the neighbours `j ≠ i`
-/// strictly inside the support radius. A list built with a Verlet skin carries ~1.5× more
-/// entries than that; the gathers read only the compacted prefix.
+/// Jacobi iterations and the viscosity: the in-support fluid pairs chunk by chunk
+/// ([`PairChunk`]; a list built with a Verlet skin carries ~1.5× more entries than these, the
+/// gathers read only the stored ones) and per-particle boundary sums. The buffers are reused
+/// from step to step.
 #[derive(Debug, Clone, Default)]
 pub struct PairGradients {
-    /// The neighbour `j` of each compacted slot.
-    pub neighbour: Vec<u32>,
-    /// `∇W_ij` (cubic spline) of each compacted slot.
-    pub fluid: Vec<Vec3>,
-    /// The viscosity kernel `W_visc(|x_ij|)` of each compacted slot.
-    pub viscosity_kernel: Vec<Real>,
-    /// Number of compacted slots of each row.
-    pub within: Vec<u32>,
+    /// The chunks of the particles (`len.div_ceil(PAIR_CHUNK)` of them are in use).
+    pub chunks: Vec<PairChunk>,
+    /// Number of particles.
+    pub len: usize,
     /// `Σ_b V_b ∇W_ib` of every fluid particle.
     pub boundary_sum: Vec<Vec3>,
     /// `Σ_b V_b W_visc(|x_ib|)` of every fluid particle.
@@ -168,43 +210,140 @@ impl PairGradients {
         out
     }
 
-    /// The compacted slot range of row `i` of `list` (the list these gradients were built on).
+    /// The chunks in use.
     #[inline]
-    pub fn row(&self, list: &NeighbourList, i: usize) -> std::ops::Range<usize> {
-        let a = list.offsets[i] as usize;
-        a..a + self.within[i] as usize
+    pub fn used_chunks(&self) -> &[PairChunk] {
+        &self.chunks[..self.len.div_ceil(PAIR_CHUNK)]
+    }
+
+    /// The stored neighbours of particle `i` and their kernel gradients.
+    pub fn row(&self, i: usize) -> (&[u32], &[Vec3]) {
+        let c = &self.chunks[i / PAIR_CHUNK];
+        let r = c.range(i % PAIR_CHUNK);
+        (&c.neighbour[r.clone()], &c.fluid[r])
+    }
+
+    /// Number of stored pairs.
+    pub fn pair_count(&self) -> usize {
+        self.used_chunks().iter().map(|c| c.neighbour.len()).sum()
     }
 }
 
-/// Splits `buffer` into the per-query slices of `list` (`buffer.len() == list.pair_count()`).
-fn per_query<'a, T>(mut buffer: &'a mut [T], list: &NeighbourList) -> Vec<&'a mut [T]> {
-    let mut out = Vec::with_capacity(list.len());
-    for w in list.offsets.windows(2) {
-        let (head, tail) = buffer.split_at_mut((w[1] - w[0]) as usize);
-        out.push(head);
-        buffer = tail;
+/// Runs `f((chunk index, item))` over the per-chunk `items`, in parallel or serially (the same
+/// work either way: each chunk writes only its own slots).
+fn for_each_chunk<T: Send>(parallel: bool, items: Vec<T>, f: impl Fn((usize, T)) + Sync + Send) {
+    if parallel {
+        items.into_par_iter().enumerate().for_each(f);
+    } else {
+        items.into_iter().enumerate().for_each(f);
     }
-    out
 }
 
-/// One particle's output slots of [`density_factor_divergence`].
-struct FusedSlots<'a> {
-    density: &'a mut Real,
-    factor: &'a mut Real,
-    divergence: &'a mut Real,
-    count: &'a mut u32,
-    neighbour: &'a mut [u32],
-    gradient: &'a mut [Vec3],
-    viscosity_kernel: &'a mut [Real],
-    within: &'a mut u32,
-    boundary_sum: &'a mut Vec3,
-    boundary_viscosity_sum: &'a mut Real,
+/// The per-chunk output slots of [`density_factor_divergence`].
+type FusedChunk<'a> = (
+    (
+        (
+            (
+                ((&'a mut [Real], &'a mut [Real]), &'a mut [Real]),
+                &'a mut [u32],
+            ),
+            &'a mut [Vec3],
+        ),
+        &'a mut [Real],
+    ),
+    &'a mut PairChunk,
+);
+
+/// One particle's fluid sums in [`density_factor_divergence`].
+struct FluidSums {
+    i: usize,
+    xi: Vec3,
+    vi: Vec3,
+    sum_w: Real,
+    grad: Vec3,
+    grad2: Real,
+    s_div: Real,
+    count: u32,
+}
+
+impl FluidSums {
+    /// Adds fluid particle `j` at `xj` (skipped outside the support) and stores its pair.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)] // the pass's constants, passed to stay inlined
+    fn visit(
+        &mut self,
+        pc: &mut PairChunk,
+        w: &crate::kernels::CubicSpline,
+        visc: &crate::kernels::ViscosityLaplacian,
+        h2: Real,
+        velocities: &[Vec3],
+        j: u32,
+        xj: &Vec3,
+    ) {
+        let xij = self.xi - xj;
+        let r2 = xij.norm_squared();
+        if r2 >= h2 {
+            return;
+        }
+        self.count += 1;
+        let r = r2.sqrt();
+        let (wij, gw) = w.value_and_gradient(&xij, r);
+        self.sum_w += wij;
+        let ju = j as usize;
+        if ju != self.i {
+            pc.neighbour.push(j);
+            pc.fluid.push(gw);
+            pc.viscosity_kernel.push(visc.value(r));
+            self.grad += gw;
+            self.grad2 += gw.norm_squared();
+            self.s_div += (self.vi - velocities[ju]).dot(&gw);
+        }
+    }
+}
+
+/// One particle's boundary sums in [`density_factor_divergence`].
+struct BoundarySums {
+    xi: Vec3,
+    vi: Vec3,
+    sum_wb: Real,
+    grad_b: Vec3,
+    s_div_b: Real,
+    visc_b: Real,
+    count: u32,
+}
+
+impl BoundarySums {
+    /// Adds the boundary particle of volume `vb` at `xb` (skipped outside the support).
+    #[inline(always)]
+    fn visit(
+        &mut self,
+        w: &crate::kernels::CubicSpline,
+        visc: &crate::kernels::ViscosityLaplacian,
+        h2: Real,
+        vb: Real,
+        xb: &Vec3,
+    ) {
+        let xib = self.xi - xb;
+        let r2 = xib.norm_squared();
+        if r2 >= h2 {
+            return;
+        }
+        self.count += 1;
+        let r = r2.sqrt();
+        let (wib, gw) = w.value_and_gradient(&xib, r);
+        self.sum_wb += vb * wib;
+        self.visc_b += vb * visc.value(r);
+        let gw = gw * vb;
+        self.grad_b += gw;
+        self.s_div_b += self.vi.dot(&gw);
+    }
 }
 
 /// One fused pass over every particle's neighbours: density `ρ_i` (kg/m³), the DFSPH factor
 /// `α_i` (m², 0 for a particle without neighbours), the relative density change rate of
 /// `velocities` (1/s), the neighbour count within the support radius, and the step's kernel
-/// gradients and viscosity kernel values into `gradients` (resized).
+/// gradients and viscosity kernel values into `gradients`. The fluid neighbours come from
+/// [`DfsphGeometry::fluid_grid`] when given, else from the fluid–fluid list.
 #[allow(clippy::too_many_arguments)] // one flat kernel over the step's buffers
 pub fn density_factor_divergence(
     g: &DfsphGeometry<'_>,
@@ -219,109 +358,110 @@ pub fn density_factor_divergence(
 ) {
     let (x, w) = (g.positions, &g.kernels.cubic);
     let visc = &g.kernels.viscosity;
-    let h2 = w.support_radius() * w.support_radius();
-    let (n, pairs) = (x.len(), g.fluid_neighbours.pair_count());
-    gradients.neighbour.resize(pairs, 0);
-    gradients.fluid.resize(pairs, Vec3::zeros());
-    gradients.viscosity_kernel.resize(pairs, 0.0);
-    gradients.within.resize(n, 0);
+    let h = w.support_radius();
+    let h2 = h * h;
+    let n = x.len();
+    let n_chunks = n.div_ceil(PAIR_CHUNK);
+    if gradients.chunks.len() < n_chunks {
+        gradients.chunks.resize_with(n_chunks, PairChunk::default);
+    }
+    gradients.len = n;
     gradients.boundary_sum.resize(n, Vec3::zeros());
     gradients.boundary_viscosity_sum.resize(n, 0.0);
-    let list = g.fluid_neighbours;
-    let slots: Vec<FusedSlots<'_>> = densities
-        .iter_mut()
-        .zip(factors.iter_mut())
-        .zip(divergence.iter_mut())
-        .zip(neighbour_counts.iter_mut())
-        .zip(per_query(&mut gradients.neighbour, list))
-        .zip(per_query(&mut gradients.fluid, list))
-        .zip(per_query(&mut gradients.viscosity_kernel, list))
-        .zip(gradients.within.iter_mut())
-        .zip(gradients.boundary_sum.iter_mut())
-        .zip(gradients.boundary_viscosity_sum.iter_mut())
-        .map(
-            |(
-                (
-                    (
-                        ((((((density, factor), divergence), count), neighbour), gradient), vk),
-                        within,
-                    ),
-                    bs,
-                ),
-                bvs,
-            )| FusedSlots {
-                density,
-                factor,
-                divergence,
-                count,
-                neighbour,
-                gradient,
-                viscosity_kernel: vk,
-                within,
-                boundary_sum: bs,
-                boundary_viscosity_sum: bvs,
-            },
-        )
+    let items: Vec<FusedChunk<'_>> = densities
+        .chunks_mut(PAIR_CHUNK)
+        .zip(factors.chunks_mut(PAIR_CHUNK))
+        .zip(divergence.chunks_mut(PAIR_CHUNK))
+        .zip(neighbour_counts.chunks_mut(PAIR_CHUNK))
+        .zip(gradients.boundary_sum.chunks_mut(PAIR_CHUNK))
+        .zip(gradients.boundary_viscosity_sum.chunks_mut(PAIR_CHUNK))
+        .zip(gradients.chunks.iter_mut())
         .collect();
-    let pass = |(i, s): (usize, FusedSlots<'_>)| {
-        let (xi, vi) = (x[i], velocities[i]);
-        let (mut sum_w, mut grad, mut grad2, mut s_div, mut n) =
-            (0.0, Vec3::zeros(), 0.0, 0.0, 0u32);
-        let mut k = 0usize;
-        for &j in list.neighbours(i) {
-            let ju = j as usize;
-            let xij = xi - x[ju];
-            let r2 = xij.norm_squared();
-            if r2 >= h2 {
-                continue;
+    let (list, grid) = (g.fluid_neighbours, g.fluid_grid);
+    let pass =
+        |(c, ((((((rho_c, fac_c), div_c), cnt_c), bs_c), bvs_c), pc)): (usize, FusedChunk<'_>)| {
+            pc.clear();
+            for k in 0..rho_c.len() {
+                let i = c * PAIR_CHUNK + k;
+                let mut acc = FluidSums {
+                    i,
+                    xi: x[i],
+                    vi: velocities[i],
+                    sum_w: 0.0,
+                    grad: Vec3::zeros(),
+                    grad2: 0.0,
+                    s_div: 0.0,
+                    count: 0,
+                };
+                let xi = acc.xi;
+                let vi = acc.vi;
+                // One inlined visit per neighbour source (a call per pair would keep the sums
+                // in memory).
+                match grid {
+                    Some(grid) => grid.for_each_neighbour(&xi, h, |j, xj| {
+                        acc.visit(pc, w, visc, h2, velocities, j, xj)
+                    }),
+                    None => {
+                        for &j in list.neighbours(i) {
+                            acc.visit(pc, w, visc, h2, velocities, j, &x[j as usize]);
+                        }
+                    }
+                }
+                let FluidSums {
+                    sum_w,
+                    grad,
+                    grad2,
+                    s_div,
+                    mut count,
+                    ..
+                } = acc;
+                pc.offsets.push(pc.neighbour.len() as u32);
+                let mut wall = BoundarySums {
+                    xi,
+                    vi,
+                    sum_wb: 0.0,
+                    grad_b: Vec3::zeros(),
+                    s_div_b: 0.0,
+                    visc_b: 0.0,
+                    count: 0,
+                };
+                match grid {
+                    Some(_) => g.boundary.grid().for_each_neighbour(&xi, h, |b, xb| {
+                        wall.visit(w, visc, h2, g.boundary.volumes[b as usize], xb)
+                    }),
+                    None => {
+                        for &b in g.boundary_neighbours.neighbours(i) {
+                            let b = b as usize;
+                            wall.visit(
+                                w,
+                                visc,
+                                h2,
+                                g.boundary.volumes[b],
+                                &g.boundary.positions[b],
+                            );
+                        }
+                    }
+                }
+                let BoundarySums {
+                    sum_wb,
+                    grad_b,
+                    s_div_b,
+                    visc_b,
+                    count: walls,
+                    ..
+                } = wall;
+                count += walls;
+                rho_c[k] = mass * sum_w + rest_density * sum_wb;
+                let v = g.volume;
+                let denom = (grad * v + grad_b).norm_squared() + v * v * grad2;
+                fac_c[k] = if denom > 1e-6 { 1.0 / denom } else { 0.0 };
+                div_c[k] = v * s_div + s_div_b;
+                cnt_c[k] = count;
+                bs_c[k] = grad_b;
+                bvs_c[k] = visc_b;
             }
-            n += 1;
-            let r = r2.sqrt();
-            let (wij, gw) = w.value_and_gradient(&xij, r);
-            sum_w += wij;
-            if ju != i {
-                s.neighbour[k] = j;
-                s.gradient[k] = gw;
-                s.viscosity_kernel[k] = visc.value(r);
-                k += 1;
-                grad += gw;
-                grad2 += gw.norm_squared();
-                s_div += (vi - velocities[ju]).dot(&gw);
-            }
-        }
-        *s.within = k as u32;
-        let (mut sum_wb, mut grad_b, mut s_div_b, mut visc_b) = (0.0, Vec3::zeros(), 0.0, 0.0);
-        for &b in g.boundary_neighbours.neighbours(i) {
-            let b = b as usize;
-            let xib = xi - g.boundary.positions[b];
-            let r2 = xib.norm_squared();
-            if r2 >= h2 {
-                continue;
-            }
-            n += 1;
-            let vb = g.boundary.volumes[b];
-            let r = r2.sqrt();
-            let (wib, gw) = w.value_and_gradient(&xib, r);
-            sum_wb += vb * wib;
-            visc_b += vb * visc.value(r);
-            let gw = gw * vb;
-            grad_b += gw;
-            s_div_b += vi.dot(&gw);
-        }
-        *s.density = mass * sum_w + rest_density * sum_wb;
-        let v = g.volume;
-        let denom = (grad * v + grad_b).norm_squared() + v * v * grad2;
-        *s.factor = if denom > 1e-6 { 1.0 / denom } else { 0.0 };
-        *s.divergence = v * s_div + s_div_b;
-        *s.count = n;
-        *s.boundary_sum = grad_b;
-        *s.boundary_viscosity_sum = visc_b;
-    };
-    if g.parallel {
-        slots.into_par_iter().enumerate().for_each(pass);
-    } else {
-        slots.into_iter().enumerate().for_each(pass);
-    }
+        };
+    for_each_chunk(g.parallel, items, pass);
 }
 
 /// Relative density change rates `(Dρ_i/Dt)/ρ₀` (1/s) of `velocities` for every particle:
@@ -332,24 +472,23 @@ pub fn divergences(
     velocities: &[Vec3],
     out: &mut [Real],
 ) {
-    let list = g.fluid_neighbours;
-    let f = |(i, d): (usize, &mut Real)| {
-        let vi = velocities[i];
-        let row = gradients.row(list, i);
-        let mut s = 0.0;
-        for (&j, gij) in gradients.neighbour[row.clone()]
-            .iter()
-            .zip(&gradients.fluid[row])
-        {
-            s += (vi - velocities[j as usize]).dot(gij);
+    let items: Vec<_> = out
+        .chunks_mut(PAIR_CHUNK)
+        .zip(gradients.used_chunks())
+        .collect();
+    let f = |(c, (out_c, pc)): (usize, (&mut [Real], &PairChunk))| {
+        for (k, d) in out_c.iter_mut().enumerate() {
+            let i = c * PAIR_CHUNK + k;
+            let vi = velocities[i];
+            let row = pc.range(k);
+            let mut s = 0.0;
+            for (&j, gij) in pc.neighbour[row.clone()].iter().zip(&pc.fluid[row]) {
+                s += (vi - velocities[j as usize]).dot(gij);
+            }
+            *d = g.volume * s + vi.dot(&gradients.boundary_sum[i]);
         }
-        *d = g.volume * s + vi.dot(&gradients.boundary_sum[i]);
     };
-    if g.parallel {
-        out.par_iter_mut().enumerate().for_each(f);
-    } else {
-        out.iter_mut().enumerate().for_each(f);
-    }
+    for_each_chunk(g.parallel, items, f);
 }
 
 /// The DFSPH pressure acceleration of the stiffness values `kappa` (m²/s²) for every
@@ -361,24 +500,23 @@ pub fn pressure_accelerations(
     kappa: &[Real],
     out: &mut [Vec3],
 ) {
-    let list = g.fluid_neighbours;
-    let f = |(i, a): (usize, &mut Vec3)| {
-        let ki = kappa[i];
-        let row = gradients.row(list, i);
-        let mut s = Vec3::zeros();
-        for (&j, gij) in gradients.neighbour[row.clone()]
-            .iter()
-            .zip(&gradients.fluid[row])
-        {
-            s += gij * (ki + kappa[j as usize]);
+    let items: Vec<_> = out
+        .chunks_mut(PAIR_CHUNK)
+        .zip(gradients.used_chunks())
+        .collect();
+    let f = |(c, (out_c, pc)): (usize, (&mut [Vec3], &PairChunk))| {
+        for (k, a) in out_c.iter_mut().enumerate() {
+            let i = c * PAIR_CHUNK + k;
+            let ki = kappa[i];
+            let row = pc.range(k);
+            let mut s = Vec3::zeros();
+            for (&j, gij) in pc.neighbour[row.clone()].iter().zip(&pc.fluid[row]) {
+                s += gij * (ki + kappa[j as usize]);
+            }
+            *a = -(s * g.volume + gradients.boundary_sum[i] * ki);
         }
-        *a = -(s * g.volume + gradients.boundary_sum[i] * ki);
     };
-    if g.parallel {
-        out.par_iter_mut().enumerate().for_each(f);
-    } else {
-        out.iter_mut().enumerate().for_each(f);
-    }
+    for_each_chunk(g.parallel, items, f);
 }
 
 /// The non-pressure accelerations of a DFSPH step from the stored kernel values: viscosity
@@ -397,30 +535,32 @@ pub fn non_pressure_accelerations(
     external: Option<&[Vec3]>,
     out: &mut [Vec3],
 ) {
-    let list = g.fluid_neighbours;
-    let f = |(i, a): (usize, &mut Vec3)| {
-        let vi = velocities[i];
-        let row = gradients.row(list, i);
-        let mut f_v = Vec3::zeros();
-        for (&j, &wv) in gradients.neighbour[row.clone()]
-            .iter()
-            .zip(&gradients.viscosity_kernel[row])
-        {
-            let j = j as usize;
-            f_v += (velocities[j] - vi) * (mass / densities[j] * wv);
+    let items: Vec<_> = out
+        .chunks_mut(PAIR_CHUNK)
+        .zip(gradients.used_chunks())
+        .collect();
+    let f = |(c, (out_c, pc)): (usize, (&mut [Vec3], &PairChunk))| {
+        for (k, a) in out_c.iter_mut().enumerate() {
+            let i = c * PAIR_CHUNK + k;
+            let vi = velocities[i];
+            let row = pc.range(k);
+            let mut f_v = Vec3::zeros();
+            for (&j, &wv) in pc.neighbour[row.clone()]
+                .iter()
+                .zip(&pc.viscosity_kernel[row])
+            {
+                let j = j as usize;
+                f_v += (velocities[j] - vi) * (mass / densities[j] * wv);
+            }
+            let f_b = -vi * (gradients.boundary_viscosity_sum[i] * boundary_viscosity);
+            let mut acc = (f_v * viscosity + f_b) / densities[i] + gravity;
+            if let Some(ext) = external {
+                acc += ext[i];
+            }
+            *a = acc;
         }
-        let f_b = -vi * (gradients.boundary_viscosity_sum[i] * boundary_viscosity);
-        let mut acc = (f_v * viscosity + f_b) / densities[i] + gravity;
-        if let Some(ext) = external {
-            acc += ext[i];
-        }
-        *a = acc;
     };
-    if g.parallel {
-        out.par_iter_mut().enumerate().for_each(f);
-    } else {
-        out.iter_mut().enumerate().for_each(f);
-    }
+    for_each_chunk(g.parallel, items, f);
 }
 
 /// What one DFSPH solve did.

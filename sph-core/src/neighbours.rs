@@ -280,14 +280,33 @@ impl NeighbourGrid {
                 let row = ((z * ny + y) * nx) as usize;
                 let start = self.cell_start[row + x0 as usize] as usize;
                 let end = self.cell_start[row + x1 as usize + 1] as usize;
-                for k in start..end {
-                    let p = &self.sorted_points[k];
+                // One bounds check per row, not two per candidate.
+                let points = &self.sorted_points[start..end];
+                let indices = &self.sorted_index[start..end];
+                for (p, &index) in points.iter().zip(indices) {
                     if (p - q).norm_squared() < r2 {
-                        f(self.sorted_index[k], p);
+                        f(index, p);
                     }
                 }
             }
         }
+    }
+
+    /// The points in sorted order (`sorted_points()[k]` is the point of index
+    /// `sorted_order()[k]`).
+    pub fn sorted_points(&self) -> &[Vec3] {
+        &self.sorted_points
+    }
+
+    /// The neighbours (grid points strictly closer than `radius`) of every point of the grid's
+    /// own point set, in its original order: the list `query(points, radius, ..)` gives for the
+    /// points the grid was built from.
+    pub fn query_own_points(&self, radius: Real, parallel: bool) -> NeighbourList {
+        let mut points = vec![Vec3::zeros(); self.len()];
+        for (&i, p) in self.sorted_index.iter().zip(&self.sorted_points) {
+            points[i as usize] = *p;
+        }
+        self.query(&points, radius, parallel)
     }
 
     /// The neighbours (grid points strictly closer than `radius`) of every query point.
@@ -416,6 +435,12 @@ mod tests {
             let moved: Vec<Vec3> = order.iter().map(|&i| points[i as usize]).collect();
             prop_assert_eq!(list.permuted(&order, Some(&inverse)).sorted(), brute_force_neighbours(&moved, &moved, radius));
             prop_assert_eq!(list.permuted(&order, None), brute_force_neighbours(&moved, &points, radius));
+        }
+
+        #[test]
+        fn a_query_of_the_own_points_is_the_query_of_the_points(points in cloud(), radius in 0.05f32..2.0, cell_factor in 0.3f32..2.0) {
+            let grid = NeighbourGrid::build(&points, radius * cell_factor, false).unwrap();
+            prop_assert_eq!(grid.query_own_points(radius, true), grid.query(&points, radius, false));
         }
 
         #[test]

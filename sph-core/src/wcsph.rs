@@ -243,6 +243,12 @@ pub struct Simulation {
     boundary: BoundaryParticles,
     grid: NeighbourGrid,
     fluid_neighbours: NeighbourList,
+    /// The last step built neither `fluid_neighbours` nor `boundary_neighbours` (DFSPH
+    /// without a skin: its fused pass scans `grid` and the boundary's grid);
+    /// [`Self::neighbour_lists`] then queries the grids once on demand, into
+    /// `lists_on_demand`.
+    fluid_list_from_grid: bool,
+    lists_on_demand: std::sync::OnceLock<(NeighbourList, NeighbourList)>,
     boundary_neighbours: NeighbourList,
     accelerations: Vec<Vec3>,
     time: f64,
@@ -295,6 +301,8 @@ impl Simulation {
             boundary,
             grid: NeighbourGrid::default(),
             fluid_neighbours: NeighbourList::default(),
+            fluid_list_from_grid: false,
+            lists_on_demand: std::sync::OnceLock::new(),
             boundary_neighbours: NeighbourList::default(),
             accelerations: Vec::new(),
             time: 0.0,
@@ -373,7 +381,20 @@ impl Simulation {
     /// its start (before its positions update and any reordering). With a Verlet skin they
     /// hold every pair closer than the support radius and some beyond it.
     pub fn neighbour_lists(&self) -> (&NeighbourList, &NeighbourList) {
-        (&self.fluid_neighbours, &self.boundary_neighbours)
+        if !self.fluid_list_from_grid {
+            return (&self.fluid_neighbours, &self.boundary_neighbours);
+        }
+        let (fluid, boundary) = self.lists_on_demand.get_or_init(|| {
+            let (r, parallel) = (self.params.support_radius, self.params.parallel);
+            let fluid = self.grid.query_own_points(r, parallel);
+            let mut points = vec![Vec3::zeros(); self.grid.len()];
+            for (k, &i) in self.grid.sorted_order().iter().enumerate() {
+                points[i as usize] = self.grid.sorted_points()[k];
+            }
+            let boundary = self.boundary.grid().query(&points, r, parallel);
+            (fluid, boundary)
+        });
+        (fluid, boundary)
     }
 
     /// The accelerations of the last step (same order as the fluid arrays were then).
@@ -534,6 +555,13 @@ impl Simulation {
         // spacing h/2) instead of 3×3×3 larger ones (≈ 216); measured 7 % faster per step.
         self.grid
             .rebuild(&self.fluid.positions, 0.5 * r, p.parallel)?;
+        // DFSPH without a skin needs no lists: its fused pass scans the two grids.
+        self.fluid_list_from_grid =
+            skin == 0.0 && matches!(p.pressure_solver, PressureSolver::Dfsph(_));
+        self.lists_on_demand = std::sync::OnceLock::new();
+        if self.fluid_list_from_grid {
+            return Ok(true);
+        }
         self.grid.query_into(
             &self.fluid.positions,
             r,
@@ -784,6 +812,7 @@ impl Simulation {
         let g = DfsphGeometry {
             positions: &fluid.positions,
             fluid_neighbours: &self.fluid_neighbours,
+            fluid_grid: self.fluid_list_from_grid.then_some(&self.grid),
             boundary: &self.boundary,
             boundary_neighbours: &self.boundary_neighbours,
             kernels: &self.kernels,

@@ -313,6 +313,38 @@ fn churning_dam_break(params: WcsphParams, steps: usize) -> (Vec<Vec3>, usize) {
     (sim.fluid.positions, rebuilds)
 }
 
+/// DFSPH without a skin builds no lists (its fused pass scans the grids); the lists it hands
+/// out on demand are every step's exact pairs, through extinction and emission.
+#[test]
+fn lists_on_demand_are_the_exact_lists_of_the_step() {
+    let mut params = dfsph(WcsphParams::for_spacing(0.05, 0.4));
+    params.neighbour_skin = 0.0;
+    params.reorder_interval = 3;
+    let h = params.support_radius;
+    let mut sim = dam_break(params, [5, 4, 8]);
+    for step in 0..8 {
+        sim.fluid
+            .retain(|_, _, id| !(id as usize + step).is_multiple_of(17));
+        if step % 2 == 0 {
+            let x = Vec3::new(0.05, 0.05 + 0.01 * step as Real, 0.45);
+            sim.add_particle(x, Vec3::zeros()).unwrap();
+        }
+        let before = sim.fluid.positions.clone();
+        sim.step(0.004, None).unwrap();
+        let (fluid, boundary) = sim.neighbour_lists();
+        assert_eq!(
+            fluid.sorted(),
+            sph_core::brute_force_neighbours(&before, &before, h),
+            "step {step}"
+        );
+        assert_eq!(
+            boundary.sorted(),
+            sph_core::brute_force_neighbours(&before, &sim.boundary().positions, h),
+            "step {step}"
+        );
+    }
+}
+
 /// The largest distance between corresponding positions of two runs (m).
 fn largest_difference(a: &[Vec3], b: &[Vec3]) -> Real {
     a.iter()
@@ -495,6 +527,7 @@ fn with_geometry_reach<R>(
     f(&DfsphGeometry {
         positions,
         fluid_neighbours: &fluid_neighbours,
+        fluid_grid: None,
         boundary,
         boundary_neighbours: &boundary_neighbours,
         kernels: &kernels,
@@ -668,6 +701,65 @@ proptest! {
             let tol = 1e-4 * (1.0 + theirs.norm());
             prop_assert!((ours - theirs).norm() <= tol, "{} vs {}", ours, theirs);
         }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    /// The fused pass scanning the grid (no fluid–fluid list) stores the list's pairs in the
+    /// list's order: every output and every pass is bit for bit the list path's, for any cell
+    /// size of the grid, serial or parallel, and across several pair chunks.
+    #[test]
+    fn the_grid_scan_equals_the_list_bit_for_bit(
+        (positions, kappa) in random_cloud(),
+        speeds in prop::collection::vec((-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0), 1200),
+        copies in 1usize..5,
+        cell in prop::sample::select(vec![0.5f32, 1.0]),
+        parallel in any::<bool>(),
+    ) {
+        // Up to 1200 particles: more than two chunks of `PAIR_CHUNK`.
+        let positions: Vec<Vec3> = (0..copies)
+            .flat_map(|c| positions.iter().map(move |x| x + Vec3::new(0.37 * c as Real, 0.0, 0.0)))
+            .collect();
+        let kappa: Vec<Real> = (0..copies).flat_map(|_| kappa.iter().copied()).collect();
+        let params = WcsphParams::for_spacing(0.05, 1.0);
+        let h = params.support_radius;
+        let n = positions.len();
+        let velocities: Vec<Vec3> = speeds[..n].iter().map(|&(x, y, z)| Vec3::new(x, y, z)).collect();
+        let densities: Vec<Real> = (0..n).map(|k| 950.0 + (k % 7) as Real * 15.0).collect();
+        let wall: Vec<Vec3> = lattice_block(Vec3::new(0.0, 0.0, -0.1), [9, 9, 2], 0.05);
+        let volumes: Vec<Real> = (0..wall.len()).map(|k| 1e-4 * (1.0 + (k % 3) as Real)).collect();
+        let boundary = BoundaryParticles::new(wall, volumes, h).unwrap();
+        let kernels = Kernels::new(h);
+        let grid = NeighbourGrid::build(&positions, cell * h, parallel).unwrap();
+        let fluid_neighbours = grid.query(&positions, h, parallel);
+        let boundary_neighbours = boundary.grid().query(&positions, h, parallel);
+        let mut g = DfsphGeometry {
+            positions: &positions,
+            fluid_neighbours: &fluid_neighbours,
+            fluid_grid: None,
+            boundary: &boundary,
+            boundary_neighbours: &boundary_neighbours,
+            kernels: &kernels,
+            volume: params.particle_mass() / params.rest_density,
+            parallel,
+        };
+        let fused = |g: &DfsphGeometry<'_>| {
+            let (mut rho, mut alpha, mut div, mut count) =
+                (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0; n]);
+            let mut gradients = PairGradients::default();
+            sph_core::dfsph::density_factor_divergence(
+                g, params.particle_mass(), params.rest_density, &velocities, &mut rho,
+                &mut alpha, &mut div, &mut count, &mut gradients,
+            );
+            (rho, alpha, div, count, gradients.pair_count())
+        };
+        let by_list = (fused(&g), passes(&g, &velocities, &kappa, &densities, &params));
+        let empty = sph_core::NeighbourList::default();
+        g.fluid_neighbours = &empty;
+        g.fluid_grid = Some(&grid);
+        let by_grid = (fused(&g), passes(&g, &velocities, &kappa, &densities, &params));
+        prop_assert_eq!(by_list, by_grid);
     }
 }
 
