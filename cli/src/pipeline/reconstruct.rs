@@ -153,6 +153,8 @@ pub struct RunPlan {
     pub rows: usize,
     /// The frame rate the run uses.
     pub fps: f32,
+    /// Every `stride`-th frame is kept; `video_frames` and `frames` count kept frames.
+    pub stride: usize,
     /// The memory estimate the run prints and checks, in bytes.
     pub memory_bytes: u64,
     /// The most fluid particles the estimate allows for.
@@ -184,6 +186,7 @@ pub fn plan(input: &Path, config: &ReconstructConfig) -> Result<RunPlan> {
         cols,
         rows,
         fps: config.fps(),
+        stride: config.stride,
         memory_bytes: memory.bytes(),
         fluid_particles: memory.fluid_particles,
         threads: config
