@@ -580,7 +580,8 @@ pub(crate) struct DfsphWork {
     pub counts: Vec<u32>,
     pub kappa: Vec<Real>,
     pub kappa_total: Vec<Real>,
-    pub pressure_acc: Vec<Vec3>,
+    /// The solves' per-particle source term `b_i` (summed into the mean error).
+    pub source: Vec<Real>,
     pub v_start: Vec<Vec3>,
     pub gradients: PairGradients,
 }
@@ -592,18 +593,86 @@ impl DfsphWork {
         self.counts.resize(n, 0);
         self.kappa.resize(n, 0.0);
         self.kappa_total.resize(n, 0.0);
-        self.pressure_acc.resize(n, Vec3::zeros());
+        self.source.resize(n, 0.0);
     }
 }
 
-/// Add `dt · a` to each velocity, in parallel or not.
-fn kick(velocities: &mut [Vec3], acc: &[Vec3], dt: Real, parallel: bool) {
-    let f = |(v, a): (&mut Vec3, &Vec3)| *v += a * dt;
-    if parallel {
-        velocities.par_iter_mut().zip(acc.par_iter()).for_each(f);
-    } else {
-        velocities.iter_mut().zip(acc.iter()).for_each(f);
-    }
+/// `velocities += dt · a` with `a` the pressure acceleration of `kappa`
+/// ([`pressure_accelerations`]) in one pass: the same values as the two steps.
+fn kick_pressure(
+    g: &DfsphGeometry<'_>,
+    gradients: &PairGradients,
+    kappa: &[Real],
+    dt: Real,
+    velocities: &mut [Vec3],
+) {
+    let items: Vec<_> = velocities
+        .chunks_mut(PAIR_CHUNK)
+        .zip(gradients.used_chunks())
+        .collect();
+    let f = |(c, (v_c, pc)): (usize, (&mut [Vec3], &PairChunk))| {
+        for (k, v) in v_c.iter_mut().enumerate() {
+            let i = c * PAIR_CHUNK + k;
+            let ki = kappa[i];
+            let row = pc.range(k);
+            let mut s = Vec3::zeros();
+            for (&j, gij) in pc.neighbour[row.clone()].iter().zip(&pc.fluid[row]) {
+                s += gij * (ki + kappa[j as usize]);
+            }
+            let a: Vec3 = -(s * g.volume + gradients.boundary_sum[i] * ki);
+            *v += a * dt;
+        }
+    };
+    for_each_chunk(g.parallel, items, f);
+}
+
+/// The slots of one chunk that a solve's stiffness rule writes: the source term `b_i`, `κ_i`
+/// and the accumulated `κ_i` (unused by the divergence-free solve).
+type StiffnessChunk<'a> = ((&'a mut [Real], &'a mut [Real]), &'a mut [Real]);
+
+/// [`divergences`] into `work.divergence`, then, in the same chunk task, `rule(i, d_i, b_i,
+/// κ_i, κ_total_i)` for every particle of the chunk.
+fn divergences_then(
+    g: &DfsphGeometry<'_>,
+    velocities: &[Vec3],
+    work: &mut DfsphWork,
+    rule: impl Fn(usize, Real, &mut Real, &mut Real, &mut Real) + Sync + Send,
+) {
+    let gradients = &work.gradients;
+    let items: Vec<_> = work
+        .divergence
+        .chunks_mut(PAIR_CHUNK)
+        .zip(gradients.used_chunks())
+        .zip(
+            work.source
+                .chunks_mut(PAIR_CHUNK)
+                .zip(work.kappa.chunks_mut(PAIR_CHUNK))
+                .zip(work.kappa_total.chunks_mut(PAIR_CHUNK)),
+        )
+        .collect();
+    let f = |(c, ((out_c, pc), ((b_c, k_c), kt_c))): (
+        usize,
+        ((&mut [Real], &PairChunk), StiffnessChunk<'_>),
+    )| {
+        for (k, d) in out_c.iter_mut().enumerate() {
+            let i = c * PAIR_CHUNK + k;
+            let vi = velocities[i];
+            let row = pc.range(k);
+            let mut s = 0.0;
+            for (&j, gij) in pc.neighbour[row.clone()].iter().zip(&pc.fluid[row]) {
+                s += (vi - velocities[j as usize]).dot(gij);
+            }
+            *d = g.volume * s + vi.dot(&gradients.boundary_sum[i]);
+            rule(i, *d, &mut b_c[k], &mut k_c[k], &mut kt_c[k]);
+        }
+    };
+    for_each_chunk(g.parallel, items, f);
+}
+
+/// `Σ b_i` in f64, in particle order (the solves' mean error; the same sum for any thread
+/// count).
+fn ordered_sum(b: &[Real]) -> f64 {
+    b.iter().fold(0.0f64, |s, &b| s + b as f64)
 }
 
 /// The divergence-free solve: makes `velocities` free of compression at the current positions.
@@ -620,29 +689,35 @@ pub(crate) fn divergence_solve(
     let eta = params.max_divergence_error / dt;
     let min_n = params.min_divergence_neighbours;
     let mut report = SolveReport::default();
+    // Compression rates only, and none at the free surface.
+    let (factors, counts) = (
+        std::mem::take(&mut work.factors),
+        std::mem::take(&mut work.counts),
+    );
+    let rule = |i: usize, d: Real, b: &mut Real, k: &mut Real, _: &mut Real| {
+        *b = if counts[i] < min_n { 0.0 } else { d.max(0.0) };
+        *k = *b * factors[i] / dt;
+    };
+    for (i, ((b, k), &d)) in work
+        .source
+        .iter_mut()
+        .zip(work.kappa.iter_mut())
+        .zip(&work.divergence)
+        .enumerate()
+    {
+        rule(i, d, b, k, &mut 0.0);
+    }
     loop {
-        // Compression rates only, and none at the free surface.
-        let mut sum = 0.0f64;
-        for ((k, &d), (&a, &c)) in work
-            .kappa
-            .iter_mut()
-            .zip(&work.divergence)
-            .zip(work.factors.iter().zip(&work.counts))
-        {
-            let b = if c < min_n { 0.0 } else { d.max(0.0) };
-            sum += b as f64;
-            *k = b * a / dt;
-        }
-        report.error = (sum / n as f64) as Real * dt;
+        report.error = (ordered_sum(&work.source) / n as f64) as Real * dt;
         if (report.error as f64) <= (eta * dt) as f64 || report.iterations >= params.max_iterations
         {
             break;
         }
-        pressure_accelerations(g, &work.gradients, &work.kappa, &mut work.pressure_acc);
-        kick(velocities, &work.pressure_acc, dt, g.parallel);
-        divergences(g, &work.gradients, velocities, &mut work.divergence);
+        kick_pressure(g, &work.gradients, &work.kappa, dt, velocities);
+        divergences_then(g, velocities, work, rule);
         report.iterations += 1;
     }
+    (work.factors, work.counts) = (factors, counts);
     report
 }
 
@@ -670,26 +745,18 @@ pub(crate) fn density_solve(
     let share = dt / correction_time.max(dt);
     work.kappa_total.clone_from(&work.kappa);
     if work.kappa.iter().any(|&k| k != 0.0) {
-        pressure_accelerations(g, &work.gradients, &work.kappa, &mut work.pressure_acc);
-        kick(velocities, &work.pressure_acc, dt, g.parallel);
+        kick_pressure(g, &work.gradients, &work.kappa, dt, velocities);
     }
-    divergences(g, &work.gradients, velocities, &mut work.divergence);
+    let factors = std::mem::take(&mut work.factors);
+    let rule = |i: usize, d: Real, b: &mut Real, k: &mut Real, kt: &mut Real| {
+        *b = ((densities[i] * inv_rho0 - 1.0) * share + dt * d).max(0.0);
+        *k = *b * factors[i] * inv_dt2;
+        *kt += *k;
+    };
+    divergences_then(g, velocities, work, rule);
     let mut report = SolveReport::default();
     loop {
-        let mut sum = 0.0f64;
-        for (((k, kt), &d), (&a, &rho)) in work
-            .kappa
-            .iter_mut()
-            .zip(work.kappa_total.iter_mut())
-            .zip(&work.divergence)
-            .zip(work.factors.iter().zip(densities))
-        {
-            let b = ((rho * inv_rho0 - 1.0) * share + dt * d).max(0.0);
-            sum += b as f64;
-            *k = b * a * inv_dt2;
-            *kt += *k;
-        }
-        report.error = (sum / n as f64) as Real;
+        report.error = (ordered_sum(&work.source) / n as f64) as Real;
         let converged =
             report.error <= params.max_density_error && report.iterations >= params.min_iterations;
         if converged || report.iterations >= params.max_iterations {
@@ -699,11 +766,11 @@ pub(crate) fn density_solve(
             }
             break;
         }
-        pressure_accelerations(g, &work.gradients, &work.kappa, &mut work.pressure_acc);
-        kick(velocities, &work.pressure_acc, dt, g.parallel);
-        divergences(g, &work.gradients, velocities, &mut work.divergence);
+        kick_pressure(g, &work.gradients, &work.kappa, dt, velocities);
+        divergences_then(g, velocities, work, rule);
         report.iterations += 1;
     }
+    work.factors = factors;
     report
 }
 
