@@ -9,6 +9,7 @@ use crate::manifest::{RunManifest, frame_path};
 use crate::output::OutputDir;
 use crate::pipeline::Progress;
 use anyhow::{Context, Result, ensure};
+use rayon::prelude::*;
 use serde::Serialize;
 use sph_core::Vec3;
 use sph_core::ply::read_ply;
@@ -196,21 +197,24 @@ pub fn mesh_folder(
     };
     let mut sp = Parameters::new(0.5 * d, params.support * d, params.cube_size * d);
     sp.iso_surface_threshold = params.iso_threshold;
+    // Measured: with splashsurf's own threads, cube sizes of 0.9 spacings and more wrote
+    // different meshes from run to run and for 1 and 2 threads; single-threaded, every mesh
+    // is the same for the same particles.
+    sp.enable_multi_threading = false;
     progress(Progress::Stage {
         name: "mesh",
         total: n,
     });
-    let mut triangles = Vec::with_capacity(n);
-    for k in 0..n {
+    // One frame's files; its triangle count.
+    let (m, b) = (mesh_dir.path(), bgeo_dir.as_ref().map(|b| b.path()));
+    let mesh_frame = |k: usize| -> Result<usize> {
         let path = frame_path(dir, "fluid", k, "ply");
         let fluid = read_ply(&path)?;
         check_inside_domain(&fluid.positions, &manifest, &path)?;
         let surface = reconstruct_surface::<i64, f32>(&fluid.positions, &sp)
             .map_err(|e| anyhow::anyhow!("frame {k}: surface reconstruction failed: {e}"))?;
         let mesh = surface.mesh;
-        triangles.push(mesh.triangles.len());
         let name = format!("{k:04}");
-        let m = mesh_dir.path();
         write_mesh_vtu(
             &m.join(format!("{name}.vtu")),
             &mesh.vertices,
@@ -233,16 +237,32 @@ pub fn mesh_folder(
             .with_context(|| format!("cannot write mesh/{name}.obj"))?;
         ply_format::mesh_to_ply(&in_axes(params.ply_up), m.join(format!("{name}.ply")))
             .with_context(|| format!("cannot write mesh/{name}.ply"))?;
-        if let Some(b) = &bgeo_dir {
+        if let Some(b) = b {
             let positions: Vec<_> = fluid
                 .positions
                 .iter()
                 .map(|p| params.bgeo_up.apply(p))
                 .collect();
-            bgeo_format::particles_to_bgeo(&positions, b.path().join(format!("{name}.bgeo")), true)
+            bgeo_format::particles_to_bgeo(&positions, b.join(format!("{name}.bgeo")), true)
                 .with_context(|| format!("cannot write bgeo/{name}.bgeo"))?;
         }
-        progress(Progress::Advance { done: k + 1 });
+        Ok(mesh.triangles.len())
+    };
+    // Frames in parallel, a batch of one per thread at a time (splashsurf runs single-threaded
+    // within a frame, above), in frame order.
+    let mut triangles = Vec::with_capacity(n);
+    let batch = rayon::current_num_threads().max(1);
+    for first in (0..n).step_by(batch) {
+        let counts: Vec<Result<usize>> = (first..(first + batch).min(n))
+            .into_par_iter()
+            .map(mesh_frame)
+            .collect();
+        for count in counts {
+            triangles.push(count?);
+        }
+        progress(Progress::Advance {
+            done: triangles.len(),
+        });
     }
     let mut files = BTreeMap::from([
         ("mesh/NNNN.obj", params.obj_up.into()),

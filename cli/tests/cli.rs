@@ -218,6 +218,23 @@ fn reconstruct_writes_the_whole_contract_and_is_thread_independent() {
     assert!(out1.join("mesh/0004.ply").exists() && out1.join("bgeo/0004.bgeo").exists());
     let (ok, text) = fluidrec(&["mesh", s(&out1)]);
     assert!(!ok && text.contains("already exists"), "{text}");
+    // The same particles give the same meshes on 1 and 2 threads, also at a coarse cube size
+    // (splashsurf's own threads once made those differ from run to run).
+    for (out, threads) in [(&out1, "1"), (&out2, "2")] {
+        let status = Command::new(env!("CARGO_BIN_EXE_fluidrec"))
+            .args(["mesh", s(out), "--cube-size", "1.5", "--force", "--quiet"])
+            .env("RAYON_NUM_THREADS", threads)
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+    for k in 0..5 {
+        let name = format!("mesh/{k:04}.obj");
+        assert!(
+            std::fs::read(out1.join(&name)).unwrap() == std::fs::read(out2.join(&name)).unwrap(),
+            "{name} differs between 1 and 2 threads"
+        );
+    }
 
     // Without --force an existing folder is refused and kept as it was.
     let before = std::fs::read(out1.join("run.json")).unwrap();
