@@ -506,14 +506,7 @@ pub fn pressure_accelerations(
         .collect();
     let f = |(c, (out_c, pc)): (usize, (&mut [Vec3], &PairChunk))| {
         for (k, a) in out_c.iter_mut().enumerate() {
-            let i = c * PAIR_CHUNK + k;
-            let ki = kappa[i];
-            let row = pc.range(k);
-            let mut s = Vec3::zeros();
-            for (&j, gij) in pc.neighbour[row.clone()].iter().zip(&pc.fluid[row]) {
-                s += gij * (ki + kappa[j as usize]);
-            }
-            *a = -(s * g.volume + gradients.boundary_sum[i] * ki);
+            *a = pressure_acceleration(g, gradients, pc, kappa, c, k);
         }
     };
     for_each_chunk(g.parallel, items, f);
@@ -597,6 +590,27 @@ impl DfsphWork {
     }
 }
 
+/// The pressure acceleration of particle `k` of chunk `c` ([`pressure_accelerations`]): the
+/// one home of the formula, which the kick and the acceleration pass share.
+#[inline]
+fn pressure_acceleration(
+    g: &DfsphGeometry<'_>,
+    gradients: &PairGradients,
+    pc: &PairChunk,
+    kappa: &[Real],
+    c: usize,
+    k: usize,
+) -> Vec3 {
+    let i = c * PAIR_CHUNK + k;
+    let ki = kappa[i];
+    let row = pc.range(k);
+    let mut s = Vec3::zeros();
+    for (&j, gij) in pc.neighbour[row.clone()].iter().zip(&pc.fluid[row]) {
+        s += gij * (ki + kappa[j as usize]);
+    }
+    -(s * g.volume + gradients.boundary_sum[i] * ki)
+}
+
 /// `velocities += dt · a` with `a` the pressure acceleration of `kappa`
 /// ([`pressure_accelerations`]) in one pass: the same values as the two steps.
 fn kick_pressure(
@@ -612,15 +626,7 @@ fn kick_pressure(
         .collect();
     let f = |(c, (v_c, pc)): (usize, (&mut [Vec3], &PairChunk))| {
         for (k, v) in v_c.iter_mut().enumerate() {
-            let i = c * PAIR_CHUNK + k;
-            let ki = kappa[i];
-            let row = pc.range(k);
-            let mut s = Vec3::zeros();
-            for (&j, gij) in pc.neighbour[row.clone()].iter().zip(&pc.fluid[row]) {
-                s += gij * (ki + kappa[j as usize]);
-            }
-            let a: Vec3 = -(s * g.volume + gradients.boundary_sum[i] * ki);
-            *v += a * dt;
+            *v += pressure_acceleration(g, gradients, pc, kappa, c, k) * dt;
         }
     };
     for_each_chunk(g.parallel, items, f);
