@@ -165,16 +165,34 @@ pub struct RunPlan {
     pub particle_steps: f64,
 }
 
-/// The [`RunPlan`] of [`reconstruct`] on `input`: one pass that counts the frames (nothing is
-/// solved or written).
+/// The [`RunPlan`] of [`reconstruct`] on `input`: the first frame decoded for its size, the
+/// frames counted from the folder's listing or the video's packets (`ffprobe`, nothing
+/// decoded; a scheduler plans every chunk of a long video this way), and by a decoding pass
+/// only when the video reports too few timestamps. Nothing is solved or written.
 pub fn plan(input: &Path, config: &ReconstructConfig) -> Result<RunPlan> {
     let source = FrameSource::Input(input);
     let config = resolved_for(source, config, &mut |_| {})?;
-    let mut pass = source.frames(&config.sequence_pass())?;
-    let first = pass
+    let whole = config.sequence_pass();
+    let first = source
+        .frames(&whole)?
         .next()
         .context("no frames in the input for the selected range")??;
-    let video_frames = 1 + pass.count();
+    let listed = match sfs::input_kind(input)? {
+        sfs::InputKind::Video => sfs::frame::video_timing(input)?.map(|t| t.intervals + 1),
+        sfs::InputKind::Folder => Some(sfs::scan_folder(input)?.frames.len()),
+        sfs::InputKind::Image => Some(1),
+    };
+    let video_frames = match listed {
+        Some(total) => {
+            let selection = sfs::FrameSelection {
+                start: whole.start,
+                end: whole.end,
+                step: whole.stride,
+            };
+            (0..total).filter(|&k| selection.contains(k)).count()
+        }
+        None => source.frames(&whole)?.count(),
+    };
     let range = config.chunk_range(video_frames)?;
     let (cols, rows) = (first.width, first.height);
     let (scene, params) = config.resolve(cols, rows)?;
