@@ -33,6 +33,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+use crate::geometry::Rectification;
 use crate::glossy::{GlossyEstimate, WATER_F0, estimate_glossy};
 use crate::sequence::{
     LightSample, MeanFrame, SequencePreprocessor, SpreadSample, TimeMeanPlane, static_offset,
@@ -200,11 +201,10 @@ impl FirstPass {
         let preprocessor = SequencePreprocessor::fit(&mean, &self.params.preprocess);
         let frames = self.mean.count();
         Ok(LightPass {
-            light_sample: self
-                .params
-                .light
-                .is_none()
-                .then(|| LightSample::new(frames)),
+            light: match self.params.light {
+                Some(l) => LightSource::Given(l),
+                None => LightSource::Pooled(LightSample::new(frames)),
+            },
             params: self.params,
             preprocessor,
             sample: self.sample,
@@ -214,13 +214,20 @@ impl FirstPass {
     }
 }
 
+/// The light of a [`LightPass`]: given, or pooled over its frames.
+#[derive(Debug)]
+enum LightSource {
+    Given(Light),
+    Pooled(LightSample),
+}
+
 /// After the first pass: the light, given or pooled over a second pass.
 #[derive(Debug)]
 pub struct LightPass {
     params: SequenceParams,
     preprocessor: SequencePreprocessor,
     sample: Option<SpreadSample>,
-    light_sample: Option<LightSample>,
+    light: LightSource,
     size: (usize, usize),
     frames: usize,
 }
@@ -243,12 +250,12 @@ impl LightPass {
 
     /// Whether the light is estimated: then every frame is offered again.
     pub fn needs_frames(&self) -> bool {
-        self.light_sample.is_some()
+        matches!(self.light, LightSource::Pooled(_))
     }
 
     /// Take the next frame of the second pass (ignored when the light is given).
     pub fn offer(&mut self, frame: &Frame) {
-        if let Some(sample) = &mut self.light_sample {
+        if let LightSource::Pooled(sample) = &mut self.light {
             sample.offer(frame, Some(&self.preprocessor));
         }
     }
@@ -259,17 +266,16 @@ impl LightPass {
             params,
             preprocessor,
             sample,
-            light_sample,
+            light,
             size: (cols, rows),
             frames,
         } = self;
-        let (light, estimate) = match (params.light, light_sample) {
-            (Some(l), _) => (l, None),
-            (None, Some(s)) => {
+        let (light, estimate) = match light {
+            LightSource::Given(l) => (l, None),
+            LightSource::Pooled(s) => {
                 let e = s.estimate().map_err(SequenceError::Light)?;
                 (e.light, Some(e))
             }
-            (None, None) => unreachable!("a light sample is made when the light is not given"),
         };
         let specular = match sample.as_ref().filter(|_| params.wants_specular()) {
             None => None,
@@ -427,6 +433,19 @@ impl SequenceShading {
             self.level(&mut s.height);
         }
         Ok(solutions)
+    }
+
+    /// The heights of one preprocessed frame filmed at an angle, with the camera's parallax
+    /// undone ([`Rectification::solve_with_parallax`]), levelled; and the frame as moved.
+    pub fn heights_with_parallax(
+        &self,
+        rect: &Rectification,
+        frame: &Frame,
+    ) -> Result<(SfsSolution, Frame), SfsError> {
+        let (mut solution, moved) =
+            rect.solve_with_parallax(&self.solver, frame, self.solver.params().depth)?;
+        self.level(&mut solution.height);
+        Ok((solution, moved))
     }
 
     /// Remove the static tilt, if any, from `heights`.

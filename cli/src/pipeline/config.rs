@@ -9,7 +9,9 @@ use crate::limits::{
 use anyhow::{Context, Result, ensure};
 use guiding::{RunParams, Scene, target_sites};
 use serde::{Deserialize, Serialize};
-use sfs::{IlluminationCorrection, Light, PreprocessParams, SfsParams, TransferChoice};
+use sfs::{
+    FrameSelection, IlluminationCorrection, Light, PreprocessParams, SfsParams, TransferChoice,
+};
 use std::path::Path;
 
 /// The guiding model: the library's [`guiding::GuidingModel`] (`multilayer`, or the
@@ -408,17 +410,20 @@ impl ReconstructConfig {
             .with_context(|| format!("--transfer {}", self.transfer))
     }
 
-    /// Whether the run reads the specular lobe from the frames: the sun given and `specular`
-    /// not `off`.
-    pub fn wants_specular(&self) -> bool {
-        self.specular != Specular::Off && self.given_light().is_ok_and(|l| l.is_some())
-    }
-
     /// The rectification whose parallax the run undoes: a camera geometry with a known camera
     /// position, and `parallax` on.
     pub fn parallax_rectification(&self) -> Option<&sfs::geometry::Rectification> {
         let rect = self.rectification.as_deref()?;
         (self.parallax && rect.homography.camera.is_some()).then_some(rect)
+    }
+
+    /// The frames these parameters read: `start..end`, every `stride`-th.
+    pub fn frame_selection(&self) -> FrameSelection {
+        FrameSelection {
+            start: self.start,
+            end: self.end,
+            step: self.stride,
+        }
     }
 
     /// These parameters for the sequence passes (the mean frame, the light, the spread
@@ -1046,11 +1051,7 @@ mod tests {
             proptest::prop_assert_eq!(r.guided_from, start_kept.saturating_sub(overlap));
             proptest::prop_assert_eq!(r.read_end, (r.end + 1).min(kept_in_video));
             let main = c.main_pass(&r);
-            let selection = sfs::FrameSelection {
-                start: main.start,
-                end: main.end,
-                step: main.stride,
-            };
+            let selection = main.frame_selection();
             let read: Vec<usize> = (0..video).filter(|&k| selection.contains(k)).collect();
             let expected: Vec<usize> = (r.guided_from..r.read_end).map(|j| j * stride).collect();
             proptest::prop_assert_eq!(read, expected);

@@ -11,7 +11,7 @@ use guiding::{Grid2, SurfaceFrame};
 use optflow::{HornSchunckParams, Image};
 use rayon::prelude::*;
 use sfs::npy::write_npy_f32;
-use sfs::{Frame, FrameReader, FrameSelection, HeightField, TransferDecision};
+use sfs::{Frame, FrameReader, HeightField, TransferDecision};
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -72,11 +72,7 @@ impl FrameSource<'_> {
     ) -> Result<(FramePass<'s>, Option<TransferDecision>)> {
         match *self {
             FrameSource::Input(path) => {
-                let selection = FrameSelection {
-                    start: config.start,
-                    end: config.end,
-                    step: config.stride,
-                };
+                let selection = config.frame_selection();
                 let reader = FrameReader::open_with(path, &selection, config.transfer_choice()?)
                     .with_context(|| format!("cannot open input {}", path.display()))?;
                 let decision = reader.transfer().clone();
@@ -92,11 +88,7 @@ impl FrameSource<'_> {
             FrameSource::Memory(frames) => {
                 let n = config.frame_downscale();
                 let rect = config.rectification.clone();
-                let selection = FrameSelection {
-                    start: config.start,
-                    end: config.end,
-                    step: config.stride,
-                };
+                let selection = config.frame_selection();
                 Ok((
                     Box::new(
                         frames
@@ -135,11 +127,7 @@ impl FrameSource<'_> {
         };
         let kind = sfs::input_kind(path)
             .with_context(|| format!("cannot open input {}", path.display()))?;
-        let selection = FrameSelection {
-            start: config.start,
-            end: config.end,
-            step: config.stride,
-        };
+        let selection = config.frame_selection();
         let name = |p: &Path| {
             p.file_name().map_or_else(
                 || p.display().to_string(),
@@ -255,16 +243,10 @@ impl FrameStream<'_> {
                 // is moved to where the first solve's surface reflected it and solved again
                 // (ARCHITECTURE.md, "Frames filmed at an angle"); the optical flow reads the
                 // moved frames too.
-                let depth = self.config.depth;
                 let solved = stages.timed("shape from shading", || {
                     pre.par_iter()
-                        .map(|f| {
-                            let (mut s, moved) =
-                                rect.solve_with_parallax(&self.shading.solver, f, depth)?;
-                            self.shading.level(&mut s.height);
-                            Ok((s, moved))
-                        })
-                        .collect::<Result<Vec<_>, sfs::SfsError>>()
+                        .map(|f| self.shading.heights_with_parallax(rect, f))
+                        .collect::<Result<Vec<_>, _>>()
                 });
                 solved.context("shape from shading")?.into_iter().unzip()
             }

@@ -184,11 +184,7 @@ pub fn plan(input: &Path, config: &ReconstructConfig) -> Result<RunPlan> {
     };
     let video_frames = match listed {
         Some(total) => {
-            let selection = sfs::FrameSelection {
-                start: whole.start,
-                end: whole.end,
-                step: whole.stride,
-            };
+            let selection = whole.frame_selection();
             (0..total).filter(|&k| selection.contains(k)).count()
         }
         None => source.frames(&whole)?.count(),
@@ -616,7 +612,7 @@ fn guide_frames(
     scene: guiding::Scene,
     stages: &mut Stages<'_, '_>,
     stop: Stop,
-    (arrows, height_sample): (&[[f32; 3]], Option<Vec<f32>>),
+    (arrows, mut height_sample): (&[[f32; 3]], Option<Vec<f32>>),
 ) -> Result<Vec<FrameRecord>> {
     let (config, dir) = (frames.config, frames.dir);
     let written = frames.written.clone();
@@ -643,7 +639,7 @@ fn guide_frames(
     while let Some((read, input, surface_frame)) = next.take() {
         // The preview colours span the heights of the first window (a chunk's: the video's).
         let style: &PreviewStyle = style.get_or_insert_with(|| {
-            let sample = height_sample.clone();
+            let sample = height_sample.take();
             PreviewStyle::new(
                 scene,
                 &sample.unwrap_or_else(|| frames.height_sample()),
