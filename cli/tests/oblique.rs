@@ -109,23 +109,29 @@ const SMALL: &[&str] = &[
     "25",
 ];
 
+/// `fluidrec reconstruct INPUT --out OUT --ground-points POINTS` at the small size, which must
+/// succeed; its output.
+fn reconstruct_with_points(input: &Path, out: &Path, points: &Path) -> String {
+    let mut args = vec![
+        "reconstruct",
+        s(input),
+        "--out",
+        s(out),
+        "--ground-points",
+        s(points),
+    ];
+    args.extend_from_slice(SMALL);
+    let (ok, text) = fluidrec(&args);
+    assert!(ok, "{text}");
+    text
+}
+
 #[test]
 fn an_oblique_video_is_rectified_end_to_end_from_ground_points_or_the_pose() {
     let tmp = tempfile::tempdir().unwrap();
     let (frames, rect) = setup(tmp.path());
     let out = tmp.path().join("out");
-    let points = tmp.path().join("points.csv");
-    let mut args = vec![
-        "reconstruct",
-        s(&frames),
-        "--out",
-        s(&out),
-        "--ground-points",
-        s(&points),
-    ];
-    args.extend_from_slice(SMALL);
-    let (ok, text) = fluidrec(&args);
-    assert!(ok, "{text}");
+    let text = reconstruct_with_points(&frames, &out, &tmp.path().join("points.csv"));
     assert!(text.contains("camera geometry"), "{text}");
     let m = RunManifest::read(&out).unwrap();
     // The grid is the rectified one (the clicked points give the pose's to a few cells: the
@@ -281,18 +287,7 @@ fn an_oblique_video_file_is_read_with_ground_points() {
         return;
     }
     let out = tmp.path().join("from-video");
-    let points = tmp.path().join("points.csv");
-    let mut args = vec![
-        "reconstruct",
-        s(&video),
-        "--out",
-        s(&out),
-        "--ground-points",
-        s(&points),
-    ];
-    args.extend_from_slice(SMALL);
-    let (ok, text) = fluidrec(&args);
-    assert!(ok, "{text}");
+    reconstruct_with_points(&video, &out, &tmp.path().join("points.csv"));
     let m = RunManifest::read(&out).unwrap();
     assert_eq!(m.input.frames, 4);
     assert!(

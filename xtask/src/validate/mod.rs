@@ -246,6 +246,12 @@ fn spec(label: &str, stem: &str, method: Method, light_known: bool, illumination
     }
 }
 
+/// The one run of the twin scenes (glossy against matte, oblique against top): the
+/// multilayer model, light given, no illumination correction.
+fn multilayer_known_light() -> RunSpec {
+    spec("multilayer", "multilayer", Method::Multilayer, true, false)
+}
+
 /// Which baselines a scene runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Baselines {
@@ -379,13 +385,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     // 1b'. The same heights as glossy water reflecting the sun (issue 36), next to its matte
     // twin; `--quick` runs roughness 0.45, the full mode adds 0.2 and 0.7. Light given.
     if args.wants("glossy") {
-        let one = [spec(
-            "multilayer",
-            "multilayer",
-            Method::Multilayer,
-            true,
-            false,
-        )];
+        let one = [multilayer_known_light()];
         let roughnesses: &[f32] = if args.quick {
             &[0.45]
         } else {
@@ -409,13 +409,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     // rectified by the camera's pose, against the top view of the same waves on the same grid.
     if args.wants("oblique") {
         let (oblique, top) = scenes::oblique("oblique", &sizes.footage())?;
-        let one = [spec(
-            "multilayer",
-            "multilayer",
-            Method::Multilayer,
-            true,
-            false,
-        )];
+        let one = [multilayer_known_light()];
         let top_runs = run_scene(&top, &one, &runs_dir, args.run_options(), &mut log)?;
         let oblique_runs = run_scene(&oblique, &one, &runs_dir, args.run_options(), &mut log)?;
         scene_section(&mut report, &top, &top_runs, &out)?;
@@ -559,13 +553,7 @@ fn sea_section(
     );
     let camera = scenes::camera_like(&linear, "sea_camera");
     // The sea as glossy water at roughness 0.45 and its matte twin (issue 36), sun given.
-    let one = [spec(
-        "multilayer",
-        "multilayer",
-        Method::Multilayer,
-        true,
-        false,
-    )];
+    let one = [multilayer_known_light()];
     for gt in [
         scenes::glossy_like(&linear, "sea_matte", None),
         scenes::glossy_like(&linear, "sea_glossy45", Some(0.45)),
