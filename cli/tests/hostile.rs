@@ -1004,6 +1004,33 @@ proptest! {
     }
 }
 
+/// The case CI's proptest found (a ball that covers the fluid's box from below): it ran past
+/// the time cap before it was refused or finished.
+#[test]
+fn a_ball_over_most_of_the_box_ends_in_time() {
+    let w = world();
+    let size = 1.2749424712400832;
+    let toml = format!(
+        "[[obstacle]]\nshape = \"ball\"\ncentre = [0.0, -0.8691225180128278, -0.7076729536966296]\n\
+         radius = {size}\nhalf_extents = [{size}, {size}, {size}]\npath = \"none.obj\"\n"
+    );
+    std::fs::write(w.path().join("o.toml"), toml).unwrap();
+    hostile(
+        w.path(),
+        &["out"],
+        &[
+            "simulate",
+            "--targets",
+            "targets",
+            "--out",
+            "out",
+            "--obstacles",
+            "o.toml",
+            "--no-previews",
+        ],
+    );
+}
+
 #[test]
 fn demo_sizes_are_bounded_before_anything_is_rendered() {
     let w = tempfile::tempdir().unwrap();

@@ -425,6 +425,9 @@ impl Simulation {
 
     /// Advance by one CFL-limited step of at most `max_dt` seconds.
     ///
+    /// A step that leaves a particle faster than [`WcsphParams::speed_of_sound`] returns
+    /// [`SphError::Unstable`] (the state is then that step's end, and not physical).
+    ///
     /// `external`, when given, is an extra acceleration (m/s²) per fluid particle, in the
     /// current order of `self.fluid` (the guiding forces of eq. 10). Particle indices may change
     /// at the end of a step (cell reordering); ids do not.
@@ -503,6 +506,17 @@ impl Simulation {
         self.steps += 1;
         self.time += dt as f64;
         self.last_dt = dt;
+        // Faster than sound is a blow-up for either solver (the speed of sound is ten times
+        // the free fall from the maximum depth): without this stop the CFL step shrinks with
+        // the speed and a blown-up run takes millions of steps (a ball covering most of the
+        // box reached 5·10³ m/s within six steps, then steps of 10⁻⁷ s).
+        if !(max_speed <= p.speed_of_sound) {
+            return Err(SphError::Unstable {
+                time: self.time,
+                speed: max_speed,
+                limit: p.speed_of_sound,
+            });
+        }
         self.since_reorder += 1;
         // Reorder only right after a grid build: the grid's order refers to the fluid arrays
         // as they were then.

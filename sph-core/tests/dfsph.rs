@@ -295,7 +295,7 @@ fn churning_dam_break(params: WcsphParams, steps: usize) -> (Vec<Vec3>, usize) {
             for k in 0..4 {
                 let x = Vec3::new(
                     (1.0 + 2.0 * k as Real) * d,
-                    (1.0 + (step % 3) as Real) * d,
+                    (1.0 + ((step / 3) % 3) as Real) * d,
                     9.5 * d,
                 );
                 sim.add_particle(x, Vec3::new(0.0, 0.0, -0.5)).unwrap();

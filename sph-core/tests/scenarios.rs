@@ -271,3 +271,48 @@ fn invalid_parameters_are_typed_errors() {
     sim.fluid.positions[0].x = Real::NAN;
     assert!(sim.step(0.01, None).is_err());
 }
+
+/// A fluid pushed far beyond anything gravity does (10⁵ m/s² on every particle) is stopped
+/// with `SphError::Unstable` within a few steps, by either solver, instead of stepping on in
+/// ever shorter CFL steps.
+#[test]
+fn a_blown_up_fluid_is_stopped_not_stepped_forever() {
+    for solver in [
+        sph_core::PressureSolver::Wcsph,
+        sph_core::PressureSolver::Dfsph(sph_core::DfsphParams::default()),
+    ] {
+        let spacing = 0.02;
+        let mut params = WcsphParams::for_spacing(spacing, 4.0 * spacing);
+        params.pressure_solver = solver;
+        let extent = 8.0 * spacing;
+        let domain = Domain::new(Vec3::zeros(), Vec3::repeat(extent), SideWalls::CLOSED).unwrap();
+        let mut sim = Simulation::new(params, domain, vec![]).unwrap();
+        for p in lattice_block(Vec3::zeros(), [4, 4, 4], spacing) {
+            sim.add_particle(p, Vec3::zeros()).unwrap();
+        }
+        let push = vec![Vec3::new(1e5, 0.0, 0.0); sim.fluid.len()];
+        let limit = sim.params().speed_of_sound;
+        let mut outcome = None;
+        for _ in 0..1000 {
+            match sim.step(0.01, Some(&push)) {
+                Ok(info) => assert!(info.max_speed <= limit, "{solver:?}: {info:?}"),
+                Err(e) => {
+                    outcome = Some(e);
+                    break;
+                }
+            }
+        }
+        match outcome {
+            Some(sph_core::SphError::Unstable {
+                speed, limit: l, ..
+            }) => {
+                assert!(speed > l && l == limit, "{solver:?}: {speed} vs {l}");
+            }
+            other => panic!(
+                "{solver:?}: expected Unstable, got {other:?} after {} steps",
+                sim.steps()
+            ),
+        }
+        assert!(sim.steps() < 100, "{solver:?}: {} steps", sim.steps());
+    }
+}
