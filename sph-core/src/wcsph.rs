@@ -510,7 +510,7 @@ impl Simulation {
         // the free fall from the maximum depth): without this stop the CFL step shrinks with
         // the speed and a blown-up run takes millions of steps (a ball covering most of the
         // box reached 5·10³ m/s within six steps, then steps of 10⁻⁷ s).
-        if !(max_speed <= p.speed_of_sound) {
+        if max_speed > p.speed_of_sound {
             return Err(SphError::Unstable {
                 time: self.time,
                 speed: max_speed,
