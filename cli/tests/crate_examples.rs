@@ -92,6 +92,15 @@ fn compare(command: &str, mode: Option<&str>, frames: usize, kinds: &[&str]) {
     }
 }
 
+/// The example is short enough to read as the crates' documentation (issue 30: under 60
+/// lines, so that the crates' own calls carry the pipeline's rules).
+#[test]
+fn the_guiding_example_is_under_60_lines() {
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../guiding/examples/targets.rs");
+    let lines = std::fs::read_to_string(&source).unwrap().lines().count();
+    assert!(lines < 60, "{} has {lines} lines", source.display());
+}
+
 #[test]
 fn the_guiding_example_reproduces_fluidrec_targets_byte_for_byte() {
     // More frames than the pipeline's window (16), so that the window's seam is crossed.

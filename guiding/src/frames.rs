@@ -228,6 +228,36 @@ impl SurfaceStream {
         self.choice
     }
 
+    /// The surface frames of a whole sequence of inputs, each frame's heights and the flow
+    /// from the frame before it (`None` for the first), as an iterator: it pushes inputs as
+    /// [`SurfaceStream::next_frame`] needs them, finishes the stream when they end, and
+    /// stops at the first error (an input's own, or the stream's as `E`).
+    ///
+    /// ```
+    /// use guiding::{Grid2, SurfaceStream, VelocitySource};
+    /// let (cols, rows, dx) = (8, 6, 0.05);
+    /// let zero = Grid2::constant(cols, rows, dx, 0.0);
+    /// let inputs = (0..5).map(|k| {
+    ///     let height = Grid2::constant(cols, rows, dx, 0.1 + 0.001 * k as f32);
+    ///     Ok::<_, guiding::GuidingError>((height, (k > 0).then(|| (zero.clone(), zero.clone()))))
+    /// });
+    /// let stream = SurfaceStream::new(VelocitySource::Auto, 0.1, 0.04)?;
+    /// let frames: Vec<_> = stream.frames_of(inputs).collect::<Result<_, _>>()?;
+    /// assert_eq!(frames.len(), 5);
+    /// # Ok::<(), guiding::GuidingError>(())
+    /// ```
+    pub fn frames_of<I, E>(self, inputs: I) -> SurfaceFrames<I::IntoIter>
+    where
+        I: IntoIterator<Item = Result<(Grid2, Option<(Grid2, Grid2)>), E>>,
+        E: From<GuidingError>,
+    {
+        SurfaceFrames {
+            stream: self,
+            inputs: inputs.into_iter(),
+            failed: false,
+        }
+    }
+
     /// The next frame's [`SurfaceFrame`], or `None` when it needs more frames (its successor,
     /// or the [`AUTO_FRAMES`] that `Auto` is decided on) or the stream is done.
     pub fn next_frame(&mut self) -> Result<Option<SurfaceFrame>, GuidingError> {
@@ -293,6 +323,54 @@ impl SurfaceStream {
         self.previous = Some(current.height);
         self.previous_velocity = current.velocity;
         Ok(Some(frame))
+    }
+}
+
+/// The iterator of [`SurfaceStream::frames_of`].
+#[derive(Debug)]
+pub struct SurfaceFrames<I> {
+    stream: SurfaceStream,
+    inputs: I,
+    failed: bool,
+}
+
+impl<I> SurfaceFrames<I> {
+    /// The stream (e.g. its [`SurfaceStream::velocity_choice`]).
+    pub fn stream(&self) -> &SurfaceStream {
+        &self.stream
+    }
+}
+
+impl<I, E> Iterator for SurfaceFrames<I>
+where
+    I: Iterator<Item = Result<(Grid2, Option<(Grid2, Grid2)>), E>>,
+    E: From<GuidingError>,
+{
+    type Item = Result<SurfaceFrame, E>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        loop {
+            let step = match self.stream.next_frame() {
+                Ok(Some(frame)) => return Some(Ok(frame)),
+                Ok(None) if self.stream.finished => return None,
+                Ok(None) => match self.inputs.next() {
+                    Some(Ok((height, flow))) => self.stream.push(height, flow).map_err(E::from),
+                    Some(Err(e)) => Err(e),
+                    None => {
+                        self.stream.finish();
+                        Ok(())
+                    }
+                },
+                Err(e) => Err(E::from(e)),
+            };
+            if let Err(e) = step {
+                self.failed = true;
+                return Some(Err(e));
+            }
+        }
     }
 }
 
@@ -392,7 +470,61 @@ mod tests {
                 proptest::prop_assert_eq!(&f.w.data, &want.w.data);
             }
             proptest::prop_assert!(stream.push(heights[0].clone(), None).is_err());
+            // The iterator over the same inputs gives the same frames.
+            let inputs = (0..n).map(|k| {
+                Ok::<_, GuidingError>((heights[k].clone(), k.checked_sub(1).map(|p| pairs[p].clone())))
+            });
+            let stream = SurfaceStream::new(VelocitySource::Flow, 0.1, dt).unwrap();
+            let iterated: Vec<SurfaceFrame> = stream.frames_of(inputs).collect::<Result<_, _>>().unwrap();
+            proptest::prop_assert_eq!(iterated.len(), n);
+            for (a, b) in iterated.iter().zip(&out) {
+                proptest::prop_assert_eq!(&a.height, &b.height);
+                proptest::prop_assert_eq!(&a.u, &b.u);
+                proptest::prop_assert_eq!(&a.v, &b.v);
+                proptest::prop_assert_eq!(&a.w, &b.w);
+            }
         }
+    }
+
+    /// The iterator hands out the frames before an input's error, then that error, then
+    /// nothing; a stream error (a frame without its flow) comes out the same way.
+    #[test]
+    fn the_iterator_stops_at_the_first_error() {
+        let (cols, rows, dx) = (5, 4, 0.05);
+        let zero = || {
+            Some((
+                Grid2::constant(cols, rows, dx, 0.0),
+                Grid2::constant(cols, rows, dx, 0.0),
+            ))
+        };
+        let height = |k: usize| Grid2::constant(cols, rows, dx, 0.1 + 0.001 * k as Real);
+        let inputs = (0..30).map(|k| match k {
+            20 => Err("frame 20 is unreadable".to_string()),
+            _ => Ok((height(k), if k > 0 { zero() } else { None })),
+        });
+        #[derive(Debug)]
+        struct E(String);
+        impl From<GuidingError> for E {
+            fn from(e: GuidingError) -> Self {
+                E(e.to_string())
+            }
+        }
+        let stream = SurfaceStream::new(VelocitySource::Flow, 0.1, 0.04).unwrap();
+        let out: Vec<Result<SurfaceFrame, E>> =
+            stream.frames_of(inputs.map(|r| r.map_err(E))).collect();
+        // The first AUTO_FRAMES decide the velocity; then each frame waits for its
+        // successor: frames 0..19 come out, frame 19 waits for frame 20, which fails.
+        assert_eq!(out.len(), 20);
+        assert!(out[..19].iter().all(Result::is_ok));
+        assert!(matches!(&out[19], Err(E(m)) if m.contains("unreadable")));
+        let inputs = (0..30).map(|k| {
+            Ok::<_, GuidingError>((height(k), if k == 0 || k == 20 { None } else { zero() }))
+        });
+        let stream = SurfaceStream::new(VelocitySource::Flow, 0.1, 0.04).unwrap();
+        let out: Vec<_> = stream.frames_of(inputs).collect();
+        assert_eq!(out.len(), 20);
+        assert!(out[..19].iter().all(Result::is_ok));
+        assert!(matches!(out[19], Err(GuidingError::InvalidGrid(_))));
     }
 
     #[test]

@@ -69,7 +69,7 @@
 //! // 4. Targets with 3D velocities, the multilayer model pulling a DFSPH fluid through them.
 //! let inputs = surface_frames(&heights, &velocities, 1.0 / video.fps, VelocitySource::Auto,
 //!                             video.depth)?;
-//! let scene = Scene { width: video.width, height: rows as f32 * dx, depth: video.depth };
+//! let scene = Scene::of_frames(video.width, video.depth, cols, rows);
 //! let params = RunParams::for_scene(&scene, 0.02);
 //! let mut run = GuidedRun::new(scene, params)?;
 //! run.settle_into(&inputs[0])?;
@@ -95,7 +95,9 @@ pub use forces::{
     FxLayers, GuidingModel, GuidingParams, GuidingWorkspace, LayerStep, coverage_factors,
     guiding_accelerations,
 };
-pub use frames::{AUTO_FRAMES, SurfaceStream, surface_frame, surface_frames, velocity_pair_of};
+pub use frames::{
+    AUTO_FRAMES, SurfaceFrames, SurfaceStream, surface_frame, surface_frames, velocity_pair_of,
+};
 pub use grid::Grid2;
 pub use resimulate::{check_depth_layers, delta_h_shift, drop_inside_obstacles};
 pub use run::{

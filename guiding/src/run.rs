@@ -307,6 +307,16 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// The scene of `cols × rows` frames `width` wide over water `depth` deep: square pixels
+    /// of `width / cols`, so the frame is `rows` of them high.
+    pub fn of_frames(width: Real, depth: Real, cols: usize, rows: usize) -> Self {
+        Self {
+            width,
+            height: width / cols as Real * rows as Real,
+            depth,
+        }
+    }
+
     /// Check every length: finite, positive and at most [`MAX_LENGTH`].
     pub fn validate(&self) -> Result<(), GuidingError> {
         for (name, v) in [

@@ -17,6 +17,8 @@
 //!   solver, [`HornSchunckParams::single_scale`] the classic one.
 //! - [`Flow::to_domain_velocity`] converts to domain units per second with domain **y up**
 //!   (`vx = u·dx·fps`, `vy = −v·dx·fps`, `dx = domain_width / width`).
+//! - [`VelocityStream`] does both for a video one frame at a time: push each frame, get the
+//!   domain velocity from the frame before it (the pipeline's solver choice).
 //! - [`flow_to_rgb`] / [`write_flow_png`] draw the flow with the Middlebury colour wheel.
 //! - [`Flow::average_endpoint_error`] compares a flow with a reference.
 //!
@@ -66,11 +68,13 @@ mod filter;
 mod hs;
 mod params;
 mod solver;
+mod stream;
 mod types;
 mod visual;
 
 pub use error::FlowError;
 pub use hs::{flow_sequence, horn_schunck, horn_schunck_with_initial};
 pub use params::{COARSEST_LEVEL_SIZE, HornSchunckParams, MIN_LEVEL_SIZE};
+pub use stream::VelocityStream;
 pub use types::{DomainVelocity, Flow, Image};
 pub use visual::{flow_to_rgb, write_flow_png};

@@ -216,7 +216,7 @@ impl Flow {
     }
 }
 
-fn positive(name: &'static str, x: f32) -> Result<(), FlowError> {
+pub(crate) fn positive(name: &'static str, x: f32) -> Result<(), FlowError> {
     if x.is_finite() && x > 0.0 {
         Ok(())
     } else {

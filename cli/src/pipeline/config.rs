@@ -720,12 +720,8 @@ impl ReconstructConfig {
         self.validate()?;
         ensure!(cols > 0 && rows > 0, "the frames are empty ({cols}×{rows})");
         let d = self.resolved_spacing();
+        let scene = Scene::of_frames(self.width, self.depth, cols, rows);
         let dx = self.width / cols as f32;
-        let scene = Scene {
-            width: self.width,
-            height: dx * rows as f32,
-            depth: self.depth,
-        };
         let mut params = RunParams::for_scene(&scene, d);
         // The guided run sees the kept frames: `stride` video frames apart, each guided through
         // `stride` video frames' worth of iterations, so an iteration keeps its length.

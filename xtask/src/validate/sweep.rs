@@ -131,12 +131,8 @@ pub fn run(
 ) -> Result<SweepRun> {
     let started = Instant::now();
     let (cols, rows) = gt.size();
+    let scene = Scene::of_frames(gt.width, gt.depth, cols, rows);
     let dx = gt.width / cols as f32;
-    let scene = Scene {
-        width: gt.width,
-        height: dx * rows as f32,
-        depth: gt.depth,
-    };
     let mut params = RunParams::for_scene(&scene, spacing);
     params.fps = gt.fps;
     params.guiding.fx_layers = variant.fx_layers;
