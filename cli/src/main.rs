@@ -90,7 +90,7 @@ enum Command {
         cube_size: f32,
         /// Up axis of every written file (default: each format in its tool's convention,
         /// OBJ and BGEO y-up, PLY and VTK z-up).
-        #[arg(long, value_enum)]
+        #[arg(long, value_name = "z|y")]
         up: Option<fluidrec::export::Up>,
         /// Replace existing mesh/ (and bgeo/) folders.
         #[arg(long)]

@@ -67,6 +67,14 @@ pub enum SphError {
         /// [`crate::WcsphParams::speed_of_sound`] (m/s).
         limit: Real,
     },
+    /// A name (e.g. of an axis convention) is none of the known ones.
+    #[error("unknown {what}: expected {expected}")]
+    InvalidName {
+        /// What was named.
+        what: &'static str,
+        /// The names that are known.
+        expected: &'static str,
+    },
     /// The 32-bit particle id space is exhausted.
     #[error("particle ids exhausted (more than u32::MAX particles created)")]
     IdsExhausted,

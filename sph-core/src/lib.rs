@@ -40,6 +40,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod axes;
 pub mod boundary;
 pub mod dfsph;
 mod error;
