@@ -20,6 +20,7 @@ mod balldrop;
 mod metrics;
 mod plots;
 mod recon;
+mod scale;
 mod scenes;
 mod sea;
 mod sweep;
@@ -564,6 +565,18 @@ fn sea_section(
     for gt in [&linear, &camera] {
         let runs = run_scene(gt, &specs(true, baselines, false), runs_dir, opts, log)?;
         scene_section(report, gt, &runs, out)?;
+        // Issue 33: which wavelengths each model's fluid loses or adds.
+        let by_scale = scale::error_by_scale(gt, &runs.iter().collect::<Vec<_>>())?;
+        let by_scale = scale::table(&by_scale);
+        log(&format!("{}: error by scale\n{by_scale}", gt.name));
+        writeln!(
+            report,
+            "Error by scale of `{}` (issue 33): each field's RMS in bands of wavelength λ in \
+             particle spacings d (2D DCT of the interior, a border of 2 d left out; the bands' \
+             squares add up to the level-removed total), over the frame's wave σ, mean over \
+             frames. The floor is what a surface of spacing d cannot carry.\n\n{by_scale}",
+            gt.name
+        )?;
         // The baselines share the multilayer runs' SfS heights, so their split is the same.
         let runs: Vec<&Recon> = runs
             .iter()
