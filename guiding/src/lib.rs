@@ -101,9 +101,10 @@ pub use frames::{
 pub use grid::Grid2;
 pub use resimulate::{check_depth_layers, delta_h_shift, drop_inside_obstacles};
 pub use run::{
-    DEFAULT_DETAIL, DETAIL_RANGE, FPS_RANGE, FrameReport, GuidedRun, MAX_ITERATIONS_PER_FRAME,
-    MAX_LENGTH, MAX_SETTLE_TIME, MAX_STEP_RANGE, RunParams, Scene, SettleReport, StepSchedule,
-    SurfaceFrame, default_spacing, far_field_update, guide, hydrostatic_column, spacing_for_detail,
+    DEFAULT_DETAIL, DETAIL_RANGE, FPS_RANGE, FluidBox, FrameReport, GuidedRun,
+    MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME, MAX_STEP_RANGE, RunParams, Scene,
+    SettleReport, StepSchedule, SurfaceFrame, default_spacing, far_field_update, guide,
+    hydrostatic_column, spacing_for_detail,
 };
 pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{

@@ -335,6 +335,21 @@ impl Scene {
     }
 }
 
+/// The box the guided fluid is in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
+pub enum FluidBox {
+    /// The model's own (the paper's): the open box with generation and extinction for the
+    /// multilayer model, a closed box for the baseline.
+    #[default]
+    Model,
+    /// Open sides with generation and extinction ([`emitters`]), whatever the model.
+    Open,
+    /// Closed walls, no generation or extinction, whatever the model.
+    Closed,
+}
+
 /// Parameters of a guided run. `RunParams::for_scene` gives the paper's schedule.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
@@ -400,9 +415,21 @@ pub struct RunParams {
     /// the first frame's shape is guided by the first frame's targets with `settle_damping`
     /// for this long (whole frames, rounded up).
     pub start_time: Real,
+    /// The box: the model's own by default ([`FluidBox::Model`]); the other kinds separate
+    /// what the open sides cost from what the model does (issue 33).
+    pub fluid_box: FluidBox,
 }
 
 impl RunParams {
+    /// Whether the fluid is in the open box with generation and extinction.
+    pub fn open_box(&self) -> bool {
+        match self.fluid_box {
+            FluidBox::Model => matches!(self.guiding.model, GuidingModel::Multilayer),
+            FluidBox::Open => true,
+            FluidBox::Closed => false,
+        }
+    }
+
     /// The surface height of `fluid` (e.g. a copy of [`GuidedRun::fluid`] taken after a frame,
     /// so that the map is made while the next frame is guided) on a `cols × rows` pixel grid of
     /// pixel size `dx` (NaN where there is no fluid): the colour field's 0.5 iso-surface along
@@ -459,6 +486,7 @@ impl RunParams {
             sponge_rate: 500.0,
             far_field_time: 0.25,
             start_time: 0.2,
+            fluid_box: FluidBox::Model,
         }
     }
 
@@ -514,11 +542,10 @@ impl RunParams {
     /// to 1.2 × the still depth.
     pub fn estimate_fluid_particles(&self, scene: &Scene) -> usize {
         let d = self.sph.spacing as f64;
-        let band = match self.guiding.model {
-            GuidingModel::Multilayer => {
-                2.0 * (self.generator_width + self.extinction_distance + 1.0) as f64 * d
-            }
-            GuidingModel::Nie2019 { .. } => 0.0,
+        let band = if self.open_box() {
+            2.0 * (self.generator_width + self.extinction_distance + 1.0) as f64 * d
+        } else {
+            0.0
         };
         let estimate = ((scene.width as f64 + band) / d).ceil()
             * ((scene.height as f64 + band) / d).ceil()
@@ -663,7 +690,7 @@ pub fn far_field_update(previous: Option<Vec3>, mean: Vec3, fps: Real, time: Rea
 
 impl GuidedRun {
     /// Fill the scene with fluid at rest: the open box with generators for the multilayer
-    /// model, a closed box for the baseline.
+    /// model, a closed box for the baseline (unless [`RunParams::fluid_box`] says otherwise).
     pub fn new(scene: Scene, params: RunParams) -> Result<Self, GuidingError> {
         Self::with_obstacles(scene, params, Vec::new())
     }
@@ -692,36 +719,33 @@ impl GuidedRun {
         }
         let (ni, nj) = target_sites(scene.width, scene.height, d);
         let layers = (scene.depth / d).round().max(1.0) as usize;
-        let (sim, emitters) = match params.guiding.model {
-            GuidingModel::Multilayer => {
-                let mut ep = EmitterParams::for_region(
-                    [0.0, 0.0],
-                    [ni as Real * d, nj as Real * d],
-                    layers as Real * d,
-                    d,
-                );
-                ep.period = params.emitter_period;
-                ep.generator_width = params.generator_width * d;
-                ep.extinction_distance = params.extinction_distance * d;
-                let emitters = Emitters::new(ep)?;
-                let mut sim = Simulation::new(params.sph, emitters.domain(), obstacles)?;
-                emitters.fill(&mut sim)?;
-                (sim, Some(emitters))
-            }
-            GuidingModel::Nie2019 { .. } => {
-                let max = Vec3::new(ni as Real * d, nj as Real * d, 4.0 * scene.depth);
-                let mut sim = Simulation::new(
-                    params.sph,
-                    Domain::new(Vec3::zeros(), max, SideWalls::CLOSED)?,
-                    obstacles,
-                )?;
-                for p in lattice_block(Vec3::zeros(), [ni, nj, layers], d) {
-                    if !sim.obstacles().iter().any(|o| o.contains(&p)) {
-                        sim.add_particle(p, Vec3::zeros())?;
-                    }
+        let (sim, emitters) = if params.open_box() {
+            let mut ep = EmitterParams::for_region(
+                [0.0, 0.0],
+                [ni as Real * d, nj as Real * d],
+                layers as Real * d,
+                d,
+            );
+            ep.period = params.emitter_period;
+            ep.generator_width = params.generator_width * d;
+            ep.extinction_distance = params.extinction_distance * d;
+            let emitters = Emitters::new(ep)?;
+            let mut sim = Simulation::new(params.sph, emitters.domain(), obstacles)?;
+            emitters.fill(&mut sim)?;
+            (sim, Some(emitters))
+        } else {
+            let max = Vec3::new(ni as Real * d, nj as Real * d, 4.0 * scene.depth);
+            let mut sim = Simulation::new(
+                params.sph,
+                Domain::new(Vec3::zeros(), max, SideWalls::CLOSED)?,
+                obstacles,
+            )?;
+            for p in lattice_block(Vec3::zeros(), [ni, nj, layers], d) {
+                if !sim.obstacles().iter().any(|o| o.contains(&p)) {
+                    sim.add_particle(p, Vec3::zeros())?;
                 }
-                (sim, None)
             }
+            (sim, None)
         };
         Ok(Self {
             scene,
@@ -1237,6 +1261,37 @@ mod tests {
             far_field_update(Some(current), swing(5), fps, 0.0),
             swing(5)
         );
+    }
+
+    /// The box follows the model unless the parameters say otherwise: generators and
+    /// extinction exactly when the box is open, and the memory estimate counts their band.
+    #[test]
+    fn the_fluid_box_decides_generation_and_extinction() {
+        let scene = Scene {
+            width: 0.3,
+            height: 0.2,
+            depth: 0.06,
+        };
+        let baseline = GuidingModel::Nie2019 { delta_h: 0.0 };
+        for (model, fluid_box, open) in [
+            (GuidingModel::Multilayer, FluidBox::Model, true),
+            (baseline, FluidBox::Model, false),
+            (GuidingModel::Multilayer, FluidBox::Closed, false),
+            (baseline, FluidBox::Open, true),
+        ] {
+            let mut params = RunParams::for_scene(&scene, 0.02);
+            params.guiding.model = model;
+            params.fluid_box = fluid_box;
+            assert_eq!(params.open_box(), open);
+            let run = GuidedRun::new(scene, params).unwrap();
+            assert_eq!(run.emitters().is_some(), open, "{model:?}, {fluid_box:?}");
+            let estimate = params.estimate_fluid_particles(&scene);
+            assert!(
+                run.fluid().len() <= estimate,
+                "{} > {estimate}",
+                run.fluid().len()
+            );
+        }
     }
 
     #[test]

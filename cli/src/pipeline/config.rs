@@ -174,6 +174,10 @@ pub struct ReconstructConfig {
     /// Step of the multilayer target copies (eq. 4): `support_radius` (h, the paper's,
     /// default) or `spacing` (d). Config file only.
     pub layer_step: guiding::LayerStep,
+    /// The box the guided fluid is in: `model` (default: the open box with generation and
+    /// extinction for the multilayer model, a closed one for the baseline), `open` or
+    /// `closed`, whatever the model. Config file only.
+    pub fluid_box: guiding::FluidBox,
     /// Pressure solver of the guided SPH run: `dfsph` (default) or `wcsph` (the paper's).
     pub solver: Solver,
     /// The targets' horizontal velocity: `flow` (the optical flow, the paper's),
@@ -269,6 +273,7 @@ impl Default for ReconstructConfig {
             detail: None,
             method: Method::Multilayer,
             layer_step: guiding::LayerStep::SupportRadius,
+            fluid_box: guiding::FluidBox::Model,
             viscosity_factor: 0.2,
             solver: Solver::default(),
             velocity: guiding::VelocitySource::Auto,
@@ -732,6 +737,7 @@ impl ReconstructConfig {
         params.settle_min_time = params.settle_min_time.min(self.settle_max_time);
         params.guiding.model = self.method;
         params.guiding.layer_step = self.layer_step;
+        params.fluid_box = self.fluid_box;
         params
             .sph
             .try_set_viscosity_factor(self.viscosity_factor)
@@ -1005,6 +1011,13 @@ mod tests {
         assert_eq!(defaults.guiding.layer_step, library.guiding.layer_step);
         assert_eq!(defaults.sph.pressure_solver, library.sph.pressure_solver);
         assert!(toml::from_str::<ReconstructConfig>("layer_step = \"h\"\n").is_err());
+        assert_eq!(defaults.fluid_box, library.fluid_box);
+        let c: ReconstructConfig = toml::from_str("fluid_box = \"closed\"\n").unwrap();
+        assert_eq!(
+            c.resolve(64, 48).unwrap().1.fluid_box,
+            guiding::FluidBox::Closed
+        );
+        assert!(toml::from_str::<ReconstructConfig>("fluid_box = \"half\"\n").is_err());
         for bad in [-1.0, f32::NAN, 1e6] {
             let e = ReconstructConfig {
                 far_field_time: bad,

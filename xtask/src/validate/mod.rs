@@ -102,6 +102,10 @@ pub struct Args {
     /// (the spacing).
     #[arg(long, value_name = "h|d", default_value = "h", value_parser = ["h", "d"])]
     pub layer_step: String,
+    /// The guided fluid's box whatever the model (`ReconstructConfig::fluid_box`): `model`
+    /// (default), `open` (generation and extinction) or `closed`.
+    #[arg(long, value_name = "BOX", default_value = "model", value_parser = ["model", "open", "closed"])]
+    pub fluid_box: String,
     /// The viscosity factor α of μ = ρ₀ α c d / 10 (default: the pipeline's).
     #[arg(long, value_name = "ALPHA")]
     pub viscosity_factor: Option<f32>,
@@ -165,6 +169,11 @@ impl Args {
                 guiding::LayerStep::Spacing
             } else {
                 guiding::LayerStep::SupportRadius
+            },
+            fluid_box: match self.fluid_box.as_str() {
+                "open" => guiding::FluidBox::Open,
+                "closed" => guiding::FluidBox::Closed,
+                _ => guiding::FluidBox::Model,
             },
         }
     }

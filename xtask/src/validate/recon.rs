@@ -53,6 +53,8 @@ pub struct RunOptions {
     pub far_field_time: Option<f32>,
     /// The multilayer targets' step.
     pub layer_step: guiding::LayerStep,
+    /// The guided fluid's box.
+    pub fluid_box: guiding::FluidBox,
     /// The viscosity factor α (`None` = the default).
     pub viscosity_factor: Option<f32>,
     /// Guiding iterations per frame (`None` = the default).
@@ -109,6 +111,7 @@ pub fn reconstruct(
             .far_field_time
             .unwrap_or(ReconstructConfig::default().far_field_time),
         layer_step: opts.layer_step,
+        fluid_box: opts.fluid_box,
         viscosity_factor: opts
             .viscosity_factor
             .unwrap_or(ReconstructConfig::default().viscosity_factor),
