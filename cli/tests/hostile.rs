@@ -21,6 +21,18 @@ use std::time::{Duration, Instant};
 /// unchecked allocation asked for.
 const MEMORY_CAP: u64 = 3 << 30;
 
+/// `simulate` of the fixture's targets with the obstacles of `o.toml`.
+pub(crate) const SIMULATE_WITH_OBSTACLES: &[&str] = &[
+    "simulate",
+    "--targets",
+    "targets",
+    "--out",
+    "out",
+    "--obstacles",
+    "o.toml",
+    "--no-previews",
+];
+
 /// Wall-time cap of every run.
 const TIME_CAP: Duration = Duration::from_secs(90);
 
@@ -725,21 +737,7 @@ fn obstacles_that_cannot_fit_or_leave_nothing_are_refused() {
         ),
     ] {
         std::fs::write(p.join("o.toml"), format!("[[obstacle]]\n{toml}")).unwrap();
-        refused(
-            p,
-            &["out"],
-            &[
-                "simulate",
-                "--targets",
-                "targets",
-                "--out",
-                "out",
-                "--obstacles",
-                "o.toml",
-                "--no-previews",
-            ],
-            needle,
-        );
+        refused(p, &["out"], SIMULATE_WITH_OBSTACLES, needle);
     }
     refused(
         p,
@@ -1000,7 +998,7 @@ proptest! {
             centre[0], centre[1], centre[2]
         );
         std::fs::write(w.path().join("o.toml"), toml).unwrap();
-        hostile(w.path(), &["out"], &["simulate", "--targets", "targets", "--out", "out", "--obstacles", "o.toml", "--no-previews"]);
+        hostile(w.path(), &["out"], SIMULATE_WITH_OBSTACLES);
     }
 }
 
@@ -1015,20 +1013,7 @@ fn a_ball_over_most_of_the_box_ends_in_time() {
          radius = {size}\nhalf_extents = [{size}, {size}, {size}]\npath = \"none.obj\"\n"
     );
     std::fs::write(w.path().join("o.toml"), toml).unwrap();
-    hostile(
-        w.path(),
-        &["out"],
-        &[
-            "simulate",
-            "--targets",
-            "targets",
-            "--out",
-            "out",
-            "--obstacles",
-            "o.toml",
-            "--no-previews",
-        ],
-    );
+    hostile(w.path(), &["out"], SIMULATE_WITH_OBSTACLES);
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! Hostile input, round two (issue 34): obstacle meshes, outputs, signals, messages.
 
-use crate::hostile::{extract_feature, hostile, refused, world};
+use crate::hostile::{SIMULATE_WITH_OBSTACLES, extract_feature, hostile, refused, world};
 use proptest::prelude::*;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -16,20 +16,7 @@ fn simulate_with_mesh(p: &Path, obj: &str) -> crate::hostile::Outcome {
     )
     .unwrap();
     let _ = std::fs::remove_dir_all(p.join("out"));
-    hostile(
-        p,
-        &["out"],
-        &[
-            "simulate",
-            "--targets",
-            "targets",
-            "--out",
-            "out",
-            "--obstacles",
-            "o.toml",
-            "--no-previews",
-        ],
-    )
+    hostile(p, &["out"], SIMULATE_WITH_OBSTACLES)
 }
 
 /// An OBJ of `faces` triangles over `vertices` pseudo-random vertices (a fixed LCG), with
