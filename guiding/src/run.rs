@@ -464,6 +464,10 @@ impl RunParams {
         // Twice sph-core's artificial viscosity (μ = ρ₀ α c d / 10 with α = 0.2): the guided
         // surface tracks its targets better with it, measured in ARCHITECTURE.md ("Viscosity").
         sph.set_viscosity_factor(0.2);
+        // The guided fluid follows targets of up to MAX_TARGET_SPEED (a river filmed 100 m
+        // wide over the default 0.1 m of depth flows faster than that depth's speed of sound):
+        // a blow-up is what goes beyond twice the fastest target accepted.
+        sph.unstable_speed = sph.speed_of_sound.max(2.0 * crate::MAX_TARGET_SPEED);
         let mass = sph.particle_mass() as f64;
         Self {
             sph,
@@ -1313,6 +1317,9 @@ mod tests {
                     "{depth} m, d = {spacing}: {floor}"
                 );
                 assert!(sph.viscosity > 0.0 && sph.speed_of_sound > 1.0);
+                // The blow-up stop leaves room for the fastest targets accepted.
+                assert!(sph.unstable_speed >= 2.0 * crate::MAX_TARGET_SPEED);
+                assert!(sph.unstable_speed >= sph.speed_of_sound);
             }
         }
     }

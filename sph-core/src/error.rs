@@ -50,21 +50,20 @@ pub enum SphError {
         /// The requested cell size (m).
         cell_size: Real,
     },
-    /// A step left a particle faster than the parameters' speed of sound: the fluid has blown
-    /// up (e.g. squeezed into a gap thinner than a spacing between obstacles and the domain).
-    /// The simulation's state after that step is not physical; stop or start again.
+    /// A step left a particle faster than [`crate::WcsphParams::unstable_speed`]: the fluid
+    /// has blown up (e.g. squeezed into a gap thinner than a spacing between obstacles and the
+    /// domain). The simulation's state after that step is not physical; stop or start again.
     #[error(
-        "the fluid became unstable at t = {time:.4} s: a particle moves at {speed:.3e} m/s, faster \
-         than the speed of sound of these parameters ({limit:.3} m/s, ten times the free-fall \
-         speed from the maximum depth); obstacles that leave gaps thinner than a spacing, or \
-         forces far beyond gravity, cause this"
+        "the fluid became unstable at t = {time:.4} s: a particle moves at {speed:.3e} m/s, \
+         faster than any water of this scene ({limit:.3} m/s); obstacles that leave gaps \
+         thinner than a spacing, or forces far beyond gravity, cause this"
     )]
     Unstable {
         /// Simulated time at the end of the step (s).
         time: f64,
         /// The fastest particle's speed (m/s).
         speed: Real,
-        /// [`crate::WcsphParams::speed_of_sound`] (m/s).
+        /// [`crate::WcsphParams::unstable_speed`] (m/s).
         limit: Real,
     },
     /// A name (e.g. of an axis convention) is none of the known ones.

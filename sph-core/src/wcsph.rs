@@ -75,6 +75,10 @@ pub struct WcsphParams {
     /// across steps until some particle has moved more than `skin / 2` since the build (or
     /// particles were added or removed). 0 rebuilds them every step. Default 0.
     pub neighbour_skin: Real,
+    /// A step that leaves a particle faster than this (m/s) ends with [`SphError::Unstable`]:
+    /// the fluid has blown up. Default the speed of sound (ten times the free fall from the
+    /// maximum depth); a caller whose fluid is driven faster (a guided run) raises it.
+    pub unstable_speed: Real,
 }
 
 impl Default for WcsphParams {
@@ -105,6 +109,7 @@ impl WcsphParams {
             velocity_damping: 0.0,
             pressure_solver: PressureSolver::Wcsph,
             neighbour_skin: 0.0,
+            unstable_speed: speed_of_sound,
         };
         params.set_viscosity_factor(0.1);
         params
@@ -129,6 +134,7 @@ impl WcsphParams {
         positive("cfl", self.cfl)?;
         non_negative("velocity_damping", self.velocity_damping)?;
         non_negative("neighbour_skin", self.neighbour_skin)?;
+        positive("unstable_speed", self.unstable_speed)?;
         if let PressureSolver::Dfsph(d) = &self.pressure_solver {
             d.validate()?;
         }
@@ -425,7 +431,7 @@ impl Simulation {
 
     /// Advance by one CFL-limited step of at most `max_dt` seconds.
     ///
-    /// A step that leaves a particle faster than [`WcsphParams::speed_of_sound`] returns
+    /// A step that leaves a particle faster than [`WcsphParams::unstable_speed`] returns
     /// [`SphError::Unstable`] (the state is then that step's end, and not physical).
     ///
     /// `external`, when given, is an extra acceleration (m/s²) per fluid particle, in the
@@ -506,15 +512,14 @@ impl Simulation {
         self.steps += 1;
         self.time += dt as f64;
         self.last_dt = dt;
-        // Faster than sound is a blow-up for either solver (the speed of sound is ten times
-        // the free fall from the maximum depth): without this stop the CFL step shrinks with
-        // the speed and a blown-up run takes millions of steps (a ball covering most of the
-        // box reached 5·10³ m/s within six steps, then steps of 10⁻⁷ s).
-        if max_speed > p.speed_of_sound {
+        // A blow-up for either solver: without this stop the CFL step shrinks with the speed
+        // and a blown-up run takes millions of steps (a ball covering most of the box reached
+        // 5·10³ m/s within six steps, then steps of 10⁻⁷ s).
+        if max_speed > p.unstable_speed {
             return Err(SphError::Unstable {
                 time: self.time,
                 speed: max_speed,
-                limit: p.speed_of_sound,
+                limit: p.unstable_speed,
             });
         }
         self.since_reorder += 1;

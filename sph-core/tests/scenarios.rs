@@ -291,7 +291,7 @@ fn a_blown_up_fluid_is_stopped_not_stepped_forever() {
             sim.add_particle(p, Vec3::zeros()).unwrap();
         }
         let push = vec![Vec3::new(1e5, 0.0, 0.0); sim.fluid.len()];
-        let limit = sim.params().speed_of_sound;
+        let limit = sim.params().unstable_speed;
         let mut outcome = None;
         for _ in 0..1000 {
             match sim.step(0.01, Some(&push)) {
