@@ -351,14 +351,7 @@ impl CommonArgs {
             ($($field:ident),*) => { $( if let Some(v) = self.$field { c.$field = v; } )* };
         }
         set!(width, depth, stride, downscale);
-        if self.ground_points.is_some() {
-            c.ground_points = self.ground_points.clone();
-            c.camera = None;
-        }
-        if self.camera.is_some() {
-            c.camera = self.camera.clone();
-            c.ground_points = None;
-        }
+        c.give_camera_geometry(self.ground_points.clone(), self.camera.clone());
         if self.ground_domain.is_some() {
             c.ground_domain = self.ground_domain.clone();
         }
@@ -367,9 +360,6 @@ impl CommonArgs {
         }
         if self.fps.is_some() {
             c.fps = self.fps;
-        }
-        if self.light.is_some() {
-            c.light = self.light;
         }
         if self.albedo.is_some() {
             c.albedo = self.albedo;
@@ -389,27 +379,8 @@ impl CommonArgs {
         if let Some(r) = self.roughness {
             c.roughness = r;
         }
-        if self.sun_azimuth.is_some() || self.sun_elevation.is_some() || self.light.is_some() {
-            // A light given on the command line replaces the config file's, in either form.
-            if self.light.is_none() {
-                c.light = None;
-            } else {
-                c.sun_azimuth = None;
-                c.sun_elevation = None;
-            }
-            if self.sun_azimuth.is_some() || self.sun_elevation.is_some() {
-                c.sun_azimuth = self.sun_azimuth;
-                c.sun_elevation = self.sun_elevation;
-            }
-        }
-        if self.spacing.is_some() {
-            c.spacing = self.spacing;
-            c.detail = None;
-        }
-        if self.detail.is_some() {
-            c.detail = self.detail;
-            c.spacing = None;
-        }
+        c.give_light(self.light, self.sun_azimuth, self.sun_elevation);
+        c.give_particle_size(self.spacing, self.detail);
         if let Some((start, end)) = self.frames {
             c.start = start;
             c.end = end;
@@ -434,13 +405,7 @@ impl CommonArgs {
         if let Some(solver) = self.solver {
             c.solver = solver;
         }
-        if let Some(max_step) = self.max_step {
-            c.max_step = max_step;
-            c.iterations_per_frame = None;
-        }
-        if self.iterations_per_frame.is_some() {
-            c.iterations_per_frame = self.iterations_per_frame;
-        }
+        c.give_schedule(self.max_step, self.iterations_per_frame);
         match self.velocity {
             Some(VelocityArg::Flow) => c.velocity = guiding::VelocitySource::Flow,
             Some(VelocityArg::MassConserving) => {

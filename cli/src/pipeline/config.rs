@@ -351,6 +351,64 @@ impl ReconstructConfig {
         })
     }
 
+    /// Give the light over what this configuration holds (e.g. the command line's over a
+    /// config file's): a light in either form, a direction or the sun's angles, replaces both
+    /// forms held, so a direction over a file's sun angles is no conflict; both forms at once
+    /// stay, for [`Self::given_light`] to refuse. Nothing given changes nothing.
+    pub fn give_light(
+        &mut self,
+        direction: Option<[f32; 3]>,
+        sun_azimuth: Option<f32>,
+        sun_elevation: Option<f32>,
+    ) {
+        let sun = sun_azimuth.is_some() || sun_elevation.is_some();
+        if direction.is_none() && !sun {
+            return;
+        }
+        self.light = direction;
+        (self.sun_azimuth, self.sun_elevation) = if sun {
+            (sun_azimuth, sun_elevation)
+        } else {
+            (None, None)
+        };
+    }
+
+    /// Give the particle size over what this configuration holds, as a spacing (m) or as a
+    /// detail (particles across the width): either replaces both held.
+    pub fn give_particle_size(&mut self, spacing: Option<f32>, detail: Option<f32>) {
+        if spacing.is_some() || detail.is_some() {
+            (self.spacing, self.detail) = (spacing, detail);
+        }
+    }
+
+    /// Give the guided run's schedule over what this configuration holds: adaptive steps of
+    /// at most `max_step` (which drops a held fixed schedule), or the paper's fixed
+    /// `iterations_per_frame`.
+    pub fn give_schedule(&mut self, max_step: Option<f32>, iterations_per_frame: Option<usize>) {
+        if let Some(max_step) = max_step {
+            self.max_step = max_step;
+            self.iterations_per_frame = None;
+        }
+        if iterations_per_frame.is_some() {
+            self.iterations_per_frame = iterations_per_frame;
+        }
+    }
+
+    /// Give the camera geometry over what this configuration holds: ground points or a
+    /// camera pose, either of which replaces the other.
+    pub fn give_camera_geometry(
+        &mut self,
+        ground_points: Option<std::path::PathBuf>,
+        camera: Option<String>,
+    ) {
+        if ground_points.is_some() {
+            (self.ground_points, self.camera) = (ground_points, None);
+        }
+        if camera.is_some() {
+            (self.camera, self.ground_points) = (camera, None);
+        }
+    }
+
     /// The particle spacing in use: [`Self::spacing`], the library's rule for
     /// [`Self::detail`] ([`guiding::spacing_for_detail`]) or [`default_spacing`]. NaN for a
     /// detail outside [`DETAIL_RANGE`] (which [`Self::validate`] refuses first).
@@ -987,6 +1045,49 @@ mod tests {
         let c: ReconstructConfig = toml::from_str("velocity = \"flow\"\n").unwrap();
         assert_eq!(c.velocity, guiding::VelocitySource::Flow);
         assert!(toml::from_str::<ReconstructConfig>("velocity = \"orbital\"\n").is_err());
+    }
+
+    /// The rules for values with two forms, as the command line lays them over a file.
+    #[test]
+    fn a_value_given_in_one_form_replaces_both_forms_held() {
+        let file: ReconstructConfig = toml::from_str(
+            "sun_azimuth = 30.0\nsun_elevation = 40.0\ndetail = 60.0\niterations_per_frame = 20\n\
+             camera = \"height=5,tilt=30,fov=60\"\n",
+        )
+        .unwrap();
+        let mut c = file.clone();
+        c.give_light(None, None, None);
+        c.give_particle_size(None, None);
+        c.give_schedule(None, None);
+        c.give_camera_geometry(None, None);
+        assert_eq!(c, file, "nothing given changes nothing");
+        c.give_light(Some([0.5, 0.0, 0.8]), None, None);
+        assert_eq!(
+            (c.light, c.sun_azimuth, c.sun_elevation),
+            (Some([0.5, 0.0, 0.8]), None, None)
+        );
+        assert!(c.given_light().unwrap().is_some());
+        c.give_light(None, Some(10.0), Some(50.0));
+        assert_eq!(
+            (c.light, c.sun_azimuth, c.sun_elevation),
+            (None, Some(10.0), Some(50.0))
+        );
+        let mut both = file.clone();
+        both.give_light(Some([0.5, 0.0, 0.8]), Some(10.0), None);
+        assert!(
+            both.given_light().is_err(),
+            "both forms in one layer are refused"
+        );
+        c.give_particle_size(Some(0.01), None);
+        assert_eq!((c.spacing, c.detail), (Some(0.01), None));
+        assert_eq!(c.resolved_spacing(), 0.01);
+        c.give_schedule(Some(0.005), None);
+        assert_eq!((c.max_step, c.iterations_per_frame), (0.005, None));
+        c.give_camera_geometry(Some("g.csv".into()), None);
+        assert_eq!(
+            (c.ground_points.is_some(), c.camera.is_none()),
+            (true, true)
+        );
     }
 
     #[test]
