@@ -253,6 +253,7 @@ fn spec(label: &str, stem: &str, method: Method, light_known: bool, illumination
         light_known,
         spacing: Some(SPACING),
         illumination,
+        fluid_box: None,
     }
 }
 
@@ -572,7 +573,21 @@ fn sea_section(
         scene_section(report, &gt, &runs, out)?;
     }
     for gt in [&linear, &camera] {
-        let runs = run_scene(gt, &specs(true, baselines, false), runs_dir, opts, log)?;
+        // With the baselines, the multilayer model in the closed box too: what the open box
+        // costs it (issue 33).
+        let mut sea_specs = specs(true, baselines, false);
+        if baselines != Baselines::None {
+            sea_specs.insert(
+                2,
+                RunSpec {
+                    label: "multilayer, closed box".into(),
+                    stem: "multilayer_closed".into(),
+                    fluid_box: Some(guiding::FluidBox::Closed),
+                    ..multilayer_known_light()
+                },
+            );
+        }
+        let runs = run_scene(gt, &sea_specs, runs_dir, opts, log)?;
         scene_section(report, gt, &runs, out)?;
         // Issue 33: which wavelengths each model's fluid loses or adds.
         let by_scale = scale::error_by_scale(gt, &runs.iter().collect::<Vec<_>>())?;

@@ -25,6 +25,8 @@ pub struct RunSpec {
     /// The pipeline's illumination correction (`ReconstructConfig::illumination`; it is
     /// applied only to frames whose fitted illumination varies by more than 10 %).
     pub illumination: bool,
+    /// The guided fluid's box for this run (`None`: [`RunOptions::fluid_box`]).
+    pub fluid_box: Option<guiding::FluidBox>,
 }
 
 /// A finished run with its comparison.
@@ -111,7 +113,7 @@ pub fn reconstruct(
             .far_field_time
             .unwrap_or(ReconstructConfig::default().far_field_time),
         layer_step: opts.layer_step,
-        fluid_box: opts.fluid_box,
+        fluid_box: spec.fluid_box.unwrap_or(opts.fluid_box),
         viscosity_factor: opts
             .viscosity_factor
             .unwrap_or(ReconstructConfig::default().viscosity_factor),
