@@ -292,21 +292,14 @@ impl NeighbourGrid {
         }
     }
 
-    /// The points in sorted order (`sorted_points()[k]` is the point of index
-    /// `sorted_order()[k]`).
-    pub fn sorted_points(&self) -> &[Vec3] {
-        &self.sorted_points
-    }
-
-    /// The neighbours (grid points strictly closer than `radius`) of every point of the grid's
-    /// own point set, in its original order: the list `query(points, radius, ..)` gives for the
-    /// points the grid was built from.
-    pub fn query_own_points(&self, radius: Real, parallel: bool) -> NeighbourList {
+    /// The point set the grid was built from, in its original order (the grid holds it
+    /// sorted by cell).
+    pub fn own_points(&self) -> Vec<Vec3> {
         let mut points = vec![Vec3::zeros(); self.len()];
         for (&i, p) in self.sorted_index.iter().zip(&self.sorted_points) {
             points[i as usize] = *p;
         }
-        self.query(&points, radius, parallel)
+        points
     }
 
     /// The neighbours (grid points strictly closer than `radius`) of every query point.
@@ -440,7 +433,9 @@ mod tests {
         #[test]
         fn a_query_of_the_own_points_is_the_query_of_the_points(points in cloud(), radius in 0.05f32..2.0, cell_factor in 0.3f32..2.0) {
             let grid = NeighbourGrid::build(&points, radius * cell_factor, false).unwrap();
-            prop_assert_eq!(grid.query_own_points(radius, true), grid.query(&points, radius, false));
+            let own = grid.own_points();
+            prop_assert_eq!(&own, &points);
+            prop_assert_eq!(grid.query(&own, radius, true), grid.query(&points, radius, false));
         }
 
         #[test]

@@ -392,11 +392,9 @@ impl Simulation {
         }
         let (fluid, boundary) = self.lists_on_demand.get_or_init(|| {
             let (r, parallel) = (self.params.support_radius, self.params.parallel);
-            let fluid = self.grid.query_own_points(r, parallel);
-            let mut points = vec![Vec3::zeros(); self.grid.len()];
-            for (k, &i) in self.grid.sorted_order().iter().enumerate() {
-                points[i as usize] = self.grid.sorted_points()[k];
-            }
+            // The positions at the step's start, as the grid holds them.
+            let points = self.grid.own_points();
+            let fluid = self.grid.query(&points, r, parallel);
             let boundary = self.boundary.grid().query(&points, r, parallel);
             (fluid, boundary)
         });
