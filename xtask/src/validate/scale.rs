@@ -143,12 +143,17 @@ pub fn error_by_scale(
     let mut missing = vec![0usize; runs.len()];
     for (k, truth) in gt.heights.iter().enumerate() {
         let z: Vec<f64> = truth.data.iter().map(|&v| f64::from(v)).collect();
-        let inner = crop(&z);
-        let mean = inner.iter().sum::<f64>() / inner.len() as f64;
-        let sigma = (inner.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / inner.len() as f64)
+        // The interior's wave σ is the truth's bands' root sum of squares.
+        let truth_bands = band_rms(&crop(&z), ic, ir, dx, d);
+        let sigma = truth_bands
+            .iter()
+            .map(|b| b * b)
+            .sum::<f64>()
             .sqrt()
             .max(1e-12);
-        add(&mut truth_row, &z, sigma);
+        for (a, b) in truth_row.iter_mut().zip(truth_bands) {
+            *a += b / sigma / n;
+        }
         let smooth = kernel_smoothed(&z, cols, rows, dx, d);
         let floor: Vec<f64> = z.iter().zip(&smooth).map(|(a, b)| a - b).collect();
         add(&mut floor_row, &floor, sigma);
