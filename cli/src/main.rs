@@ -233,7 +233,9 @@ struct CommonArgs {
         help_heading = "Light and camera"
     )]
     sun_azimuth: Option<f32>,
-    /// Sun elevation above the horizon, degrees (1–90); with --sun-azimuth.
+    /// Sun elevation above the horizon, degrees (1–90); with --sun-azimuth, or alone when only
+    /// it is known (from the time and place of filming): the azimuth is then estimated from
+    /// the frames, and glossy water's specular lobe read as with the sun given.
     #[arg(long, value_name = "DEG", help_heading = "Light and camera")]
     sun_elevation: Option<f32>,
     /// Surface albedo (the shading's gain; the video's static offset is fitted with it);

@@ -611,7 +611,7 @@ fn the_sun_flags_give_the_light_and_an_ambiguous_estimate_is_reported() {
         );
     }
     for (extra, needle) in [
-        (vec!["--sun-azimuth", "30"], "go together"),
+        (vec!["--sun-azimuth", "30"], "needs --sun-elevation"),
         (
             vec![
                 "--sun-azimuth",

@@ -40,6 +40,18 @@ fn render(dir: &Path, matte: bool) -> (PathBuf, Vec<HeightField>) {
 
 /// `fluidrec targets` with the sun given; the run's manifest and its mean SfS error / σ.
 fn targets(frames: &Path, out: &Path, truth: &[HeightField], extra: &[&str]) -> (RunManifest, f32) {
+    let mut with_sun = vec!["--sun-azimuth", "0", "--sun-elevation", "45"];
+    with_sun.extend_from_slice(extra);
+    targets_with(frames, out, truth, &with_sun)
+}
+
+/// `fluidrec targets` with the light options `light`.
+fn targets_with(
+    frames: &Path,
+    out: &Path,
+    truth: &[HeightField],
+    light: &[&str],
+) -> (RunManifest, f32) {
     let mut args = vec![
         "targets",
         frames.to_str().unwrap(),
@@ -51,14 +63,10 @@ fn targets(frames: &Path, out: &Path, truth: &[HeightField], extra: &[&str]) -> 
         "0.1",
         "--spacing",
         "0.03",
-        "--sun-azimuth",
-        "0",
-        "--sun-elevation",
-        "45",
         "--fps",
         "25",
     ];
-    args.extend_from_slice(extra);
+    args.extend_from_slice(light);
     let (ok, text) = crate::common::fluidrec_output(&args);
     assert!(ok, "{text}");
     let mut err = 0.0;
@@ -102,4 +110,40 @@ fn the_suns_glitter_is_read_from_glossy_frames_and_a_matte_body_is_left_alone() 
         "{}",
         m.parameters
     );
+}
+
+/// With only the sun's elevation given (the time and place of filming tell it), the azimuth is
+/// estimated from the glossy frames at that slant and the lobe is read as with the whole sun:
+/// the free estimate's slant (85°, the bound) and albedo above 1 do not happen.
+#[test]
+fn the_suns_elevation_alone_lets_glossy_frames_be_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (glossy, truth) = render(tmp.path(), false);
+    let (_, e_sun) = targets(&glossy, &tmp.path().join("sun"), &truth, &[]);
+    let (elevation, e_elevation) = targets_with(
+        &glossy,
+        &tmp.path().join("elevation"),
+        &truth,
+        &["--sun-elevation", "45"],
+    );
+    let (free, e_free) = targets_with(&glossy, &tmp.path().join("free"), &truth, &[]);
+    let light = elevation.light.as_ref().unwrap();
+    assert!(light.estimated);
+    assert!((light.slant_deg - 45.0).abs() < 1e-3, "{light:?}");
+    // The tilt's axis from the frames (the sun's is 0°); its sign is the prior's.
+    let axis = light.tilt_deg.rem_euclid(180.0);
+    assert!(axis.min(180.0 - axis) < 15.0, "{light:?}");
+    assert_eq!(
+        elevation.parameters["specular"]["applied"], true,
+        "{}",
+        elevation.parameters
+    );
+    eprintln!(
+        "SfS e/σ: sun given {e_sun:.3}, elevation given {e_elevation:.3} (tilt {:.1}), \
+         all estimated {e_free:.3} (slant {:.1})",
+        light.tilt_deg,
+        free.light.as_ref().unwrap().slant_deg
+    );
+    assert!(e_elevation < e_sun + 0.1, "{e_elevation} against {e_sun}");
+    assert!(e_elevation < e_free, "{e_elevation} against {e_free}");
 }

@@ -405,7 +405,9 @@ fn absurd_parameters_are_refused_with_their_name() {
         ("--ambient", "-1", "ambient"),
         ("--ambient", "2", "ambient"),
         ("--ambient", "NaN", "ambient"),
-        ("--sun-elevation", "95", "sun-azimuth"),
+        ("--sun-elevation", "95", "sun-elevation"),
+        ("--sun-elevation", "95", "elevation"),
+        ("--sun-azimuth", "30", "needs --sun-elevation"),
         ("--sun-azimuth", "inf", "sun-azimuth"),
     ] {
         let mut args = base.to_vec();

@@ -132,7 +132,8 @@ pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian
 pub use input::{FolderListing, InputKind, input_kind, scan_folder};
 pub use light::{
     AMBIGUITY_THRESHOLD, LightEstimate, MAX_PLAUSIBLE_SLANT, MIN_PLAUSIBLE_SLANT, ShadingEstimate,
-    TiltSign, estimate_light, estimate_light_frames, estimate_shading,
+    TiltSign, estimate_light, estimate_light_frames, estimate_light_frames_at_slant,
+    estimate_shading,
 };
 pub use passes::{
     FirstPass, LightPass, SequenceError, SequenceParams, SequenceShading, SpecularChoice,

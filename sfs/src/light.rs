@@ -12,7 +12,14 @@
 //! - **Tilt sign**: the image of `z` under tilt `τ` equals the image of `−z` under `τ + 180°`
 //!   exactly, so the sign is a prior: the one whose linear SfS solution has positively skewed
 //!   heights (sharp crests, flat troughs, as on real water and on bumps) is chosen. On
-//!   symmetric wave fields (sums of sines) it is a coin toss.
+//!   symmetric wave fields (sums of sines, a linear random sea) it is a coin toss. The vote's
+//!   solves read each frame with its intensities mapped to Gaussian quantiles of their ranks
+//!   (the same ordering of bright and dark, no marginal skewness): the image's own skewness —
+//!   the darkening of steep facets, a glossy lobe's glitter — otherwise passes into the
+//!   heights' and outvotes their shape. Measured (`xtask validate`, light estimated): the
+//!   degraded analytic scene's sign went from wrong to right (SfS 1.934σ → 0.216σ), glossy
+//!   water at roughness 0.7 likewise (1.751σ → 0.302σ), and the analytic scenes' sign
+//!   confidence rose from 0.05–0.12 to 0.83–1.36; no sign that was right turned wrong.
 //! - **Slant and slope variance**: the coefficient of variation `std(I)/mean(I) ≈ tan σ · √v`
 //!   fixes `v` for each slant, and the albedo-free skewness ratio
 //!   `μ₃ / (μ₂ · mean(I)) ≈ −3v` (the darkening `1/√(1+|∇z|²)` correlates with the squared
@@ -83,8 +90,9 @@ impl LightEstimate {
     }
 }
 
-/// The reasons to distrust an estimated slant and albedo ([`LightEstimate::doubts`]).
-fn doubts_of(slant_deg: f32, albedo: f32) -> Vec<String> {
+/// The reasons to distrust an estimated slant (`None`: given) and albedo
+/// ([`LightEstimate::doubts`]).
+fn doubts_of(slant_deg: Option<f32>, albedo: f32) -> Vec<String> {
     let mut out = Vec::new();
     if albedo.is_nan() || albedo > 1.0 {
         out.push(format!(
@@ -93,6 +101,9 @@ fn doubts_of(slant_deg: f32, albedo: f32) -> Vec<String> {
              sky's reflection, frames not decoded to linear light)"
         ));
     }
+    let Some(slant_deg) = slant_deg else {
+        return out;
+    };
     if slant_deg.is_nan() || slant_deg > MAX_PLAUSIBLE_SLANT {
         out.push(format!(
             "the slant came out at {slant_deg:.1}°, above {MAX_PLAUSIBLE_SLANT}°, at the \
@@ -322,6 +333,83 @@ fn downsample(f: &Frame, max_cols: usize) -> Frame {
     f.downscaled(f.width.div_ceil(max_cols))
 }
 
+/// The frame with its intensities replaced by Gaussian quantiles of their ranks, at the
+/// frame's mean and standard deviation: the same ordering of bright and dark, without the
+/// marginal skewness that a nonlinear reflectance (the darkening of steep facets, a
+/// glossy lobe's glitter) adds to the image.
+fn gaussianised(f: &Frame) -> Frame {
+    let n = f.data.len();
+    let mean = f.data.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64;
+    let var = f
+        .data
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / n as f64;
+    let sd = var.sqrt();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| f.data[a].total_cmp(&f.data[b]));
+    let mut data = vec![0.0f32; n];
+    for (rank, &k) in order.iter().enumerate() {
+        let u = (rank as f64 + 0.5) / n as f64;
+        data[k] = (mean + sd * standard_normal_quantile(u)) as f32;
+    }
+    Frame {
+        width: f.width,
+        height: f.height,
+        data,
+    }
+}
+
+/// `Φ⁻¹(u)` for `u` in (0, 1): Acklam's rational approximation (relative error below
+/// 1.2e-9).
+fn standard_normal_quantile(u: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383_577_518_672_69e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    const LOW: f64 = 0.02425;
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if u < LOW {
+        tail((-2.0 * u.ln()).sqrt())
+    } else if u > 1.0 - LOW {
+        -tail((-2.0 * (1.0 - u).ln()).sqrt())
+    } else {
+        let q = u - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
 /// Albedo-free statistics of one frame.
 struct FrameStats {
     mean: f64,
@@ -403,6 +491,30 @@ pub fn estimate_light(frame: &Frame) -> Result<LightEstimate, SfsError> {
 /// albedo-free image statistics of all frames (the frames must share light and albedo; they
 /// need not share a size). The tilt sign is a vote of up to eight frames.
 pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError> {
+    estimate_pooled(frames, None)
+}
+
+/// [`estimate_light_frames`] when the light's slant is known (the sun's elevation from the
+/// time and place of filming: slant = 90° − elevation): only the tilt, its sign and the
+/// albedo are estimated. This is the estimate for frames whose moments fit no Lambertian
+/// slant, glossy water above all (issue 36: the frames' skewness is the sun's glitter, and
+/// the free estimate ends at 85° with an albedo of 7–9); with the sun's slant known the
+/// specular lobe can then be read ([`crate::estimate_glossy`]). The slant must be in
+/// (0.5°, 89°).
+pub fn estimate_light_frames_at_slant(
+    frames: &[Frame],
+    slant_deg: f32,
+) -> Result<LightEstimate, SfsError> {
+    if !(slant_deg.is_finite() && slant_deg > 0.5 && slant_deg < 89.0) {
+        return Err(SfsError::InvalidParams(format!(
+            "light slant {slant_deg}° must be in (0.5°, 89°) (sun elevation 1°–89.5°)"
+        )));
+    }
+    estimate_pooled(frames, Some(f64::from(slant_deg).to_radians()))
+}
+
+/// [`estimate_light_frames`], with the slant (radians) given or estimated.
+fn estimate_pooled(frames: &[Frame], given_slant: Option<f64>) -> Result<LightEstimate, SfsError> {
     if frames.is_empty() {
         return Err(SfsError::BadFrame(
             "no frame given to estimate the light from".to_string(),
@@ -426,7 +538,7 @@ pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError
     let anisotropy = ((tr + disc) / (tr - disc).max(1e-30)) as f32;
 
     let nodes = normal_nodes();
-    let slant = slant_for(&nodes, cv, c3_raw, kurtosis);
+    let slant = given_slant.unwrap_or_else(|| slant_for(&nodes, cv, c3_raw, kurtosis));
 
     // Tilt sign from the positive-skewness prior on small linear solves: a vote over up to
     // eight frames spread through the sequence.
@@ -443,7 +555,10 @@ pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError
     let mut correlations = Vec::new();
     let mut previous: Option<HeightField> = None;
     for f in frames.iter().step_by(step) {
-        let small = downsample(f, 128);
+        // Gaussianised first: the image's own skewness (the darkening of steep facets, a
+        // glossy lobe's glitter) otherwise passes into the heights' and outvotes their
+        // shape (issue 36; ARCHITECTURE.md, "Glossy water reflecting the sun").
+        let small = gaussianised(&downsample(f, 128));
         if solver.as_ref().map(SfsSolver::size) != Some((small.width, small.height)) {
             solver = SfsSolver::new(small.width, small.height, &params).ok();
             previous = None;
@@ -504,7 +619,8 @@ pub fn estimate_light_frames(frames: &[Frame]) -> Result<LightEstimate, SfsError
         slope_rms: (2.0 * v).sqrt() as f32,
         noise_sigma: sn as f32,
         anisotropy,
-        doubts: doubts_of(slant_deg, albedo),
+        // A given slant is the user's, not a guess; the albedo can still be implausible.
+        doubts: doubts_of(given_slant.is_none().then_some(slant_deg), albedo),
     })
 }
 
@@ -647,6 +763,53 @@ pub fn estimate_shading(frames: &[Frame], light: &Light) -> Result<ShadingEstima
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The Gaussianised frame keeps the order of its pixels, its mean and its spread,
+        /// and loses the marginal skewness however skewed the frame was.
+        #[test]
+        fn gaussianised_frames_keep_order_mean_and_spread_and_lose_skewness(
+            seed in 0u64..1000,
+            power in 0.2f32..5.0,
+        ) {
+            let f = Frame::from_fn(40, 30, |c, r| {
+                let h = ((c as u64 * 7919 + r as u64 * 104729 + seed * 31) % 1009) as f32 / 1009.0;
+                0.05 + h.powf(power)
+            });
+            let g = gaussianised(&f);
+            let moments = |d: &[f32]| {
+                let n = d.len() as f64;
+                let m = d.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+                let c = |p: i32| d.iter().map(|&v| (f64::from(v) - m).powi(p)).sum::<f64>() / n;
+                (m, c(2).sqrt(), c(3) / c(2).powf(1.5))
+            };
+            let ((m0, s0, _), (m1, s1, k1)) = (moments(&f.data), moments(&g.data));
+            prop_assert!((m0 - m1).abs() < 1e-3 * s0.max(1e-6) + 1e-6, "{m0} {m1}");
+            prop_assert!((s0 - s1).abs() < 0.02 * s0, "{s0} {s1}");
+            prop_assert!(k1.abs() < 0.02, "skewness {k1}");
+            for i in 0..f.data.len() {
+                for j in [(i + 1) % f.data.len(), (i * 13 + 5) % f.data.len()] {
+                    if f.data[i] < f.data[j] {
+                        prop_assert!(g.data[i] <= g.data[j]);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_normal_quantile_inverts_the_normal_cdf() {
+        // Φ(1.959964) = 0.975, Φ(−1) = 0.158655, Φ(3.090232) = 0.999, Φ(0) = 0.5.
+        for (u, z) in [
+            (0.975, 1.959964),
+            (0.158655254, -1.0),
+            (0.999, 3.090232),
+            (0.5, 0.0),
+        ] {
+            assert!((standard_normal_quantile(u) - z).abs() < 1e-5, "{u}");
+        }
+    }
 
     #[test]
     fn model_moments_match_small_slope_approximations() {
@@ -671,12 +834,12 @@ mod tests {
 
     #[test]
     fn implausible_slants_and_albedos_are_doubted() {
-        assert!(doubts_of(33.0, 0.5).is_empty());
-        assert_eq!(doubts_of(85.0, 0.5).len(), 1);
-        assert_eq!(doubts_of(0.5, 0.5).len(), 1);
-        assert_eq!(doubts_of(33.0, 1.3).len(), 1);
-        assert_eq!(doubts_of(85.0, 4.9).len(), 2);
-        assert!(doubts_of(f32::NAN, f32::NAN).len() == 2);
+        assert!(doubts_of(Some(33.0), 0.5).is_empty());
+        assert_eq!(doubts_of(Some(85.0), 0.5).len(), 1);
+        assert_eq!(doubts_of(Some(0.5), 0.5).len(), 1);
+        assert_eq!(doubts_of(Some(33.0), 1.3).len(), 1);
+        assert_eq!(doubts_of(Some(85.0), 4.9).len(), 2);
+        assert!(doubts_of(Some(f32::NAN), f32::NAN).len() == 2);
     }
 
     #[test]

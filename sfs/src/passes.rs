@@ -68,7 +68,13 @@ pub struct SequenceParams {
     pub sfs: SfsParams,
     /// The light, when known; estimated from the frames when `None`.
     pub light: Option<Light>,
-    /// The specular lobe (only with the light given).
+    /// With `light` `None`: the sun's elevation above the horizon in degrees, when only it is
+    /// known (e.g. from the time and place of filming). The light's azimuth is then
+    /// estimated from the frames at the slant `90° − elevation`
+    /// ([`crate::estimate_light_frames_at_slant`]), and the estimate is the sun's, so the
+    /// specular lobe is read as with the light given. Default `None`.
+    pub sun_elevation: Option<f32>,
+    /// The specular lobe (only with the sun known: `light` or `sun_elevation`).
     pub specular: SpecularMode,
     /// The lobe's GGX roughness.
     pub roughness: f32,
@@ -84,6 +90,7 @@ impl Default for SequenceParams {
             preprocess: PreprocessParams::default(),
             sfs: SfsParams::default(),
             light: None,
+            sun_elevation: None,
             specular: SpecularMode::Auto,
             roughness: DEFAULT_ROUGHNESS,
             remove_static_tilt: false,
@@ -93,9 +100,17 @@ impl Default for SequenceParams {
 }
 
 impl SequenceParams {
-    /// Whether the lobe is estimated: the sun given and `specular` not off.
+    /// Whether the lobe is estimated: the sun known (given, or its elevation given) and
+    /// `specular` not off.
     pub fn wants_specular(&self) -> bool {
-        self.specular != SpecularMode::Off && self.light.is_some()
+        self.specular != SpecularMode::Off && (self.light.is_some() || self.sun_slant().is_some())
+    }
+
+    /// The sun's slant from [`Self::sun_elevation`], when the light is not given.
+    fn sun_slant(&self) -> Option<f32> {
+        self.sun_elevation
+            .filter(|_| self.light.is_none())
+            .map(|e| 90.0 - e)
     }
 
     /// Whether the first pass keeps a spread sample of frames: for the static tilt, the
@@ -273,7 +288,11 @@ impl LightPass {
         let (light, estimate) = match light {
             LightSource::Given(l) => (l, None),
             LightSource::Pooled(s) => {
-                let e = s.estimate().map_err(SequenceError::Light)?;
+                let e = match params.sun_slant() {
+                    Some(slant) => s.estimate_at_slant(slant),
+                    None => s.estimate(),
+                }
+                .map_err(SequenceError::Light)?;
                 (e.light, Some(e))
             }
         };

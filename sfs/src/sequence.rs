@@ -11,7 +11,7 @@
 
 use crate::frame::Frame;
 use crate::height::HeightField;
-use crate::light::{LightEstimate, estimate_light_frames};
+use crate::light::{LightEstimate, estimate_light_frames, estimate_light_frames_at_slant};
 use crate::preprocess::{
     IlluminationCorrection, PreprocessParams, divide_illumination, illumination_variation,
     polynomial_illumination, preprocess,
@@ -403,6 +403,11 @@ impl LightSample {
     /// The pooled estimate over the kept frames ([`estimate_light_frames`]).
     pub fn estimate(&self) -> Result<LightEstimate, SfsError> {
         estimate_light_frames(&self.frames)
+    }
+
+    /// The pooled estimate at a known slant ([`estimate_light_frames_at_slant`]).
+    pub fn estimate_at_slant(&self, slant_deg: f32) -> Result<LightEstimate, SfsError> {
+        estimate_light_frames_at_slant(&self.frames, slant_deg)
     }
 }
 

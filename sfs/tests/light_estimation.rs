@@ -1,7 +1,9 @@
 //! Light/albedo estimation on rendered frames (issue 3: slant within 5°).
 
 use crate::scenes::{bumps_scene, random_sea, waves_scene};
-use sfs::{Light, estimate_light, estimate_light_frames};
+use sfs::{
+    GlossyModel, Light, estimate_light, estimate_light_frames, estimate_light_frames_at_slant,
+};
 
 /// Frames of a moving isotropic sea (deep-water dispersion), lit by `light`.
 fn moving_sea(seed: u64, light: &Light, frames: usize) -> Vec<sfs::Frame> {
@@ -67,6 +69,55 @@ fn tilt_axis_is_found_on_a_roughly_isotropic_surface() {
         let e = estimate_light(&img).unwrap();
         let d = (e.light.tilt_deg - tilt).rem_euclid(180.0);
         assert!(d.min(180.0 - d) <= 15.0, "{e:?}");
+    }
+}
+
+/// The bump scene of [`waves_scene`]'s companion, drifting, as glossy water at `roughness`
+/// under the sun at slant 40°, tilt `tilt` (sRGB 8-bit with noise).
+fn glossy_bumps(roughness: f32, tilt: f32) -> Vec<sfs::Frame> {
+    (0..8)
+        .map(|t| {
+            let mut s = bumps_scene();
+            for b in &mut s.bumps {
+                b.x += 0.01 * t as f32;
+            }
+            let h = s.height_field(176, 144, 1.0, 0.1);
+            sfs::render_glossy(
+                &h,
+                &GlossyModel {
+                    light: Light::new(40.0, tilt),
+                    roughness,
+                    seed: t,
+                    ..GlossyModel::default()
+                },
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn with_the_slant_given_glossy_frames_give_the_suns_tilt_and_sign() {
+    // Glossy frames fit no Lambertian slant (the free estimate ends at its 85° bound); with
+    // the sun's slant given the tilt comes from the structure tensor and its sign from the
+    // vote on Gaussianised frames, which the glitter's image skewness does not sway.
+    for roughness in [0.45f32, 0.7] {
+        for tilt in [0.0f32, 120.0] {
+            let frames = glossy_bumps(roughness, tilt);
+            let free = estimate_light_frames(&frames).unwrap();
+            let e = estimate_light_frames_at_slant(&frames, 40.0).unwrap();
+            println!(
+                "roughness {roughness} tilt {tilt}: free slant {:.1} tilt {:.1}; at 40°: tilt {:.1} \
+                 (confidence {:.2})",
+                free.light.slant_deg, free.light.tilt_deg, e.light.tilt_deg, e.sign.confidence
+            );
+            assert_eq!(e.light.slant_deg, 40.0);
+            let d = (e.light.tilt_deg - tilt).rem_euclid(360.0);
+            // Three bumps are far from isotropic: the axis is good to ~30° (as for matte bumps).
+            assert!(d.min(360.0 - d) <= 30.0, "roughness {roughness}: {e:?}");
+        }
+    }
+    for bad in [0.0f32, 89.5, f32::NAN] {
+        assert!(estimate_light_frames_at_slant(&glossy_bumps(0.45, 0.0), bad).is_err());
     }
 }
 

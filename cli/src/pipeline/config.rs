@@ -118,7 +118,10 @@ pub struct ReconstructConfig {
     /// image), with [`Self::sun_elevation`]: the light given the friendly way, instead of
     /// [`Self::light`].
     pub sun_azimuth: Option<f32>,
-    /// The sun's elevation above the horizon (degrees, 1–90), with [`Self::sun_azimuth`].
+    /// The sun's elevation above the horizon (degrees, 1–90), with [`Self::sun_azimuth`]; or
+    /// alone, when only it is known (from the time and place of filming): the azimuth is then
+    /// estimated from the frames at this elevation, and the specular lobe read as with the
+    /// sun given (`sfs::SequenceParams::sun_elevation`).
     pub sun_elevation: Option<f32>,
     /// Surface albedo: the shading's gain, with the video's static offset fitted
     /// (`sfs::static_offset`). Calibrated per frame when absent.
@@ -423,7 +426,8 @@ impl ReconstructConfig {
     }
 
     /// The light the user gave: [`Self::light`], or the sun's azimuth and elevation; `None`
-    /// when it is to be estimated from the frames.
+    /// when it is to be estimated from the frames (at the sun's elevation when only that is
+    /// given, [`Self::sun_elevation_only`]).
     pub fn given_light(&self) -> Result<Option<Light>> {
         match (self.light, self.sun_azimuth, self.sun_elevation) {
             (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
@@ -435,11 +439,26 @@ impl ReconstructConfig {
             (None, Some(az), Some(el)) => Ok(Some(
                 Light::from_sun(az, el).context("--sun-azimuth/--sun-elevation")?,
             )),
-            (None, Some(_), None) | (None, None, Some(_)) => {
-                anyhow::bail!("--sun-azimuth and --sun-elevation go together")
+            (None, Some(_), None) => {
+                anyhow::bail!(
+                    "--sun-azimuth needs --sun-elevation (the elevation alone is enough: the \
+                     azimuth is then estimated from the frames)"
+                )
+            }
+            (None, None, Some(el)) => {
+                // Checked here, where it enters; the azimuth comes from the frames, except for
+                // a sun within half a degree of overhead, whose azimuth does not matter.
+                let overhead = Light::from_sun(0.0, el).context("--sun-elevation")?;
+                Ok((overhead.slant_deg < 0.5).then_some(overhead))
             }
             (None, None, None) => Ok(None),
         }
+    }
+
+    /// The sun's elevation when it is the only part of the light given.
+    pub fn sun_elevation_only(&self) -> Option<f32> {
+        self.sun_elevation
+            .filter(|&e| self.light.is_none() && self.sun_azimuth.is_none() && e < 89.5)
     }
 
     /// Frames per second of the video: [`Self::fps`] or [`DEFAULT_FPS`].
@@ -873,6 +892,7 @@ impl ReconstructConfig {
             preprocess: self.preprocess_params(),
             sfs: self.sfs_params(light.unwrap_or_default()),
             light,
+            sun_elevation: self.sun_elevation_only(),
             specular: match self.specular {
                 Specular::Auto => sfs::SpecularMode::Auto,
                 Specular::On => sfs::SpecularMode::On,

@@ -420,7 +420,8 @@ pub fn reconstruct_into(
         })?;
     stages.advance(1);
     let (light, estimate) = (shading.light, shading.estimate.as_ref());
-    let (mut notes, arrows) = light_notes(light, estimate);
+    let lobe_applied = shading.specular.as_ref().is_some_and(|s| s.applied);
+    let (mut notes, arrows) = light_notes(light, estimate, lobe_applied);
     if let Some(sfs::SpecularChoice {
         estimate: e,
         applied: true,
@@ -858,21 +859,26 @@ fn first_pass(
 
 /// What the user must be told about the run's light, shown on stderr and at the top of the
 /// preview page, and the directions drawn on the preview (both candidates when the estimate
-/// could not tell them apart).
+/// could not tell them apart). With the specular lobe applied (the sun's elevation given,
+/// its azimuth estimated) the glitter explains an estimate's albedo above 1, so that is not
+/// a doubt.
 fn light_notes(
     light: Light,
     estimate: Option<&sfs::LightEstimate>,
+    lobe_applied: bool,
 ) -> (Vec<String>, Vec<[f32; 3]>) {
     let ambiguous = estimate.filter(|e| e.sign.ambiguous);
+    let doubted = estimate.filter(|_| !lobe_applied);
     let notes = ambiguous
         .map(ambiguity_warning)
         .into_iter()
-        .chain(estimate.and_then(|e| sfs::albedo_warning(e.albedo, "the light estimate")))
-        .chain(estimate.iter().flat_map(|e| {
+        .chain(doubted.and_then(|e| sfs::albedo_warning(e.albedo, "the light estimate")))
+        .chain(doubted.iter().flat_map(|e| {
             e.doubts.iter().map(|d| {
                 format!(
                     "warning: the light estimate is uncertain: {d} (glossy water reflecting the \
-                     sun misleads it: give --sun-azimuth and --sun-elevation)"
+                     sun misleads it: give the sun's elevation, --sun-elevation, which the time \
+                     and place of filming tell, or the whole sun with --sun-azimuth too)"
                 )
             })
         }))

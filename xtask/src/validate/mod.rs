@@ -251,6 +251,7 @@ fn spec(label: &str, stem: &str, method: Method, light_known: bool, illumination
         stem: stem.into(),
         method,
         light_known,
+        sun_elevation_known: false,
         spacing: Some(SPACING),
         illumination,
         fluid_box: None,
@@ -396,7 +397,17 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     // 1b'. The same heights as glossy water reflecting the sun (issue 36), next to its matte
     // twin; `--quick` runs roughness 0.45, the full mode adds 0.2 and 0.7. Light given.
     if args.wants("glossy") {
-        let one = [multilayer_known_light()];
+        // The full mode adds each scene's all-defaults run (the light estimated from glossy
+        // frames, issue 36) and a run with only the sun's elevation given.
+        let mut one = specs(!args.quick, Baselines::None, false);
+        if !args.quick {
+            one.push(RunSpec {
+                label: "multilayer, sun elevation given".into(),
+                stem: "multilayer_elevation".into(),
+                sun_elevation_known: true,
+                ..spec("", "", Method::Multilayer, false, true)
+            });
+        }
         let roughnesses: &[f32] = if args.quick {
             &[0.45]
         } else {
@@ -1115,6 +1126,8 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
             r.spec.stem,
             if r.spec.light_known {
                 "given"
+            } else if r.spec.sun_elevation_known {
+                "elevation given"
             } else {
                 "estimated"
             },

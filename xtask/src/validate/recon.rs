@@ -20,6 +20,9 @@ pub struct RunSpec {
     pub method: Method,
     /// Hand the pipeline the light the frames were rendered with (else it estimates it).
     pub light_known: bool,
+    /// Without `light_known`: hand the pipeline the sun's elevation alone (the azimuth is
+    /// estimated at it), as a user who knows the time and place of filming would.
+    pub sun_elevation_known: bool,
     /// Particle spacing (None: the pipeline's default for the frame size).
     pub spacing: Option<f32>,
     /// The pipeline's illumination correction (`ReconstructConfig::illumination`; it is
@@ -98,6 +101,8 @@ pub fn reconstruct(
         specular: opts.specular,
         depth: gt.depth,
         light: spec.light_known.then(|| gt.light.direction()),
+        sun_elevation: (!spec.light_known && spec.sun_elevation_known)
+            .then_some(90.0 - gt.light.slant_deg),
         // A camera's frames have no Lambertian albedo to give (ambient, Oren–Nayar, sheen):
         // the pipeline calibrates it, as it does for a user who knows only the sun.
         albedo: (spec.light_known && (!gt.encoded || opts.give_albedo)).then_some(gt.albedo),
