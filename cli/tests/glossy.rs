@@ -42,7 +42,8 @@ fn render(dir: &Path, matte: bool) -> (PathBuf, Vec<HeightField>) {
 fn targets(frames: &Path, out: &Path, truth: &[HeightField], extra: &[&str]) -> (RunManifest, f32) {
     let mut with_sun = vec!["--sun-azimuth", "0", "--sun-elevation", "45"];
     with_sun.extend_from_slice(extra);
-    targets_with(frames, out, truth, &with_sun)
+    let (m, e, _) = targets_with(frames, out, truth, &with_sun);
+    (m, e)
 }
 
 /// `fluidrec targets` with the light options `light`.
@@ -51,7 +52,7 @@ fn targets_with(
     out: &Path,
     truth: &[HeightField],
     light: &[&str],
-) -> (RunManifest, f32) {
+) -> (RunManifest, f32, String) {
     let mut args = vec![
         "targets",
         frames.to_str().unwrap(),
@@ -76,7 +77,7 @@ fn targets_with(
         let e = sfs::metrics::depth_error(&h, &t.data, |_| true);
         err += e.shape / sfs::metrics::mean_std(&t.data).1 / truth.len() as f32;
     }
-    (RunManifest::read(out).unwrap(), err)
+    (RunManifest::read(out).unwrap(), err, text)
 }
 
 #[test]
@@ -113,20 +114,20 @@ fn the_suns_glitter_is_read_from_glossy_frames_and_a_matte_body_is_left_alone() 
 }
 
 /// With only the sun's elevation given (the time and place of filming tell it), the azimuth is
-/// estimated from the glossy frames at that slant and the lobe is read as with the whole sun:
-/// the free estimate's slant (85°, the bound) and albedo above 1 do not happen.
+/// estimated from the glossy frames at that slant and the lobe is read as with the whole sun;
+/// with nothing given, the sun's slant is read from the glitter as well.
 #[test]
 fn the_suns_elevation_alone_lets_glossy_frames_be_read() {
     let tmp = tempfile::tempdir().unwrap();
     let (glossy, truth) = render(tmp.path(), false);
     let (_, e_sun) = targets(&glossy, &tmp.path().join("sun"), &truth, &[]);
-    let (elevation, e_elevation) = targets_with(
+    let (elevation, e_elevation, _) = targets_with(
         &glossy,
         &tmp.path().join("elevation"),
         &truth,
         &["--sun-elevation", "45"],
     );
-    let (free, e_free) = targets_with(&glossy, &tmp.path().join("free"), &truth, &[]);
+    let (free, e_free, text) = targets_with(&glossy, &tmp.path().join("free"), &truth, &[]);
     let light = elevation.light.as_ref().unwrap();
     assert!(light.estimated);
     assert!((light.slant_deg - 45.0).abs() < 1e-3, "{light:?}");
@@ -145,5 +146,15 @@ fn the_suns_elevation_alone_lets_glossy_frames_be_read() {
         free.light.as_ref().unwrap().slant_deg
     );
     assert!(e_elevation < e_sun + 0.1, "{e_elevation} against {e_sun}");
-    assert!(e_elevation < e_free, "{e_elevation} against {e_free}");
+    // Nothing given of the sun: the free estimate fits no matte slant, so the sun's slant is
+    // read from the glitter too, and the run says it is a reading.
+    assert_eq!(
+        free.parameters["specular"]["sun_inferred"], true,
+        "{}",
+        free.parameters
+    );
+    assert!(text.contains("inferred from the glitter"), "{text}");
+    let inferred = free.light.as_ref().unwrap().slant_deg;
+    assert!((inferred - 45.0).abs() < 15.0, "{inferred}");
+    assert!(e_free < e_sun + 0.2, "{e_free} against {e_sun}");
 }

@@ -644,6 +644,58 @@ pub fn estimate_glossy(
     })
 }
 
+/// The glossy water's lobe when the sun's slant is not known, only its tilt (e.g. from the
+/// structure tensor of [`crate::estimate_light_frames_at_slant`]): of the sun slants at which
+/// [`estimate_glossy`] finds a lobe beyond doubt ([`GlossyEstimate::lobe_evident`]), in the
+/// run of them that starts from the lowest sun (slants from 70° down to 10°, every 2.5°), the
+/// one whose effective light is the least steep. `None` when no slant shows a lobe (matte
+/// frames, or a lobe the skewness cannot read).
+///
+/// A second run of slants near the zenith can match the skewness too (a sun within ~10° of
+/// overhead, mirrored by flat facets): on the validation's glossy scene at roughness 0.45
+/// the sun at 10° did, with an effective light of 36.5° (34.4° at the estimated tilt, SfS
+/// 1.79σ) against 61°. It is left out: this reads the sun as low rather than overhead.
+///
+/// Why the least steep: shading alone cannot tell the sun's slant from the lobe's strength
+/// (a lower sun and a stronger lobe skew the image alike), but what shape from shading needs
+/// is the effective light, and along the slants that match the frames' skewness it has a
+/// minimum, flat to first order, that sat within 1.4° of the estimate with the sun given on
+/// the validation's glossy scenes at roughness 0.2 and 0.45 (67.4° against 67.0°, 62.4°
+/// against 61.0°) and 2.5° below it on the glossy random sea (52.9° against 55.4°, in a
+/// range where the sea's SfS error moves by 0.02σ); the slant it picks sat within 5° of
+/// the true sun on the scenes (50°, 45° for 45°) and 8° on the sea (40° for 32°). Measured in
+/// ARCHITECTURE.md, "Glossy water reflecting the sun".
+pub fn infer_glossy_sun(
+    frames: &[Frame],
+    tilt_deg: f32,
+    roughness: f32,
+    f0: f32,
+    ambient: f32,
+) -> Option<GlossyEstimate> {
+    // From the lowest sun up, the run of slants that show a lobe; a second run near the
+    // zenith (a sun mirrored by flat facets) is not taken.
+    let mut best: Option<GlossyEstimate> = None;
+    for i in 0..=24 {
+        let slant = 70.0 - 2.5 * i as f32;
+        let lobe = estimate_glossy(frames, Light::new(slant, tilt_deg), roughness, f0, ambient)
+            .ok()
+            .filter(GlossyEstimate::lobe_evident);
+        match lobe {
+            Some(e)
+                if best
+                    .as_ref()
+                    .is_none_or(|b| e.effective.light.slant_deg < b.effective.light.slant_deg) =>
+            {
+                best = Some(e);
+            }
+            Some(_) => {}
+            None if best.is_some() => break,
+            None => {}
+        }
+    }
+    best
+}
+
 /// Noise-free linear radiance of the top view ([`GlossyModel::radiance`] per pixel), normals
 /// from [`HeightField::gradients`].
 ///

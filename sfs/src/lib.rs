@@ -126,7 +126,7 @@ pub use frame::{
 };
 pub use glossy::{
     EffectiveShading, GlossyEstimate, GlossyFit, GlossyModel, estimate_glossy, fit_glossy,
-    glossy_radiance, render_glossy,
+    glossy_radiance, infer_glossy_sun, render_glossy,
 };
 pub use height::{HeightField, Light, lambertian, pixel_centre, render_lambertian};
 pub use input::{FolderListing, InputKind, input_kind, scan_folder};

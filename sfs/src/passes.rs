@@ -34,7 +34,7 @@
 //! ```
 
 use crate::geometry::Rectification;
-use crate::glossy::{GlossyEstimate, WATER_F0, estimate_glossy};
+use crate::glossy::{GlossyEstimate, WATER_F0, estimate_glossy, infer_glossy_sun};
 use crate::sequence::{
     LightSample, MeanFrame, SequencePreprocessor, SpreadSample, TimeMeanPlane, static_offset,
 };
@@ -285,15 +285,15 @@ impl LightPass {
             size: (cols, rows),
             frames,
         } = self;
-        let (light, estimate) = match light {
-            LightSource::Given(l) => (l, None),
+        let (mut light, mut estimate, pooled) = match light {
+            LightSource::Given(l) => (l, None, None),
             LightSource::Pooled(s) => {
                 let e = match params.sun_slant() {
                     Some(slant) => s.estimate_at_slant(slant),
                     None => s.estimate(),
                 }
                 .map_err(SequenceError::Light)?;
-                (e.light, Some(e))
+                (e.light, Some(e), Some(s))
             }
         };
         let specular = match sample.as_ref().filter(|_| params.wants_specular()) {
@@ -314,6 +314,7 @@ impl LightPass {
                             SpecularMode::Off => false,
                         },
                         estimate,
+                        sun_inferred: false,
                     }),
                     // Frames the estimator cannot read (no contrast, too dark) are the
                     // solver's to refuse: the lobe is then not applied.
@@ -322,11 +323,34 @@ impl LightPass {
                 }
             }
         };
+        // Nothing known of the sun and an estimate no Lambertian slant explains: glitter may
+        // be why. Its lobe then gives the sun's slant as well ([`infer_glossy_sun`]).
+        let specular = match (specular, pooled, &estimate) {
+            (None, Some(pooled), Some(free))
+                if params.specular != SpecularMode::Off
+                    && params.sun_slant().is_none()
+                    && free.is_uncertain() =>
+            {
+                infer_sun(&pooled, free, &params)
+                    .map_err(SequenceError::Light)?
+                    .map(|(at_slant, lobe)| {
+                        light = at_slant.light;
+                        estimate = Some(at_slant);
+                        SpecularChoice {
+                            estimate: lobe,
+                            applied: true,
+                            sun_inferred: true,
+                        }
+                    })
+            }
+            (specular, _, _) => specular,
+        };
         let mut sfs = params.sfs.clone();
         sfs.light = light;
         if let Some(SpecularChoice {
             estimate,
             applied: true,
+            ..
         }) = &specular
         {
             // The lobe's effective light; a given albedo describes the body, not the
@@ -370,11 +394,36 @@ impl LightPass {
     }
 }
 
+/// The sun of glossy frames whose light was estimated and doubtful (`free`): the sun's slant
+/// from the glitter ([`infer_glossy_sun`] at `free`'s tilt), then the tilt and its sign
+/// estimated again at that slant, and the lobe read under that sun. `None` when the frames
+/// show no lobe.
+fn infer_sun(
+    pooled: &LightSample,
+    free: &LightEstimate,
+    params: &SequenceParams,
+) -> Result<Option<(LightEstimate, GlossyEstimate)>, SfsError> {
+    let (roughness, ambient) = (params.roughness, params.sfs.ambient);
+    let frames = pooled.frames();
+    let Some(lobe) = infer_glossy_sun(frames, free.light.tilt_deg, roughness, WATER_F0, ambient)
+    else {
+        return Ok(None);
+    };
+    let at_slant = pooled.estimate_at_slant(lobe.model.light.slant_deg)?;
+    let lobe = estimate_glossy(frames, at_slant.light, roughness, WATER_F0, ambient)?;
+    Ok(Some((at_slant, lobe)))
+}
+
 /// The specular lobe read from the frames, and whether the solve takes its effective light.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SpecularChoice {
     /// What the frames showed.
     pub estimate: GlossyEstimate,
+    /// Whether the sun's slant was inferred from the glitter (the light estimated, nothing
+    /// given of the sun, and the estimate doubtful): the least steep effective light that
+    /// matches the frames' skewness ([`infer_glossy_sun`]), a reading to confirm with the sun's
+    /// elevation.
+    pub sun_inferred: bool,
     /// Whether shape from shading solves under the lobe's effective light.
     pub applied: bool,
 }

@@ -405,6 +405,11 @@ impl LightSample {
         estimate_light_frames(&self.frames)
     }
 
+    /// The kept frames (preprocessed when offered with a preprocessor).
+    pub fn frames(&self) -> &[Frame] {
+        &self.frames
+    }
+
     /// The pooled estimate at a known slant ([`estimate_light_frames_at_slant`]).
     pub fn estimate_at_slant(&self, slant_deg: f32) -> Result<LightEstimate, SfsError> {
         estimate_light_frames_at_slant(&self.frames, slant_deg)

@@ -72,27 +72,36 @@ fn tilt_axis_is_found_on_a_roughly_isotropic_surface() {
     }
 }
 
-/// The bump scene of [`waves_scene`]'s companion, drifting, as glossy water at `roughness`
-/// under the sun at slant 40°, tilt `tilt` (sRGB 8-bit with noise).
-fn glossy_bumps(roughness: f32, tilt: f32) -> Vec<sfs::Frame> {
+/// The bump scene, drifting, as glossy water at `roughness` (matte for `None`) under the sun
+/// at slant 40°, tilt `tilt` (sRGB 8-bit with noise), read as the pipeline reads frames:
+/// decoded to linear light and preprocessed.
+fn bumps_as_water(roughness: Option<f32>, tilt: f32) -> Vec<sfs::Frame> {
     (0..8)
         .map(|t| {
             let mut s = bumps_scene();
             for b in &mut s.bumps {
                 b.x += 0.01 * t as f32;
             }
-            let h = s.height_field(176, 144, 1.0, 0.1);
-            sfs::render_glossy(
-                &h,
-                &GlossyModel {
-                    light: Light::new(40.0, tilt),
-                    roughness,
-                    seed: t,
-                    ..GlossyModel::default()
-                },
-            )
+            let model = GlossyModel {
+                light: Light::new(40.0, tilt),
+                roughness: roughness.unwrap_or(0.45),
+                seed: t,
+                ..GlossyModel::default()
+            };
+            let model = if roughness.is_some() {
+                model
+            } else {
+                model.matte()
+            };
+            let mut f = sfs::render_glossy(&s.height_field(176, 144, 1.0, 0.1), &model);
+            sfs::Transfer::Srgb.decode_in_place(&mut f.data);
+            sfs::preprocess(&f, &sfs::PreprocessParams::default())
         })
         .collect()
+}
+
+fn glossy_bumps(roughness: f32, tilt: f32) -> Vec<sfs::Frame> {
+    bumps_as_water(Some(roughness), tilt)
 }
 
 #[test]
@@ -180,4 +189,28 @@ fn slant_survives_an_illumination_ramp_after_preprocessing() {
 fn empty_frame_list_is_an_error() {
     let e = estimate_light_frames(&[]).unwrap_err();
     assert!(e.to_string().contains("no frame"), "{e}");
+}
+
+#[test]
+fn glossy_frames_without_a_sun_give_it_from_their_glitter() {
+    // The sun at slant 40°: with nothing known of it but its tilt, the least steep effective
+    // light that matches the glitter is near the one read with the sun given; matte frames
+    // show no lobe at any slant.
+    for tilt in [0.0f32, 120.0] {
+        let frames = glossy_bumps(0.45, tilt);
+        let given = sfs::estimate_glossy(&frames, Light::new(40.0, tilt), 0.45, 0.02, 0.0).unwrap();
+        let inferred = sfs::infer_glossy_sun(&frames, tilt, 0.45, 0.02, 0.0).unwrap();
+        println!(
+            "tilt {tilt}: sun inferred at {:.1}°, effective {:.1}° (with the sun given {:.1}°)",
+            inferred.model.light.slant_deg,
+            inferred.effective.light.slant_deg,
+            given.effective.light.slant_deg
+        );
+        assert!(
+            (inferred.effective.light.slant_deg - given.effective.light.slant_deg).abs() < 5.0,
+            "{inferred:?} against {given:?}"
+        );
+    }
+    let matte = bumps_as_water(None, 0.0);
+    assert!(sfs::infer_glossy_sun(&matte, 0.0, 0.45, 0.02, 0.0).is_none());
 }

@@ -425,6 +425,7 @@ pub fn reconstruct_into(
     if let Some(sfs::SpecularChoice {
         estimate: e,
         applied: true,
+        sun_inferred,
     }) = &shading.specular
     {
         let l = e.effective.light;
@@ -434,6 +435,15 @@ pub fn reconstruct_into(
              light, slant {:.1}° tilt {:.1}° (--specular off for a matte body)",
             e.skewness, e.lobe_ratio, config.roughness, l.slant_deg, l.tilt_deg
         ));
+        if *sun_inferred {
+            notes.push(format!(
+                "warning: the sun was not given and the frames fit no matte shading: its \
+                 elevation is inferred from the glitter, {:.0}° (the least steep effective light \
+                 that matches it), a reading, not a measurement; give --sun-elevation (the time \
+                 and place of filming tell it) to be sure",
+                e.model.light.elevation_deg()
+            ));
+        }
         if config.albedo.is_some() {
             notes.push(
                 "specular lobe: the albedo given is the body's, not the effective shading's: \
@@ -792,6 +802,7 @@ impl RunSummary<'_> {
                 // shape from shading solved under its effective light.
                 "specular": self.specular.map(|sp| serde_json::json!({
                     "applied": sp.applied,
+                    "sun_inferred": sp.sun_inferred,
                     "roughness": config.roughness,
                     "skewness": sp.estimate.skewness,
                     "kurtosis": sp.estimate.kurtosis,

@@ -252,10 +252,26 @@ fn spec(label: &str, stem: &str, method: Method, light_known: bool, illumination
         method,
         light_known,
         sun_elevation_known: false,
+        light_given: None,
         spacing: Some(SPACING),
         illumination,
         fluid_box: None,
     }
+}
+
+/// The runs of the glossy scenes (issue 36): the sun given; in the full mode also all
+/// defaults (the light estimated) and the sun's elevation alone.
+fn glossy_specs(quick: bool) -> Vec<RunSpec> {
+    let mut v = specs(!quick, Baselines::None, false);
+    if !quick {
+        v.push(RunSpec {
+            label: "multilayer, sun elevation given".into(),
+            stem: "multilayer_elevation".into(),
+            sun_elevation_known: true,
+            ..spec("", "", Method::Multilayer, false, true)
+        });
+    }
+    v
 }
 
 /// The one run of the twin scenes (glossy against matte, oblique against top): the
@@ -399,15 +415,7 @@ pub fn run(args: &Args, default_out: &Path) -> Result<()> {
     if args.wants("glossy") {
         // The full mode adds each scene's all-defaults run (the light estimated from glossy
         // frames, issue 36) and a run with only the sun's elevation given.
-        let mut one = specs(!args.quick, Baselines::None, false);
-        if !args.quick {
-            one.push(RunSpec {
-                label: "multilayer, sun elevation given".into(),
-                stem: "multilayer_elevation".into(),
-                sun_elevation_known: true,
-                ..spec("", "", Method::Multilayer, false, true)
-            });
-        }
+        let one = glossy_specs(args.quick);
         let roughnesses: &[f32] = if args.quick {
             &[0.45]
         } else {
@@ -574,8 +582,8 @@ fn sea_section(
         &sea::SeaOptions::validation(sizes.cols, sizes.rows, sizes.sea_frames),
     );
     let camera = scenes::camera_like(&linear, "sea_camera");
-    // The sea as glossy water at roughness 0.45 and its matte twin (issue 36), sun given.
-    let one = [multilayer_known_light()];
+    // The sea as glossy water at roughness 0.45 and its matte twin (issue 36).
+    let one = glossy_specs(false);
     for gt in [
         scenes::glossy_like(&linear, "sea_matte", None),
         scenes::glossy_like(&linear, "sea_glossy45", Some(0.45)),
@@ -697,8 +705,7 @@ fn run_scene(
     let first = runs_dir.join(format!("{}_input_0000.png", gt.name));
     std::fs::create_dir_all(runs_dir)?;
     sfs::frame::save_png(&gt.frames[0], &first)?;
-    let mut out = Vec::new();
-    for spec in specs {
+    let mut run = |spec: &RunSpec| -> Result<Recon> {
         let r = recon::reconstruct(gt, spec, runs_dir, opts, log)?;
         let s = Summary::of(&r.frames);
         log(&format!(
@@ -713,7 +720,29 @@ fn run_scene(
             s.detail_gain,
             r.wall
         ));
+        Ok(r)
+    };
+    let mut out = Vec::new();
+    for spec in specs {
+        let r = run(spec)?;
+        // An estimated light whose tilt sign the run flagged as ambiguous and got wrong: the
+        // run again with the flag's other candidate, as a user who reads the warning would.
+        let other = r.manifest.light.as_ref().filter(|l| {
+            let off = (l.tilt_deg - gt.light.tilt_deg).rem_euclid(360.0);
+            spec.light_given.is_none() && l.ambiguous && off.min(360.0 - off) > 90.0
+        });
+        let retry = other
+            .and_then(|l| l.alternative)
+            .map(|alternative| RunSpec {
+                label: format!("{}, the flag's other candidate", spec.label),
+                stem: format!("{}_other", spec.stem),
+                light_given: Some(sfs::Light::from_direction(alternative)),
+                ..spec.clone()
+            });
         out.push(r);
+        if let Some(retry) = retry {
+            out.push(run(&retry)?);
+        }
     }
     Ok(out)
 }
@@ -1126,6 +1155,8 @@ fn scene_section(report: &mut String, gt: &GroundTruth, runs: &[Recon], out: &Pa
             r.spec.stem,
             if r.spec.light_known {
                 "given"
+            } else if r.spec.light_given.is_some() {
+                "the estimate's other candidate"
             } else if r.spec.sun_elevation_known {
                 "elevation given"
             } else {

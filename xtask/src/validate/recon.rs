@@ -23,6 +23,9 @@ pub struct RunSpec {
     /// Without `light_known`: hand the pipeline the sun's elevation alone (the azimuth is
     /// estimated at it), as a user who knows the time and place of filming would.
     pub sun_elevation_known: bool,
+    /// A light handed to the pipeline in place of the truth's (an estimate's other candidate:
+    /// what the run gives once the user takes the flags its ambiguity warning names).
+    pub light_given: Option<sfs::Light>,
     /// Particle spacing (None: the pipeline's default for the frame size).
     pub spacing: Option<f32>,
     /// The pipeline's illumination correction (`ReconstructConfig::illumination`; it is
@@ -100,8 +103,13 @@ pub fn reconstruct(
         parallax: opts.parallax,
         specular: opts.specular,
         depth: gt.depth,
-        light: spec.light_known.then(|| gt.light.direction()),
-        sun_elevation: (!spec.light_known && spec.sun_elevation_known)
+        light: spec
+            .light_given
+            .or(spec.light_known.then_some(gt.light))
+            .map(|l| l.direction()),
+        sun_elevation: (!spec.light_known
+            && spec.light_given.is_none()
+            && spec.sun_elevation_known)
             .then_some(90.0 - gt.light.slant_deg),
         // A camera's frames have no Lambertian albedo to give (ambient, Oren–Nayar, sheen):
         // the pipeline calibrates it, as it does for a user who knows only the sun.
