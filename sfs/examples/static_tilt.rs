@@ -2,7 +2,9 @@
 //! light and the albedo given, does the time-mean of the SfS heights carry a plane that the
 //! truth's does not? Reports, per variant, the plane of the time-mean heights (its RMS over the
 //! frame, over the waves' σ) for the SfS and the truth, and the error over σ raw, with each
-//! frame's own plane removed, and with the time-mean's plane removed.
+//! frame's own plane removed, and with the time-mean's plane removed; the albedo's offset
+//! fitted per frame, or the video's static offset (the mean of the frames' own, as
+//! `sfs::static_offset` gives the pipeline).
 //! Run: `cargo run -p sfs --release --example static_tilt [frames] [cols] [rows]`
 #[path = "../tests/scenes.rs"]
 mod scenes;
@@ -66,39 +68,64 @@ fn main() {
             depth,
             ..base.clone()
         };
-        let solver = SfsSolver::new(cols, rows, &params).expect("solver");
-        let (mut truth, mut sfs) = (Vec::new(), Vec::new());
+        let per_frame_offset = SfsSolver::new(cols, rows, &params).expect("solver");
+        let (mut truth, mut rendered) = (Vec::new(), Vec::new());
         for k in 0..frames {
             let s = surface_at(k as f32 / fps);
             truth.push(s.height_field(cols, rows, width, depth));
-            let frame = s.render(cols, rows, width, &light, albedo);
-            sfs.push(solver.solve(&frame).expect("solve"));
+            rendered.push(s.render(cols, rows, width, &light, albedo));
         }
-        let std = sequence_std(&truth);
-        let (mut mean_sfs, mut mean_truth) = (TimeMeanPlane::default(), TimeMeanPlane::default());
-        for (s, t) in sfs.iter().zip(&truth) {
-            mean_sfs.add(s).expect("one size");
-            mean_truth.add(t).expect("one size");
+        // The pipeline's offset with a given albedo: the video's static one, the mean of the
+        // frames' own (`sfs::static_offset`).
+        let offsets: Vec<f32> = rendered
+            .iter()
+            .map(|f| per_frame_offset.solve_detailed(f).expect("solve").offset)
+            .collect();
+        let offset = offsets.iter().sum::<f32>() / offsets.len() as f32;
+        let static_offset = SfsSolver::new(
+            cols,
+            rows,
+            &SfsParams {
+                offset: Some(offset),
+                ..params.clone()
+            },
+        )
+        .expect("solver");
+        for (offset_name, solver) in [
+            ("offset per frame", &per_frame_offset),
+            ("the video's static offset (the pipeline's)", &static_offset),
+        ] {
+            let sfs: Vec<_> = rendered
+                .iter()
+                .map(|f| solver.solve(f).expect("solve"))
+                .collect();
+            let std = sequence_std(&truth);
+            let (mut mean_sfs, mut mean_truth) =
+                (TimeMeanPlane::default(), TimeMeanPlane::default());
+            for (s, t) in sfs.iter().zip(&truth) {
+                mean_sfs.add(s).expect("one size");
+                mean_truth.add(t).expect("one size");
+            }
+            let (mut raw, mut per_frame, mut static_removed) = (0.0, 0.0, 0.0);
+            for (s, t) in sfs.iter().zip(&truth) {
+                raw += error(s, t, std);
+                let mut own = s.clone();
+                own.subtract_plane(s.plane_slopes());
+                per_frame += error(&own, t, std);
+                let mut levelled = s.clone();
+                mean_sfs.level(&mut levelled);
+                static_removed += error(&levelled, t, std);
+            }
+            let n = frames as f64;
+            println!(
+                "{name}, {offset_name}: time-mean plane / σ: SfS {:.3}, truth {:.3}; error / σ: raw \
+             {:.3}, each frame's plane removed {:.3}, the time-mean's plane removed {:.3}",
+                tilt_rms(mean_sfs.slopes(), cols, rows) / std,
+                tilt_rms(mean_truth.slopes(), cols, rows) / std,
+                raw / n,
+                per_frame / n,
+                static_removed / n
+            );
         }
-        let (mut raw, mut per_frame, mut static_removed) = (0.0, 0.0, 0.0);
-        for (s, t) in sfs.iter().zip(&truth) {
-            raw += error(s, t, std);
-            let mut own = s.clone();
-            own.subtract_plane(s.plane_slopes());
-            per_frame += error(&own, t, std);
-            let mut levelled = s.clone();
-            mean_sfs.level(&mut levelled);
-            static_removed += error(&levelled, t, std);
-        }
-        let n = frames as f64;
-        println!(
-            "{name}: time-mean plane / σ: SfS {:.3}, truth {:.3}; error / σ: raw {:.3}, each \
-             frame's plane removed {:.3}, the time-mean's plane removed {:.3}",
-            tilt_rms(mean_sfs.slopes(), cols, rows) / std,
-            tilt_rms(mean_truth.slopes(), cols, rows) / std,
-            raw / n,
-            per_frame / n,
-            static_removed / n
-        );
     }
 }
