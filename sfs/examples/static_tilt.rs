@@ -10,7 +10,10 @@
 mod scenes;
 
 use scenes::{few_long_waves, level_removed_error as error, sequence_std};
-use sfs::{Light, SfsParams, SfsSolver, TimeMeanPlane};
+use sfs::{
+    IlluminationCorrection, Light, PreprocessParams, SequencePreprocessor, SfsParams, SfsSolver,
+    SpreadSample, TimeMeanPlane, static_offset,
+};
 
 /// RMS over a `cols × rows` frame of a plane of `slopes` (height per pixel).
 fn tilt_rms(slopes: [f64; 2], cols: usize, rows: usize) -> f64 {
@@ -76,13 +79,21 @@ fn main() {
             rendered.push(s.render(cols, rows, width, &light, albedo));
         }
         // The pipeline's offset with a given albedo: the video's static one, the mean of the
-        // frames' own (`sfs::static_offset`).
-        let offsets: Vec<f32> = rendered
-            .iter()
-            .map(|f| per_frame_offset.solve_detailed(f).expect("solve").offset)
-            .collect();
-        let offset = offsets.iter().sum::<f32>() / offsets.len() as f32;
-        let static_offset = SfsSolver::new(
+        // frames' own, over the spread sample (the frames are linear renders: no
+        // preprocessing).
+        let mut sample = SpreadSample::for_static_tilt(&rendered[0]);
+        rendered.iter().for_each(|f| sample.offer(f));
+        let untouched = SequencePreprocessor::fit(
+            &rendered[0],
+            &PreprocessParams {
+                illumination: IlluminationCorrection::None,
+                lowpass_sigma_px: 0.0,
+                despeckle: false,
+                ..PreprocessParams::default()
+            },
+        );
+        let offset = static_offset(&sample, &untouched, &per_frame_offset).expect("offset");
+        let with_static_offset = SfsSolver::new(
             cols,
             rows,
             &SfsParams {
@@ -93,7 +104,7 @@ fn main() {
         .expect("solver");
         for (offset_name, solver) in [
             ("offset per frame", &per_frame_offset),
-            ("the video's static offset (the pipeline's)", &static_offset),
+            ("the video's static offset (the pipeline's)", &with_static_offset),
         ] {
             let sfs: Vec<_> = rendered
                 .iter()
