@@ -104,7 +104,10 @@ fn main() {
         .expect("solver");
         for (offset_name, solver) in [
             ("offset per frame", &per_frame_offset),
-            ("the video's static offset (the pipeline's)", &with_static_offset),
+            (
+                "the video's static offset (the pipeline's)",
+                &with_static_offset,
+            ),
         ] {
             let sfs: Vec<_> = rendered
                 .iter()

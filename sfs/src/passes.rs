@@ -41,6 +41,10 @@ use crate::sequence::{
 use crate::{Frame, HeightField, Light, LightEstimate, PreprocessParams, SfsError, SfsParams};
 use crate::{SfsSolution, SfsSolver};
 
+/// Sun elevations from this one (degrees) are overhead: the light is then known without its
+/// azimuth ([`SequenceParams::sun_elevation`]).
+const OVERHEAD_ELEVATION: f32 = 89.5;
+
 /// Whether shape from shading reads a specular lobe from the frames (with the sun given).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum SpecularMode {
@@ -72,7 +76,8 @@ pub struct SequenceParams {
     /// known (e.g. from the time and place of filming). The light's azimuth is then
     /// estimated from the frames at the slant `90° − elevation`
     /// ([`crate::estimate_light_frames_at_slant`]), and the estimate is the sun's, so the
-    /// specular lobe is read as with the light given. Default `None`.
+    /// specular lobe is read as with the light given; a sun within half a degree of overhead
+    /// is a light given in full. Default `None`.
     pub sun_elevation: Option<f32>,
     /// The specular lobe (only with the sun known: `light` or `sun_elevation`).
     pub specular: SpecularMode,
@@ -106,11 +111,26 @@ impl SequenceParams {
         self.specular != SpecularMode::Off && (self.light.is_some() || self.sun_slant().is_some())
     }
 
-    /// The sun's slant from [`Self::sun_elevation`], when the light is not given.
+    /// The sun's slant from [`Self::sun_elevation`], when the light is not given and the sun
+    /// is not overhead ([`Self::given_light`]).
     fn sun_slant(&self) -> Option<f32> {
         self.sun_elevation
-            .filter(|_| self.light.is_none())
+            .filter(|&e| self.light.is_none() && e < OVERHEAD_ELEVATION)
             .map(|e| 90.0 - e)
+    }
+
+    /// The light known in full: [`Self::light`], or a sun within half a degree of overhead
+    /// from [`Self::sun_elevation`] (its azimuth then does not matter). Errors for an
+    /// elevation out of range ([`Light::from_sun`]).
+    fn given_light(&self) -> Result<Option<Light>, SfsError> {
+        match (self.light, self.sun_elevation) {
+            (Some(l), _) => Ok(Some(l)),
+            (None, Some(e)) => {
+                let overhead = Light::from_sun(0.0, e)?;
+                Ok((e >= OVERHEAD_ELEVATION).then_some(overhead))
+            }
+            (None, None) => Ok(None),
+        }
     }
 
     /// Whether the first pass keeps a spread sample of frames: for the static tilt, the
@@ -145,6 +165,9 @@ pub enum SequenceError {
     /// The light could not be estimated from the frames.
     #[error("cannot estimate the light from the frames: {0}")]
     Light(#[source] SfsError),
+    /// [`SequenceParams::sun_elevation`] is not an elevation of a sun above the horizon.
+    #[error("the sun's elevation: {0}")]
+    SunElevation(#[source] SfsError),
     /// `SpecularMode::On` and the lobe could not be read.
     #[error("the specular lobe's estimate: {0}")]
     Specular(#[source] SfsError),
@@ -216,7 +239,11 @@ impl FirstPass {
         let preprocessor = SequencePreprocessor::fit(&mean, &self.params.preprocess);
         let frames = self.mean.count();
         Ok(LightPass {
-            light: match self.params.light {
+            light: match self
+                .params
+                .given_light()
+                .map_err(SequenceError::SunElevation)?
+            {
                 Some(l) => LightSource::Given(l),
                 None => LightSource::Pooled(LightSample::new(frames)),
             },
@@ -520,6 +547,35 @@ impl SequenceShading {
     pub fn level(&self, heights: &mut HeightField) {
         if let Some(plane) = &self.static_tilt {
             plane.level(heights);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn first_pass(sun_elevation: f32) -> Result<LightPass, SequenceError> {
+        let mut pass = FirstPass::new(SequenceParams {
+            sun_elevation: Some(sun_elevation),
+            ..SequenceParams::default()
+        });
+        let frame = Frame::from_fn(16, 12, |c, r| 0.4 + 0.01 * ((c * 7 + r * 3) % 5) as f32);
+        pass.offer(&frame)?;
+        pass.finish()
+    }
+
+    #[test]
+    fn a_suns_elevation_alone_is_checked_and_an_overhead_sun_is_a_light() {
+        // Below the zenith the light is estimated at the sun's slant; within half a degree
+        // of it the light is known; an elevation off the sky is refused before any estimate.
+        assert!(first_pass(40.0).unwrap().needs_frames());
+        assert!(!first_pass(89.8).unwrap().needs_frames());
+        for bad in [95.0, 0.5, f32::NAN] {
+            assert!(matches!(
+                first_pass(bad),
+                Err(SequenceError::SunElevation(_))
+            ));
         }
     }
 }

@@ -446,10 +446,10 @@ impl ReconstructConfig {
                 )
             }
             (None, None, Some(el)) => {
-                // Checked here, where it enters; the azimuth comes from the frames, except for
-                // a sun within half a degree of overhead, whose azimuth does not matter.
-                let overhead = Light::from_sun(0.0, el).context("--sun-elevation")?;
-                Ok((overhead.slant_deg < 0.5).then_some(overhead))
+                // Checked here, before any frame is read; the azimuth comes from the frames
+                // (`sfs::SequenceParams::sun_elevation`).
+                Light::from_sun(0.0, el).context("--sun-elevation")?;
+                Ok(None)
             }
             (None, None, None) => Ok(None),
         }
@@ -458,7 +458,7 @@ impl ReconstructConfig {
     /// The sun's elevation when it is the only part of the light given.
     pub fn sun_elevation_only(&self) -> Option<f32> {
         self.sun_elevation
-            .filter(|&e| self.light.is_none() && self.sun_azimuth.is_none() && e < 89.5)
+            .filter(|_| self.light.is_none() && self.sun_azimuth.is_none())
     }
 
     /// Frames per second of the video: [`Self::fps`] or [`DEFAULT_FPS`].
