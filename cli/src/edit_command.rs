@@ -176,15 +176,15 @@ impl FromStr for Polygon {
 }
 
 fn parse_click(s: &str) -> Result<[f32; 3], String> {
-    crate::parse::floats::<3>(s)
+    fluidrec::parse::floats::<3>(s)
 }
 
 fn parse_pair(s: &str) -> Result<[f32; 2], String> {
-    crate::parse::floats::<2>(s)
+    fluidrec::parse::floats::<2>(s)
 }
 
 fn parse_range(s: &str) -> Result<FrameRange, String> {
-    let (start, end) = crate::parse::frame_range(s)?;
+    let (start, end) = fluidrec::parse::frame_range(s)?;
     Ok(FrameRange {
         start,
         end: end.unwrap_or(usize::MAX),

@@ -13,6 +13,7 @@
 //! - [`cleanup`]: what a signal removes, and the one-message panic hook.
 //! - [`serve`]: the interactive editor's local web server (`fluidrec edit serve`).
 //! - [`stitch`]: the chunks of a long video joined into one result folder.
+//! - [`parse`]: the command line's value syntaxes (number lists, frame ranges, sizes).
 
 pub mod cleanup;
 pub mod edit;
@@ -22,6 +23,7 @@ pub mod manifest;
 pub mod mesh;
 pub mod obstacles;
 pub mod output;
+pub mod parse;
 pub mod pipeline;
 pub mod preview;
 pub mod serve;

@@ -1,9 +1,10 @@
 //! `fluidrec`: monocular water video → guided 3D SPH fluid volume.
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Parser, Subcommand};
 use fluidrec::pipeline::{
-    Method, Progress, ReconstructConfig, SimulateConfig, demo, reconstruct, simulate, targets_only,
+    Progress, ReconstructConfig, ReconstructOptions, SimulateConfig, demo, reconstruct, simulate,
+    targets_only,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use sfs::synthetic::SyntheticVideo;
@@ -11,7 +12,6 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod edit_command;
-mod parse;
 
 #[derive(Parser)]
 #[command(
@@ -39,7 +39,7 @@ enum Command {
         /// A video file (needs a system ffmpeg), a folder of images or one image.
         input: PathBuf,
         #[command(flatten)]
-        common: CommonArgs,
+        common: ReconstructOptions,
     },
     /// Render the built-in synthetic wave video, reconstruct it and report the accuracy.
     Demo {
@@ -53,7 +53,7 @@ enum Command {
         #[arg(long, default_value_t = 50)]
         frames: usize,
         /// Frame size in pixels, COLSxROWS.
-        #[arg(long, default_value = "176x144", value_parser = parse::size)]
+        #[arg(long, default_value = "176x144", value_parser = fluidrec::parse::size)]
         size: (usize, usize),
         /// Fluid particle spacing (m); default from the frame size.
         #[arg(long)]
@@ -71,7 +71,7 @@ enum Command {
         /// A video file, a folder of images or one image.
         input: PathBuf,
         #[command(flatten)]
-        common: CommonArgs,
+        common: ReconstructOptions,
     },
     /// Select, extract and fuse features of target particles (paper §6).
     Edit {
@@ -135,309 +135,14 @@ enum Command {
     },
 }
 
-#[derive(Copy, Clone, PartialEq, Eq, ValueEnum)]
-enum MethodArg {
-    /// The paper's adaptive multilayer model (open box, generation and extinction).
-    Multilayer,
-    /// The single-layer baseline of Nie et al. 2019.
-    Nie2019,
-}
-
-/// `--velocity` (the library's [`guiding::VelocitySource`]).
-#[derive(Clone, Copy, ValueEnum)]
-enum VelocityArg {
-    /// The optical flow (the paper's).
-    Flow,
-    /// The linear-wave potential flow of the height change.
-    MassConserving,
-    /// mass-conserving when the first frames move as linear waves over still water, else flow.
-    Auto,
-}
-
-/// Options shared by `reconstruct` and `targets`; each can also be set in `--config`.
-#[derive(Args)]
-struct CommonArgs {
-    /// Frames per second of the video, before --stride [default: a video file's own rate,
-    /// else 25].
-    #[arg(long, allow_negative_numbers = true, help_heading = "Input")]
-    fps: Option<f32>,
-    /// Frame range START..END (0-based, END exclusive; either side may be empty).
-    #[arg(long, value_parser = parse::frame_range, help_heading = "Input")]
-    frames: Option<(usize, Option<usize>)>,
-    /// Keep every N-th frame [default: 1].
-    #[arg(long, help_heading = "Input")]
-    stride: Option<usize>,
-    /// With --frames A..B: this run is one chunk of a longer video, for `fluidrec stitch`. The
-    /// fluid is guided from K kept frames before A (dropped from the output), and the passes
-    /// over the whole sequence (illumination, light, albedo offset, velocity choice) read the
-    /// whole video, so the chunk's heights are the single run's.
-    #[arg(long, value_name = "K", help_heading = "Input")]
-    overlap: Option<usize>,
-    /// Average N×N pixel blocks of every frame before anything else (linear light), e.g. 2
-    /// for 1080p or 4 for 4K video: shape from shading's memory and time grow with the pixel
-    /// count, while the fluid carries ~48 particles across [default: 1].
-    #[arg(long, value_name = "N", help_heading = "Input")]
-    downscale: Option<usize>,
-    /// Do not correct uneven illumination.
-    #[arg(long, help_heading = "Input")]
-    no_illumination: bool,
-    /// Keep isolated outliers (foam specks, glints, dead pixels) instead of replacing them by
-    /// their 5×5 median.
-    #[arg(long, help_heading = "Input")]
-    no_despeckle: bool,
-    /// σ in pixels of the Gaussian low-pass (0 = off) [default: 1.5].
-    #[arg(long, allow_negative_numbers = true, help_heading = "Input")]
-    lowpass: Option<f32>,
-    /// Transfer curve of the frames: auto (from the file; untagged 8-bit is sRGB), srgb,
-    /// bt709, hlg, linear or gamma=G [default: auto].
-    #[arg(long, value_name = "CURVE", help_heading = "Input")]
-    transfer: Option<String>,
-    /// Frames filmed at an angle: a CSV (u,v,x,y per line: pixels from the top-left corner,
-    /// then metres on the water) or TOML file of 4+ image points and their ground positions;
-    /// the frames are rectified onto a metric top view.
-    #[arg(
-        long,
-        value_name = "FILE",
-        conflicts_with = "camera",
-        help_heading = "Light and camera"
-    )]
-    ground_points: Option<PathBuf>,
-    /// Frames filmed at an angle, from the camera's pose:
-    /// height=M,tilt=DEG[,heading=DEG],fov=DEG (or focal=PX); tilt from vertical, heading a
-    /// compass bearing (0 = the ground's +y), fov horizontal.
-    #[arg(long, value_name = "SPEC", help_heading = "Light and camera")]
-    camera: Option<String>,
-    /// With a camera geometry, the ground rectangle X0,Y0,X1,Y1 in metres to reconstruct
-    /// [default: the largest the camera sees with pixel footprints within 2× of the finest].
-    #[arg(
-        long,
-        value_name = "X0,Y0,X1,Y1",
-        allow_hyphen_values = true,
-        help_heading = "Light and camera"
-    )]
-    ground_domain: Option<String>,
-    /// With a camera geometry, keep the heights where the rectified frame shows them instead
-    /// of moving them to where the camera's rays met the surface.
-    #[arg(long, help_heading = "Light and camera")]
-    no_parallax: bool,
-    /// Direction towards the light, LX,LY,LZ (z up); estimated when absent.
-    #[arg(long, value_parser = parse::floats::<3>, allow_hyphen_values = true, help_heading = "Light and camera")]
-    light: Option<[f32; 3]>,
-    /// Sun azimuth in the image, degrees (0 = light from the right, 90 = from the top of the
-    /// image; with a camera geometry, from the ground's +x towards +y, e.g. east and north);
-    /// with --sun-elevation, instead of --light.
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        value_name = "DEG",
-        help_heading = "Light and camera"
-    )]
-    sun_azimuth: Option<f32>,
-    /// Sun elevation above the horizon, degrees (1–90); with --sun-azimuth, or alone when only
-    /// it is known (from the time and place of filming): the azimuth is then estimated from
-    /// the frames, and glossy water's specular lobe read as with the sun given.
-    #[arg(long, value_name = "DEG", help_heading = "Light and camera")]
-    sun_elevation: Option<f32>,
-    /// Surface albedo (the shading's gain; the video's static offset is fitted with it);
-    /// calibrated per frame when absent.
-    #[arg(long, allow_negative_numbers = true, help_heading = "Light and camera")]
-    albedo: Option<f32>,
-    /// Remove each frame's best-fit plane from its heights (for frames much wider than their
-    /// waves that show a ramp along the light's direction).
-    #[arg(long, help_heading = "Light and camera")]
-    level_heights: bool,
-    /// Remove a plane that stays the same in every frame's heights (the static part of the
-    /// time-mean heights' plane: water cannot hold a tilt), for clips of several wave
-    /// periods.
-    #[arg(long, help_heading = "Light and camera")]
-    remove_static_tilt: bool,
-    /// Glossy water reflecting the sun (with the sun given): auto reads the specular lobe from
-    /// the frames when they show one and solves under its effective light, on always, off
-    /// never (a matte body) [default: auto].
-    #[arg(long, value_enum, help_heading = "Light and camera")]
-    specular: Option<fluidrec::pipeline::Specular>,
-    /// GGX roughness of the water's specular lobe, 0.01–1 [default: 0.45].
-    #[arg(long, allow_negative_numbers = true, help_heading = "Light and camera")]
-    roughness: Option<f32>,
-    /// Ambient (sky) light in linear image units (0–0.9), subtracted before shape from
-    /// shading [default: 0].
-    #[arg(long, allow_negative_numbers = true, help_heading = "Light and camera")]
-    ambient: Option<f32>,
-    /// Domain width of a frame in metres [default: 1.0; with a camera geometry, set by it].
-    #[arg(long, allow_negative_numbers = true, help_heading = "Fluid")]
-    width: Option<f32>,
-    /// Still-water depth in metres [default: 0.1].
-    #[arg(long, allow_negative_numbers = true, help_heading = "Fluid")]
-    depth: Option<f32>,
-    /// Fluid particle spacing in metres [default: min(width/48, depth/5)].
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        conflicts_with = "detail",
-        help_heading = "Fluid"
-    )]
-    spacing: Option<f32>,
-    /// Particles across the frame width instead of --spacing: the spacing becomes
-    /// min(width/N, depth/5) [default: 48]. The memory and work estimates are printed first;
-    /// the guided run's cost grows about with N⁴.
-    #[arg(
-        long,
-        value_name = "N",
-        allow_negative_numbers = true,
-        help_heading = "Fluid"
-    )]
-    detail: Option<f32>,
-    /// Guiding model [default: multilayer].
-    #[arg(long, value_enum, help_heading = "Fluid")]
-    method: Option<MethodArg>,
-    /// Pressure solver of the guided fluid: dfsph, or wcsph (the paper's) [default: dfsph].
-    #[arg(long, value_enum, help_heading = "Fluid")]
-    solver: Option<fluidrec::pipeline::Solver>,
-    /// Longest SPH step of the guided fluid in seconds; steps are otherwise as long as the
-    /// flow's CFL condition allows [default: 0.01].
-    #[arg(
-        long,
-        value_name = "S",
-        allow_negative_numbers = true,
-        conflicts_with = "iterations_per_frame",
-        help_heading = "Fluid"
-    )]
-    max_step: Option<f32>,
-    /// The paper's fixed schedule instead of adaptive steps: N guiding iterations per video
-    /// frame (the paper's 20 is 0.002 s at 25 fps).
-    #[arg(long, value_name = "N", help_heading = "Fluid")]
-    iterations_per_frame: Option<usize>,
-    /// The targets' horizontal velocity: flow (the optical flow, the paper's),
-    /// mass-conserving (the linear-wave potential flow of the height change: the water's
-    /// orbital velocity under waves, blind to a uniform current) or auto (mass-conserving
-    /// when the first frames move as linear waves over still water, else flow) [default: auto].
-    #[arg(long, value_enum, help_heading = "Fluid")]
-    velocity: Option<VelocityArg>,
-    /// Offset of the baseline's single layer from ΔH, in metres (with --method nie2019).
-    #[arg(long, allow_hyphen_values = true, help_heading = "Fluid")]
-    baseline_offset: Option<f32>,
-    /// Output folder.
-    #[arg(long, required_unless_present = "plan", help_heading = "Output")]
-    out: Option<PathBuf>,
-    /// Print what the run would do as one JSON object (frames, frame size, memory estimate in
-    /// bytes, threads, particle-steps) and exit without writing anything: for a scheduler
-    /// reserving a job's memory and cores.
-    #[arg(long, help_heading = "Output")]
-    plan: bool,
-    /// Replace an existing output folder (only once the new result is complete).
-    #[arg(long, help_heading = "Output")]
-    force: bool,
-    /// TOML file with any of the parameters below (flags win).
-    #[arg(long, help_heading = "Output")]
-    config: Option<PathBuf>,
-    /// Worker threads (all cores by default; results do not depend on it).
-    #[arg(long, help_heading = "Output")]
-    threads: Option<usize>,
-    /// Skip the preview images.
-    #[arg(long, help_heading = "Output")]
-    no_previews: bool,
-}
-
-impl CommonArgs {
-    /// `--out`, which clap requires unless `--plan` is given.
-    fn out(&self) -> Result<&Path> {
-        self.out.as_deref().context("--out is required")
-    }
-
-    fn config(&self, allow_large: bool) -> Result<ReconstructConfig> {
-        let mut c = match &self.config {
-            Some(path) => ReconstructConfig::from_toml_file(path)?,
-            None => ReconstructConfig::default(),
-        };
-        macro_rules! set {
-            ($($field:ident),*) => { $( if let Some(v) = self.$field { c.$field = v; } )* };
-        }
-        set!(width, depth, stride, downscale);
-        c.give_camera_geometry(self.ground_points.clone(), self.camera.clone());
-        if self.ground_domain.is_some() {
-            c.ground_domain = self.ground_domain.clone();
-        }
-        if self.no_parallax {
-            c.parallax = false;
-        }
-        if self.fps.is_some() {
-            c.fps = self.fps;
-        }
-        if self.albedo.is_some() {
-            c.albedo = self.albedo;
-        }
-        if let Some(a) = self.ambient {
-            c.ambient = a;
-        }
-        if self.level_heights {
-            c.level_heights = true;
-        }
-        if self.remove_static_tilt {
-            c.remove_static_tilt = true;
-        }
-        if let Some(sp) = self.specular {
-            c.specular = sp;
-        }
-        if let Some(r) = self.roughness {
-            c.roughness = r;
-        }
-        c.give_light(self.light, self.sun_azimuth, self.sun_elevation);
-        c.give_particle_size(self.spacing, self.detail);
-        if let Some((start, end)) = self.frames {
-            c.start = start;
-            c.end = end;
-        }
-        if self.overlap.is_some() {
-            c.overlap = self.overlap;
-        }
-        match self.method {
-            Some(MethodArg::Multilayer) => c.method = Method::Multilayer,
-            Some(MethodArg::Nie2019) => {
-                c.method = Method::Nie2019 {
-                    delta_h: self.baseline_offset.unwrap_or(0.0),
-                }
-            }
-            None => {}
-        }
-        if let (Some(off), Method::Nie2019 { delta_h }) = (self.baseline_offset, &mut c.method) {
-            *delta_h = off;
-        } else if self.baseline_offset.is_some() {
-            anyhow::bail!("--baseline-offset needs --method nie2019");
-        }
-        if let Some(solver) = self.solver {
-            c.solver = solver;
-        }
-        c.give_schedule(self.max_step, self.iterations_per_frame);
-        match self.velocity {
-            Some(VelocityArg::Flow) => c.velocity = guiding::VelocitySource::Flow,
-            Some(VelocityArg::MassConserving) => {
-                c.velocity = guiding::VelocitySource::MassConserving
-            }
-            Some(VelocityArg::Auto) => c.velocity = guiding::VelocitySource::Auto,
-            None => {}
-        }
-        if self.no_illumination {
-            c.illumination = false;
-        }
-        if self.no_despeckle {
-            c.despeckle = false;
-        }
-        if let Some(s) = self.lowpass {
-            c.lowpass_sigma_px = s;
-        }
-        if let Some(t) = &self.transfer {
-            c.transfer = t.clone();
-        }
-        if self.threads.is_some() {
-            c.threads = self.threads;
-        }
-        if self.no_previews {
-            c.previews = false;
-        }
-        c.allow_large |= allow_large;
-        c.validate()?;
-        Ok(c)
-    }
+/// The configuration of `reconstruct` and `targets`: their options with the global
+/// `--allow-large`.
+fn config_of(options: &ReconstructOptions, allow_large: bool) -> Result<ReconstructConfig> {
+    let options = ReconstructOptions {
+        allow_large: options.allow_large.or(allow_large.then_some(true)),
+        ..options.clone()
+    };
+    options.config()
 }
 
 /// Progress bars, one per stage.
@@ -548,11 +253,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::Reconstruct { input, common } | Command::Targets { input, common }
             if common.plan =>
         {
-            let plan = fluidrec::pipeline::plan(&input, &common.config(cli.allow_large)?)?;
+            let plan = fluidrec::pipeline::plan(&input, &config_of(&common, cli.allow_large)?)?;
             println!("{}", serde_json::to_string(&plan)?);
         }
         Command::Reconstruct { input, common } => {
-            let (config, out) = (common.config(cli.allow_large)?, common.out()?);
+            let (config, out) = (config_of(&common, cli.allow_large)?, common.out()?);
             let m = reconstruct(&input, &config, out, common.force, &mut |p| bars.update(p))?;
             bars.finish();
             summary(quiet, out, &m);
@@ -578,7 +283,7 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Targets { input, common } => {
-            let (config, out) = (common.config(cli.allow_large)?, common.out()?);
+            let (config, out) = (config_of(&common, cli.allow_large)?, common.out()?);
             let m = targets_only(&input, &config, out, common.force, &mut |p| bars.update(p))?;
             bars.finish();
             summary(quiet, out, &m);

@@ -1,5 +1,5 @@
-//! The command line's value parsers, shared by `main.rs` and `edit_command.rs`: one syntax for
-//! number lists and frame ranges everywhere.
+//! The command line's value parsers, shared by every command's options: one syntax for number
+//! lists and frame ranges everywhere.
 
 /// `N` comma-separated finite numbers, e.g. `0.5,0,0.86`.
 pub fn floats<const N: usize>(s: &str) -> Result<[f32; N], String> {

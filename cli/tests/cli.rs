@@ -255,7 +255,15 @@ fn targets_then_simulate() {
     let tmp = tempfile::tempdir().unwrap();
     let (frames, config) = setup(tmp.path());
     let t = tmp.path().join("t");
-    let (ok, text) = targets(&frames, &t, &config, &["--frames", "1..4"]);
+    // The particle size given as a detail: simulate then takes the targets' spacing in its
+    // place, not beside it.
+    let detail = (video().width / 0.02).to_string();
+    let (ok, text) = targets(
+        &frames,
+        &t,
+        &config,
+        &["--frames", "1..4", "--detail", &detail],
+    );
     assert!(ok, "{text}");
     let m = RunManifest::read(&t).unwrap();
     assert_eq!((m.command.as_str(), m.frames.len()), ("targets", 3));

@@ -99,10 +99,11 @@ impl ChunkRange {
     }
 }
 
-/// Every parameter of a reconstruction. The defaults are the paper's; a `--config` TOML file
-/// sets any of them by name, and command-line flags win over the file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+/// Every parameter of a reconstruction. The defaults are the paper's; the user's options
+/// ([`super::ReconstructOptions`]: a `--config` TOML file, the command line's flags, each key
+/// named as a field here) are laid over them with [`Self::apply`]. Serialised, it is the
+/// record of a run (`run.json`'s `parameters.config`), which reads back as options.
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ReconstructConfig {
     /// Frames per second of the video, before `stride`. Default: a video file's own rate
     /// (`ffprobe`'s `avg_frame_rate`), else [`DEFAULT_FPS`].
@@ -342,16 +343,20 @@ fn read_ground_points(path: &Path) -> Result<Vec<sfs::geometry::GroundPoint>> {
 pub use guiding::default_spacing;
 
 impl ReconstructConfig {
-    /// Load a TOML file of parameters (unknown keys are errors).
+    /// The defaults under a TOML file of options ([`super::ReconstructOptions`]; unknown keys
+    /// are errors).
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let text = read_text_capped(path, MAX_TEXT_FILE)
-            .with_context(|| format!("cannot read config {}", path.display()))?;
-        let config: Self =
-            toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))?;
-        Ok(Self {
-            config_file: Some(path.to_path_buf()),
-            ..config
-        })
+        let mut config = Self::default();
+        config.apply(&super::ReconstructOptions::from_toml_file(path)?)?;
+        config.config_file = Some(path.to_path_buf());
+        Ok(config)
+    }
+
+    /// The defaults under a TOML text of options (unknown keys are errors).
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let mut config = Self::default();
+        config.apply(&super::ReconstructOptions::from_toml_str(text)?)?;
+        Ok(config)
     }
 
     /// Give the light over what this configuration holds (e.g. the command line's over a
@@ -398,17 +403,15 @@ impl ReconstructConfig {
     }
 
     /// Give the camera geometry over what this configuration holds: ground points or a
-    /// camera pose, either of which replaces the other.
+    /// camera pose, either of which replaces the other; both at once stay, for
+    /// [`Self::validate`] to refuse.
     pub fn give_camera_geometry(
         &mut self,
         ground_points: Option<std::path::PathBuf>,
         camera: Option<String>,
     ) {
-        if ground_points.is_some() {
-            (self.ground_points, self.camera) = (ground_points, None);
-        }
-        if camera.is_some() {
-            (self.camera, self.ground_points) = (camera, None);
+        if ground_points.is_some() || camera.is_some() {
+            (self.ground_points, self.camera) = (ground_points, camera);
         }
     }
 
@@ -1052,7 +1055,7 @@ mod tests {
 
     #[test]
     fn the_velocity_key_names_the_source_and_defaults_to_auto() {
-        let c: ReconstructConfig = toml::from_str("velocity = \"mass-conserving\"\n").unwrap();
+        let c = ReconstructConfig::from_toml_str("velocity = \"mass-conserving\"\n").unwrap();
         assert_eq!(c.velocity, guiding::VelocitySource::MassConserving);
         assert_eq!(
             ReconstructConfig::default().velocity,
@@ -1062,15 +1065,15 @@ mod tests {
             guiding::VelocitySource::default(),
             guiding::VelocitySource::Auto
         );
-        let c: ReconstructConfig = toml::from_str("velocity = \"flow\"\n").unwrap();
+        let c = ReconstructConfig::from_toml_str("velocity = \"flow\"\n").unwrap();
         assert_eq!(c.velocity, guiding::VelocitySource::Flow);
-        assert!(toml::from_str::<ReconstructConfig>("velocity = \"orbital\"\n").is_err());
+        assert!(ReconstructConfig::from_toml_str("velocity = \"orbital\"\n").is_err());
     }
 
     /// The rules for values with two forms, as the command line lays them over a file.
     #[test]
     fn a_value_given_in_one_form_replaces_both_forms_held() {
-        let file: ReconstructConfig = toml::from_str(
+        let file = ReconstructConfig::from_toml_str(
             "sun_azimuth = 30.0\nsun_elevation = 40.0\ndetail = 60.0\niterations_per_frame = 20\n\
              camera = \"height=5,tilt=30,fov=60\"\n",
         )
@@ -1112,8 +1115,9 @@ mod tests {
 
     #[test]
     fn the_far_field_and_layer_step_keys_reach_the_run_parameters() {
-        let c: ReconstructConfig =
-            toml::from_str("far_field_time = 1.5\nlayer_step = \"spacing\"\n").unwrap();
+        let c =
+            ReconstructConfig::from_toml_str("far_field_time = 1.5\nlayer_step = \"spacing\"\n")
+                .unwrap();
         c.validate().unwrap();
         let (_, params) = c.resolve(64, 48).unwrap();
         assert_eq!(params.far_field_time, 1.5);
@@ -1131,14 +1135,14 @@ mod tests {
         assert_eq!(defaults.far_field_time, library.far_field_time);
         assert_eq!(defaults.guiding.layer_step, library.guiding.layer_step);
         assert_eq!(defaults.sph.pressure_solver, library.sph.pressure_solver);
-        assert!(toml::from_str::<ReconstructConfig>("layer_step = \"h\"\n").is_err());
+        assert!(ReconstructConfig::from_toml_str("layer_step = \"h\"\n").is_err());
         assert_eq!(defaults.fluid_box, library.fluid_box);
-        let c: ReconstructConfig = toml::from_str("fluid_box = \"closed\"\n").unwrap();
+        let c = ReconstructConfig::from_toml_str("fluid_box = \"closed\"\n").unwrap();
         assert_eq!(
             c.resolve(64, 48).unwrap().1.fluid_box,
             guiding::FluidBox::Closed
         );
-        assert!(toml::from_str::<ReconstructConfig>("fluid_box = \"half\"\n").is_err());
+        assert!(ReconstructConfig::from_toml_str("fluid_box = \"half\"\n").is_err());
         for bad in [-1.0, f32::NAN, 1e6] {
             let e = ReconstructConfig {
                 far_field_time: bad,

@@ -9,6 +9,9 @@
 //! - [`demo()`]: the built-in synthetic video, reconstructed and compared with its truth.
 //! - [`ReconstructConfig`]: every parameter, resolved once into the library parameter structs
 //!   ([`ReconstructConfig::resolve`]).
+//! - [`ReconstructOptions`]: the options as a user gives them, the one schema of the command
+//!   line's flags and the `--config` file's keys, laid over the defaults
+//!   ([`ReconstructConfig::apply`]).
 //!
 //! Everything is written into a temporary folder beside the destination and renamed at the
 //! end ([`crate::output::OutputDir`]).
@@ -16,6 +19,7 @@
 mod config;
 mod demo;
 mod frames;
+mod options;
 mod reconstruct;
 mod simulate;
 mod stages;
@@ -26,6 +30,7 @@ pub use config::{
 };
 pub use demo::{DemoAccuracy, demo, rmse_finite};
 pub use frames::{FrameSource, WINDOW};
+pub use options::ReconstructOptions;
 pub use reconstruct::{
     RunPlan, Stop, plan, read_frames, reconstruct, reconstruct_frames, reconstruct_into,
     targets_only,

@@ -52,16 +52,16 @@ pub fn simulate(
         let p = frame_path(targets_dir, "targets", k, "ply");
         ensure!(p.exists(), "{} is missing", p.display());
     }
-    let recon: ReconstructConfig = source
-        .parameters
-        .get("config")
-        .cloned()
-        .map(serde_json::from_value)
-        .transpose()
-        .context("run.json has an unreadable config")?
-        .unwrap_or_default();
+    let mut recon = ReconstructConfig::default();
+    if let Some(recorded) = source.parameters.get("config") {
+        let options: super::ReconstructOptions = serde_json::from_value(recorded.clone())
+            .context("run.json has an unreadable config")?;
+        recon.apply(&options)?;
+    }
+    // The targets' spacing, in place of the size the reconstruction was given (a spacing or
+    // a detail).
+    recon.give_particle_size(Some(source.particles.spacing), None);
     let mut recon = ReconstructConfig {
-        spacing: Some(source.particles.spacing),
         threads: config.threads,
         previews: config.previews,
         ..recon
