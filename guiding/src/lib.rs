@@ -103,13 +103,13 @@ pub use resimulate::{check_depth_layers, delta_h_shift, drop_inside_obstacles};
 pub use run::{
     DEFAULT_DETAIL, DETAIL_RANGE, FPS_RANGE, FluidBox, FrameReport, GuidedRun,
     MAX_ITERATIONS_PER_FRAME, MAX_LENGTH, MAX_SETTLE_TIME, MAX_STEP_RANGE, RunParams, Scene,
-    SettleReport, StepSchedule, SurfaceFrame, default_spacing, far_field_update, guide,
-    hydrostatic_column, spacing_for_detail,
+    SettleReport, StepSchedule, SurfaceFrame, TargetMotion, default_spacing, far_field_update,
+    guide, hydrostatic_column, spacing_for_detail,
 };
 pub use surface::{InteriorVoids, fluid_surface_map, interior_voids};
 pub use targets::{
-    MAX_TARGET_SPEED, TargetParticles, amend_velocities, first_outside, multilayer,
-    surface_targets, target_layers, target_sites, vertical_velocity,
+    MAX_TARGET_SPEED, TargetParticles, amend_velocities, first_outside, motion_start,
+    moved_targets, multilayer, surface_targets, target_layers, target_sites, vertical_velocity,
 };
 pub use velocity::{
     AUTO_DISPERSION_MISFIT, MISFIT_MIN_WAVELENGTH_PX, VelocitySource, WaveVelocity,

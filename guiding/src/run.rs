@@ -350,6 +350,26 @@ pub enum FluidBox {
     Closed,
 }
 
+/// How the target particles move within a video frame's SPH steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
+pub enum TargetMotion {
+    /// From the previous frame's positions to this frame's, linearly in time over the frame's
+    /// steps, with the previous frame's velocity, the flow that carried the water from there
+    /// to here ([`crate::motion_start`], [`crate::moved_targets`]; a target matched by its id;
+    /// one new in this frame, and every target of the first frame, stays in its place with
+    /// its own velocity). The targets reach the frame's positions at its end, when the surface
+    /// is read, and the position and velocity forces agree on where the water goes, instead
+    /// of the position force holding the fluid to a shape that jumps once a frame while the
+    /// velocity force moves it on. ARCHITECTURE.md, "Targets that move within a frame", has
+    /// the measurements.
+    #[default]
+    Interpolated,
+    /// Each frame's targets held where they are for the whole frame (the paper's).
+    Held,
+}
+
 /// Parameters of a guided run. `RunParams::for_scene` gives the paper's schedule.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
@@ -418,6 +438,8 @@ pub struct RunParams {
     /// The box: the model's own by default ([`FluidBox::Model`]); the other kinds separate
     /// what the open sides cost from what the model does (issue 33).
     pub fluid_box: FluidBox,
+    /// How the targets move within a frame. Default [`TargetMotion::Interpolated`].
+    pub target_motion: TargetMotion,
 }
 
 impl RunParams {
@@ -491,6 +513,7 @@ impl RunParams {
             far_field_time: 0.25,
             start_time: 0.2,
             fluid_box: FluidBox::Model,
+            target_motion: TargetMotion::Interpolated,
         }
     }
 
@@ -677,6 +700,10 @@ pub struct GuidedRun {
     /// current frame's surface targets (zero while settling), averaged over
     /// `far_field_time`; `None` before the first guided frame.
     far_velocity: Option<Vec3>,
+    /// The last guided frame's targets, where [`TargetMotion::Interpolated`] starts the next.
+    previous_targets: Option<TargetParticles>,
+    /// The targets at their place within the frame, a buffer reused from step to step.
+    moving_targets: TargetParticles,
 }
 
 /// One frame of the far-field flow's moving average: `previous` moved towards this frame's
@@ -761,6 +788,8 @@ impl GuidedRun {
             external: Vec::new(),
             step_external: Vec::new(),
             far_velocity: None,
+            previous_targets: None,
+            moving_targets: TargetParticles::default(),
         })
     }
 
@@ -1079,6 +1108,36 @@ impl GuidedRun {
         )
     }
 
+    /// Where each of `targets` starts the frame under [`TargetMotion::Interpolated`]
+    /// ([`crate::motion_start`] from the previous frame's). `None` when the targets are held,
+    /// and on the first guided frame.
+    fn motion_start(&self, targets: &TargetParticles) -> Option<TargetParticles> {
+        if self.params.target_motion != TargetMotion::Interpolated {
+            return None;
+        }
+        let previous = self.previous_targets.as_ref()?;
+        Some(crate::motion_start(previous, targets))
+    }
+
+    /// [`Self::update_guiding`] with the targets moved `progress` (0 at the frame's start, 1
+    /// at its end) of the way from `start` to their positions; `targets` as they are without a
+    /// start.
+    fn update_guiding_moving(
+        &mut self,
+        targets: &TargetParticles,
+        start: Option<&TargetParticles>,
+        progress: Real,
+    ) -> Result<(), GuidingError> {
+        let Some(start) = start else {
+            return self.update_guiding(targets);
+        };
+        let mut moving = std::mem::take(&mut self.moving_targets);
+        crate::moved_targets(start, targets, progress, &mut moving);
+        let result = self.update_guiding(&moving);
+        self.moving_targets = moving;
+        result
+    }
+
     /// One SPH step of at most `max_dt` with the held guiding accelerations plus the
     /// absorbing layer's, which follows the current velocities.
     fn guided_step(&mut self, max_dt: Real, report: &mut FrameReport) -> Result<(), GuidingError> {
@@ -1138,13 +1197,17 @@ impl GuidedRun {
             p.fps,
             p.far_field_time,
         ));
+        let frame_start = self.sim.time();
+        let frame_time = 1.0 / f64::from(p.fps);
+        let start = self.motion_start(targets);
         match p.schedule {
             StepSchedule::Fixed {
                 iterations_per_frame,
             } => {
                 for _ in 0..iterations_per_frame {
-                    self.update_guiding(targets)?;
                     let end = self.sim.time() + p.iteration_dt() as f64;
+                    let progress = ((end - frame_start) / frame_time) as Real;
+                    self.update_guiding_moving(targets, start.as_ref(), progress)?;
                     while self.sim.time() < end - 1e-9 {
                         let remaining = (end - self.sim.time()) as Real;
                         self.guided_step(remaining, &mut report)?;
@@ -1161,13 +1224,19 @@ impl GuidedRun {
                     // frame does not end on a sliver (the solver may still shorten a step).
                     let remaining = end - self.sim.time();
                     let left = (remaining / f64::from(max_step) - 1e-6).ceil().max(1.0);
-                    self.update_guiding(targets)?;
+                    let step_end = self.sim.time() + remaining / left;
+                    let progress = ((step_end - frame_start) / frame_time) as Real;
+                    self.update_guiding_moving(targets, start.as_ref(), progress)?;
                     self.guided_step((remaining / left) as Real, &mut report)?;
                     let (born, died) = self.emit_and_extinguish()?;
                     report.born += born;
                     report.died += died;
                 }
             }
+        }
+        match &mut self.previous_targets {
+            Some(previous) => previous.clone_from(targets),
+            None => self.previous_targets = Some(targets.clone()),
         }
         let (level, _) = self.central_state();
         self.control_level(level, p.level_gain)?;
@@ -1375,6 +1444,52 @@ mod tests {
             gaps[0]
         );
         assert!(gaps[0] < d * 0.999);
+    }
+
+    /// Targets that stay where they were are not moved: interpolated and held runs are the
+    /// same to the bit. Targets that move are: the two runs part.
+    #[test]
+    fn only_targets_that_move_are_moved_within_a_frame() {
+        let scene = Scene {
+            width: 0.2,
+            height: 0.16,
+            depth: 0.06,
+        };
+        let (cols, rows, dx) = (20, 16, 0.01);
+        let frame = |phase: Real| {
+            let height = Grid2::from_fn(cols, rows, dx, |x, _| {
+                0.06 + 0.01 * (20.0 * x + phase).sin()
+            });
+            let zero = Grid2::constant(cols, rows, dx, 0.0);
+            SurfaceFrame {
+                height,
+                u: zero.clone(),
+                v: zero.clone(),
+                w: zero,
+            }
+        };
+        let fluid_after = |motion: TargetMotion, phases: &[Real]| {
+            let mut params = RunParams::for_scene(&scene, 0.02);
+            params.start_time = 0.0;
+            params.target_motion = motion;
+            let mut run = GuidedRun::new(scene, params).unwrap();
+            run.settle_into(&frame(phases[0])).unwrap();
+            for &phase in phases {
+                let targets = run.targets(&frame(phase)).unwrap();
+                run.advance_frame(&targets).unwrap();
+            }
+            run.fluid().positions.clone()
+        };
+        let still = [0.0, 0.0, 0.0];
+        assert_eq!(
+            fluid_after(TargetMotion::Interpolated, &still),
+            fluid_after(TargetMotion::Held, &still)
+        );
+        let moving = [0.0, 0.5, 1.0];
+        assert_ne!(
+            fluid_after(TargetMotion::Interpolated, &moving),
+            fluid_after(TargetMotion::Held, &moving)
+        );
     }
 
     #[test]

@@ -259,6 +259,50 @@ pub fn surface_targets(
     Ok(t)
 }
 
+/// `current`'s targets as they start a frame in which they move from `previous`'s positions
+/// to their own ([`crate::TargetMotion::Interpolated`]): each at the position and with the
+/// velocity of the previous target with its id, its own where there was none (a target new
+/// in this frame does not move). The previous frame's velocity is the one that carries the
+/// water from there to here (a frame's velocity is its flow onward, to the next frame).
+pub fn motion_start(previous: &TargetParticles, current: &TargetParticles) -> TargetParticles {
+    let by_id: std::collections::HashMap<u32, usize> = previous
+        .ids
+        .iter()
+        .enumerate()
+        .map(|(k, &id)| (id, k))
+        .collect();
+    let mut start = current.clone();
+    for (k, id) in current.ids.iter().enumerate() {
+        if let Some(&j) = by_id.get(id) {
+            start.positions[k] = previous.positions[j];
+            start.velocities[k] = previous.velocities[j];
+        }
+    }
+    start
+}
+
+/// `current`'s targets `progress` of the way through a frame that starts at `start` (from
+/// [`motion_start`]), into `out` (a buffer reused from step to step): positions from
+/// `start`'s at 0 to `current`'s at 1 (exactly), linearly between, `progress` clamped to
+/// 0..=1; velocities `start`'s throughout; ids and layers `current`'s.
+pub fn moved_targets(
+    start: &TargetParticles,
+    current: &TargetParticles,
+    progress: Real,
+    out: &mut TargetParticles,
+) {
+    let s = progress.clamp(0.0, 1.0);
+    out.clone_from(start);
+    for (m, (&a, &b)) in out
+        .positions
+        .iter_mut()
+        .zip(start.positions.iter().zip(&current.positions))
+    {
+        // b − (1 − s)(b − a) rather than a + s (b − a): exactly b at s = 1.
+        *m = b - (b - a) * (1.0 - s);
+    }
+}
+
 /// Adaptive multilayer interpolation (eqs. 4–5): below every surface target, copies every
 /// `layer_step` (the smoothing radius h) down the column with the same x, y and velocity, as
 /// many as stay at least `clearance` above the floor `z = 0`. Ids of layer λ are offset by
@@ -355,6 +399,47 @@ mod tests {
             ids.sort_unstable();
             ids.dedup();
             prop_assert_eq!(ids.len(), ml.len());
+        }
+
+        /// Targets moving within a frame start where the same id was, a new one where it is,
+        /// move linearly, and end exactly on the frame's positions.
+        #[test]
+        fn moving_targets_go_from_the_previous_frame_to_this_one(
+            depths in (0.05f32..0.2, 0.05f32..0.2),
+            shift in -0.03f32..0.03,
+            progress in 0.0f32..1.0,
+        ) {
+            let frame = |depth: Real, phase: Real| {
+                let g = Grid2::from_fn(20, 10, 0.01, |x, y| depth + 0.01 * (9.0 * x + 4.0 * y + phase).sin());
+                // A velocity of its own per frame.
+                let u = Grid2::constant(20, 10, 0.01, depth + phase);
+                let zero = Grid2::constant(20, 10, 0.01, 0.0);
+                let s = surface_targets(&g, &u, &zero, &zero, 0.02, depth).unwrap();
+                target_layers(&s, 0.02, 0.04)
+            };
+            // Different depths: the columns hold different numbers of layers.
+            let previous = frame(depths.0, 0.0);
+            let current = frame(depths.1, shift * 100.0);
+            let start = motion_start(&previous, &current);
+            prop_assert_eq!((&start.ids, &start.layers), (&current.ids, &current.layers));
+            for (k, id) in current.ids.iter().enumerate() {
+                let (p, v) = match previous.ids.iter().position(|p| p == id) {
+                    Some(j) => (previous.positions[j], previous.velocities[j]),
+                    None => (current.positions[k], current.velocities[k]),
+                };
+                prop_assert_eq!((start.positions[k], start.velocities[k]), (p, v));
+            }
+            let mut moved = TargetParticles::default();
+            moved_targets(&start, &current, 1.0, &mut moved);
+            prop_assert_eq!(&moved.positions, &current.positions);
+            moved_targets(&start, &current, progress, &mut moved);
+            prop_assert_eq!((&moved.ids, &moved.layers), (&current.ids, &current.layers));
+            prop_assert_eq!(&moved.velocities, &start.velocities);
+            for (k, m) in moved.positions.iter().enumerate() {
+                let (a, b) = (start.positions[k], current.positions[k]);
+                let expect = a + (b - a) * progress;
+                prop_assert!((m - expect).norm() < 1e-6, "{m:?} vs {expect:?}");
+            }
         }
     }
 }

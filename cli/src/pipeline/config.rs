@@ -182,6 +182,10 @@ pub struct ReconstructConfig {
     /// extinction for the multilayer model, a closed one for the baseline), `open` or
     /// `closed`, whatever the model. Config file only.
     pub fluid_box: guiding::FluidBox,
+    /// How the targets move within a frame: `interpolated` (default: from the previous
+    /// frame's positions to this frame's over its steps) or `held` (the paper's). Config file
+    /// only ([`guiding::TargetMotion`]).
+    pub target_motion: guiding::TargetMotion,
     /// Pressure solver of the guided SPH run: `dfsph` (default) or `wcsph` (the paper's).
     pub solver: Solver,
     /// The targets' horizontal velocity: `flow` (the optical flow, the paper's),
@@ -278,6 +282,7 @@ impl Default for ReconstructConfig {
             method: Method::Multilayer,
             layer_step: guiding::LayerStep::SupportRadius,
             fluid_box: guiding::FluidBox::Model,
+            target_motion: guiding::TargetMotion::Interpolated,
             viscosity_factor: 0.2,
             solver: Solver::default(),
             velocity: guiding::VelocitySource::Auto,
@@ -818,6 +823,7 @@ impl ReconstructConfig {
         params.guiding.model = self.method;
         params.guiding.layer_step = self.layer_step;
         params.fluid_box = self.fluid_box;
+        params.target_motion = self.target_motion;
         params
             .sph
             .try_set_viscosity_factor(self.viscosity_factor)
@@ -1143,6 +1149,12 @@ mod tests {
             guiding::FluidBox::Closed
         );
         assert!(ReconstructConfig::from_toml_str("fluid_box = \"half\"\n").is_err());
+        assert_eq!(defaults.target_motion, library.target_motion);
+        let c = ReconstructConfig::from_toml_str("target_motion = \"held\"\n").unwrap();
+        assert_eq!(
+            c.resolve(64, 48).unwrap().1.target_motion,
+            guiding::TargetMotion::Held
+        );
         for bad in [-1.0, f32::NAN, 1e6] {
             let e = ReconstructConfig {
                 far_field_time: bad,

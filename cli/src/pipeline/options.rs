@@ -202,6 +202,9 @@ pub struct ReconstructOptions {
     /// The guided fluid's box: `model` (each model's own), `open` or `closed`.
     #[arg(skip)]
     pub fluid_box: Option<guiding::FluidBox>,
+    /// How the targets move within a frame: `interpolated` or `held` (the paper's).
+    #[arg(skip)]
+    pub target_motion: Option<guiding::TargetMotion>,
     /// Pressure solver of the guided fluid: dfsph, or wcsph (the paper's) [default: dfsph].
     #[arg(long, value_enum, help_heading = "Fluid")]
     pub solver: Option<Solver>,
@@ -369,6 +372,7 @@ impl ReconstructConfig {
             viscosity_factor,
             layer_step,
             fluid_box,
+            target_motion,
             far_field_time,
             max_particles,
             settle_max_time,
@@ -440,6 +444,7 @@ mod tests {
             viscosity_factor: 0.3,
             layer_step: guiding::LayerStep::Spacing,
             fluid_box: guiding::FluidBox::Closed,
+            target_motion: guiding::TargetMotion::Held,
             solver: Solver::Wcsph,
             velocity: guiding::VelocitySource::Flow,
             illumination: false,

@@ -106,6 +106,10 @@ pub struct Args {
     /// (default), `open` (generation and extinction) or `closed`.
     #[arg(long, value_name = "BOX", default_value = "model", value_parser = ["model", "open", "closed"])]
     pub fluid_box: String,
+    /// How the targets move within a frame (`ReconstructConfig::target_motion`):
+    /// `interpolated` (the pipeline's default) or `held` (the paper's).
+    #[arg(long, value_name = "MOTION", default_value = "interpolated", value_parser = ["interpolated", "held"])]
+    pub target_motion: String,
     /// The viscosity factor α of μ = ρ₀ α c d / 10 (default: the pipeline's).
     #[arg(long, value_name = "ALPHA")]
     pub viscosity_factor: Option<f32>,
@@ -174,6 +178,11 @@ impl Args {
                 "open" => guiding::FluidBox::Open,
                 "closed" => guiding::FluidBox::Closed,
                 _ => guiding::FluidBox::Model,
+            },
+            target_motion: if self.target_motion == "held" {
+                guiding::TargetMotion::Held
+            } else {
+                guiding::TargetMotion::Interpolated
             },
         }
     }

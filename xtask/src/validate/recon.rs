@@ -63,6 +63,8 @@ pub struct RunOptions {
     pub layer_step: guiding::LayerStep,
     /// The guided fluid's box.
     pub fluid_box: guiding::FluidBox,
+    /// How the targets move within a frame.
+    pub target_motion: guiding::TargetMotion,
     /// The viscosity factor α (`None` = the default).
     pub viscosity_factor: Option<f32>,
     /// Guiding iterations per frame (`None` = the default).
@@ -127,6 +129,7 @@ pub fn reconstruct(
             .unwrap_or(ReconstructConfig::default().far_field_time),
         layer_step: opts.layer_step,
         fluid_box: spec.fluid_box.unwrap_or(opts.fluid_box),
+        target_motion: opts.target_motion,
         viscosity_factor: opts
             .viscosity_factor
             .unwrap_or(ReconstructConfig::default().viscosity_factor),
