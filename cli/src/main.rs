@@ -136,13 +136,11 @@ enum Command {
 }
 
 /// The configuration of `reconstruct` and `targets`: their options with the global
-/// `--allow-large`.
+/// `--allow-large` (which only turns it on: a config file's `allow_large = true` stays).
 fn config_of(options: &ReconstructOptions, allow_large: bool) -> Result<ReconstructConfig> {
-    let options = ReconstructOptions {
-        allow_large: options.allow_large.or(allow_large.then_some(true)),
-        ..options.clone()
-    };
-    options.config()
+    let mut config = options.config()?;
+    config.allow_large |= allow_large;
+    Ok(config)
 }
 
 /// Progress bars, one per stage.
