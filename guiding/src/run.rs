@@ -700,7 +700,8 @@ pub struct GuidedRun {
     /// current frame's surface targets (zero while settling), averaged over
     /// `far_field_time`; `None` before the first guided frame.
     far_velocity: Option<Vec3>,
-    /// The last guided frame's targets, where [`TargetMotion::Interpolated`] starts the next.
+    /// The last guided frame's targets, where [`TargetMotion::Interpolated`] starts the next
+    /// (kept only then).
     previous_targets: Option<TargetParticles>,
     /// The targets at their place within the frame, a buffer reused from step to step.
     moving_targets: TargetParticles,
@@ -1109,12 +1110,9 @@ impl GuidedRun {
     }
 
     /// Where each of `targets` starts the frame under [`TargetMotion::Interpolated`]
-    /// ([`crate::motion_start`] from the previous frame's). `None` when the targets are held,
-    /// and on the first guided frame.
+    /// ([`crate::motion_start`] from the previous frame's). `None` on the first guided frame,
+    /// and when the targets are held (no previous frame is kept then).
     fn motion_start(&self, targets: &TargetParticles) -> Option<TargetParticles> {
-        if self.params.target_motion != TargetMotion::Interpolated {
-            return None;
-        }
         let previous = self.previous_targets.as_ref()?;
         Some(crate::motion_start(previous, targets))
     }
@@ -1234,9 +1232,11 @@ impl GuidedRun {
                 }
             }
         }
-        match &mut self.previous_targets {
-            Some(previous) => previous.clone_from(targets),
-            None => self.previous_targets = Some(targets.clone()),
+        if p.target_motion == TargetMotion::Interpolated {
+            match &mut self.previous_targets {
+                Some(previous) => previous.clone_from(targets),
+                None => self.previous_targets = Some(targets.clone()),
+            }
         }
         let (level, _) = self.central_state();
         self.control_level(level, p.level_gain)?;
